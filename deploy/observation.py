@@ -1,0 +1,140 @@
+"""The observation contract, defined once for the simulator and the deploy loop.
+
+A policy sees ``[x, y, z, vx, vy, vz, θx, θy]`` (float32):
+
+=====  =========  =====  ==========================================================================
+index  name       unit   meaning
+=====  =========  =====  ==========================================================================
+0      x          m      ball centre relative to the plate centre, world x (horizontal)
+1      y          m      ball centre relative to the plate centre, world y (horizontal)
+2      z          m      ball centre height above the plate centre, world z (up)
+3      vx         m/s    ball velocity, world x, clipped to ±``velocity_limit_mps`` (default 1)
+4      vy         m/s    ball velocity, world y, clipped likewise
+5      vz         m/s    ball velocity, world z, clipped likewise
+6      theta_x    rad    commanded plate tilt about the world x axis (right-handed)
+7      theta_y    rad    commanded plate tilt about the plate's y axis (right-handed)
+=====  =========  =====  ==========================================================================
+
+Frames. The plate frame has its origin at the centre of the plate's top surface, x and y in the
+surface, z normal to it. The plate is tilted by two joints in series: the outer one about the
+world x axis by θx, the inner one about the (tilted) y axis by θy, so a plate-frame vector ``p``
+is ``R @ p`` in the world with ``R = Rx(θx) @ Ry(θy)``. Positive θy lowers the plate's +x edge
+and the ball rolls towards +x; positive θx raises the +y edge and the ball rolls towards −y.
+
+How the numbers are made. The camera measures the ball centre in the plate frame (u, v); the
+:class:`~deploy.estimator.BallStateEstimator` filters it into position and velocity in the plate
+frame; :class:`ObservationBuilder` rotates both into the world frame with the commanded tilt, puts
+the ball centre one radius above the surface (it rolls on the plate) and clips the velocities.
+The simulator feeds the same builder with measured positions (noise, latency and frame rate
+applied), so training and deployment see the same thing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from deploy.estimator import BallStateEstimator, EstimatorConfig, EstimatorState
+
+__all__ = [
+    "GRAVITY_MPS2",
+    "OBS_DIM",
+    "OBS_NAMES",
+    "OBS_UNITS",
+    "ObservationBuilder",
+    "observation_bounds",
+    "plate_rotation",
+    "rolling_acceleration",
+    "ROLLING_FACTOR_HOLLOW",
+    "ROLLING_FACTOR_SOLID",
+]
+
+OBS_NAMES: tuple[str, ...] = ("x", "y", "z", "vx", "vy", "vz", "theta_x", "theta_y")
+OBS_UNITS: tuple[str, ...] = ("m", "m", "m", "m/s", "m/s", "m/s", "rad", "rad")
+OBS_DIM = len(OBS_NAMES)
+GRAVITY_MPS2 = 9.81
+# Translational share of gravity for a ball rolling without slipping: 1 / (1 + I / (m r²)).
+ROLLING_FACTOR_SOLID = 5.0 / 7.0  # solid sphere, I = 2/5 m r² (steel, glass, rubber)
+ROLLING_FACTOR_HOLLOW = 3.0 / 5.0  # thin shell, I = 2/3 m r² (ping-pong ball)
+
+
+def observation_bounds(position_limit_m: float = 1.0, velocity_limit_mps: float = 1.0,
+                       tilt_limit_rad: float = math.pi / 4) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of the observation vector (float32), in the order of OBS_NAMES."""
+    high = np.array([position_limit_m] * 3 + [velocity_limit_mps] * 3 + [tilt_limit_rad] * 2,
+                    dtype=np.float32)
+    return -high, high
+
+
+def plate_rotation(theta_x: float, theta_y: float) -> np.ndarray:
+    """Rotation from the plate frame to the world frame, ``Rx(θx) @ Ry(θy)``."""
+    cx, sx = math.cos(theta_x), math.sin(theta_x)
+    cy, sy = math.cos(theta_y), math.sin(theta_y)
+    return np.array([
+        [cy, 0.0, sy],
+        [sx * sy, cx, -sx * cy],
+        [-cx * sy, sx, cx * cy],
+    ])
+
+
+def rolling_acceleration(theta_x: float, theta_y: float,
+                         rolling_factor: float = ROLLING_FACTOR_SOLID) -> np.ndarray:
+    """In-plane acceleration (plate frame, m/s²) of a ball rolling on the tilted plate."""
+    gravity_plate = plate_rotation(theta_x, theta_y).T @ np.array([0.0, 0.0, -GRAVITY_MPS2])
+    return rolling_factor * gravity_plate[:2]
+
+
+class ObservationBuilder:
+    """Turns measured ball positions (plate frame) and the commanded tilt into observations.
+
+    One instance per episode or deploy session; call :meth:`reset` between episodes. The
+    estimator's configuration is part of the observation contract and is stored with an exported
+    policy.
+    """
+
+    def __init__(self, ball_radius_m: float, estimator_config: EstimatorConfig | None = None,
+                 velocity_limit_mps: float = 1.0,
+                 rolling_factor: float = ROLLING_FACTOR_SOLID) -> None:
+        if not (math.isfinite(ball_radius_m) and ball_radius_m > 0):
+            raise ValueError(f"ball_radius_m must be a positive finite number, "
+                             f"got {ball_radius_m!r}")
+        if not (math.isfinite(velocity_limit_mps) and velocity_limit_mps > 0):
+            raise ValueError(f"velocity_limit_mps must be positive, got {velocity_limit_mps!r}")
+        self.ball_radius_m = float(ball_radius_m)
+        self.velocity_limit_mps = float(velocity_limit_mps)
+        self.rolling_factor = float(rolling_factor)
+        self.estimator = BallStateEstimator(estimator_config)
+        self._tilt = (0.0, 0.0)
+
+    def reset(self) -> None:
+        """Start a new episode: the estimator forgets the ball."""
+        self.estimator.reset()
+        self._tilt = (0.0, 0.0)
+
+    def update(self, t_s: float, measured_uv_m: np.ndarray | None,
+               tilt_rad: tuple[float, float]) -> EstimatorState:
+        """Fuse one camera measurement taken at ``t_s`` (plate frame metres, or None if unseen).
+
+        ``tilt_rad`` is the commanded tilt (θx, θy) that held during the interval before ``t_s``;
+        it gives the estimator its acceleration input.
+        """
+        accel = rolling_acceleration(*self._tilt, self.rolling_factor)
+        self._tilt = (float(tilt_rad[0]), float(tilt_rad[1]))
+        return self.estimator.update(t_s, measured_uv_m, accel)
+
+    def observation(self, t_s: float, tilt_rad: tuple[float, float]) -> np.ndarray:
+        """The observation at ``t_s`` (predicted ahead from the last measurement)."""
+        accel = rolling_acceleration(*self._tilt, self.rolling_factor)
+        est = self.estimator.state(t_s, accel)
+        return self.compose(est.position_m, est.velocity_mps, tilt_rad)
+
+    def compose(self, position_uv_m: np.ndarray, velocity_uv_mps: np.ndarray,
+                tilt_rad: tuple[float, float]) -> np.ndarray:
+        """Observation vector from a plate-frame position and velocity and the commanded tilt."""
+        theta_x, theta_y = float(tilt_rad[0]), float(tilt_rad[1])
+        R = plate_rotation(theta_x, theta_y)
+        p = R @ np.array([position_uv_m[0], position_uv_m[1], self.ball_radius_m])
+        v = R @ np.array([velocity_uv_mps[0], velocity_uv_mps[1], 0.0])
+        v = np.clip(v, -self.velocity_limit_mps, self.velocity_limit_mps)
+        return np.array([p[0], p[1], p[2], v[0], v[1], v[2], theta_x, theta_y], dtype=np.float32)

@@ -1,0 +1,7 @@
+"""The host <-> microcontroller servo link.
+
+Holds the wire spec (``PROTOCOL.md``), the pure codec (COBS, CRC-16/CCITT-FALSE, message packing),
+the incremental stream decoder, the pyserial host client, the reference C firmware and the
+simulated device on a pseudo-terminal. The codec and client import only the standard library,
+numpy and pyserial; the simulated device may import ``sim`` (lazily).
+"""
