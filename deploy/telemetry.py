@@ -1,0 +1,217 @@
+"""Per-cycle telemetry of the deploy loop: a CSV log, a summary and PNG plots.
+
+Each cycle writes one row with per-stage durations (capture, track, estimate, infer, send,
+telemetry), what was seen, what the policy asked for and what was actually sent. The log is
+written to ``<name>.partial`` while the loop runs and renamed into place when it is closed, so a
+complete file is never confused with the remains of a crash (which stay readable as ``.partial``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["STAGES", "TELEMETRY_COLUMNS", "TelemetryLog", "load_telemetry", "plot_telemetry",
+           "summarize", "write_json_atomic"]
+
+STAGES: tuple[str, ...] = ("capture", "track", "estimate", "infer", "send", "telemetry")
+"""Stages of one cycle, in order; each has a ``<stage>_ms`` column."""
+
+TELEMETRY_COLUMNS: tuple[str, ...] = (
+    "cycle", "t_s", "lateness_ms", "frame_index", "frame_age_ms",
+    *(f"{s}_ms" for s in STAGES),
+    "compute_ms", "ball_found", "confidence", "u_m", "v_m",
+    "obs_x", "obs_y", "obs_vx", "obs_vy",
+    "action_x", "action_y", "tilt_x_rad", "tilt_y_rad", "servo1_deg", "servo2_deg",
+    "mode", "link_ok", "device_state", "rtt_ms", "link_errors", "reconnects",
+    "true_u_m", "true_v_m", "episode",
+)
+"""Columns of the telemetry CSV; ``compute_ms`` runs from frame in hand to set-point written."""
+
+
+def write_json_atomic(path: str | os.PathLike[str], data: Any) -> None:
+    """Write ``data`` as JSON to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=2, sort_keys=True)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class TelemetryLog:
+    """Streams telemetry rows to CSV; a context manager that finalises the file on exit."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._partial = self.path.with_name(self.path.name + ".partial")
+        self._file = open(self._partial, "w", newline="", buffering=1 << 16)  # noqa: SIM115
+        self._writer = csv.DictWriter(self._file, fieldnames=TELEMETRY_COLUMNS,
+                                      extrasaction="raise")
+        self._writer.writeheader()
+        self.rows = 0
+
+    def write(self, row: Mapping[str, Any]) -> None:
+        """Append one cycle; missing columns are left empty, unknown ones are an error."""
+        self._writer.writerow(row)
+        self.rows += 1
+
+    def close(self) -> Path:
+        """Flush, close and move the file into place; return its path."""
+        if not self._file.closed:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+            os.replace(self._partial, self.path)
+        return self.path
+
+    def __enter__(self) -> TelemetryLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def load_telemetry(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """Read a telemetry CSV into one array per column (numbers as float, NaN where empty)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return {c: np.zeros(0) for c in TELEMETRY_COLUMNS}
+    out: dict[str, np.ndarray] = {}
+    for col in rows[0]:
+        values = [r[col] for r in rows]
+        try:
+            out[col] = np.array([float(v) if v not in ("", None) else math.nan for v in values])
+        except ValueError:
+            out[col] = np.array(values, dtype=object)
+    return out
+
+
+def _percentile(values: np.ndarray, q: float) -> float | None:
+    values = values[np.isfinite(values)]
+    return float(np.percentile(values, q)) if values.size else None
+
+
+def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
+              extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Summary of a run from its telemetry columns (latency percentiles, faults, modes)."""
+    compute = np.asarray(columns.get("compute_ms", np.zeros(0)), dtype=float)
+    cycles = int(compute.size)
+    modes: dict[str, int] = {}
+    for m in columns.get("mode", np.zeros(0, dtype=object)):
+        modes[str(m)] = modes.get(str(m), 0) + 1
+    found = np.asarray(columns.get("ball_found", np.zeros(0)), dtype=float)
+    summary: dict[str, Any] = {
+        "cycles": cycles,
+        "deadline_misses": int(deadline_misses),
+        "deadline_miss_rate": (deadline_misses / cycles) if cycles else 0.0,
+        "latency_ms_p50": _percentile(compute, 50),
+        "latency_ms_p99": _percentile(compute, 99),
+        "latency_ms_max": _percentile(compute, 100),
+        "stage_ms_p50": {s: _percentile(np.asarray(columns.get(f"{s}_ms", []), float), 50)
+                         for s in STAGES},
+        "stage_ms_p99": {s: _percentile(np.asarray(columns.get(f"{s}_ms", []), float), 99)
+                         for s in STAGES},
+        "ball_detected_fraction": float(np.nanmean(found)) if found.size else 0.0,
+        "modes": modes,
+    }
+    errors = np.asarray(columns.get("link_errors", np.zeros(0)), dtype=float)
+    summary["link_errors"] = int(np.nanmax(errors)) if errors.size and np.isfinite(
+        errors).any() else 0
+    reconnects = np.asarray(columns.get("reconnects", np.zeros(0)), dtype=float)
+    summary["reconnects"] = int(np.nanmax(reconnects)) if reconnects.size and np.isfinite(
+        reconnects).any() else 0
+    if extra:
+        summary.update(extra)
+    return summary
+
+
+def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike[str],
+                   plate_half_size_m: float | None = None) -> list[Path]:
+    """Write trajectory, tilt and per-stage latency PNGs; return their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = np.asarray(columns.get("t_s", np.zeros(0)), float)
+    t = t - t[0] if t.size else t
+    paths: list[Path] = []
+
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    u, v = np.asarray(columns["u_m"], float), np.asarray(columns["v_m"], float)
+    ax.plot(u * 1000, v * 1000, ".", ms=2, label="measured (tracker)")
+    tu, tv = (np.asarray(columns.get("true_u_m", []), float),
+              np.asarray(columns.get("true_v_m", []), float))
+    if tu.size and np.isfinite(tu).any():
+        ax.plot(tu * 1000, tv * 1000, "-", lw=0.7, alpha=0.7, label="ground truth (sim)")
+    if plate_half_size_m:
+        h = plate_half_size_m * 1000
+        ax.plot([-h, h, h, -h, -h], [-h, -h, h, h, -h], "k-", lw=1, label="plate edge")
+    ax.set_xlabel("u (mm)")
+    ax.set_ylabel("v (mm)")
+    ax.set_aspect("equal")
+    ax.set_title("Ball trajectory on the plate")
+    ax.legend(loc="upper right", fontsize=8)
+    paths.append(_save(fig, out / "trajectory.png"))
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    axes[0].plot(t, np.degrees(np.asarray(columns["tilt_x_rad"], float)), label="θx")
+    axes[0].plot(t, np.degrees(np.asarray(columns["tilt_y_rad"], float)), label="θy")
+    axes[0].set_ylabel("commanded tilt (°)")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(t, np.asarray(columns["u_m"], float) * 1000, label="u")
+    axes[1].plot(t, np.asarray(columns["v_m"], float) * 1000, label="v")
+    axes[1].set_ylabel("ball position (mm)")
+    axes[1].set_xlabel("time (s)")
+    axes[1].legend(fontsize=8)
+    fig.suptitle("Tilt and ball position")
+    paths.append(_save(fig, out / "tilt.png"))
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    series = [(s, np.asarray(columns.get(f"{s}_ms", []), float)) for s in STAGES]
+    series.append(("compute (frame→bytes)", np.asarray(columns.get("compute_ms", []), float)))
+    finite = [vals[np.isfinite(vals)] for _, vals in series]
+    top = max((np.percentile(f, 99.5) for f in finite if f.size), default=1.0)
+    bins = np.linspace(0, max(top, 1e-3), 60)
+    for (name, _), vals in zip(series, finite, strict=True):
+        if vals.size:
+            ax.hist(np.clip(vals, 0, bins[-1]), bins=bins, histtype="step", lw=1.2,
+                    label=f"{name}: p50 {np.median(vals):.3f} p99 "
+                          f"{np.percentile(vals, 99):.3f} ms")
+    ax.set_yscale("log")
+    ax.set_xlabel("milliseconds")
+    ax.set_ylabel("cycles")
+    ax.set_title("Per-stage latency of the deploy loop")
+    ax.legend(fontsize=7)
+    paths.append(_save(fig, out / "latency_hist.png"))
+    return paths
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.tight_layout()
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
