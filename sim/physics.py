@@ -22,6 +22,7 @@ changes.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass, field, fields, replace
 
@@ -61,7 +62,7 @@ class PhysicsParams:
     restitution: float = 0.8
     """Coefficient of restitution of ball on plate (0 = no bounce, 1 = elastic)."""
     mount_offset_rad: tuple[float, float] = (0.0, 0.0)
-    """Plate tilt (θx, θy) when the joints are commanded to zero: how far off level it is mounted."""
+    """Plate tilt (θx, θy) with the joints commanded to zero: how far off level it is mounted."""
     joint_max_speed_radps: float = 4.0
     """Largest joint speed (rad/s): the servo's slew rate seen at the plate."""
     joint_max_torque_nm: float = 20.0
@@ -271,7 +272,7 @@ class PlatePhysics:
             raise ValueError(f"drop_height_m must be >= 0, got {drop_height_m!r}")
         qx = float(tilt_rad[0]) + prm.mount_offset_rad[0]
         qy = float(tilt_rad[1]) + prm.mount_offset_rad[1]
-        for j, q in zip(self._joints, (qx, qy)):
+        for j, q in zip(self._joints, (qx, qy), strict=True):
             p.resetJointState(self._plate, j, q, 0.0, physicsClientId=cid)
         self.set_tilt(float(tilt_rad[0]), float(tilt_rad[1]))
         R = _rotation(qx, qy)
@@ -288,7 +289,8 @@ class PlatePhysics:
     def set_tilt(self, theta_x: float, theta_y: float) -> None:
         """Joint position targets (the servo output), before the mounting offset is added."""
         p, prm = self._p, self.params
-        for j, target, off in zip(self._joints, (theta_x, theta_y), prm.mount_offset_rad):
+        for j, target, off in zip(self._joints, (theta_x, theta_y),
+                                  prm.mount_offset_rad, strict=True):
             p.setJointMotorControl2(self._plate, j, p.POSITION_CONTROL,
                                     targetPosition=target + off,
                                     force=prm.joint_max_torque_nm,
@@ -337,10 +339,9 @@ class PlatePhysics:
         """Disconnect from PyBullet; the object cannot be used afterwards."""
         if not self._closed:
             self._closed = True
-            try:
+            # Already gone when the server died: nothing left to free.
+            with contextlib.suppress(Exception):
                 self._p.disconnect(physicsClientId=self._cid)
-            except Exception:  # noqa: BLE001 - already gone (server died): nothing to free
-                pass
 
     def _check_open(self) -> None:
         if self._closed:
@@ -363,10 +364,8 @@ class PlatePhysics:
         self.close()
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # interpreter shutdown
             self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown
-            pass
 
 
 def _rotation(theta_x: float, theta_y: float) -> np.ndarray:
