@@ -1,0 +1,212 @@
+"""The one versioned calibration file (JSON) holding every section, validated on load.
+
+Layout::
+
+    {"schema": "ballplate-calibration", "schema_version": 1,
+     "camera": {...}, "plate": {...}, "color": {...}, "servo": {...}}
+
+A missing section, another schema version or an impossible value raises
+:class:`~calibration.errors.CalibrationFileError` naming the file and what to re-run; nothing is
+ever filled in silently. Files are written atomically (temporary file + ``os.replace``), so a crash
+never leaves half a calibration behind. :func:`default_calibration` is the calibration of the
+simulated rig, so the hardware-in-the-loop demo runs without a calibration step.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calibration.camera import CameraCalibration
+from calibration.color import ColorCalibration
+from calibration.errors import CalibrationError, CalibrationFileError
+from calibration.plate import ArucoLayout, PlateCalibration, look_at_pose
+from calibration.servo import ServoCalibration, ServoMap
+
+__all__ = ["SCHEMA", "SCHEMA_VERSION", "SECTIONS", "Calibration", "default_calibration",
+           "load_calibration", "read_sections", "save_calibration", "update_calibration_file"]
+
+SCHEMA = "ballplate-calibration"
+SCHEMA_VERSION = 1
+SECTIONS = ("camera", "plate", "color", "servo")
+_PARSERS = {"camera": CameraCalibration.from_dict, "plate": PlateCalibration.from_dict,
+            "color": ColorCalibration.from_dict, "servo": ServoCalibration.from_dict}
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A complete calibration: every section a rig needs."""
+
+    camera: CameraCalibration
+    """Intrinsics and distortion."""
+    plate: PlateCalibration
+    """Camera pose relative to the level plate, plate size, ball radius, markers."""
+    color: ColorCalibration
+    """The ball's HSV range."""
+    servo: ServoCalibration
+    """Tilt <-> servo angle mapping."""
+
+    def __post_init__(self) -> None:
+        for name, kind in (("camera", CameraCalibration), ("plate", PlateCalibration),
+                           ("color", ColorCalibration), ("servo", ServoCalibration)):
+            if not isinstance(getattr(self, name), kind):
+                raise CalibrationError(f"Calibration.{name} must be a {kind.__name__}, "
+                                       f"got {type(getattr(self, name)).__name__}")
+
+    def servo_map(self) -> ServoMap:
+        """The :class:`~calibration.servo.ServoMap` of the servo section."""
+        return ServoMap(self.servo)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form of the whole file."""
+        return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
+                **{name: getattr(self, name).to_dict() for name in SECTIONS}}
+
+    def with_section(self, **sections: Any) -> Calibration:
+        """A copy with some sections replaced."""
+        return replace(self, **sections)
+
+
+def _parse(raw: Any, path: str) -> dict[str, Any]:
+    if not isinstance(raw, dict):
+        raise CalibrationFileError(f"{path}: expected a JSON object, found "
+                                   f"{type(raw).__name__}")
+    if raw.get("schema") != SCHEMA:
+        raise CalibrationFileError(f"{path}: not a ballplate calibration file (schema "
+                                   f"{raw.get('schema')!r}, expected {SCHEMA!r})")
+    version = raw.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise CalibrationFileError(f"{path}: schema_version {version!r}, this ballplate reads "
+                                   f"version {SCHEMA_VERSION}: re-run the calibration or use a "
+                                   f"matching ballplate version")
+    unknown = sorted(set(raw) - {"schema", "schema_version", *SECTIONS})
+    if unknown:
+        raise CalibrationFileError(f"{path}: unknown sections {unknown}; known: {SECTIONS}")
+    sections = {}
+    for name in SECTIONS:
+        if raw.get(name) is None:
+            continue
+        try:
+            sections[name] = _PARSERS[name](raw[name])
+        except CalibrationError as exc:
+            raise CalibrationFileError(f"{path}: {exc}") from exc
+    return sections
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise CalibrationFileError(f"calibration file {path} does not exist: run "
+                                   f"`ballplate-calibrate` or `ballplate-calibrate default -o "
+                                   f"{path}` for the simulated rig") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CalibrationFileError(f"cannot read calibration file {path}: {exc}") from exc
+
+    def _no_constants(name: str) -> float:
+        raise CalibrationFileError(f"{path}: {name} is not a valid number in a calibration")
+
+    try:
+        return json.loads(text, parse_constant=_no_constants)
+    except json.JSONDecodeError as exc:
+        raise CalibrationFileError(f"{path} is not valid JSON ({exc}): the file is damaged; "
+                                   f"restore it or re-run the calibration") from exc
+
+
+def read_sections(path: str | Path) -> dict[str, Any]:
+    """The sections present in a calibration file (validated), possibly not all of them."""
+    path = Path(path)
+    if not path.exists():
+        return {}
+    return _parse(_read_json(path), str(path))
+
+
+def load_calibration(path: str | Path) -> Calibration:
+    """Load and validate a complete calibration file; CalibrationFileError on any problem."""
+    path = Path(path)
+    sections = _parse(_read_json(path), str(path))
+    missing = [name for name in SECTIONS if name not in sections]
+    if missing:
+        raise CalibrationFileError(
+            f"{path} lacks the section(s) {', '.join(missing)}: run "
+            + " and ".join(f"`ballplate-calibrate {m} ... -c {path}`" for m in missing))
+    return Calibration(**sections)
+
+
+def _write_atomic(path: Path, data: dict[str, Any]) -> None:
+    text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_calibration(calibration: Calibration, path: str | Path) -> None:
+    """Write a complete calibration atomically."""
+    _write_atomic(Path(path), calibration.to_dict())
+
+
+def update_calibration_file(path: str | Path, **sections: Any) -> dict[str, Any]:
+    """Replace some sections of a (possibly partial or new) calibration file, atomically.
+
+    Keyword names are section names, values the section objects. Returns all sections now held.
+    """
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown:
+        raise CalibrationError(f"unknown calibration sections {unknown}; known: {SECTIONS}")
+    path = Path(path)
+    merged = read_sections(path)
+    merged.update(sections)
+    data: dict[str, Any] = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION}
+    data.update({name: merged[name].to_dict() for name in SECTIONS if name in merged})
+    _write_atomic(path, data)
+    return merged
+
+
+# The simulated rig: a 640x480 camera 0.55 m above a 0.30 m plate, a little behind it (towards
+# -y) and looking at the plate centre, with mild barrel distortion; an orange 40 mm ping-pong ball.
+SIM_IMAGE_SIZE = (640, 480)
+SIM_CAMERA_POSITION_M = (0.0, -0.06, 0.55)
+SIM_FOCAL_PX = 600.0
+SIM_DIST_COEFFS = (-0.06, 0.012, 0.0, 0.0, 0.0)
+SIM_PLATE_HALF_SIZE_M = 0.15
+SIM_BALL_RADIUS_M = 0.02
+SIM_BALL_BGR = (20, 120, 250)
+SIM_HSV_LOWER = (3, 110, 60)
+SIM_HSV_UPPER = (24, 255, 255)
+
+
+def default_calibration(plate_half_size_m: float = SIM_PLATE_HALF_SIZE_M,
+                        ball_radius_m: float = SIM_BALL_RADIUS_M) -> Calibration:
+    """The calibration of the simulated rig (what :class:`deploy.camera.SyntheticCamera` renders).
+
+    Camera 0.55 m above the plate centre, 640x480, f = 600 px, mild barrel distortion; plate
+    with ArUco markers (DICT_4X4_50, ids 0-3) in its corners; an orange ping-pong ball; a
+    direct-drive gimbal (servo angle = tilt in degrees).
+    """
+    w, h = SIM_IMAGE_SIZE
+    K = np.array([[SIM_FOCAL_PX, 0.0, w / 2], [0.0, SIM_FOCAL_PX, h / 2], [0.0, 0.0, 1.0]])
+    camera = CameraCalibration(K, np.array(SIM_DIST_COEFFS), SIM_IMAGE_SIZE, 0.0)
+    pose = look_at_pose(SIM_CAMERA_POSITION_M)
+    if not (math.isfinite(plate_half_size_m) and plate_half_size_m > 0):
+        raise CalibrationError(f"plate_half_size_m must be positive, got {plate_half_size_m!r}")
+    plate = PlateCalibration(pose.rvec, pose.translation_m, plate_half_size_m, ball_radius_m,
+                             0.0, "synthetic",
+                             ArucoLayout.corners_of_plate(plate_half_size_m), False, 0.0,
+                             {"rig": "simulated"})
+    color = ColorCalibration(SIM_HSV_LOWER, SIM_HSV_UPPER)
+    return Calibration(camera, plate, color, ServoCalibration())
