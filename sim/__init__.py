@@ -1,9 +1,10 @@
 """The simulated ball-and-plate world.
 
 Holds the PyBullet environment ``BallPlate-v0`` (registered on import), its presets and domain
-randomisation, the seeded scenario sets, and the classical PID and LQR baselines with the evaluation
-harness. May import ``deploy.observation`` and ``deploy.estimator`` (the shared observation contract),
-never ``training``. PyBullet is imported lazily, when an environment is built.
+randomisation, the seeded scenario sets, and the classical PID and LQR baselines with the
+evaluation harness. May import ``deploy.observation`` and ``deploy.estimator`` (the shared
+observation contract), never ``training``. PyBullet is imported lazily, when an environment is
+built.
 """
 
 from __future__ import annotations

@@ -24,13 +24,15 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+import sys
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from deploy.observation import GRAVITY_MPS2
 
-__all__ = ["BallState", "PhysicsError", "PhysicsParams", "PlatePhysics"]
+__all__ = ["BallState", "PhysicsError", "PhysicsParams", "PlatePhysics", "display_available"]
 
 
 class PhysicsError(RuntimeError):
@@ -145,6 +147,11 @@ class BallState:
     """True once the ball centre is outside the plate's square or below its top surface."""
 
 
+def display_available() -> bool:
+    """True when a GUI window can be opened (an X display on Linux; always on other systems)."""
+    return not sys.platform.startswith("linux") or bool(os.environ.get("DISPLAY"))
+
+
 def _import_pybullet():  # noqa: ANN202 - module object
     try:
         import pybullet
@@ -161,6 +168,10 @@ class PlatePhysics:
         self._p = p = _import_pybullet()
         self.params = params or PhysicsParams()
         self.gui = gui
+        if gui and not display_available():
+            # PyBullet's GUI calls exit() when it finds no X server; refuse before that.
+            raise PhysicsError("the PyBullet GUI needs a display (DISPLAY is not set); "
+                               "use gui=False")
         self._cid = p.connect(p.GUI if gui else p.DIRECT)
         if self._cid < 0:
             raise PhysicsError("PyBullet could not connect (a GUI needs a display)")

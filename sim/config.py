@@ -1,0 +1,449 @@
+"""Configuration of the ball-and-plate environment: presets, domain randomisation, episode params.
+
+Three layers, all frozen dataclasses checked in ``__post_init__``:
+
+* :class:`RandomizationConfig`: declarative ``(min, max)`` ranges from which each episode's
+  parameters are drawn (uniformly), plus how the start is drawn (edge-biased starts, speeds).
+* :class:`EnvConfig`: everything fixed for an environment instance (control rate, limits, reward
+  weights, the nominal physics of the rig and its randomisation).
+* :class:`EpisodeParams`: the concrete values of one episode (what was sampled); returned in
+  ``info["params"]`` and accepted back through ``reset(options={"params": {...}})``.
+
+Presets (:func:`make_config`): ``rig`` (default; a 0.30 m hobby rig with a 40 mm ping-pong ball,
+hobby servos and a USB camera), ``nominal`` (the rig without randomisation) and ``seed`` (the
+original report's environment: 0.5 m plate, drop from 0.5 m above most of the plate, ±45° tilt).
+
+Where the default ranges come from (``rig``): ITTF ball specification (40 mm, 2.7 g); hobby servo
+datasheets (SG90 0.10 s/60°, MG996R 0.17 s/60° at 4.8 V, i.e. 6–10 rad/s at the horn, 3–6 rad/s
+at the plate through a typical linkage); the Arduino Servo library's 20 ms refresh (up to 20 ms
+from command to pulse); 30–60 fps USB webcams with 20–60 ms from exposure to the host; centroid
+noise of 0.5–2 px at about 2 px/mm; and calibration residuals of about half a degree for level
+and servo trim. They are meant to bracket real rigs, not to match one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+from deploy.estimator import EstimatorConfig
+from sim.physics import PhysicsParams
+
+__all__ = [
+    "PRESETS",
+    "EnvConfig",
+    "EpisodeParams",
+    "RandomizationConfig",
+    "RewardConfig",
+    "make_config",
+]
+
+Range = tuple[float, float]
+
+
+def _check_range(owner: str, name: str, value: Any, lo_bound: float = -math.inf,
+                 hi_bound: float = math.inf) -> Range:
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}.{name} must be a (min, max) pair of numbers, "
+                         f"got {value!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
+    if lo > hi:
+        raise ValueError(f"{owner}.{name} has min > max: got ({lo!r}, {hi!r}); "
+                         f"give the range as (min, max)")
+    if lo < lo_bound or hi > hi_bound:
+        raise ValueError(f"{owner}.{name} must lie within [{lo_bound}, {hi_bound}], "
+                         f"got ({lo!r}, {hi!r})")
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class RandomizationConfig:
+    """Ranges ``(min, max)`` from which each episode's parameters are drawn uniformly."""
+
+    ball_radius_scale: Range = (0.98, 1.02)
+    """Ball radius as a multiple of the preset's nominal radius."""
+    ball_mass_scale: Range = (0.9, 1.1)
+    """Ball mass as a multiple of the preset's nominal mass."""
+    lateral_friction: Range = (0.3, 0.8)
+    """Coulomb friction coefficient, ball on plate (plastic on acrylic or wood)."""
+    rolling_resistance: Range = (0.001, 0.008)
+    """Dimensionless rolling resistance c_rr (Bullet's rolling friction is c_rr × radius)."""
+    spinning_friction_m: Range = (1e-5, 1e-4)
+    """Bullet spinning friction (metres)."""
+    restitution: Range = (0.5, 0.85)
+    """Coefficient of restitution, ball on plate."""
+    mount_offset_rad: Range = (-0.01, 0.01)
+    """Plate tilt with the servos at zero, per axis (level error after calibration)."""
+    servo_speed_radps: Range = (3.0, 6.0)
+    """Largest plate tilt speed the servos reach (rad/s at the plate)."""
+    servo_gain: Range = (0.95, 1.05)
+    """Achieved / commanded tilt, per axis (linkage and calibration scale error)."""
+    servo_offset_rad: Range = (-0.01, 0.01)
+    """Servo trim error, per axis (radians at the plate)."""
+    action_delay_s: Range = (0.005, 0.025)
+    """Time from the policy's command to the servos moving (serial link and 20 ms PWM frame)."""
+    observation_latency_s: Range = (0.02, 0.06)
+    """Time from the camera exposure to the measurement reaching the estimator."""
+    observation_noise_m: Range = (0.0005, 0.002)
+    """Standard deviation of one measured ball position, per axis (metres)."""
+    camera_hz: Range = (30.0, 60.0)
+    """Camera frame rate (frames per second; positions are sampled and held between frames)."""
+    dropout_probability: Range = (0.0, 0.05)
+    """Probability that a frame yields no ball measurement."""
+    control_jitter_s: Range = (0.0, 0.002)
+    """Half-width of the uniform jitter of each control period (seconds)."""
+    drop_height_m: Range = (0.0, 0.01)
+    """Height of the ball's lowest point above the plate surface when released (metres)."""
+    start_fraction: float = 0.8
+    """Ordinary starts are uniform in a square of this fraction of the plate's half size."""
+    start_speed_mps: Range = (0.0, 0.1)
+    """Speed range of ordinary starts (direction uniform)."""
+    edge_start_probability: float = 0.0
+    """Probability that a start is an edge start instead of an ordinary one."""
+    edge_band_fraction: Range = (0.75, 0.95)
+    """Edge starts: max(|x|, |y|) lies in this fraction of the half size (outer quarter)."""
+    edge_start_speed_mps: Range = (0.0, 0.3)
+    """Speed range of edge starts, in any direction (outward included)."""
+
+    def __post_init__(self) -> None:
+        owner = "RandomizationConfig"
+        bounds: dict[str, tuple[float, float]] = {
+            "ball_radius_scale": (0.1, 10.0), "ball_mass_scale": (1e-3, 1e3),
+            "lateral_friction": (0.0, 10.0), "rolling_resistance": (0.0, 0.2),
+            "spinning_friction_m": (0.0, 0.01), "restitution": (0.0, 1.0),
+            "mount_offset_rad": (-0.2, 0.2), "servo_speed_radps": (1e-3, 1e3),
+            "servo_gain": (0.1, 10.0), "servo_offset_rad": (-0.2, 0.2),
+            "action_delay_s": (0.0, 1.0), "observation_latency_s": (0.0, 1.0),
+            "observation_noise_m": (0.0, 0.1), "camera_hz": (1.0, 1000.0),
+            "dropout_probability": (0.0, 1.0), "control_jitter_s": (0.0, 0.1),
+            "drop_height_m": (0.0, 5.0), "start_speed_mps": (0.0, 10.0),
+            "edge_band_fraction": (0.0, 1.0), "edge_start_speed_mps": (0.0, 10.0),
+        }
+        for name, (lo, hi) in bounds.items():
+            object.__setattr__(self, name, _check_range(owner, name, getattr(self, name), lo, hi))
+        for name in ("start_fraction", "edge_start_probability"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{owner}.{name} must lie in [0, 1], got {value!r}")
+
+    _START_FIELDS = ("start_fraction", "start_speed_mps", "edge_start_probability",
+                     "edge_band_fraction", "edge_start_speed_mps")
+
+    def scaled(self, curriculum: float) -> RandomizationConfig:
+        """Ranges shrunk towards their midpoints by ``curriculum`` (0: none, 1: unchanged).
+
+        Start speeds and the edge-start probability scale with it too (0: starts at rest, no
+        edge starts); the start area and the edge band are left alone.
+        """
+        if not (math.isfinite(curriculum) and 0.0 <= curriculum <= 1.0):
+            raise ValueError(f"curriculum must lie in [0, 1], got {curriculum!r}")
+        changes: dict[str, Any] = {}
+        for f in fields(self):
+            if f.name in self._START_FIELDS:
+                continue
+            lo, hi = getattr(self, f.name)
+            mid = 0.5 * (lo + hi)
+            changes[f.name] = (mid - curriculum * (mid - lo), mid + curriculum * (hi - mid))
+        for name in ("start_speed_mps", "edge_start_speed_mps"):
+            lo, hi = getattr(self, name)
+            changes[name] = (curriculum * lo, curriculum * hi)
+        changes["edge_start_probability"] = curriculum * self.edge_start_probability
+        return replace(self, **changes)
+
+    def fixed(self) -> RandomizationConfig:
+        """No domain randomisation: every range collapsed to its midpoint (starts unchanged)."""
+        changes = {}
+        for f in fields(self):
+            if f.name in self._START_FIELDS:
+                continue
+            lo, hi = getattr(self, f.name)
+            mid = 0.5 * (lo + hi)
+            changes[f.name] = (mid, mid)
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (JSON-ready)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    def config_hash(self) -> str:
+        """A stable 12-hex-digit digest of the ranges (same values give the same hash anywhere)."""
+        return _digest(self.to_dict())
+
+
+def _digest(data: dict[str, Any]) -> str:
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the reward terms (the original report's shape; see the env docstring)."""
+
+    distance_weight: float = 1.0
+    """Distance term: ``-distance_weight × d / plate_half_size`` (d: ball to centre)."""
+    velocity_weight: float = 0.5
+    """Velocity term: ``-velocity_weight × |v|`` with |v| in m/s."""
+    angle_weight: float = 0.5
+    """Angle term: ``-angle_weight × (θx² + θy²)`` (radians; 0.5 in the original)."""
+    bonus: float = 1.0
+    """Added while the ball is within ``bonus_radius_m`` of the centre (+1 in the original)."""
+    bonus_radius_m: float = 0.05
+    """Radius of the bonus disc (metres; 5 cm in the original)."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"RewardConfig.{f.name} must be a finite number >= 0, "
+                                 f"got {value!r}")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything fixed for one environment instance."""
+
+    preset: str = "rig"
+    """Name of the preset these values came from (informational)."""
+    physics: PhysicsParams = field(default_factory=PhysicsParams)
+    """Nominal physics of the rig; randomisation scales or replaces some of it per episode."""
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    """Ranges of the per-episode parameters."""
+    curriculum: float = 1.0
+    """Scales the randomisation ranges (0: none, 1: full); see RandomizationConfig.scaled."""
+    control_hz: float = 50.0
+    """Control steps per second."""
+    episode_s: float = 10.0
+    """Episode time limit (seconds); the episode is truncated after it."""
+    action_bound_rad: float = 0.1
+    """Largest tilt change per control step, per axis (radians)."""
+    tilt_limit_rad: float = 0.25
+    """Largest commanded tilt, per axis (radians)."""
+    velocity_limit_mps: float = 1.0
+    """Observed velocities are clipped to ± this (m/s), as in the original."""
+    assumed_latency_s: float = 0.04
+    """Latency the observation builder assumes: a frame arriving at t is stamped t - this."""
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    """Kalman filter settings of the observation builder (part of the observation contract)."""
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    """Reward weights."""
+
+    def __post_init__(self) -> None:
+        for name in ("control_hz", "episode_s", "action_bound_rad", "tilt_limit_rad",
+                     "velocity_limit_mps"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"EnvConfig.{name} must be a positive finite number, "
+                                 f"got {value!r}")
+        if self.tilt_limit_rad > math.pi / 4:
+            raise ValueError(f"EnvConfig.tilt_limit_rad must be at most pi/4, "
+                             f"got {self.tilt_limit_rad!r}")
+        if self.control_hz > self.physics.physics_hz:
+            raise ValueError(f"EnvConfig.control_hz ({self.control_hz!r}) must not exceed the "
+                             f"physics rate ({self.physics.physics_hz!r})")
+        if not (math.isfinite(self.assumed_latency_s) and 0 <= self.assumed_latency_s < 1):
+            raise ValueError(f"EnvConfig.assumed_latency_s must lie in [0, 1) s, "
+                             f"got {self.assumed_latency_s!r}")
+        if not (isinstance(self.curriculum, (int, float)) and 0 <= self.curriculum <= 1):
+            raise ValueError(f"EnvConfig.curriculum must lie in [0, 1], got {self.curriculum!r}")
+
+    @property
+    def control_period_s(self) -> float:
+        """Nominal control period (seconds)."""
+        return 1.0 / self.control_hz
+
+    @property
+    def max_episode_steps(self) -> int:
+        """Control steps in a full-length episode."""
+        return int(round(self.episode_s * self.control_hz))
+
+    @property
+    def effective_randomization(self) -> RandomizationConfig:
+        """The ranges actually sampled from (curriculum applied)."""
+        if self.curriculum == 1.0:
+            return self.randomization
+        return self.randomization.scaled(self.curriculum)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (JSON-ready)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = value.to_dict() if hasattr(value, "to_dict") else (
+                asdict(value) if hasattr(value, "__dataclass_fields__") else value)
+        return out
+
+    def config_hash(self) -> str:
+        """A stable 12-hex-digit digest of the whole configuration."""
+        return _digest(self.to_dict())
+
+
+@dataclass(frozen=True)
+class EpisodeParams:
+    """The concrete parameters of one episode (sampled, or given through reset options)."""
+
+    ball_radius_m: float
+    """Ball radius (metres)."""
+    ball_mass_kg: float
+    """Ball mass (kg)."""
+    ball_hollow: bool
+    """Thin shell (True) or solid sphere."""
+    lateral_friction: float
+    """Coulomb friction coefficient."""
+    rolling_resistance: float
+    """Dimensionless rolling resistance c_rr."""
+    spinning_friction_m: float
+    """Bullet spinning friction (metres)."""
+    restitution: float
+    """Coefficient of restitution."""
+    mount_offset_rad: tuple[float, float]
+    """Plate tilt with the servos at zero (θx, θy)."""
+    servo_speed_radps: float
+    """Largest plate tilt speed (rad/s)."""
+    servo_gain: tuple[float, float]
+    """Achieved / commanded tilt per axis."""
+    servo_offset_rad: tuple[float, float]
+    """Servo trim error per axis (radians)."""
+    action_delay_s: float
+    """Command-to-servo delay (seconds)."""
+    observation_latency_s: float
+    """Exposure-to-estimator latency (seconds)."""
+    observation_noise_m: float
+    """Position noise standard deviation (metres)."""
+    camera_hz: float
+    """Camera frame rate."""
+    camera_phase_s: float
+    """Time of the first camera frame after the episode start (seconds)."""
+    dropout_probability: float
+    """Probability that a frame has no measurement."""
+    control_jitter_s: float
+    """Half-width of the control period jitter (seconds)."""
+    drop_height_m: float
+    """Release height above the surface (metres)."""
+
+    def __post_init__(self) -> None:
+        owner = "EpisodeParams"
+        for name in ("ball_radius_m", "ball_mass_kg", "servo_speed_radps", "camera_hz"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{owner}.{name} must be a positive finite number, "
+                                 f"got {value!r}")
+        for name in ("lateral_friction", "rolling_resistance", "spinning_friction_m",
+                     "action_delay_s", "observation_latency_s", "observation_noise_m",
+                     "camera_phase_s", "control_jitter_s", "drop_height_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{owner}.{name} must be a finite number >= 0, got {value!r}")
+        for name in ("restitution", "dropout_probability"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{owner}.{name} must lie in [0, 1], got {value!r}")
+        for name in ("mount_offset_rad", "servo_gain", "servo_offset_rad"):
+            value = getattr(self, name)
+            try:
+                pair = tuple(float(v) for v in value)
+            except (TypeError, ValueError):
+                pair = ()
+            if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
+                raise ValueError(f"{owner}.{name} must be a pair of finite numbers, "
+                                 f"got {value!r}")
+            object.__setattr__(self, name, pair)
+        object.__setattr__(self, "ball_hollow", bool(self.ball_hollow))
+
+    def physics(self, nominal: PhysicsParams) -> PhysicsParams:
+        """The physics of this episode: the nominal rig with this episode's values."""
+        return replace(nominal, ball_radius_m=self.ball_radius_m, ball_mass_kg=self.ball_mass_kg,
+                       ball_hollow=self.ball_hollow, lateral_friction=self.lateral_friction,
+                       rolling_friction=self.rolling_resistance * self.ball_radius_m,
+                       spinning_friction=self.spinning_friction_m, restitution=self.restitution,
+                       mount_offset_rad=self.mount_offset_rad,
+                       joint_max_speed_radps=self.servo_speed_radps)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (JSON-ready; pairs become lists)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    def with_overrides(self, overrides: dict[str, Any]) -> EpisodeParams:
+        """A copy with some values replaced; unknown names raise ValueError."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"unknown episode parameter(s) {unknown}; known: {sorted(known)}")
+        return replace(self, **{k: tuple(v) if isinstance(v, list) else v
+                                for k, v in overrides.items()})
+
+
+# ---------------------------------------------------------------------------------- presets
+def _rig() -> EnvConfig:
+    return EnvConfig(preset="rig")
+
+
+def _nominal() -> EnvConfig:
+    return EnvConfig(preset="nominal", randomization=RandomizationConfig().fixed())
+
+
+def _seed() -> EnvConfig:
+    # The original report: a 0.5 m × 0.5 m plate, the ball dropped from 0.5 m above a point of
+    # most of the plate, tilt within ±45°, ±0.1 rad per step, velocities clipped to ±1 m/s. It
+    # gives no ball, friction or servo values and observes the true state; those below are our
+    # choices: a solid 50 mm, 50 g ball, fast joints, a near-perfect 50 Hz sensor.
+    physics = PhysicsParams(plate_half_size_m=0.25, plate_thickness_m=0.01, plate_mass_kg=1.0,
+                            ball_radius_m=0.025, ball_mass_kg=0.05, ball_hollow=False,
+                            lateral_friction=0.5, rolling_friction=0.025 * 0.002,
+                            restitution=0.3, joint_max_speed_radps=10.0)
+    randomization = RandomizationConfig(
+        ball_radius_scale=(1.0, 1.0), ball_mass_scale=(1.0, 1.0), lateral_friction=(0.5, 0.5),
+        rolling_resistance=(0.002, 0.002), spinning_friction_m=(1e-4, 1e-4),
+        restitution=(0.3, 0.3), mount_offset_rad=(0.0, 0.0), servo_speed_radps=(10.0, 10.0),
+        servo_gain=(1.0, 1.0), servo_offset_rad=(0.0, 0.0), action_delay_s=(0.0, 0.0),
+        observation_latency_s=(0.0, 0.0), observation_noise_m=(1e-4, 1e-4),
+        camera_hz=(50.0, 50.0), dropout_probability=(0.0, 0.0), control_jitter_s=(0.0, 0.0),
+        drop_height_m=(0.5, 0.5), start_fraction=0.8, start_speed_mps=(0.0, 0.0))
+    return EnvConfig(preset="seed", physics=physics, randomization=randomization,
+                     tilt_limit_rad=math.pi / 4, assumed_latency_s=0.0,
+                     estimator=EstimatorConfig(position_noise_m=5e-4))
+
+
+PRESETS = {"rig": _rig, "nominal": _nominal, "seed": _seed}
+
+
+def make_config(preset: str = "rig", **overrides: Any) -> EnvConfig:
+    """The configuration of a preset, with fields of EnvConfig or RandomizationConfig overridden.
+
+    ``make_config("rig", control_hz=100, edge_start_probability=0.3, curriculum=0.5)``. Physics
+    fields can be given as ``physics=PhysicsParams(...)`` or as a dict of changes.
+    """
+    try:
+        base = PRESETS[preset]()
+    except KeyError:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}") from None
+    env_fields = {f.name for f in fields(EnvConfig)}
+    rand_fields = {f.name for f in fields(RandomizationConfig)}
+    env_changes: dict[str, Any] = {}
+    rand_changes: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if key in env_fields:
+            env_changes[key] = value
+        elif key in rand_fields:
+            rand_changes[key] = value
+        else:
+            raise ValueError(f"unknown environment option {key!r}; options are the fields of "
+                             f"EnvConfig {sorted(env_fields)} and of RandomizationConfig "
+                             f"{sorted(rand_fields)}")
+    if isinstance(env_changes.get("physics"), dict):
+        env_changes["physics"] = replace(base.physics, **env_changes["physics"])
+    if isinstance(env_changes.get("randomization"), dict):
+        env_changes["randomization"] = replace(base.randomization, **env_changes["randomization"])
+    if isinstance(env_changes.get("reward"), dict):
+        env_changes["reward"] = replace(base.reward, **env_changes["reward"])
+    if isinstance(env_changes.get("estimator"), dict):
+        env_changes["estimator"] = replace(base.estimator, **env_changes["estimator"])
+    config = replace(base, **env_changes)
+    if rand_changes:
+        config = replace(config, randomization=replace(config.randomization, **rand_changes))
+    return config

@@ -1,0 +1,402 @@
+"""The Gymnasium environment ``BallPlate-v0``."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from deploy.observation import ObservationBuilder, observation_bounds
+from sim.config import EnvConfig, EpisodeParams, make_config
+from sim.physics import PlatePhysics, display_available
+
+__all__ = ["BallPlateEnv"]
+
+
+class BallPlateEnv(gym.Env):
+    """Balance a ball on a plate tilted by two servos, seen by a camera.
+
+    A square plate on two revolute joints in series (outer about world x, inner about the tilted
+    y) carries a ball. Each control step the agent changes the commanded tilt; hobby servos
+    follow it late, at limited speed, with gain and trim errors; a camera measures the ball's
+    position late, noisily, at its own frame rate, sometimes not at all; the same Kalman filter
+    and observation builder as the deploy loop (:class:`deploy.observation.ObservationBuilder`)
+    turn those measurements into the observation. The true state is in ``info``.
+
+    **Observation** (``Box(8,)``, float32; frames and estimator in :mod:`deploy.observation`):
+
+    =====  ========  =====  ================================================  ==============
+    index  name      unit   meaning                                           bounds
+    =====  ========  =====  ================================================  ==============
+    0      x         m      estimated ball centre, world x, from plate centre  ±1
+    1      y         m      estimated ball centre, world y                     ±1
+    2      z         m      estimated ball centre height (one radius above     ±1
+                            the surface point under the ball)
+    3      vx        m/s    estimated velocity, world x, clipped               ±1
+    4      vy        m/s    estimated velocity, world y, clipped               ±1
+    5      vz        m/s    estimated velocity, world z, clipped               ±1
+    6      theta_x   rad    commanded tilt about world x                       ±tilt_limit
+    7      theta_y   rad    commanded tilt about the plate's y                 ±tilt_limit
+    =====  ========  =====  ================================================  ==============
+
+    Positive θy lowers the plate's +x edge (the ball rolls to +x); positive θx raises the +y edge
+    (the ball rolls to −y).
+
+    **Action** (``Box(2,)``, float32, ±``action_bound_rad``): ``[Δθx, Δθy]``, the change of the
+    commanded tilt this step. Out-of-range actions are clipped; the commanded tilt is clipped to
+    ±``tilt_limit_rad``; a NaN or infinite action raises ``ValueError``.
+
+    **Reward** (each term in ``info``; d = true ball distance from the plate centre, v = its true
+    speed on the plate, θ the commanded tilt): ``reward_distance = -w_d · d / half_size``,
+    ``reward_velocity = -w_v · |v|``, ``reward_angle = -0.5 (θx² + θy²)``, ``reward_bonus = +1``
+    while d < 5 cm. No termination penalty (the original report removed it). The report does not
+    give its distance and velocity terms' form; these are ours (weights in ``RewardConfig``).
+
+    **Episode end**: terminated when the ball's centre leaves the plate's square or falls below
+    its surface; truncated after ``episode_s`` (default 10 s = 500 steps at 50 Hz).
+
+    **Start**: the ball is released ``drop_height_m`` above a plate point with an initial velocity
+    along the plate: ordinary starts are uniform over ``start_fraction`` of the plate; with
+    ``edge_start_probability`` a start lies in the outer band (``edge_band_fraction``) with a speed
+    up to 0.3 m/s in any direction. ``reset(seed=..., options={"ball_xy_m": (x, y),
+    "ball_velocity_mps": (vx, vy), "tilt_rad": (θx, θy), "params": {name: value}})`` replays any
+    scenario exactly; ``info["params"]`` holds every sampled value
+    (:class:`sim.config.EpisodeParams`).
+
+    **Timing**: physics at 240 Hz; each control step lasts one period plus uniform jitter, and
+    the number of physics steps is whatever brings the simulated time closest to the control
+    clock, so any control rate works. Servo commands take effect ``action_delay_s`` after the
+    step that issued them; camera frames are exposed at ``camera_hz`` and reach the estimator
+    ``observation_latency_s`` later, stamped with the arrival time minus ``assumed_latency_s``.
+
+    **Arguments**: ``preset`` (``"rig"`` default, ``"nominal"``, ``"seed"``), ``config`` (a full
+    :class:`sim.config.EnvConfig`, overrides the preset), ``render_mode`` (``"human"`` opens the
+    PyBullet GUI, ``"rgb_array"`` returns a 320×240 image), and any field of ``EnvConfig`` or
+    ``RandomizationConfig`` as a keyword (``control_hz=100``, ``edge_start_probability=0.3``,
+    ``curriculum=0.5``, ``episode_s=20``).
+
+    **Version history**: v0: first version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(self, preset: str = "rig", config: EnvConfig | None = None,
+                 render_mode: str | None = None, **overrides: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
+                             f"None, got {render_mode!r}")
+        if config is None:
+            config = make_config(preset, **overrides)
+        elif overrides:
+            raise ValueError(f"give either config or keyword overrides, not both "
+                             f"(got overrides {sorted(overrides)})")
+        self.config = config
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": config.control_hz}
+        self._rand = config.effective_randomization
+        limit = config.tilt_limit_rad
+        low, high = observation_bounds(1.0, config.velocity_limit_mps, limit)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        bound = np.full(2, config.action_bound_rad, dtype=np.float32)
+        self.action_space = spaces.Box(-bound, bound, dtype=np.float32)
+        self._obs_low, self._obs_high = low, high
+        gui = render_mode == "human"
+        if gui and not display_available():
+            warnings.warn("render_mode='human' but no display is available: running headless",
+                          RuntimeWarning, stacklevel=2)
+            gui = False
+        self._physics = PlatePhysics(config.physics, gui=gui)
+        self._builder = ObservationBuilder(config.physics.ball_radius_m, config.estimator,
+                                           config.velocity_limit_mps,
+                                           config.physics.rolling_factor)
+        self._physics_hz = config.physics.physics_hz
+        self._half = config.physics.plate_half_size_m
+        self.params: EpisodeParams | None = None
+        self._reset_state()
+
+    def _reset_state(self) -> None:
+        self._t = 0.0
+        self._steps_done = 0  # physics steps since the episode start
+        self._control_steps = 0
+        self._target = [0.0, 0.0]
+        self._servo_queue: list[tuple[float, float, float]] = []  # (apply time, θx, θy)
+        self._frames: list[tuple[float, float, float, bool]] = []  # (arrival, u, v, seen)
+        self._next_frame_t = 0.0
+        self._last_state = None
+
+    # ------------------------------------------------------------------ sampling
+    def sample_params(self) -> EpisodeParams:
+        """Draw one episode's parameters from the ranges (uses ``self.np_random``)."""
+        r, nominal, rng = self._rand, self.config.physics, self.np_random
+        u = rng.uniform
+
+        def pair(rng_range: tuple[float, float]) -> tuple[float, float]:
+            return (float(u(*rng_range)), float(u(*rng_range)))
+
+        camera_hz = float(u(*r.camera_hz))
+        return EpisodeParams(
+            ball_radius_m=nominal.ball_radius_m * float(u(*r.ball_radius_scale)),
+            ball_mass_kg=nominal.ball_mass_kg * float(u(*r.ball_mass_scale)),
+            ball_hollow=nominal.ball_hollow,
+            lateral_friction=float(u(*r.lateral_friction)),
+            rolling_resistance=float(u(*r.rolling_resistance)),
+            spinning_friction_m=float(u(*r.spinning_friction_m)),
+            restitution=float(u(*r.restitution)),
+            mount_offset_rad=pair(r.mount_offset_rad),
+            servo_speed_radps=float(u(*r.servo_speed_radps)),
+            servo_gain=pair(r.servo_gain),
+            servo_offset_rad=pair(r.servo_offset_rad),
+            action_delay_s=float(u(*r.action_delay_s)),
+            observation_latency_s=float(u(*r.observation_latency_s)),
+            observation_noise_m=float(u(*r.observation_noise_m)),
+            camera_hz=camera_hz,
+            camera_phase_s=float(u(0.0, 1.0 / camera_hz)),
+            dropout_probability=float(u(*r.dropout_probability)),
+            control_jitter_s=float(u(*r.control_jitter_s)),
+            drop_height_m=float(u(*r.drop_height_m)),
+        )
+
+    def sample_start(self) -> tuple[tuple[float, float], tuple[float, float], bool]:
+        """Draw a start position and velocity on the plate: ``(xy_m, velocity_mps, is_edge)``."""
+        r, rng, half = self._rand, self.np_random, self._half
+        edge = bool(rng.random() < r.edge_start_probability)
+        if edge:
+            lo, hi = r.edge_band_fraction[0] * half, r.edge_band_fraction[1] * half
+            # Uniform over the square ring lo <= max(|x|, |y|) <= hi, by rejection.
+            while True:
+                x, y = rng.uniform(-hi, hi, size=2)
+                if max(abs(x), abs(y)) >= lo:
+                    break
+            speed = rng.uniform(*r.edge_start_speed_mps)
+        else:
+            extent = r.start_fraction * half
+            x, y = rng.uniform(-extent, extent, size=2)
+            speed = rng.uniform(*r.start_speed_mps)
+        heading = rng.uniform(-math.pi, math.pi)
+        velocity = (float(speed * math.cos(heading)), float(speed * math.sin(heading)))
+        return (float(x), float(y)), velocity, edge
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode; see the class docstring for ``options``."""
+        super().reset(seed=seed)
+        options = dict(options or {})
+        known = {"ball_xy_m", "ball_velocity_mps", "tilt_rad", "params"}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: {sorted(known)}")
+        # Always draw everything, in the same order, so overriding one value leaves the rest
+        # of the episode exactly as it would have been.
+        params = self.sample_params()
+        xy, velocity, edge = self.sample_start()
+        if options.get("params"):
+            params = params.with_overrides(dict(options["params"]))
+        if "ball_xy_m" in options:
+            xy = _pair("ball_xy_m", options["ball_xy_m"])
+            edge = max(abs(xy[0]), abs(xy[1])) >= self._rand.edge_band_fraction[0] * self._half
+        if "ball_velocity_mps" in options:
+            velocity = _pair("ball_velocity_mps", options["ball_velocity_mps"])
+        tilt = _pair("tilt_rad", options.get("tilt_rad", (0.0, 0.0)))
+        limit = self.config.tilt_limit_rad
+        tilt = (min(max(tilt[0], -limit), limit), min(max(tilt[1], -limit), limit))
+        if max(abs(xy[0]), abs(xy[1])) >= self._half:
+            raise ValueError(f"ball_xy_m {xy!r} lies outside the plate "
+                             f"(half size {self._half} m)")
+
+        self.params = params
+        self._reset_state()
+        self._jitter = params.control_jitter_s
+        self._noise = params.observation_noise_m
+        self._dropout = params.dropout_probability
+        self._latency = params.observation_latency_s
+        self._delay = params.action_delay_s
+        self._frame_dt = 1.0 / params.camera_hz
+        self._next_frame_t = params.camera_phase_s
+        self._gain = params.servo_gain
+        self._offset = params.servo_offset_rad
+        physics = self._physics
+        physics.configure(params.physics(self.config.physics))
+        self._target = [tilt[0], tilt[1]]
+        physics.reset(xy, params.drop_height_m, velocity, self._servo_tilt(tilt[0], tilt[1]))
+        builder = self._builder
+        builder.ball_radius_m = params.ball_radius_m
+        builder.reset()
+        # The loop starts once the tracker sees the ball: one frame of the release point.
+        state = physics.ball_state()
+        u0, v0 = self._measure(state)
+        builder.update(0.0, np.array((u0, v0)), tilt)
+        self._last_state = state
+        obs = self._observation(0.0)
+        info = self._info(state, 0.0, {"reward_distance": 0.0, "reward_velocity": 0.0,
+                                       "reward_angle": 0.0, "reward_bonus": 0.0})
+        info["params"] = params.to_dict()
+        info["start"] = {"ball_xy_m": list(xy), "ball_velocity_mps": list(velocity),
+                         "tilt_rad": list(tilt), "edge": edge}
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply one tilt change and advance one control period."""
+        if self.params is None:
+            raise RuntimeError("call reset() before step()")
+        try:
+            ax, ay = float(action[0]), float(action[1])
+            if len(action) != 2:
+                raise IndexError
+        except (TypeError, IndexError, ValueError):
+            raise ValueError(f"action must be a pair [dtheta_x, dtheta_y], "
+                             f"got {action!r}") from None
+        if not (math.isfinite(ax) and math.isfinite(ay)):
+            raise ValueError(f"action must be finite, got action={[ax, ay]!r}")
+        cfg = self.config
+        bound, limit = cfg.action_bound_rad, cfg.tilt_limit_rad
+        ax = min(max(ax, -bound), bound)
+        ay = min(max(ay, -bound), bound)
+        tx = min(max(self._target[0] + ax, -limit), limit)
+        ty = min(max(self._target[1] + ay, -limit), limit)
+        self._target = [tx, ty]
+        self._servo_queue.append((self._t + self._delay, tx, ty))
+
+        period = cfg.control_period_s
+        if self._jitter > 0.0:
+            period += self.np_random.uniform(-self._jitter, self._jitter)
+        t_end = self._t + period
+        n_end = int(round(t_end * self._physics_hz))
+        physics = self._physics
+        dt = physics.dt_s
+        queue = self._servo_queue
+        for k in range(self._steps_done, n_end):
+            t_k = k * dt
+            if queue and queue[0][0] <= t_k + 1e-12:
+                _, qx, qy = queue[0]
+                while queue and queue[0][0] <= t_k + 1e-12:
+                    _, qx, qy = queue.pop(0)
+                physics.set_tilt(*self._servo_tilt(qx, qy))
+            physics.step(1)
+            t_after = (k + 1) * dt
+            while self._next_frame_t <= t_after + 1e-12:
+                self._capture(physics.ball_state())
+                self._next_frame_t += self._frame_dt
+        self._steps_done = max(self._steps_done, n_end)
+        self._t = t_end
+        self._control_steps += 1
+
+        builder = self._builder
+        frames = self._frames
+        while frames and frames[0][0] <= t_end + 1e-12:
+            arrival, u, v, seen = frames.pop(0)
+            stamp = max(arrival - cfg.assumed_latency_s, 0.0)
+            builder.update(stamp, np.array((u, v)) if seen else None, (tx, ty))
+        state = physics.ball_state()
+        self._last_state = state
+        obs = self._observation(t_end)
+
+        terms = self._reward_terms(state, tx, ty)
+        reward = terms["reward_distance"] + terms["reward_velocity"] + terms["reward_angle"] \
+            + terms["reward_bonus"]
+        terminated = state.off_plate
+        truncated = (not terminated) and self._control_steps >= cfg.max_episode_steps
+        info = self._info(state, t_end, terms)
+        if self.render_mode == "human":
+            self.render()
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    # ------------------------------------------------------------------ pieces
+    def _servo_tilt(self, theta_x: float, theta_y: float) -> tuple[float, float]:
+        """Joint target the servos reach for a commanded tilt (gain and trim errors)."""
+        return (self._gain[0] * theta_x + self._offset[0],
+                self._gain[1] * theta_y + self._offset[1])
+
+    def _measure(self, state: Any) -> tuple[float, float]:
+        pp = state.position_plate_m
+        if self._noise > 0.0:
+            nu, nv = self.np_random.normal(0.0, self._noise, size=2)
+            return float(pp[0] + nu), float(pp[1] + nv)
+        return float(pp[0]), float(pp[1])
+
+    def _capture(self, state: Any) -> None:
+        u, v = self._measure(state)
+        seen = not (self._dropout > 0.0 and self.np_random.random() < self._dropout)
+        # The camera cannot see a ball that has fallen off the plate's square.
+        if state.off_plate and state.position_plate_m[2] < 0.0:
+            seen = False
+        self._frames.append((self._next_frame_t + self._latency, u, v, seen))
+
+    def _observation(self, t_s: float) -> np.ndarray:
+        obs = self._builder.observation(t_s, (self._target[0], self._target[1]))
+        if obs[0] < -1.0 or obs[0] > 1.0 or obs[1] < -1.0 or obs[1] > 1.0:
+            np.clip(obs, self._obs_low, self._obs_high, out=obs)
+        return obs
+
+    def _reward_terms(self, state: Any, tx: float, ty: float) -> dict[str, float]:
+        rw = self.config.reward
+        pp, vp = state.position_plate_m, state.velocity_plate_mps
+        d = math.hypot(pp[0], pp[1])
+        speed = math.hypot(vp[0], vp[1])
+        return {
+            "reward_distance": -rw.distance_weight * d / self._half,
+            "reward_velocity": -rw.velocity_weight * speed,
+            "reward_angle": -rw.angle_weight * (tx * tx + ty * ty),
+            "reward_bonus": rw.bonus if d < rw.bonus_radius_m else 0.0,
+        }
+
+    def _info(self, state: Any, t_s: float, terms: dict[str, float]) -> dict[str, Any]:
+        pp = state.position_plate_m
+        info = {
+            "t_s": t_s,
+            "position_plate_m": pp,
+            "velocity_plate_mps": state.velocity_plate_mps,
+            "position_world_m": state.position_world_m,
+            "distance_m": math.hypot(pp[0], pp[1]),
+            "commanded_tilt_rad": (self._target[0], self._target[1]),
+            "off_plate": state.off_plate,
+        }
+        info.update(terms)
+        return info
+
+    def true_tilt(self) -> tuple[float, float]:
+        """The plate's true tilt now (joint angles, radians)."""
+        return self._physics.tilt()
+
+    @property
+    def physics(self) -> PlatePhysics:
+        """The underlying PyBullet scene."""
+        return self._physics
+
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: a 320×240 RGB image of the scene; ``human``: the GUI shows it."""
+        if self.render_mode != "rgb_array":
+            return None
+        import pybullet as p
+
+        half = self._half
+        view = p.computeViewMatrixFromYawPitchRoll([0, 0, 0], 4.0 * half, 30.0, -45.0, 0.0, 2,
+                                                   physicsClientId=self._physics.client_id)
+        proj = p.computeProjectionMatrixFOV(45.0, 320 / 240, 0.01, 10.0)
+        _, _, rgba, _, _ = p.getCameraImage(320, 240, view, proj,
+                                            physicsClientId=self._physics.client_id)
+        return np.asarray(rgba, dtype=np.uint8).reshape(240, 320, 4)[:, :, :3].copy()
+
+    def close(self) -> None:
+        """Free the PyBullet scene."""
+        physics = getattr(self, "_physics", None)
+        if physics is not None:
+            physics.close()
+
+
+def _pair(name: str, value: Any) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"reset option {name} must be a pair of numbers, got {value!r}") from None
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise ValueError(f"reset option {name} must be finite, got {value!r}")
+    return a, b
+
+
