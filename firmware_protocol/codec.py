@@ -1,0 +1,443 @@
+"""Pure codec of the ballplate serial protocol (spec: ``PROTOCOL.md`` next to this file).
+
+A frame on the wire is ``COBS(type | seq | payload | crc16_le) 0x00``. The CRC is
+CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor) over type, seq and
+payload. Every message has a fixed payload length; a frame whose length does not match its type
+is dropped. Pure functions only: no I/O, no clocks, no state except in :class:`StreamDecoder`.
+"""
+
+from __future__ import annotations
+
+import binascii
+import struct
+from collections import Counter
+from dataclasses import dataclass, fields
+from typing import ClassVar, NamedTuple
+
+from firmware_protocol.errors import EncodeError, FrameError
+
+__all__ = [
+    "Ack", "Arm", "ConfigValue", "Disarm", "Frame", "GetConfig", "Hello", "HelloReply", "Message",
+    "Nak", "Ping", "Pong", "SetConfig", "Setpoint", "StreamDecoder", "Telemetry",
+    "cobs_decode", "cobs_encode", "crc16", "decode_frame", "encode_frame", "DROP_REASONS",
+    "MESSAGE_TYPES", "PROTOCOL_MAJOR", "PROTOCOL_MINOR", "MAX_PAYLOAD_LEN", "MAX_FRAME_LEN",
+    "MAX_ENCODED_LEN", "State", "Fault", "ErrorCode", "ConfigKey", "Capability",
+]
+
+PROTOCOL_MAJOR = 1
+PROTOCOL_MINOR = 0
+MAX_PAYLOAD_LEN = 48
+"""Largest payload any message of this major version may carry (bytes)."""
+MAX_FRAME_LEN = 2 + MAX_PAYLOAD_LEN + 2
+"""type + seq + payload + CRC, before COBS (bytes)."""
+MAX_ENCODED_LEN = MAX_FRAME_LEN + 1
+"""COBS adds one byte per started 254 bytes; the 0x00 delimiter is not counted."""
+MIN_FRAME_LEN = 4
+
+DROP_REASONS = ("cobs", "short", "crc", "unknown_type", "length", "oversize")
+"""Why a frame can be dropped: bad COBS, under 4 bytes, CRC mismatch, unknown message type,
+payload length wrong for the type, more than MAX_ENCODED_LEN bytes before a delimiter."""
+
+
+class State:
+    """Device states (TELEMETRY ``state``)."""
+
+    BOOT = 0
+    IDLE = 1
+    ARMED = 2
+    FAILSAFE = 3
+    NAMES: ClassVar[dict[int, str]] = {0: "boot", 1: "idle", 2: "armed", 3: "failsafe"}
+
+
+class Fault:
+    """TELEMETRY ``fault_bits``."""
+
+    WATCHDOG = 1 << 0
+    """The watchdog expired; latched until the next successful ARM."""
+    CLAMPED = 1 << 1
+    """The last accepted SETPOINT was outside the armed servo limits and was clamped."""
+    SLEW_LIMITED = 1 << 2
+    """The servo output is still moving towards its target at the slew limit."""
+    RX_ERROR = 1 << 3
+    """A bad frame arrived since the previous TELEMETRY."""
+    LEVELLING = 1 << 4
+    """Not armed and the output is still ramping to the level position."""
+    VERSION_MISMATCH = 1 << 5
+    """The last HELLO asked for another major protocol version."""
+
+
+class ErrorCode:
+    """NAK error codes."""
+
+    UNKNOWN_TYPE = 1
+    BAD_LENGTH = 2
+    VERSION_MISMATCH = 3
+    NO_HELLO = 4
+    STALE_BOOT_ID = 5
+    BAD_ARGUMENT = 6
+    UNKNOWN_KEY = 7
+    BAD_STATE = 8
+    NAMES: ClassVar[dict[int, str]] = {
+        1: "unknown message type", 2: "payload length wrong for the message type",
+        3: "major protocol version mismatch", 4: "ARM before a HELLO since boot",
+        5: "ARM names another boot id (the device has reset since HELLO)",
+        6: "argument out of range", 7: "unknown config key",
+        8: "not allowed in the current state"}
+
+
+class ConfigKey:
+    """GET_CONFIG / SET_CONFIG keys (values are int32)."""
+
+    TELEMETRY_PERIOD_MS = 1
+    """Period of unsolicited TELEMETRY, 5..1000 ms (default 20)."""
+    TELEMETRY_ON_SETPOINT = 2
+    """1: send TELEMETRY right after each accepted SETPOINT (default), 0: only periodically."""
+    LEVEL_SLEW_DEG_PER_S = 3
+    """Rate at which the output ramps to level after watchdog expiry or DISARM, 1..65535 deg/s
+    (default 90)."""
+    RANGES: ClassVar[dict[int, tuple[int, int]]] = {1: (5, 1000), 2: (0, 1), 3: (1, 65535)}
+    DEFAULTS: ClassVar[dict[int, int]] = {1: 20, 2: 1, 3: 90}
+
+
+class Capability:
+    """HELLO_REPLY ``capabilities`` bits."""
+
+    SERVO_FEEDBACK = 1 << 0
+    """TELEMETRY servo positions are measured; without it they are the commanded outputs."""
+    SIMULATED = 1 << 1
+    """The device is the simulated device (``ballplate-device-sim``)."""
+    TELEMETRY_ON_SETPOINT = 1 << 2
+    """The device can answer each SETPOINT with a TELEMETRY (config key 2)."""
+
+
+@dataclass(frozen=True)
+class Message:
+    """Base of all messages; subclasses set TYPE and FORMAT (struct, little-endian)."""
+
+    TYPE: ClassVar[int] = -1
+    FORMAT: ClassVar[str] = "<"
+
+
+@dataclass(frozen=True)
+class Hello(Message):
+    """host -> device: start of the handshake."""
+
+    TYPE: ClassVar[int] = 0x01
+    FORMAT: ClassVar[str] = "<BBI"
+    proto_major: int = PROTOCOL_MAJOR
+    proto_minor: int = PROTOCOL_MINOR
+    nonce: int = 0
+    """Echoed in HELLO_REPLY so the host can tell its reply from a stale or unsolicited one."""
+
+
+@dataclass(frozen=True)
+class Arm(Message):
+    """host -> device: enter ARMED with these limits (ACK or NAK)."""
+
+    TYPE: ClassVar[int] = 0x02
+    FORMAT: ClassVar[str] = "<HHhhhhhhI"
+    watchdog_ms: int
+    """Longest gap between valid set-points before failsafe, 10..5000 ms."""
+    slew_limit_deg_per_s: int
+    """Fastest the output may move while armed, 1..65535 °/s per servo."""
+    servo1_min_cdeg: int
+    servo1_max_cdeg: int
+    servo2_min_cdeg: int
+    servo2_max_cdeg: int
+    level1_cdeg: int
+    """Servo 1 angle with the plate level (where failsafe and DISARM ramp to)."""
+    level2_cdeg: int
+    boot_id: int
+    """Boot id from the HELLO_REPLY this ARM is based on (NAK STALE_BOOT_ID after a reset)."""
+
+
+@dataclass(frozen=True)
+class Setpoint(Message):
+    """host -> device: latest-wins servo targets; never acknowledged."""
+
+    TYPE: ClassVar[int] = 0x03
+    FORMAT: ClassVar[str] = "<hhI"
+    servo1_cdeg: int
+    """Servo 1 horn angle relative to its centre, 0.01° units."""
+    servo2_cdeg: int
+    host_time_us: int
+    """Host clock (µs, mod 2^32), echoed in TELEMETRY for round-trip time."""
+
+
+@dataclass(frozen=True)
+class Disarm(Message):
+    """host -> device: leave ARMED/FAILSAFE for IDLE and ramp to level (ACK)."""
+
+    TYPE: ClassVar[int] = 0x04
+    FORMAT: ClassVar[str] = "<"
+
+
+@dataclass(frozen=True)
+class Ping(Message):
+    """host -> device: answered with PONG."""
+
+    TYPE: ClassVar[int] = 0x05
+    FORMAT: ClassVar[str] = "<I"
+    host_time_us: int
+
+
+@dataclass(frozen=True)
+class GetConfig(Message):
+    """host -> device: answered with CONFIG_VALUE or NAK UNKNOWN_KEY."""
+
+    TYPE: ClassVar[int] = 0x06
+    FORMAT: ClassVar[str] = "<B"
+    key: int
+
+
+@dataclass(frozen=True)
+class SetConfig(Message):
+    """host -> device: answered with CONFIG_VALUE (the value now in force) or NAK."""
+
+    TYPE: ClassVar[int] = 0x07
+    FORMAT: ClassVar[str] = "<Bi"
+    key: int
+    value: int
+
+
+@dataclass(frozen=True)
+class HelloReply(Message):
+    """device -> host: answer to HELLO, also sent unsolicited (nonce 0) once after every boot."""
+
+    TYPE: ClassVar[int] = 0x81
+    FORMAT: ClassVar[str] = "<BBBBBBHII"
+    proto_major: int
+    proto_minor: int
+    fw_major: int
+    fw_minor: int
+    fw_patch: int
+    max_frame_len: int
+    capabilities: int
+    boot_id: int
+    """Random, changes on every reset."""
+    nonce: int
+
+
+@dataclass(frozen=True)
+class Telemetry(Message):
+    """device -> host: state report after each accepted SETPOINT and every telemetry period."""
+
+    TYPE: ClassVar[int] = 0x82
+    FORMAT: ClassVar[str] = "<BBHIIIhhHHHH"
+    state: int
+    last_seq: int
+    """Sequence number of the last accepted SETPOINT."""
+    fault_bits: int
+    boot_id: int
+    echo_host_time_us: int
+    """host_time_us of the last accepted SETPOINT."""
+    device_time_us: int
+    servo1_cdeg: int
+    """Servo 1 output (after clamp and slew) or measured position (SERVO_FEEDBACK)."""
+    servo2_cdeg: int
+    rx_bad_frames: int
+    """Frames dropped by the device since boot (mod 2^16)."""
+    rejected_setpoints: int
+    """Well-formed SETPOINTs refused because not ARMED (mod 2^16)."""
+    watchdog_trips: int
+    """Watchdog expiries since boot (mod 2^16)."""
+    rx_frames_ok: int
+    """Good frames received since boot (mod 2^16)."""
+
+
+@dataclass(frozen=True)
+class Ack(Message):
+    """device -> host: the command was carried out."""
+
+    TYPE: ClassVar[int] = 0x83
+    FORMAT: ClassVar[str] = "<BB"
+    acked_type: int
+    acked_seq: int
+
+
+@dataclass(frozen=True)
+class Nak(Message):
+    """device -> host: the command was refused; ``error`` is an ErrorCode."""
+
+    TYPE: ClassVar[int] = 0x84
+    FORMAT: ClassVar[str] = "<BBBB"
+    acked_type: int
+    acked_seq: int
+    error: int
+    state: int
+    """Device state when it refused."""
+
+
+@dataclass(frozen=True)
+class Pong(Message):
+    """device -> host: answer to PING."""
+
+    TYPE: ClassVar[int] = 0x85
+    FORMAT: ClassVar[str] = "<II"
+    echo_host_time_us: int
+    device_time_us: int
+
+
+@dataclass(frozen=True)
+class ConfigValue(Message):
+    """device -> host: answer to GET_CONFIG and SET_CONFIG."""
+
+    TYPE: ClassVar[int] = 0x86
+    FORMAT: ClassVar[str] = "<Bi"
+    key: int
+    value: int
+
+
+MESSAGE_TYPES: dict[int, type[Message]] = {
+    cls.TYPE: cls for cls in (Hello, Arm, Setpoint, Disarm, Ping, GetConfig, SetConfig,
+                              HelloReply, Telemetry, Ack, Nak, Pong, ConfigValue)}
+_STRUCTS: dict[int, struct.Struct] = {t: struct.Struct(c.FORMAT) for t, c in MESSAGE_TYPES.items()}
+_FIELDS: dict[int, tuple[str, ...]] = {
+    t: tuple(f.name for f in fields(c)) for t, c in MESSAGE_TYPES.items()}
+assert max(s.size for s in _STRUCTS.values()) <= MAX_PAYLOAD_LEN
+
+
+class Frame(NamedTuple):
+    """A decoded frame: the sender's sequence number and the message."""
+
+    seq: int
+    message: Message
+
+
+def crc16(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE of ``data`` (check value of b"123456789" is 0x29B1)."""
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+def cobs_encode(data: bytes) -> bytes:
+    """Consistent Overhead Byte Stuffing: ``data`` without any 0x00 (delimiter not appended)."""
+    out = bytearray()
+    for chunk in bytes(data).split(b"\x00"):
+        while len(chunk) >= 254:
+            out.append(0xFF)
+            out += chunk[:254]
+            chunk = chunk[254:]
+        out.append(len(chunk) + 1)
+        out += chunk
+    return bytes(out)
+
+
+def _cobs_decode(enc: bytes) -> bytes | None:
+    out = bytearray()
+    i, n = 0, len(enc)
+    while i < n:
+        code = enc[i]
+        j = i + code
+        if code == 0 or j > n:
+            return None
+        block = enc[i + 1:j]
+        if 0 in block:
+            return None
+        out += block
+        if code != 0xFF and j < n:
+            out.append(0)
+        i = j
+    return bytes(out)
+
+
+def cobs_decode(enc: bytes) -> bytes:
+    """Inverse of :func:`cobs_encode`; raises FrameError("cobs") on malformed input."""
+    out = _cobs_decode(enc)
+    if out is None:
+        raise FrameError("cobs", f"malformed COBS block in {bytes(enc).hex()}")
+    return out
+
+
+def encode_frame(message: Message, seq: int) -> bytes:
+    """Wire bytes of ``message`` with sequence number ``seq`` (0..255), delimiter included."""
+    try:
+        body = struct.pack("<BB", message.TYPE, seq) + _STRUCTS[message.TYPE].pack(
+            *[getattr(message, name) for name in _FIELDS[message.TYPE]])
+    except (struct.error, KeyError) as exc:
+        raise EncodeError(f"cannot encode {message!r} with seq {seq}: {exc}") from None
+    body += crc16(body).to_bytes(2, "little")
+    return cobs_encode(body) + b"\x00"
+
+
+def _decode(enc: bytes) -> tuple[Frame | None, str]:
+    if len(enc) > MAX_ENCODED_LEN:
+        return None, "oversize"
+    raw = _cobs_decode(enc)
+    if raw is None:
+        return None, "cobs"
+    if len(raw) < MIN_FRAME_LEN:
+        return None, "short"
+    if binascii.crc_hqx(raw[:-2], 0xFFFF) != raw[-2] | (raw[-1] << 8):
+        return None, "crc"
+    cls = MESSAGE_TYPES.get(raw[0])
+    if cls is None:
+        return None, "unknown_type"
+    st = _STRUCTS[raw[0]]
+    if len(raw) - 4 != st.size:
+        return None, "length"
+    return Frame(raw[1], cls(*st.unpack_from(raw, 2))), ""
+
+
+def decode_frame(encoded: bytes) -> Frame:
+    """Decode one frame (the bytes between two delimiters); raises FrameError with a reason."""
+    frame, reason = _decode(bytes(encoded))
+    if frame is None:
+        raise FrameError(reason, f"frame dropped ({reason}): {bytes(encoded).hex()}")
+    return frame
+
+
+class StreamDecoder:
+    """Incremental decoder: feed it bytes as they arrive, get whole frames back.
+
+    Never raises on bad input. Bytes up to the next 0x00 after garbage are lost, so after a
+    garbage burst at most the one frame that was glued to the garbage is dropped. Drops are
+    counted by reason in ``drops`` (keys: ``DROP_REASONS``); good frames in ``frames_ok``.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._discarding = False
+        self.drops: Counter[str] = Counter()
+        self.frames_ok = 0
+
+    def feed(self, data: bytes) -> list[Frame]:
+        """Add ``data`` and return every frame it completed, oldest first."""
+        out: list[Frame] = []
+        buf = self._buf
+        buf += data
+        start = 0
+        while True:
+            end = buf.find(0, start)
+            if end < 0:
+                break
+            seg = bytes(buf[start:end])
+            start = end + 1
+            if self._discarding:
+                self._discarding = False
+                continue
+            if not seg:
+                continue
+            frame, reason = _decode(seg)
+            if frame is None:
+                self.drops[reason] += 1
+            else:
+                self.frames_ok += 1
+                out.append(frame)
+        if start:
+            del buf[:start]
+        if len(buf) > MAX_ENCODED_LEN:
+            # No delimiter for longer than any frame can be: drop, skip to the next delimiter.
+            self.drops["oversize"] += 1
+            buf.clear()
+            self._discarding = True
+        return out
+
+    @property
+    def dropped(self) -> int:
+        """Total frames dropped, all reasons."""
+        return sum(self.drops.values())
+
+    def reset(self) -> None:
+        """Forget buffered bytes (counters are kept)."""
+        self._buf.clear()
+        self._discarding = False

@@ -1,0 +1,59 @@
+"""The protocol's exception tree: one base class, one subclass per way the link can go wrong."""
+
+from __future__ import annotations
+
+__all__ = [
+    "DeviceNotConnectedError",
+    "DeviceRejectedError",
+    "EncodeError",
+    "FrameError",
+    "HandshakeError",
+    "LinkLostError",
+    "ProtocolError",
+    "ProtocolTimeoutError",
+    "VersionMismatchError",
+]
+
+
+class ProtocolError(Exception):
+    """Base class of everything the servo link raises."""
+
+
+class FrameError(ProtocolError):
+    """A frame failed to decode; ``reason`` is one of ``codec.DROP_REASONS``."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+class EncodeError(ProtocolError):
+    """A message field does not fit its wire type."""
+
+
+class HandshakeError(ProtocolError):
+    """The device did not answer HELLO as the protocol requires."""
+
+
+class VersionMismatchError(HandshakeError):
+    """The device speaks another major protocol version; it will refuse to arm."""
+
+
+class DeviceRejectedError(ProtocolError):
+    """The device answered a command with NAK; ``code`` is the error code."""
+
+    def __init__(self, code: int, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+class ProtocolTimeoutError(ProtocolError):
+    """The device did not answer within the allotted time."""
+
+
+class LinkLostError(ProtocolError):
+    """The serial port went away (device unplugged, pty closed, read returned end of file)."""
+
+
+class DeviceNotConnectedError(ProtocolError):
+    """The link is used before ``connect()`` or after ``close()``."""
