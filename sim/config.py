@@ -29,6 +29,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+import numpy as np
+
 from deploy.estimator import EstimatorConfig
 from sim.physics import PhysicsParams
 
@@ -39,6 +41,8 @@ __all__ = [
     "RandomizationConfig",
     "RewardConfig",
     "make_config",
+    "sample_episode_params",
+    "sample_start",
 ]
 
 Range = tuple[float, float]
@@ -376,6 +380,68 @@ class EpisodeParams:
             raise ValueError(f"unknown episode parameter(s) {unknown}; known: {sorted(known)}")
         return replace(self, **{k: tuple(v) if isinstance(v, list) else v
                                 for k, v in overrides.items()})
+
+
+# ---------------------------------------------------------------------------------- sampling
+def sample_episode_params(rng: np.random.Generator, ranges: RandomizationConfig,
+                          nominal: PhysicsParams) -> EpisodeParams:
+    """Draw one episode's parameters (always the same number of draws, in the same order)."""
+    u = rng.uniform
+    r = ranges
+
+    def pair(bounds: Range) -> tuple[float, float]:
+        return (float(u(*bounds)), float(u(*bounds)))
+
+    camera_hz = float(u(*r.camera_hz))
+    return EpisodeParams(
+        ball_radius_m=nominal.ball_radius_m * float(u(*r.ball_radius_scale)),
+        ball_mass_kg=nominal.ball_mass_kg * float(u(*r.ball_mass_scale)),
+        ball_hollow=nominal.ball_hollow,
+        lateral_friction=float(u(*r.lateral_friction)),
+        rolling_resistance=float(u(*r.rolling_resistance)),
+        spinning_friction_m=float(u(*r.spinning_friction_m)),
+        restitution=float(u(*r.restitution)),
+        mount_offset_rad=pair(r.mount_offset_rad),
+        servo_speed_radps=float(u(*r.servo_speed_radps)),
+        servo_gain=pair(r.servo_gain),
+        servo_offset_rad=pair(r.servo_offset_rad),
+        action_delay_s=float(u(*r.action_delay_s)),
+        observation_latency_s=float(u(*r.observation_latency_s)),
+        observation_noise_m=float(u(*r.observation_noise_m)),
+        camera_hz=camera_hz,
+        camera_phase_s=float(u(0.0, 1.0 / camera_hz)),
+        dropout_probability=float(u(*r.dropout_probability)),
+        control_jitter_s=float(u(*r.control_jitter_s)),
+        drop_height_m=float(u(*r.drop_height_m)),
+    )
+
+
+def sample_start(rng: np.random.Generator, ranges: RandomizationConfig, half_size_m: float,
+                 edge: bool | None = None
+                 ) -> tuple[tuple[float, float], tuple[float, float], bool]:
+    """Draw a start ``(xy_m, velocity_mps, is_edge)`` on the plate (plate frame).
+
+    ``edge=None`` draws whether it is an edge start from ``edge_start_probability`` (the draw is
+    made either way, so forcing it keeps the rest of the stream unchanged).
+    """
+    r = ranges
+    coin = bool(rng.random() < r.edge_start_probability)
+    edge = coin if edge is None else edge
+    if edge:
+        lo, hi = r.edge_band_fraction[0] * half_size_m, r.edge_band_fraction[1] * half_size_m
+        # Uniform over the square ring lo <= max(|x|, |y|) <= hi, by rejection.
+        while True:
+            x, y = rng.uniform(-hi, hi, size=2)
+            if max(abs(x), abs(y)) >= lo:
+                break
+        speed = rng.uniform(*r.edge_start_speed_mps)
+    else:
+        extent = r.start_fraction * half_size_m
+        x, y = rng.uniform(-extent, extent, size=2)
+        speed = rng.uniform(*r.start_speed_mps)
+    heading = rng.uniform(-math.pi, math.pi)
+    velocity = (float(speed * math.cos(heading)), float(speed * math.sin(heading)))
+    return (float(x), float(y)), velocity, edge
 
 
 # ---------------------------------------------------------------------------------- presets

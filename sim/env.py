@@ -11,7 +11,13 @@ import numpy as np
 from gymnasium import spaces
 
 from deploy.observation import ObservationBuilder, observation_bounds
-from sim.config import EnvConfig, EpisodeParams, make_config
+from sim.config import (
+    EnvConfig,
+    EpisodeParams,
+    make_config,
+    sample_episode_params,
+    sample_start,
+)
 from sim.physics import PlatePhysics, display_available
 
 __all__ = ["BallPlateEnv"]
@@ -131,54 +137,11 @@ class BallPlateEnv(gym.Env):
     # ------------------------------------------------------------------ sampling
     def sample_params(self) -> EpisodeParams:
         """Draw one episode's parameters from the ranges (uses ``self.np_random``)."""
-        r, nominal, rng = self._rand, self.config.physics, self.np_random
-        u = rng.uniform
-
-        def pair(rng_range: tuple[float, float]) -> tuple[float, float]:
-            return (float(u(*rng_range)), float(u(*rng_range)))
-
-        camera_hz = float(u(*r.camera_hz))
-        return EpisodeParams(
-            ball_radius_m=nominal.ball_radius_m * float(u(*r.ball_radius_scale)),
-            ball_mass_kg=nominal.ball_mass_kg * float(u(*r.ball_mass_scale)),
-            ball_hollow=nominal.ball_hollow,
-            lateral_friction=float(u(*r.lateral_friction)),
-            rolling_resistance=float(u(*r.rolling_resistance)),
-            spinning_friction_m=float(u(*r.spinning_friction_m)),
-            restitution=float(u(*r.restitution)),
-            mount_offset_rad=pair(r.mount_offset_rad),
-            servo_speed_radps=float(u(*r.servo_speed_radps)),
-            servo_gain=pair(r.servo_gain),
-            servo_offset_rad=pair(r.servo_offset_rad),
-            action_delay_s=float(u(*r.action_delay_s)),
-            observation_latency_s=float(u(*r.observation_latency_s)),
-            observation_noise_m=float(u(*r.observation_noise_m)),
-            camera_hz=camera_hz,
-            camera_phase_s=float(u(0.0, 1.0 / camera_hz)),
-            dropout_probability=float(u(*r.dropout_probability)),
-            control_jitter_s=float(u(*r.control_jitter_s)),
-            drop_height_m=float(u(*r.drop_height_m)),
-        )
+        return sample_episode_params(self.np_random, self._rand, self.config.physics)
 
     def sample_start(self) -> tuple[tuple[float, float], tuple[float, float], bool]:
         """Draw a start position and velocity on the plate: ``(xy_m, velocity_mps, is_edge)``."""
-        r, rng, half = self._rand, self.np_random, self._half
-        edge = bool(rng.random() < r.edge_start_probability)
-        if edge:
-            lo, hi = r.edge_band_fraction[0] * half, r.edge_band_fraction[1] * half
-            # Uniform over the square ring lo <= max(|x|, |y|) <= hi, by rejection.
-            while True:
-                x, y = rng.uniform(-hi, hi, size=2)
-                if max(abs(x), abs(y)) >= lo:
-                    break
-            speed = rng.uniform(*r.edge_start_speed_mps)
-        else:
-            extent = r.start_fraction * half
-            x, y = rng.uniform(-extent, extent, size=2)
-            speed = rng.uniform(*r.start_speed_mps)
-        heading = rng.uniform(-math.pi, math.pi)
-        velocity = (float(speed * math.cos(heading)), float(speed * math.sin(heading)))
-        return (float(x), float(y)), velocity, edge
+        return sample_start(self.np_random, self._rand, self._half)
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
