@@ -1,0 +1,288 @@
+"""Classical baselines: PID per axis and a discrete-time LQR, both through the policy interface.
+
+Both follow the controller protocol of the toolkit: ``reset()`` at the start of an episode and
+``act(obs) -> [Δθx, Δθy]`` (radians, within ±``action_bound_rad``) from the 8-value observation of
+:mod:`deploy.observation`. They are pure numpy/scipy (no PyBullet), so the deploy loop can run them.
+
+Plant model (both): the observation's position and velocity are rotated back into the plate frame
+with the commanded tilt, where a ball rolling without slipping obeys, for small tilts,
+
+    ẍ = +k g θy,      ÿ = −k g θx,        k = 1 / (1 + I / (m r²))
+
+(k = 3/5 for a ping-pong ball, 5/7 for a solid one). The action changes the commanded tilt; the
+servos reach it about one control step later (command delay plus slew), so the LQR treats the
+tilt acting during a step as the command of ``delay_steps`` steps before.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from deploy.observation import (
+    GRAVITY_MPS2,
+    OBS_DIM,
+    ROLLING_FACTOR_HOLLOW,
+    plate_rotation,
+)
+
+__all__ = ["Controller", "LQRConfig", "LQRController", "PIDConfig", "PIDController",
+           "make_controller", "plate_state"]
+
+
+class Controller:
+    """The controller protocol (documentation base class; duck typing is enough)."""
+
+    def reset(self) -> None:
+        """Forget the previous episode."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The action ``[Δθx, Δθy]`` (radians) for one observation."""
+        raise NotImplementedError
+
+
+def plate_state(obs: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """``(x, y, vx, vy, θx, θy)`` in the plate frame from one observation.
+
+    The observation holds world-frame vectors; the commanded tilt it carries is the rotation the
+    observation builder used, so rotating back recovers the estimator's plate-frame values.
+    """
+    o = np.asarray(obs, dtype=float).reshape(-1)
+    if o.shape[0] != OBS_DIM or not np.all(np.isfinite(o)):
+        raise ValueError(f"observation must be {OBS_DIM} finite numbers, got {obs!r}")
+    theta_x, theta_y = float(o[6]), float(o[7])
+    Rt = plate_rotation(theta_x, theta_y).T
+    p = Rt @ o[0:3]
+    v = Rt @ o[3:6]
+    return float(p[0]), float(p[1]), float(v[0]), float(v[1]), theta_x, theta_y
+
+
+def _check_positive(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{owner}.{name} must be a positive finite number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class PIDConfig:
+    """Gains and limits of the per-axis PID (defaults tuned on the ``rig`` preset, see docs)."""
+
+    kp_rad_per_m: float = 2.2
+    """Tilt per metre of position error."""
+    ki_rad_per_ms: float = 0.6
+    """Tilt per metre-second of integrated error (removes level and trim offsets)."""
+    kd_rad_per_mps: float = 1.1
+    """Tilt per m/s of ball velocity (damping)."""
+    integral_limit_rad: float = 0.05
+    """The integral term's tilt is clamped to ± this (anti-windup)."""
+    control_hz: float = 50.0
+    """Control rate the controller is called at."""
+    action_bound_rad: float = 0.1
+    """Largest tilt change per step (the environment's action bound)."""
+    tilt_limit_rad: float = 0.25
+    """Largest commanded tilt (the environment's tilt limit)."""
+
+    def __post_init__(self) -> None:
+        _check_positive("PIDConfig", kp_rad_per_m=self.kp_rad_per_m,
+                        kd_rad_per_mps=self.kd_rad_per_mps,
+                        integral_limit_rad=self.integral_limit_rad, control_hz=self.control_hz,
+                        action_bound_rad=self.action_bound_rad,
+                        tilt_limit_rad=self.tilt_limit_rad)
+        if not (math.isfinite(self.ki_rad_per_ms) and self.ki_rad_per_ms >= 0):
+            raise ValueError(f"PIDConfig.ki_rad_per_ms must be >= 0, got {self.ki_rad_per_ms!r}")
+
+
+class PIDController(Controller):
+    """PD on position and velocity plus a clamped integral, per plate axis.
+
+    The desired tilt is ``θy = −(kp x + ki ∫x + kd vx)`` and ``θx = +(kp y + ki ∫y + kd vy)``
+    (signs from the plant: +θy rolls the ball to +x, +θx to −y); the action is the step towards
+    it, clipped to the action bound. Anti-windup: the integral's contribution is clamped, and it
+    does not grow while the desired tilt is beyond the tilt limit in the same direction.
+    """
+
+    def __init__(self, config: PIDConfig | None = None) -> None:
+        self.config = config or PIDConfig()
+        self._dt = 1.0 / self.config.control_hz
+        self.reset()
+
+    def reset(self) -> None:
+        """Clear the integrators."""
+        self._integral = [0.0, 0.0]  # metre-seconds, plate x and y
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """One step: action ``[Δθx, Δθy]``."""
+        c = self.config
+        x, y, vx, vy, theta_x, theta_y = plate_state(obs)
+        out = [0.0, 0.0]
+        # Axis 0 drives θy from x with sign −1; axis 1 drives θx from y with sign +1.
+        for axis, (e, v, current, sign) in enumerate(((x, vx, theta_y, -1.0),
+                                                      (y, vy, theta_x, +1.0))):
+            i_limit = c.integral_limit_rad / c.ki_rad_per_ms if c.ki_rad_per_ms > 0 else 0.0
+            integral = self._integral[axis]
+            desired = sign * (c.kp_rad_per_m * e + c.ki_rad_per_ms * integral
+                              + c.kd_rad_per_mps * v)
+            saturated = abs(desired) >= c.tilt_limit_rad and (desired * sign * e) > 0
+            if not saturated:
+                integral = min(max(integral + e * self._dt, -i_limit), i_limit)
+                self._integral[axis] = integral
+            desired = min(max(desired, -c.tilt_limit_rad), c.tilt_limit_rad)
+            step = min(max(desired - current, -c.action_bound_rad), c.action_bound_rad)
+            out[1 - axis] = step  # axis 0 (x) acts on θy (action index 1)
+        return np.array(out, dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class LQRConfig:
+    """Weights and model of the LQR (defaults tuned on the ``rig`` preset, see docs)."""
+
+    position_std_m: float = 0.01
+    """Bryson's rule: acceptable position error (weight 1/this²)."""
+    velocity_std_mps: float = 0.1
+    """Acceptable velocity (weight 1/this²)."""
+    tilt_std_rad: float = 0.1
+    """Acceptable commanded tilt (weight 1/this²)."""
+    integral_std_ms: float = 0.02
+    """Acceptable integrated position error (metre-seconds); 0 disables integral action."""
+    action_std_rad: float = 0.01
+    """Acceptable tilt change per step (weight 1/this² on the action)."""
+    rolling_factor: float = ROLLING_FACTOR_HOLLOW
+    """k in ẍ = k g θ: 3/5 for a ping-pong ball, 5/7 for a solid ball."""
+    delay_steps: int = 1
+    """Control steps between a command and the tilt acting on the ball (servo delay + slew)."""
+    integral_limit_ms: float = 0.05
+    """The integral state is clamped to ± this (anti-windup, metre-seconds)."""
+    control_hz: float = 50.0
+    """Control rate the controller is called at."""
+    action_bound_rad: float = 0.1
+    """Largest tilt change per step."""
+    tilt_limit_rad: float = 0.25
+    """Largest commanded tilt."""
+
+    def __post_init__(self) -> None:
+        _check_positive("LQRConfig", position_std_m=self.position_std_m,
+                        velocity_std_mps=self.velocity_std_mps, tilt_std_rad=self.tilt_std_rad,
+                        action_std_rad=self.action_std_rad, rolling_factor=self.rolling_factor,
+                        integral_limit_ms=self.integral_limit_ms, control_hz=self.control_hz,
+                        action_bound_rad=self.action_bound_rad,
+                        tilt_limit_rad=self.tilt_limit_rad)
+        if not (math.isfinite(self.integral_std_ms) and self.integral_std_ms >= 0):
+            raise ValueError(f"LQRConfig.integral_std_ms must be >= 0, "
+                             f"got {self.integral_std_ms!r}")
+        if not (isinstance(self.delay_steps, int) and 1 <= self.delay_steps <= 10):
+            raise ValueError(f"LQRConfig.delay_steps must be an integer in [1, 10], "
+                             f"got {self.delay_steps!r}")
+
+
+def lqr_model(config: LQRConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete model of one plate axis with the incremental action and the command delay.
+
+    State ``[p, v, c(k−n), …, c(k−1), ∫p]`` with ``n = delay_steps``: the tilt acting during step
+    k is ``c(k−n)``; the action ``a`` makes ``c(k) = c(k−1) + a``. Sign convention: ``p̈ = +k g c``
+    (the x axis with c = θy; the y axis uses c = −θx).
+    """
+    T = 1.0 / config.control_hz
+    G = config.rolling_factor * GRAVITY_MPS2
+    n = config.delay_steps
+    use_i = config.integral_std_ms > 0
+    size = 2 + n + (1 if use_i else 0)
+    A = np.zeros((size, size))
+    B = np.zeros((size, 1))
+    A[0, 0], A[0, 1], A[0, 2] = 1.0, T, 0.5 * T * T * G
+    A[1, 1], A[1, 2] = 1.0, T * G
+    # Command history shifts: c(k−n+1) becomes the acting one, the newest gets the action.
+    for j in range(2, 2 + n - 1):
+        A[j, j + 1] = 1.0
+    A[1 + n, 1 + n] = 1.0
+    B[1 + n, 0] = 1.0
+    if use_i:
+        A[size - 1, size - 1] = 1.0
+        A[size - 1, 0] = T
+    return A, B
+
+
+def lqr_gain(config: LQRConfig) -> np.ndarray:
+    """The state feedback gain K (``a = −K s``) from the discrete algebraic Riccati equation."""
+    from scipy.linalg import solve_discrete_are
+
+    A, B = lqr_model(config)
+    n = config.delay_steps
+    q = [1 / config.position_std_m**2, 1 / config.velocity_std_mps**2]
+    q += [1 / config.tilt_std_rad**2] * n
+    if config.integral_std_ms > 0:
+        q.append(1 / config.integral_std_ms**2)
+    Q = np.diag(q)
+    R = np.array([[1 / config.action_std_rad**2]])
+    P = solve_discrete_are(A, B, Q, R)
+    return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+
+
+class LQRController(Controller):
+    """Infinite-horizon discrete LQR per plate axis on the incremental-action model.
+
+    The gain comes from :func:`lqr_gain` (``scipy.linalg.solve_discrete_are``). The state the
+    gain needs is assembled from the observation (position, velocity, the commanded tilt the
+    observation carries) and from the controller's own memory of earlier commands and of the
+    integrated position error. Commands beyond the tilt limit are not issued; the integral is
+    clamped and frozen while the command saturates.
+    """
+
+    def __init__(self, config: LQRConfig | None = None) -> None:
+        self.config = config or LQRConfig()
+        self.K = lqr_gain(self.config)[0]
+        self._dt = 1.0 / self.config.control_hz
+        self.reset()
+
+    def reset(self) -> None:
+        """Clear the command history and the integrators."""
+        n = self.config.delay_steps
+        self._history = [[0.0] * n, [0.0] * n]  # per axis: c(k−n) … c(k−1)
+        self._integral = [0.0, 0.0]
+        self._started = False
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """One step: action ``[Δθx, Δθy]``."""
+        c, K = self.config, self.K
+        x, y, vx, vy, theta_x, theta_y = plate_state(obs)
+        n = c.delay_steps
+        use_i = c.integral_std_ms > 0
+        out = [0.0, 0.0]
+        # Axis 0: plate x, command θy. Axis 1: plate y, command −θx (so p̈ = +k g c on both).
+        for axis, (p, v, current) in enumerate(((x, vx, theta_y), (y, vy, -theta_x))):
+            hist = self._history[axis]
+            if not self._started:
+                hist[:] = [current] * n
+            hist[-1] = current  # the observation carries the latest command
+            s = [p, v, *hist]
+            if use_i:
+                s.append(self._integral[axis])
+            a = -float(np.dot(K, s))
+            a = min(max(a, -c.action_bound_rad), c.action_bound_rad)
+            new = min(max(current + a, -c.tilt_limit_rad), c.tilt_limit_rad)
+            a = new - current
+            if use_i and abs(new) < c.tilt_limit_rad:
+                self._integral[axis] = min(max(self._integral[axis] + p * self._dt,
+                                               -c.integral_limit_ms), c.integral_limit_ms)
+            hist[:-1] = hist[1:]
+            hist[-1] = new
+            out[1 - axis] = a if axis == 0 else -a
+        self._started = True
+        return np.array(out, dtype=np.float32)
+
+
+def make_controller(name: str, preset: str = "rig", **overrides: object) -> Controller:
+    """``"pid"`` or ``"lqr"`` configured for a preset's rate, limits and ball."""
+    from sim.config import make_config
+
+    env_config = make_config(preset)
+    common = {"control_hz": env_config.control_hz,
+              "action_bound_rad": env_config.action_bound_rad,
+              "tilt_limit_rad": env_config.tilt_limit_rad}
+    if name == "pid":
+        return PIDController(PIDConfig(**{**common, **overrides}))
+    if name == "lqr":
+        common["rolling_factor"] = env_config.physics.rolling_factor
+        return LQRController(LQRConfig(**{**common, **overrides}))
+    raise ValueError(f"unknown controller {name!r}; choose 'pid' or 'lqr' (or give a policy path)")
