@@ -54,6 +54,22 @@ class Scene:
     ball_velocity_world_mps: np.ndarray | None = None
     """Ball velocity in the world frame (3,), m/s, for motion blur; None for none."""
 
+    def __post_init__(self) -> None:
+        p = np.asarray(self.ball_position_world_m, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"Scene.ball_position_world_m must be 3 finite numbers, "
+                             f"got {self.ball_position_world_m!r}")
+        if not (math.isfinite(self.ball_radius_m) and self.ball_radius_m > 0):
+            raise ValueError(f"Scene.ball_radius_m must be positive, got {self.ball_radius_m!r}")
+        if not (math.isfinite(self.plate_half_size_m) and self.plate_half_size_m > 0):
+            raise ValueError(f"Scene.plate_half_size_m must be positive, "
+                             f"got {self.plate_half_size_m!r}")
+        if not all(math.isfinite(t) for t in self.tilt_rad):
+            raise ValueError(f"Scene.tilt_rad must be finite, got {self.tilt_rad!r}")
+        v = self.ball_velocity_world_mps
+        if v is not None and not np.all(np.isfinite(np.asarray(v, dtype=float))):
+            object.__setattr__(self, "ball_velocity_world_mps", None)
+
     @classmethod
     def of(cls, state: Any, velocity_world_mps: np.ndarray | None = None) -> Scene:
         """A scene from any object with the WorldState fields."""

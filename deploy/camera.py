@@ -1,0 +1,285 @@
+"""Camera sources behind one small interface: ``read_latest()`` returns the newest frame.
+
+- :class:`OpenCVCamera`: a USB camera (device index) or a stream / file (URL or path) through
+  ``cv2.VideoCapture``. A background thread reads continuously, so the driver's buffer never holds
+  stale frames; the loop gets the newest one, stamped with ``time.monotonic()`` on arrival.
+- :class:`SyntheticCamera`: renders the newest simulated world state (any object with the
+  ``WorldState`` fields, from a callable) at a fixed frame rate through the calibration's camera
+  model (:mod:`deploy.render`); the frame's time is the state's physics time.
+
+Both are context managers (``with OpenCVCamera(0) as cam: ...``). ``read_latest`` never returns the
+same frame twice: ``None`` means "nothing new yet" (or nothing at all); a camera that fails to open
+or never delivers a first frame raises :class:`CameraError`.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from calibration.file import Calibration
+from deploy.render import FrameRenderer, GroundTruth, RenderConfig, Scene
+
+__all__ = ["Camera", "CameraError", "CameraNotOpenError", "Frame", "OpenCVCamera",
+           "SyntheticCamera"]
+
+
+class CameraError(RuntimeError):
+    """A camera could not be opened, stopped delivering, or delivered something unusable."""
+
+
+class CameraNotOpenError(CameraError):
+    """``read_latest`` was called on a camera that is not open."""
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One camera frame."""
+
+    image: np.ndarray
+    """BGR image (height, width, 3), uint8."""
+    t_s: float
+    """When the scene looked like this (``time.monotonic()`` seconds)."""
+    index: int
+    """Frame counter of this camera, from 0, increasing by one per captured frame."""
+
+
+class Camera(ABC):
+    """A frame source with ``open``, ``close`` and ``read_latest``; a context manager."""
+
+    @abstractmethod
+    def open(self) -> None:
+        """Start the camera; raises CameraError when it cannot."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop the camera and release it (safe to call twice)."""
+
+    @property
+    @abstractmethod
+    def is_open(self) -> bool:
+        """Whether the camera is started."""
+
+    @abstractmethod
+    def read_latest(self, timeout_s: float = 0.0) -> Frame | None:
+        """The newest frame not returned before, waiting up to ``timeout_s`` for one; None if
+        there is none."""
+
+    def __enter__(self) -> Camera:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class OpenCVCamera(Camera):
+    """``cv2.VideoCapture`` with a reader thread that keeps only the newest frame."""
+
+    def __init__(self, source: int | str, *, width: int | None = None, height: int | None = None,
+                 fps: float | None = None, first_frame_timeout_s: float = 3.0,
+                 backend: int = cv2.CAP_ANY, clock: Callable[[], float] = time.monotonic) -> None:
+        if isinstance(source, str) and source.isdigit():
+            source = int(source)
+        self.source = source
+        self.width, self.height, self.fps = width, height, fps
+        self.first_frame_timeout_s = first_frame_timeout_s
+        self.backend = backend
+        self.clock = clock
+        self._cap: Any = None
+        self._thread: threading.Thread | None = None
+        self._running = False
+        self._cond = threading.Condition()
+        self._latest: Frame | None = None
+        self._returned_index = -1
+        self._next_index = 0
+        self._error: BaseException | None = None
+        self.ended = False
+        """True when the source reported end of stream (a file played to its end)."""
+        self.frames_dropped = 0
+        """Frames replaced by a newer one before anybody read them (the drained buffer)."""
+
+    @property
+    def is_open(self) -> bool:
+        return self._running
+
+    def open(self) -> None:
+        if self._running:
+            return
+        cap = cv2.VideoCapture(self.source, self.backend)
+        if not cap.isOpened():
+            cap.release()
+            raise CameraError(f"cannot open camera {self.source!r}: check the device index "
+                              f"(ls /dev/video*), the URL or the file path")
+        # Not every backend honours these; the reader thread drains the buffer regardless.
+        cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
+        if self.width:
+            cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.width)
+        if self.height:
+            cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.height)
+        if self.fps:
+            cap.set(cv2.CAP_PROP_FPS, self.fps)
+        self._cap = cap
+        self._running = True
+        self.ended = False
+        self._error = None
+        self._thread = threading.Thread(target=self._reader, name=f"camera-{self.source}",
+                                        daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + self.first_frame_timeout_s
+        with self._cond:
+            while self._latest is None and self._error is None and not self.ended:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._cond.wait(left)
+            got_frame = self._latest is not None
+        if not got_frame:
+            self.close()
+            raise CameraError(f"camera {self.source!r} opened but delivered no frame within "
+                              f"{self.first_frame_timeout_s} s: is another program using it, "
+                              f"or is the stream empty?")
+
+    def _reader(self) -> None:
+        cap = self._cap
+        failures = 0
+        try:
+            while self._running:
+                ok, image = cap.read()
+                t = self.clock()
+                if not ok or image is None:
+                    failures += 1
+                    if isinstance(self.source, str) and failures >= 3:
+                        with self._cond:
+                            self.ended = True
+                            self._cond.notify_all()
+                        return
+                    time.sleep(0.005)
+                    continue
+                failures = 0
+                if image.ndim == 2:
+                    image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+                with self._cond:
+                    if self._latest is not None and self._latest.index > self._returned_index:
+                        self.frames_dropped += 1
+                    self._latest = Frame(image, t, self._next_index)
+                    self._next_index += 1
+                    self._cond.notify_all()
+        except BaseException as exc:  # surfaced to the caller by read_latest
+            with self._cond:
+                self._error = exc
+                self._cond.notify_all()
+
+    def read_latest(self, timeout_s: float = 0.0) -> Frame | None:
+        if not self._running:
+            raise CameraNotOpenError(f"camera {self.source!r} is not open: call open() or use "
+                                     f"it in a with-block")
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        with self._cond:
+            while True:
+                if self._error is not None:
+                    raise CameraError(f"camera {self.source!r} reader failed: "
+                                      f"{self._error!r}") from self._error
+                frame = self._latest
+                if frame is not None and frame.index > self._returned_index:
+                    self._returned_index = frame.index
+                    return frame
+                left = deadline - time.monotonic()
+                if left <= 0 or self.ended:
+                    return None
+                self._cond.wait(left)
+
+    def close(self) -> None:
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+class SyntheticCamera(Camera):
+    """Renders the newest world state at ``fps`` frames per second.
+
+    ``state_source`` returns the newest state (an object with the ``WorldState`` fields) or None
+    when there is none yet; ``firmware_protocol.world_state.WorldStateReader(path).read`` is one.
+    Frames are rendered on demand in the caller's thread (about 1 ms), at most one per frame
+    period; the frame's ``t_s`` is the state's ``t_s`` (physics time, ``time.monotonic()`` clock).
+    Motion blur uses the ball velocity from the last two states.
+    """
+
+    def __init__(self, calibration: Calibration, state_source: Callable[[], Any | None],
+                 fps: float = 100.0, render_config: RenderConfig | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if not (math.isfinite(fps) and 0 < fps <= 1000):
+            raise ValueError(f"SyntheticCamera fps must be in (0, 1000], got {fps!r}")
+        self.calibration = calibration
+        self.state_source = state_source
+        self.period_s = 1.0 / fps
+        self.renderer = FrameRenderer(calibration, render_config)
+        self.clock = clock
+        self._open = False
+        self._next_due = -math.inf
+        self._index = 0
+        self._previous: tuple[float, np.ndarray] | None = None
+        self.last_truth: GroundTruth | None = None
+        """Ground truth of the last frame returned (for tests and benchmarks)."""
+
+    @property
+    def is_open(self) -> bool:
+        return self._open
+
+    def open(self) -> None:
+        self._open = True
+        self._next_due = -math.inf
+
+    def close(self) -> None:
+        self._open = False
+
+    def read_latest(self, timeout_s: float = 0.0) -> Frame | None:
+        if not self._open:
+            raise CameraNotOpenError("synthetic camera is not open: call open() or use it in a "
+                                     "with-block")
+        now = self.clock()
+        if now < self._next_due:
+            wait = self._next_due - now
+            if wait > timeout_s:
+                return None
+            time.sleep(wait)
+            now = self.clock()
+        deadline = now + max(0.0, timeout_s)
+        state = self.state_source()
+        while state is None and self.clock() < deadline:
+            time.sleep(min(0.001, self.period_s))
+            state = self.state_source()
+        if state is None:
+            return None
+        # Keep the k/fps cadence; after a stall of more than a period, restart it from now.
+        due = self._next_due + self.period_s if math.isfinite(self._next_due) else -math.inf
+        self._next_due = due if due > now else now + self.period_s
+        try:
+            t_s = float(state.t_s)
+            position = np.asarray(state.ball_position_world_m, dtype=float).reshape(3)
+            velocity = None
+            if self._previous is not None and t_s > self._previous[0]:
+                velocity = (position - self._previous[1]) / (t_s - self._previous[0])
+                if not np.all(np.abs(velocity) < 20):
+                    velocity = None  # a new drop: the ball jumped
+            self._previous = (t_s, position)
+            scene = Scene.of(state, velocity)
+        except (AttributeError, TypeError, ValueError) as exc:
+            raise CameraError(f"the world state cannot be rendered: {exc}") from exc
+        image, truth = self.renderer.render(scene)
+        self.last_truth = truth
+        frame = Frame(image, t_s if math.isfinite(t_s) else now, self._index)
+        self._index += 1
+        return frame
