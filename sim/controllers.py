@@ -81,6 +81,9 @@ class PIDConfig:
     """Control rate the controller is called at."""
     action_bound_rad: float = 0.1
     """Largest tilt change per step (the environment's action bound)."""
+    rate_limit_rad: float = 0.04
+    """The controller's own largest tilt change per step (0.04 rad at 50 Hz = 2 rad/s): faster
+    plate moves fling a ball near the edge (centrifugal ω²r and the jolt when the servo stops)."""
     tilt_limit_rad: float = 0.25
     """Largest commanded tilt (the environment's tilt limit)."""
 
@@ -89,6 +92,7 @@ class PIDConfig:
                         kd_rad_per_mps=self.kd_rad_per_mps,
                         integral_limit_rad=self.integral_limit_rad, control_hz=self.control_hz,
                         action_bound_rad=self.action_bound_rad,
+                        rate_limit_rad=self.rate_limit_rad,
                         tilt_limit_rad=self.tilt_limit_rad)
         if not (math.isfinite(self.ki_rad_per_ms) and self.ki_rad_per_ms >= 0):
             raise ValueError(f"PIDConfig.ki_rad_per_ms must be >= 0, got {self.ki_rad_per_ms!r}")
@@ -129,7 +133,8 @@ class PIDController(Controller):
                 integral = min(max(integral + e * self._dt, -i_limit), i_limit)
                 self._integral[axis] = integral
             desired = min(max(desired, -c.tilt_limit_rad), c.tilt_limit_rad)
-            step = min(max(desired - current, -c.action_bound_rad), c.action_bound_rad)
+            bound = min(c.action_bound_rad, c.rate_limit_rad)
+            step = min(max(desired - current, -bound), bound)
             out[1 - axis] = step  # axis 0 (x) acts on θy (action index 1)
         return np.array(out, dtype=np.float32)
 
@@ -157,7 +162,9 @@ class LQRConfig:
     control_hz: float = 50.0
     """Control rate the controller is called at."""
     action_bound_rad: float = 0.1
-    """Largest tilt change per step."""
+    """Largest tilt change per step (the environment's action bound)."""
+    rate_limit_rad: float = 0.04
+    """The controller's own largest tilt change per step (see PIDConfig.rate_limit_rad)."""
     tilt_limit_rad: float = 0.25
     """Largest commanded tilt."""
 
@@ -167,6 +174,7 @@ class LQRConfig:
                         action_std_rad=self.action_std_rad, rolling_factor=self.rolling_factor,
                         integral_limit_ms=self.integral_limit_ms, control_hz=self.control_hz,
                         action_bound_rad=self.action_bound_rad,
+                        rate_limit_rad=self.rate_limit_rad,
                         tilt_limit_rad=self.tilt_limit_rad)
         if not (math.isfinite(self.integral_std_ms) and self.integral_std_ms >= 0):
             raise ValueError(f"LQRConfig.integral_std_ms must be >= 0, "
@@ -259,7 +267,8 @@ class LQRController(Controller):
             if use_i:
                 s.append(self._integral[axis])
             a = -float(np.dot(K, s))
-            a = min(max(a, -c.action_bound_rad), c.action_bound_rad)
+            bound = min(c.action_bound_rad, c.rate_limit_rad)
+            a = min(max(a, -bound), bound)
             new = min(max(current + a, -c.tilt_limit_rad), c.tilt_limit_rad)
             a = new - current
             if use_i and abs(new) < c.tilt_limit_rad:

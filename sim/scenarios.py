@@ -1,0 +1,165 @@
+"""Seeded scenario sets: identical, fully specified episodes for every controller.
+
+A scenario is a per-episode seed (for the noise, dropout and jitter streams inside the episode)
+and a complete ``reset`` options dict (start position and velocity and every episode parameter),
+so ``env.reset(seed=s.seed, options=s.options)`` replays it exactly, whoever is in control.
+
+Sets (built on a preset's nominal physics and ranges, ``rig`` by default):
+
+* ``nominal``: no randomisation (every range at its midpoint), ordinary starts.
+* ``randomized``: the preset's full randomisation, ordinary starts.
+* ``edge``: nominal parameters, every start in the outer quarter of the plate
+  (0.75 ≤ max(|x|, |y|) / half size ≤ 0.95) with a speed up to 0.3 m/s in any direction.
+* ``hard``: full randomisation, edge starts, and the largest observation latency and noise of
+  the ranges.
+
+Some edge starts cannot be saved by any controller: a ball 2 cm from the edge rolling outward at
+0.3 m/s crosses it before the plate can tilt back far enough. :func:`brake_feasible` checks a
+start with the strongest possible response (an oracle that knows the true state and slews the
+plate to the full tilt limit against the outward motion from the first instant); the evaluation
+reports how many starts pass it, and the sets are not shrunk to hide the rest.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from sim.config import (
+    EnvConfig,
+    EpisodeParams,
+    make_config,
+    sample_episode_params,
+    sample_start,
+)
+
+__all__ = ["SCENARIO_SETS", "Scenario", "ScenarioSet", "brake_feasible", "make_scenarios"]
+
+SCENARIO_SETS = ("nominal", "randomized", "edge", "hard")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One fully specified episode."""
+
+    index: int
+    """Position in its set."""
+    seed: int
+    """Seed for ``env.reset`` (the in-episode noise, dropout and jitter streams)."""
+    options: dict[str, Any]
+    """``reset`` options: ball_xy_m, ball_velocity_mps and the full params dict."""
+    edge: bool
+    """True for an edge start."""
+
+
+@dataclass(frozen=True)
+class ScenarioSet:
+    """A named list of scenarios and the environment configuration they are meant for."""
+
+    name: str
+    """Set name (one of SCENARIO_SETS)."""
+    preset: str
+    """Preset of the environment the scenarios run in."""
+    seed: int
+    """Seed the set was drawn from."""
+    config: EnvConfig
+    """The environment configuration the scenarios were drawn with."""
+    scenarios: tuple[Scenario, ...]
+    """The episodes."""
+
+    def __len__(self) -> int:
+        return len(self.scenarios)
+
+    def __iter__(self):  # noqa: ANN204 - iterator of Scenario
+        return iter(self.scenarios)
+
+
+def make_scenarios(name: str, episodes: int = 100, seed: int = 0, preset: str = "rig"
+                   ) -> ScenarioSet:
+    """Draw ``episodes`` scenarios of set ``name`` from ``seed`` for ``preset``.
+
+    The same arguments give the same set on any machine (numpy's PCG64 stream).
+    """
+    if name not in SCENARIO_SETS:
+        raise ValueError(f"unknown scenario set {name!r}; choose one of {list(SCENARIO_SETS)}")
+    if not (isinstance(episodes, int) and episodes >= 1):
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    config = make_config(preset)
+    ranges = config.randomization
+    if name in ("nominal", "edge"):
+        ranges = ranges.fixed()
+    if name == "hard":
+        ranges = replace(ranges,
+                         observation_latency_s=(ranges.observation_latency_s[1],) * 2,
+                         observation_noise_m=(ranges.observation_noise_m[1],) * 2)
+    edge = name in ("edge", "hard")
+    # One child stream per set name, so sets of one seed are independent of each other.
+    root = np.random.default_rng([seed, SCENARIO_SETS.index(name)])
+    episode_seeds = root.integers(0, 2**31 - 1, size=episodes)
+    half = config.physics.plate_half_size_m
+    scenarios = []
+    for i in range(episodes):
+        rng = np.random.default_rng([seed, SCENARIO_SETS.index(name), i])
+        params = sample_episode_params(rng, ranges, config.physics)
+        xy, velocity, is_edge = sample_start(rng, ranges, half, edge=edge)
+        options = {"ball_xy_m": list(xy), "ball_velocity_mps": list(velocity),
+                   "params": params.to_dict()}
+        scenarios.append(Scenario(i, int(episode_seeds[i]), options, is_edge))
+    return ScenarioSet(name, preset, seed, config, tuple(scenarios))
+
+
+def brake_feasible(scenario: Scenario, config: EnvConfig, horizon_s: float = 1.5,
+                   slew_radps: tuple[float, ...] = (1.0, 2.0, 4.0, math.inf)) -> bool:
+    """Whether a strong braking response keeps the ball on the plate (an optimistic oracle).
+
+    The oracle knows the true state, has no sensor and no command delay, and tilts each axis
+    towards the tilt limit against the ball's motion towards the nearer edge until that motion
+    has stopped (the start counts as savable then). Slamming the plate over at the servo's full
+    speed can itself fling a ball near the edge (centrifugal ω²r, the jolt when the servo stops),
+    so the oracle tries several slew rates and the start is savable if any of them saves it. A
+    start that fails all of them is, for practical purposes, lost for every controller within
+    these limits. Uses PyBullet.
+    """
+    from sim.physics import PlatePhysics
+
+    params = EpisodeParams(**{k: tuple(v) if isinstance(v, list) else v
+                              for k, v in scenario.options["params"].items()})
+    physics_params = replace(params.physics(config.physics), mount_offset_rad=(0.0, 0.0))
+    physics = PlatePhysics(physics_params)
+    try:
+        return any(_brake(physics, scenario, params, config.tilt_limit_rad, rate, horizon_s)
+                   for rate in slew_radps)
+    finally:
+        physics.close()
+
+
+def _brake(physics: Any, scenario: Scenario, params: EpisodeParams, limit: float,
+           slew_radps: float, horizon_s: float) -> bool:
+    physics.reset(scenario.options["ball_xy_m"], params.drop_height_m,
+                  scenario.options["ball_velocity_mps"])
+    step = slew_radps * physics.dt_s
+    command = [0.0, 0.0]
+    state = physics.ball_state()
+    (px, py, _), (vx, vy, _) = state.position_plate_m, state.velocity_plate_mps
+    stopped = [vx * px <= 0.0, vy * py <= 0.0]  # no motion towards the nearer edge
+    for _ in range(int(horizon_s / physics.dt_s)):
+        state = physics.ball_state()
+        if state.off_plate:
+            return False
+        (px, py, _), (vx, vy, _) = state.position_plate_m, state.velocity_plate_mps
+        stopped[0] = stopped[0] or vx * px <= 0.0
+        stopped[1] = stopped[1] or vy * py <= 0.0
+        if all(stopped):
+            # At rest or moving inwards, away from the edge: a controller takes it from here.
+            return True
+        # x axis: +θy accelerates towards +x; y axis: +θx accelerates towards −y.
+        goal = (0.0 if stopped[1] else math.copysign(limit, vy),
+                0.0 if stopped[0] else -math.copysign(limit, vx))
+        for i in (0, 1):
+            command[i] += min(max(goal[i] - command[i], -step), step)
+        physics.set_tilt(command[0], command[1])
+        physics.step(1)
+    return not physics.ball_state().off_plate
