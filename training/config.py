@@ -1,0 +1,239 @@
+"""Every hyperparameter of the SAC trainer, in one typed, documented dataclass.
+
+The defaults reproduce the original design (actor 8→256→256→4, twin critics 10→256→256→1, log-std
+clipped to [-20, 2], tanh-squashed Gaussian, γ 0.99, τ 0.005, Adam 3e-4, batch 256, replay 1e6,
+automatic entropy temperature) plus what makes it fast on a 2-core CPU (several environments,
+update-to-data ratio, threads, ``torch.compile``) and what makes the policy robust (edge-biased
+starts, initial velocities, a curriculum over the randomisation ranges).
+
+A config comes from defaults, then a JSON or TOML file (``--config FILE``), then command-line
+flags (``--batch-size 128``), each overriding the one before.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["SACConfig", "add_config_flags", "config_from_args", "load_config_file"]
+
+
+@dataclass
+class SACConfig:
+    """Configuration of one SAC training run."""
+
+    # --- run ---
+    seed: int = 0
+    """Seed of networks, replay sampling, exploration noise and the environments' episodes."""
+    runs_dir: str = "runs"
+    """Folder that holds the run folders."""
+    run_name: str = ""
+    """Name of the run folder; empty: ``<env_preset>_s<seed>_<UTC time>``."""
+
+    # --- environment ---
+    env_id: str = "BallPlate-v0"
+    """Gymnasium id of the environment (registered by importing ``sim``)."""
+    env_preset: str = "rig"
+    """Preset of the environment (``seed``, ``rig``, ``nominal``; see ``sim.config``)."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Extra keyword arguments for the environment constructor."""
+    num_envs: int = 4
+    """Environments stepped together; the actor acts on all of them in one batched call."""
+    total_env_steps: int = 200_000
+    """Environment steps (summed over all environments) to train for."""
+
+    # --- networks ---
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the actor and of each critic (ReLU between layers)."""
+    log_std_min: float = -20.0
+    """Lower clip of the actor's log standard deviation."""
+    log_std_max: float = 2.0
+    """Upper clip of the actor's log standard deviation."""
+
+    # --- SAC ---
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak factor of the target critics (fraction of the online weights taken per update)."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the twin critics."""
+    alpha_lr: float = 3e-4
+    """Adam learning rate of the log entropy temperature."""
+    adam_eps: float = 1e-8
+    """Adam epsilon of all three optimisers."""
+    batch_size: int = 256
+    """Transitions per gradient update."""
+    buffer_size: int = 1_000_000
+    """Replay buffer capacity (transitions); preallocated."""
+    learning_starts: int = 5_000
+    """Environment steps of uniformly random actions before the first update."""
+    utd_ratio: float = 1.0
+    """Gradient updates per environment step (update-to-data ratio)."""
+    initial_alpha: float = 1.0
+    """Entropy temperature at the start."""
+    target_entropy: float | None = None
+    """Target entropy of the temperature update; None: −action_dim (the original used −4)."""
+
+    # --- speed ---
+    threads: int = 1
+    """Torch intra-op threads (this machine has 2 cores shared by several jobs)."""
+    compile: bool = True
+    """Compile the whole update into one graph with ``torch.compile`` (15-25 s once per run)."""
+
+    # --- evaluation, logging, checkpoints ---
+    eval_interval_steps: int = 20_000
+    """Environment steps between evaluations on the held-out scenario set; 0: never."""
+    eval_scenarios: str = "edge"
+    """Scenario set of the periodic evaluation (``best_model.pth`` is chosen by it)."""
+    eval_episodes: int = 30
+    """Episodes per periodic evaluation."""
+    eval_seed: int = 2_000_003
+    """Seed of the held-out evaluation episodes (keep it apart from the test seed)."""
+    log_interval_steps: int = 2_000
+    """Environment steps between rows of ``metrics.csv`` and refreshed curves."""
+    checkpoint_interval_steps: int = 25_000
+    """Environment steps between checkpoints; 0: only at the end and on Ctrl-C."""
+    save_replay_buffer: bool = True
+    """Store the replay buffer in checkpoints, so that a resumed run continues exactly."""
+
+    # --- robustness beyond the original ---
+    edge_start_fraction: float = 0.5
+    """Fraction of training episodes started in the outer quarter of the plate."""
+    start_speed_max_mps: float = 0.2
+    """Largest initial ball speed of ordinary (not edge) training starts (any direction)."""
+    edge_start_speed_max_mps: float = 0.3
+    """Largest initial ball speed of edge training starts (any direction, outward included)."""
+    curriculum_steps: int = 50_000
+    """Environment steps over which randomisation ranges, edge fraction and start speed grow
+    from ``curriculum_start_scale`` of their full value to all of it; 0: full from the start."""
+    curriculum_start_scale: float = 0.25
+    """Share of the full randomisation ranges at the start of the curriculum."""
+
+    def __post_init__(self) -> None:
+        self.hidden_sizes = tuple(int(h) for h in self.hidden_sizes)
+        positive_ints = ("num_envs", "total_env_steps", "batch_size", "buffer_size", "threads",
+                         "eval_episodes", "log_interval_steps")
+        for name in positive_ints:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"SACConfig.{name} must be a positive integer, got {value!r}")
+        non_negative_ints = ("learning_starts", "eval_interval_steps",
+                             "checkpoint_interval_steps", "curriculum_steps")
+        for name in non_negative_ints:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"SACConfig.{name} must be an integer >= 0, got {value!r}")
+        if not self.hidden_sizes or any(h < 1 for h in self.hidden_sizes):
+            raise ValueError(f"SACConfig.hidden_sizes must be positive widths, "
+                             f"got {self.hidden_sizes!r}")
+        for name in ("actor_lr", "critic_lr", "alpha_lr", "adam_eps", "initial_alpha",
+                     "utd_ratio"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"SACConfig.{name} must be a positive finite number, "
+                                 f"got {value!r}")
+        for name in ("gamma", "tau"):
+            value = getattr(self, name)
+            if not (0.0 < value <= 1.0):
+                raise ValueError(f"SACConfig.{name} must lie in (0, 1], got {value!r}")
+        for name in ("edge_start_fraction", "curriculum_start_scale"):
+            value = getattr(self, name)
+            if not (0.0 <= value <= 1.0):
+                raise ValueError(f"SACConfig.{name} must lie in [0, 1], got {value!r}")
+        for name in ("start_speed_max_mps", "edge_start_speed_max_mps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"SACConfig.{name} must be a finite number >= 0, got {value!r}")
+        if not self.log_std_min < self.log_std_max:
+            raise ValueError(f"SACConfig.log_std_min ({self.log_std_min!r}) must be below "
+                             f"log_std_max ({self.log_std_max!r})")
+        if self.target_entropy is not None and not math.isfinite(self.target_entropy):
+            raise ValueError(f"SACConfig.target_entropy must be finite or None, "
+                             f"got {self.target_entropy!r}")
+        if self.batch_size > self.buffer_size:
+            raise ValueError(f"SACConfig.batch_size ({self.batch_size}) must not exceed "
+                             f"buffer_size ({self.buffer_size})")
+        if not isinstance(self.env_kwargs, dict):
+            raise ValueError(f"SACConfig.env_kwargs must be a mapping, got {self.env_kwargs!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form (tuples as lists)."""
+        d = dataclasses.asdict(self)
+        d["hidden_sizes"] = list(self.hidden_sizes)
+        return d
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> SACConfig:
+        """Build from a mapping; unknown keys are an error that names them."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown SACConfig field(s) {unknown}; known fields: "
+                             f"{sorted(known)}")
+        return cls(**values)
+
+
+def load_config_file(path: str | Path) -> dict[str, Any]:
+    """Read a JSON (``.json``) or TOML (``.toml``) file of SACConfig fields."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config file {path} does not exist")
+    text = path.read_text()
+    if path.suffix == ".toml":
+        import tomllib
+
+        try:
+            values = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"config file {path} is not valid TOML: {exc}") from exc
+    elif path.suffix == ".json":
+        try:
+            values = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"config file {path} is not valid JSON: {exc}") from exc
+    else:
+        raise ValueError(f"config file {path} must end in .json or .toml")
+    if not isinstance(values, dict):
+        raise ValueError(f"config file {path} must hold a table of fields, got {type(values)}")
+    return values
+
+
+def _flag_type(f: dataclasses.Field) -> Any:
+    annotation = str(f.type)
+    if annotation.startswith("tuple"):
+        return lambda s: tuple(int(x) for x in s.split(",") if x)
+    if annotation.startswith("dict"):
+        return json.loads
+    if annotation == "float | None":
+        return lambda s: None if s.lower() in ("none", "") else float(s)
+    return {"int": int, "float": float, "str": str}[annotation]
+
+
+def add_config_flags(parser: argparse.ArgumentParser) -> None:
+    """Add one ``--field-name`` flag per SACConfig field (default: not given)."""
+    group = parser.add_argument_group("SAC configuration (override the config file)")
+    for f in dataclasses.fields(SACConfig):
+        flag = "--" + f.name.replace("_", "-")
+        if str(f.type) == "bool":
+            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
+                               default=None)
+        else:
+            group.add_argument(flag, dest=f.name, type=_flag_type(f), default=None,
+                               metavar=f.name.upper())
+
+
+def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None) -> SACConfig:
+    """Defaults, then ``base`` (e.g. a config file), then the flags that were given."""
+    values = dict(base or {})
+    for f in dataclasses.fields(SACConfig):
+        value = getattr(args, f.name, None)
+        if value is not None:
+            values[f.name] = value
+    return SACConfig.from_dict(values)

@@ -1,0 +1,570 @@
+"""``ballplate-train``: train a SAC policy on ``BallPlate-v0``, read top to bottom.
+
+    ballplate-train --config training/configs/default.toml        # the default policy
+    ballplate-train --env-preset nominal --total-env-steps 20000  # flags override the file
+    ballplate-train --resume runs/<name>                          # continue a run
+
+Each run gets a folder ``runs/<name>/`` with ``config.json`` (the resolved config),
+``env_config.json``, ``metrics.csv`` (and TensorBoard events when ``tensorboard`` is installed),
+``curves.png``, ``checkpoint.pth`` (everything needed to continue: networks, optimiser moments,
+temperature, replay buffer, RNG states) and ``best_model.pth`` (the actor that did best on the
+held-out evaluation). Ctrl-C writes a checkpoint before it stops.
+
+The loop: ``num_envs`` environments are stepped one after the other with actions from one
+batched actor call; their transitions go into the preallocated replay buffer; after
+``learning_starts`` steps, ``utd_ratio`` gradient updates follow each environment step. Losses stay
+tensors until a log row is written, so the loop never waits on a ``.item()``.
+
+Robustness beyond the original: a share of training episodes starts in the outer band of the
+plate, starts have initial speeds (outward included), and a curriculum grows the randomisation
+ranges, the edge share and the start speeds from ``curriculum_start_scale`` to their full value
+over ``curriculum_steps``. The curriculum moves in ``CURRICULUM_STAGES`` steps; an environment
+picks up a new stage at its next episode start (it is rebuilt with the new ranges).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import functools
+import json
+import math
+import os
+import signal
+import sys
+import tempfile
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from training.config import SACConfig, add_config_flags, config_from_args, load_config_file
+
+__all__ = ["CURRICULUM_STAGES", "Trainer", "curriculum_at", "main"]
+
+CURRICULUM_STAGES = 8
+"""The curriculum scale moves in this many equal steps (each rebuilds environments once)."""
+
+METRIC_FIELDS = ("env_step", "updates", "episodes", "wall_s", "env_steps_per_s",
+                 "updates_per_s", "episode_return", "episode_length", "success_rate",
+                 "drop_rate", "critic_loss", "actor_loss", "alpha_loss", "alpha", "curriculum",
+                 "eval_success_rate", "eval_return_mean", "eval_settle_s")
+
+
+def curriculum_at(cfg: SACConfig, env_step: int) -> float:
+    """Curriculum scale at ``env_step``: from ``curriculum_start_scale`` to 1, in stages."""
+    if cfg.curriculum_steps == 0:
+        return 1.0
+    progress = min(env_step / cfg.curriculum_steps, 1.0)
+    stage = math.floor(progress * CURRICULUM_STAGES) / CURRICULUM_STAGES
+    return cfg.curriculum_start_scale + (1.0 - cfg.curriculum_start_scale) * stage
+
+
+def make_env(cfg: SACConfig, curriculum: float) -> Any:
+    """One training environment with the run's start distribution and curriculum scale."""
+    import gymnasium as gym
+
+    import sim  # noqa: F401  (registers BallPlate-v0)
+
+    kwargs: dict[str, Any] = {
+        "preset": cfg.env_preset,
+        "edge_start_probability": cfg.edge_start_fraction,
+        "start_speed_mps": (0.0, cfg.start_speed_max_mps),
+        "edge_start_speed_mps": (0.0, cfg.edge_start_speed_max_mps),
+        "curriculum": curriculum,
+        **cfg.env_kwargs,
+    }
+    return gym.make(cfg.env_id, disable_env_checker=True, **kwargs)
+
+
+def episode_success(terminated: bool, info: dict[str, Any]) -> bool:
+    """Training-time success: the ball stayed on the plate and ended within 2 cm of the centre.
+
+    The same thresholds as the evaluation harness's settle criterion (2 cm); the harness's own
+    figures (settle times, 5 mm, RMS) come from ``sim.evaluate``.
+    """
+    return (not terminated) and float(info["distance_m"]) < 0.02
+
+
+@dataclass
+class Trainer:
+    """One training run: networks, buffer, environments, counters, and its folder."""
+
+    cfg: SACConfig
+    run_dir: Path
+    env_step: int = 0
+    updates: int = 0
+    episodes: int = 0
+    best_eval: float = -math.inf
+    wall_s: float = 0.0
+    recent: deque = field(default_factory=lambda: deque(maxlen=50))
+
+    def __post_init__(self) -> None:
+        import torch
+
+        from training.buffer import ReplayBuffer
+        from training.sac import Actor, Critic, SACHyper, build_state, sac_update
+
+        cfg = self.cfg
+        torch.set_num_threads(cfg.threads)
+        torch.manual_seed(cfg.seed)
+        self.torch = torch
+        self.curriculum = curriculum_at(cfg, 0)
+        self.envs = [make_env(cfg, self.curriculum) for _ in range(cfg.num_envs)]
+        self.env_curriculum = [self.curriculum] * cfg.num_envs
+        env0 = self.envs[0].unwrapped
+        self.env_config = env0.config
+        obs_dim = env0.observation_space.shape[0]
+        self.action_dim = env0.action_space.shape[0]
+        self.action_bound = float(env0.action_space.high[0])
+        half = self.env_config.physics.plate_half_size_m
+        vlim, tilt = self.env_config.velocity_limit_mps, self.env_config.tilt_limit_rad
+        # Fixed observation scales (plate half size, velocity limit, tilt limit) put every input
+        # near [-1, 1]; they are part of the actor, so the exported graph applies them too.
+        obs_scale = torch.tensor([half] * 3 + [vlim] * 3 + [tilt] * 2, dtype=torch.float32)
+
+        self.actor = Actor(obs_dim, self.action_dim, cfg.hidden_sizes, obs_scale,
+                           self.action_bound)
+        self.critics = [Critic(obs_dim, self.action_dim, cfg.hidden_sizes) for _ in range(4)]
+        self.state = build_state(self.actor, *self.critics, initial_alpha=cfg.initial_alpha)
+        target_entropy = (-float(self.action_dim) if cfg.target_entropy is None
+                          else cfg.target_entropy)
+        hp = SACHyper(gamma=cfg.gamma, tau=cfg.tau, actor_lr=cfg.actor_lr,
+                      critic_lr=cfg.critic_lr, alpha_lr=cfg.alpha_lr, adam_eps=cfg.adam_eps,
+                      target_entropy=target_entropy, log_std_min=cfg.log_std_min,
+                      log_std_max=cfg.log_std_max)
+        update = functools.partial(sac_update, hp=hp)
+        self.update = torch.compile(update) if cfg.compile else update
+        self.buffer = ReplayBuffer(cfg.buffer_size, obs_dim, self.action_dim, seed=cfg.seed)
+        self.noise_gen = torch.Generator().manual_seed(cfg.seed + 1)
+        self.loss_sum = torch.zeros(4)
+        self.loss_count = 0
+        self.obs = np.stack([env.reset(seed=cfg.seed * 1000 + i)[0]
+                             for i, env in enumerate(self.envs)])
+        self.ep_return = np.zeros(cfg.num_envs)
+        self.ep_length = np.zeros(cfg.num_envs, dtype=int)
+        self.eval_row: dict[str, float] = {}
+        self._writer = None
+
+    # ------------------------------------------------------------------ acting
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Normalised actions in (-1, 1) for all environments: uniform before learning starts,
+        then sampled from the squashed Gaussian policy."""
+        torch = self.torch
+        from training.sac import actor_sample
+
+        n = len(obs)
+        if self.env_step < self.cfg.learning_starts:
+            return (torch.rand((n, self.action_dim), generator=self.noise_gen) * 2 - 1).numpy()
+        noise = torch.randn((n, self.action_dim), generator=self.noise_gen)
+        with torch.no_grad():
+            obs_n = torch.from_numpy(obs) / self.state.obs_scale
+            action, _ = actor_sample(self.state.actor, obs_n, noise, self.cfg.log_std_min,
+                                     self.cfg.log_std_max)
+        return action.numpy()
+
+    def step_envs(self) -> None:
+        """One step of every environment; transitions into the buffer; episode ends handled."""
+        cfg, n = self.cfg, self.cfg.num_envs
+        actions = self.act(self.obs)
+        next_obs = np.empty_like(self.obs)
+        rewards = np.empty(n, dtype=np.float32)
+        terminated = np.zeros(n, dtype=np.float32)
+        policy_obs = np.empty_like(self.obs)
+        for i, env in enumerate(self.envs):
+            o, r, term, trunc, info = env.step(actions[i] * self.action_bound)
+            next_obs[i], rewards[i], terminated[i] = o, r, float(term)
+            self.ep_return[i] += r
+            self.ep_length[i] += 1
+            if term or trunc:
+                self.recent.append((self.ep_return[i], self.ep_length[i],
+                                    episode_success(term, info), bool(term)))
+                self.episodes += 1
+                self.ep_return[i], self.ep_length[i] = 0.0, 0
+                if self.env_curriculum[i] != self.curriculum:
+                    env.close()
+                    env = self.envs[i] = make_env(cfg, self.curriculum)
+                    self.env_curriculum[i] = self.curriculum
+                    o, _ = env.reset(seed=cfg.seed * 1000 + 100 * self.episodes + i)
+                else:
+                    o, _ = env.reset()
+            policy_obs[i] = o
+        self.buffer.add(self.obs, actions, rewards, next_obs, terminated)
+        self.obs = policy_obs
+        self.env_step += n
+        self.curriculum = curriculum_at(cfg, self.env_step)
+
+    def train_step(self) -> None:
+        """One gradient update on a replay batch (no host sync: losses accumulate as a tensor)."""
+        batch = self.buffer.sample(self.cfg.batch_size)
+        noise = self.torch.randn((2, self.cfg.batch_size, self.action_dim),
+                                 generator=self.noise_gen)
+        self.loss_sum += self.update(self.state, *batch, noise)
+        self.loss_count += 1
+        self.updates += 1
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> int:
+        """Train until ``total_env_steps``; returns a process exit status (130 on Ctrl-C)."""
+        from tqdm import tqdm
+
+        cfg = self.cfg
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        _atomic_write_text(self.run_dir / "config.json", json.dumps(cfg.to_dict(), indent=2))
+        _atomic_write_text(self.run_dir / "env_config.json",
+                           json.dumps(self.env_config.to_dict(), indent=2, default=repr))
+        self._open_tensorboard()
+        bar = tqdm(total=cfg.total_env_steps, initial=self.env_step, unit="step",
+                   dynamic_ncols=True, desc=self.run_dir.name, mininterval=1.0)
+        next_log = _next_multiple(self.env_step, cfg.log_interval_steps)
+        next_eval = _next_multiple(self.env_step, cfg.eval_interval_steps)
+        next_ckpt = _next_multiple(self.env_step, cfg.checkpoint_interval_steps)
+        owed = 0.0
+        start, wall0 = time.perf_counter(), self.wall_s
+        last_t, last_step, last_updates = start, self.env_step, self.updates
+        previous_sigterm = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+        try:
+            while self.env_step < cfg.total_env_steps:
+                before = self.env_step
+                self.step_envs()
+                bar.update(self.env_step - before)
+                if self.env_step >= cfg.learning_starts:
+                    owed += cfg.utd_ratio * (self.env_step - before)
+                    while owed >= 1.0:
+                        self.train_step()
+                        owed -= 1.0
+                self.wall_s = wall0 + time.perf_counter() - start
+                if self.env_step >= next_eval:
+                    next_eval += cfg.eval_interval_steps
+                    self.evaluate()
+                if self.env_step >= next_log or self.env_step >= cfg.total_env_steps:
+                    next_log += cfg.log_interval_steps
+                    now = time.perf_counter()
+                    row = self.log_row(sps=(self.env_step - last_step) / (now - last_t),
+                                       ups=(self.updates - last_updates) / (now - last_t))
+                    last_t, last_step, last_updates = now, self.env_step, self.updates
+                    bar.set_postfix(ret=f"{row['episode_return']:.0f}",
+                                    success=f"{row['success_rate']:.2f}",
+                                    alpha=f"{row['alpha']:.3f}", refresh=False)
+                if cfg.checkpoint_interval_steps and self.env_step >= next_ckpt:
+                    next_ckpt += cfg.checkpoint_interval_steps
+                    self.save_checkpoint()
+        except KeyboardInterrupt:
+            bar.close()
+            print(f"\ninterrupted at step {self.env_step}: writing a checkpoint ...",
+                  file=sys.stderr)
+            self.save_checkpoint()
+            print(f"saved {self.run_dir / 'checkpoint.pth'}; continue with "
+                  f"ballplate-train --resume {self.run_dir}", file=sys.stderr)
+            return 130
+        finally:
+            signal.signal(signal.SIGTERM, previous_sigterm)
+        bar.close()
+        if cfg.eval_interval_steps and self.env_step % cfg.eval_interval_steps != 0:
+            self.evaluate()
+        if not (self.run_dir / "best_model.pth").exists():
+            self.save_policy(self.run_dir / "best_model.pth")
+        self.save_policy(self.run_dir / "final_model.pth")
+        self.save_checkpoint()
+        self.plot()
+        for env in self.envs:
+            env.close()
+        print(f"done: {self.env_step} env steps, {self.updates} updates in "
+              f"{self.wall_s:.0f} s; run folder {self.run_dir}")
+        return 0
+
+    # ------------------------------------------------------------------ evaluation and logs
+    def evaluate(self) -> None:
+        """Deterministic policy on the held-out scenario set; keeps the best as best_model.pth."""
+        from sim.evaluate import evaluate
+
+        from training.policy import TorchPolicy
+
+        cfg = self.cfg
+        report = evaluate(TorchPolicy(self.actor), scenarios=cfg.eval_scenarios,
+                          episodes=cfg.eval_episodes, seed=cfg.eval_seed, preset=cfg.env_preset)
+        summary = report.summary
+        self.eval_row = {"eval_success_rate": float(summary["success_rate"]),
+                         "eval_return_mean": float(summary["return_mean"]),
+                         "eval_settle_s": float(summary["settle_time_2cm_s_median"])}
+        # Success first; among equal success rates the higher mean return wins.
+        score = self.eval_row["eval_success_rate"] + 1e-6 * self.eval_row["eval_return_mean"]
+        if score > self.best_eval:
+            self.best_eval = score
+            self.save_policy(self.run_dir / "best_model.pth")
+
+    def log_row(self, sps: float, ups: float) -> dict[str, float]:
+        """Append one row to metrics.csv (and TensorBoard), refresh the curves at evaluations."""
+        losses = (self.loss_sum / max(self.loss_count, 1)).tolist()
+        self.loss_sum.zero_()
+        self.loss_count = 0
+        recent = list(self.recent)
+        nan = float("nan")
+        row: dict[str, float] = {
+            "env_step": self.env_step, "updates": self.updates, "episodes": self.episodes,
+            "wall_s": round(self.wall_s, 2), "env_steps_per_s": round(sps, 1),
+            "updates_per_s": round(ups, 1),
+            "episode_return": float(np.mean([r[0] for r in recent])) if recent else nan,
+            "episode_length": float(np.mean([r[1] for r in recent])) if recent else nan,
+            "success_rate": float(np.mean([r[2] for r in recent])) if recent else nan,
+            "drop_rate": float(np.mean([r[3] for r in recent])) if recent else nan,
+            "critic_loss": losses[0], "actor_loss": losses[1], "alpha_loss": losses[2],
+            "alpha": losses[3] if self.updates else self.cfg.initial_alpha,
+            "curriculum": self.curriculum,
+            "eval_success_rate": nan, "eval_return_mean": nan, "eval_settle_s": nan,
+        }
+        if self.updates == 0:
+            row.update(critic_loss=nan, actor_loss=nan, alpha_loss=nan)
+        row.update(self.eval_row)
+        had_eval = bool(self.eval_row)
+        self.eval_row = {}
+        path = self.run_dir / "metrics.csv"
+        new = not path.exists()
+        with path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        if self._writer is not None:
+            for key, value in row.items():
+                if key != "env_step" and math.isfinite(value):
+                    self._writer.add_scalar(key, value, self.env_step)
+        if had_eval:
+            self.plot()
+        return row
+
+    def plot(self) -> None:
+        """Write curves.png from metrics.csv."""
+        path = self.run_dir / "metrics.csv"
+        if path.exists():
+            plot_curves(path, self.run_dir / "curves.png")
+
+    def _open_tensorboard(self) -> None:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:  # tensorboard is optional; metrics.csv has everything
+            return
+        self._writer = SummaryWriter(str(self.run_dir / "tensorboard"))
+
+    # ------------------------------------------------------------------ checkpoints
+    def policy_description(self) -> dict[str, Any]:
+        """What a deployed policy must know about its training (stored in every checkpoint)."""
+        from deploy.observation import OBS_NAMES, OBS_UNITS
+
+        env_cfg = self.env_config
+        return {
+            "obs_dim": self.actor.obs_dim, "action_dim": self.action_dim,
+            "hidden_sizes": list(self.cfg.hidden_sizes),
+            "obs_scale": self.actor.obs_scale.tolist(),
+            "action_bound_rad": self.action_bound,
+            "control_period_s": env_cfg.control_period_s,
+            "obs_names": list(OBS_NAMES), "obs_units": list(OBS_UNITS),
+            "env_id": self.cfg.env_id, "env_preset": self.cfg.env_preset,
+            "env_kwargs": json.dumps(self.cfg.env_kwargs, sort_keys=True, default=repr),
+            "randomization_hash": env_cfg.randomization.config_hash(),
+            "env_config_hash": env_cfg.config_hash(),
+            "estimator": json.dumps(_plain(env_cfg.estimator), sort_keys=True),
+            "assumed_latency_s": env_cfg.assumed_latency_s,
+            "tilt_limit_rad": env_cfg.tilt_limit_rad,
+            "velocity_limit_mps": env_cfg.velocity_limit_mps,
+            "seed": self.cfg.seed, "env_step": self.env_step, "updates": self.updates,
+        }
+
+    def save_policy(self, path: Path) -> None:
+        """The actor alone (what ``load_checkpoint_policy`` and ``ballplate-export`` read)."""
+        from training.checkpoint import save_checkpoint
+
+        save_checkpoint(path, {"actor": self.actor.state_dict(),
+                               "policy": self.policy_description(),
+                               "config": self.cfg.to_dict()})
+
+    def save_checkpoint(self) -> None:
+        """Everything needed to continue this run, written atomically to checkpoint.pth."""
+        from training.checkpoint import save_checkpoint
+
+        s = self.state
+        payload: dict[str, Any] = {
+            "actor": self.actor.state_dict(), "policy": self.policy_description(),
+            "config": self.cfg.to_dict(),
+            "critics": [c.state_dict() for c in self.critics],
+            "log_alpha": s.log_alpha.clone(),
+            "optimizers": {name: {"m": [t.clone() for t in opt.m],
+                                  "v": [t.clone() for t in opt.v], "step": opt.step.clone()}
+                           for name, opt in (("actor", s.actor_opt), ("critic", s.critic_opt),
+                                             ("alpha", s.alpha_opt))},
+            "counters": {"env_step": self.env_step, "updates": self.updates,
+                         "episodes": self.episodes, "best_eval": self.best_eval,
+                         "wall_s": self.wall_s},
+            "rng": {"torch": self.torch.get_rng_state(),
+                    "noise": self.noise_gen.get_state(),
+                    "envs": json.dumps([env.unwrapped.np_random.bit_generator.state
+                                        for env in self.envs])},
+            "recent": json.dumps([[float(a), int(b), bool(c), bool(d)]
+                                  for a, b, c, d in self.recent]),
+        }
+        if self.cfg.save_replay_buffer:
+            payload["replay"] = self.buffer.state_dict()
+        save_checkpoint(self.run_dir / "checkpoint.pth", payload)
+
+    def load_checkpoint(self, path: Path) -> None:
+        """Continue from a checkpoint.pth: weights, moments, temperature, buffer, RNG, counters.
+
+        Episodes that were in progress when it was written are not restored (PyBullet's state is
+        not saved); every environment starts a fresh episode from its saved random state.
+        """
+        from training.checkpoint import CheckpointMismatchError, load_checkpoint
+
+        payload = load_checkpoint(path)
+        if "critics" not in payload:
+            raise CheckpointMismatchError(f"{path} holds a policy only (best/final model), not "
+                                          f"a training checkpoint; resume from checkpoint.pth")
+        try:
+            self.actor.load_state_dict(payload["actor"])
+            for critic, sd in zip(self.critics, payload["critics"], strict=True):
+                critic.load_state_dict(sd)
+        except RuntimeError as exc:
+            raise CheckpointMismatchError(f"{path}: networks do not fit this config: {exc}") \
+                from exc
+        s = self.state
+        s.log_alpha.copy_(payload["log_alpha"])
+        for name, opt in (("actor", s.actor_opt), ("critic", s.critic_opt),
+                          ("alpha", s.alpha_opt)):
+            saved = payload["optimizers"][name]
+            for dst, src in zip(opt.m + opt.v, saved["m"] + saved["v"], strict=True):
+                dst.copy_(src)
+            opt.step.copy_(saved["step"])
+        c = payload["counters"]
+        self.env_step, self.updates, self.episodes = c["env_step"], c["updates"], c["episodes"]
+        self.best_eval, self.wall_s = float(c["best_eval"]), float(c["wall_s"])
+        self.torch.set_rng_state(payload["rng"]["torch"])
+        self.noise_gen.set_state(payload["rng"]["noise"])
+        if "replay" in payload:
+            self.buffer.load_state_dict(payload["replay"])
+        self.recent.extend(tuple(r) for r in json.loads(payload["recent"]))
+        self.curriculum = curriculum_at(self.cfg, self.env_step)
+        for env in self.envs:
+            env.close()
+        self.envs = [make_env(self.cfg, self.curriculum) for _ in range(self.cfg.num_envs)]
+        self.env_curriculum = [self.curriculum] * self.cfg.num_envs
+        obs = []
+        for env, state in zip(self.envs, json.loads(payload["rng"]["envs"]), strict=False):
+            env.reset(seed=0)
+            env.unwrapped.np_random.bit_generator.state = state
+            obs.append(env.reset()[0])
+        self.obs = np.stack(obs)
+        self.ep_return[:] = 0.0
+        self.ep_length[:] = 0
+
+
+def plot_curves(metrics_csv: Path, out_png: Path) -> None:
+    """The training curves of the original report (average episode reward, actor, critic and
+    alpha loss, alpha) plus the held-out success rate, as one PNG written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(metrics_csv, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return
+
+    def column(name: str) -> tuple[np.ndarray, np.ndarray]:
+        x = np.array([float(r["env_step"]) for r in rows])
+        y = np.array([float(r[name]) if r[name] not in ("", "nan") else np.nan for r in rows])
+        keep = np.isfinite(y)
+        return x[keep], y[keep]
+
+    panels = [("episode_return", "average episode reward"), ("actor_loss", "actor loss"),
+              ("critic_loss", "critic loss"), ("alpha_loss", "alpha loss"), ("alpha", "alpha"),
+              ("eval_success_rate", "held-out success rate")]
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7))
+    for ax, (name, title) in zip(axes.flat, panels, strict=True):
+        x, y = column(name)
+        ax.plot(x, y, marker="o" if name.startswith("eval") else None, ms=3)
+        if name == "eval_success_rate":
+            xs, ys = column("success_rate")
+            ax.plot(xs, ys, alpha=0.5, label="training episodes")
+            ax.plot([], [], marker="o", ms=3, color="C0", label="held-out evaluation")
+            ax.legend(fontsize=8)
+            ax.set_ylim(-0.02, 1.02)
+        ax.set_title(title)
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"SAC training: {metrics_csv.parent.name}")
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=out_png.parent)
+    os.close(fd)
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, out_png)
+
+
+def _plain(obj: Any) -> Any:
+    from dataclasses import asdict, is_dataclass
+
+    return asdict(obj) if is_dataclass(obj) else obj
+
+
+def _next_multiple(value: int, interval: int) -> float:
+    return math.inf if interval <= 0 else (value // interval + 1) * interval
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        f.write(text + "\n")
+    os.replace(tmp, path)
+
+
+def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``ballplate-train``."""
+    parser = argparse.ArgumentParser(
+        prog="ballplate-train", description="Train a SAC policy on BallPlate-v0.",
+        epilog="Every SACConfig field is a flag; a flag overrides the config file.")
+    parser.add_argument("--config", metavar="FILE", help="JSON or TOML file of SACConfig fields")
+    parser.add_argument("--resume", metavar="RUN", help="run folder to continue "
+                        "(its config.json is the base; flags such as --total-env-steps "
+                        "override it)")
+    add_config_flags(parser)
+    args = parser.parse_args(argv)
+    try:
+        if args.resume:
+            run_dir = Path(args.resume)
+            if not (run_dir / "checkpoint.pth").is_file():
+                print(f"error: {run_dir} holds no checkpoint.pth; give a run folder written by "
+                      f"ballplate-train", file=sys.stderr)
+                return 2
+            base = json.loads((run_dir / "config.json").read_text())
+            if args.config:
+                base.update(load_config_file(args.config))
+            cfg = config_from_args(args, base)
+        else:
+            cfg = config_from_args(args, load_config_file(args.config) if args.config else {})
+            name = cfg.run_name or (f"{cfg.env_preset}_s{cfg.seed}_"
+                                    f"{datetime.now(timezone.utc):%Y%m%d-%H%M%S}")
+            run_dir = Path(cfg.runs_dir) / name
+            if (run_dir / "checkpoint.pth").exists():
+                print(f"error: {run_dir} already holds a run; continue it with --resume "
+                      f"{run_dir} or choose another --run-name", file=sys.stderr)
+                return 2
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    trainer = Trainer(cfg, run_dir)
+    if args.resume:
+        trainer.load_checkpoint(run_dir / "checkpoint.pth")
+        print(f"resuming {run_dir} at step {trainer.env_step}", file=sys.stderr)
+    return trainer.run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
