@@ -116,7 +116,8 @@ class CameraCalibrationReport:
                  f"{len(self.used)} images",
                  f"fx={K[0, 0]:.1f} fy={K[1, 1]:.1f} cx={K[0, 2]:.1f} cy={K[1, 2]:.1f} px",
                  "dist_coeffs " + " ".join(f"{c:+.4f}" for c in self.calibration.dist_coeffs)]
-        lines += [f"  {name}: {err:.3f} px" for name, err in zip(self.used, self.per_image_rms_px)]
+        pairs = zip(self.used, self.per_image_rms_px, strict=True)
+        lines += [f"  {name}: {err:.3f} px" for name, err in pairs]
         lines += [f"  {name}: no board found, skipped" for name in self.skipped]
         return "\n".join(lines)
 
@@ -203,12 +204,12 @@ def calibrate_camera(images: Path | Sequence[Path | str], pattern: tuple[int, in
     rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(object_points, image_points, size, None,
                                                      None)
     per_image = []
-    for obj, img, rvec, tvec in zip(object_points, image_points, rvecs, tvecs):
+    for obj, img, rvec, tvec in zip(object_points, image_points, rvecs, tvecs, strict=True):
         projected, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
         residual = projected.reshape(-1, 2) - img.reshape(-1, 2)
         per_image.append(float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))))
     if not rms <= max_rms_px:
-        worst = sorted(zip(per_image, used), reverse=True)[:3]
+        worst = sorted(zip(per_image, used, strict=True), reverse=True)[:3]
         raise CalibrationQualityError(
             f"RMS reprojection error {rms:.3f} px exceeds the limit {max_rms_px} px; worst "
             f"images: {', '.join(f'{n} ({e:.2f} px)' for e, n in worst)}. Remove blurred "

@@ -354,7 +354,7 @@ def detect_plate_pose_aruco(image: np.ndarray, camera: CameraCalibration, layout
         return None
     by_id = {m.marker_id: m for m in layout.markers}
     obj, img, used = [], [], []
-    for c, i in zip(corners, ids.reshape(-1)):
+    for c, i in zip(corners, ids.reshape(-1), strict=True):
         marker = by_id.get(int(i))
         if marker is None:
             continue

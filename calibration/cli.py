@@ -1,0 +1,426 @@
+"""``ballplate-calibrate``: the calibration steps of a rig, each writing its section of one file.
+
+    ballplate-calibrate camera --images DIR --pattern 9x6 --square-mm 25 -c rig.json
+    ballplate-calibrate plate  --image level.png --aruco -c rig.json        (or --corners / --click)
+    ballplate-calibrate color  --image frame.png --point 320,240 -c rig.json (or --region x,y,w,h)
+    ballplate-calibrate servo  --mechanism direct --guided -c rig.json
+    ballplate-calibrate show rig.json
+    ballplate-calibrate default -o sim.json            (the simulated rig)
+    ballplate-calibrate synthetic-frame -o frame.png   (a rendered frame of the simulated rig)
+
+Every step validates its inputs and refuses with a message saying what to do; the file is
+replaced atomically after each step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from calibration.errors import CalibrationError
+
+if TYPE_CHECKING:
+    from calibration.camera import CameraCalibration
+    from calibration.servo import ServoCalibration
+
+__all__ = ["guided_servo_procedure", "main"]
+
+
+def _floats(text: str, n: int | None = None) -> list[float]:
+    try:
+        values = [float(v) for v in text.replace(";", " ").replace(",", " ").split()]
+    except ValueError as exc:
+        raise CalibrationError(f"expected numbers separated by commas, got {text!r}") from exc
+    if n is not None and len(values) != n:
+        raise CalibrationError(f"expected {n} numbers, got {len(values)} in {text!r}")
+    return values
+
+
+def _read_image(path: str) -> np.ndarray:
+    import cv2
+
+    image = cv2.imread(path, cv2.IMREAD_COLOR)
+    if image is None:
+        raise CalibrationError(f"cannot read image {path}: missing file or not an image")
+    return image
+
+
+def _camera_section(path: Path) -> CameraCalibration:
+    from calibration.file import read_sections
+
+    sections = read_sections(path)
+    if "camera" not in sections:
+        raise CalibrationError(f"{path} has no camera section yet: run `ballplate-calibrate "
+                               f"camera --images DIR -c {path}` first (or start from "
+                               f"`ballplate-calibrate default -o {path}` for the simulated rig)")
+    return sections["camera"]
+
+
+def _cmd_camera(args: argparse.Namespace) -> int:
+    from calibration.camera import calibrate_camera, parse_pattern
+    from calibration.file import update_calibration_file
+
+    report = calibrate_camera(Path(args.images), parse_pattern(args.pattern),
+                              args.square_mm / 1000.0, args.min_images, args.max_rms_px)
+    print(report.summary())
+    if not args.square_mm_given:
+        print("note: --square-mm not given; 1 mm assumed (intrinsics do not depend on it)")
+    update_calibration_file(args.calibration, camera=report.calibration)
+    print(f"camera section written to {args.calibration}")
+    return 0
+
+
+def _click_corners(image: np.ndarray) -> list[list[float]]:
+    import cv2
+
+    clicks: list[list[float]] = []
+    title = "click the plate corners: +x+y, -x+y, -x-y, +x-y (Esc cancels)"
+    try:
+        cv2.namedWindow(title)
+    except cv2.error as exc:
+        raise CalibrationError("this OpenCV build has no GUI (opencv-python-headless): give the "
+                               "corners with --corners x,y x,y x,y x,y instead of --click") \
+            from exc
+
+    def on_mouse(event: int, x: int, y: int, *_: object) -> None:
+        if event == cv2.EVENT_LBUTTONDOWN:
+            clicks.append([float(x), float(y)])
+
+    cv2.setMouseCallback(title, on_mouse)
+    while len(clicks) < 4:
+        shown = image.copy()
+        for x, y in clicks:
+            cv2.circle(shown, (int(x), int(y)), 5, (0, 0, 255), 2)
+        cv2.imshow(title, shown)
+        if cv2.waitKey(30) == 27:
+            cv2.destroyWindow(title)
+            raise CalibrationError("corner clicking cancelled")
+    cv2.destroyWindow(title)
+    return clicks
+
+
+def _cmd_plate(args: argparse.Namespace) -> int:
+    from calibration.file import update_calibration_file
+    from calibration.plate import ArucoLayout, calibrate_plate_aruco, calibrate_plate_corners
+
+    camera = _camera_section(args.calibration)
+    image = _read_image(args.image)
+    if (image.shape[1], image.shape[0]) != camera.image_size:
+        raise CalibrationError(f"{args.image} is {image.shape[1]}x{image.shape[0]} but the "
+                               f"camera was calibrated at {camera.image_size[0]}x"
+                               f"{camera.image_size[1]}")
+    half = args.plate_size_m / 2
+    if args.aruco:
+        layout = ArucoLayout.corners_of_plate(half, args.marker_size_m, args.marker_inset_m,
+                                              args.dictionary)
+        plate = calibrate_plate_aruco(image, camera, layout, half, args.ball_radius_m,
+                                      args.pivot_height_m, args.per_frame)
+    else:
+        if args.per_frame:
+            raise CalibrationError("--per-frame needs --aruco (markers to measure the pose)")
+        if args.corners:
+            values = _floats(args.corners, 8)
+            corners = [values[i:i + 2] for i in range(0, 8, 2)]
+        elif args.click:
+            corners = _click_corners(image)
+        else:
+            raise CalibrationError("give the plate corners (--corners), click them (--click) or "
+                                   "use markers (--aruco)")
+        plate = calibrate_plate_corners(corners, camera, half, args.ball_radius_m,
+                                        args.pivot_height_m)
+    print(f"plate pose found ({plate.method}), reprojection error {plate.reprojection_px:.2f} px;"
+          f" camera {np.linalg.norm(plate.tvec_m):.3f} m from the plate centre")
+    update_calibration_file(args.calibration, plate=plate)
+    print(f"plate section written to {args.calibration}")
+    return 0
+
+
+def _cmd_color(args: argparse.Namespace) -> int:
+    from calibration.color import calibrate_color
+    from calibration.file import update_calibration_file
+
+    image = _read_image(args.image)
+    point = _floats(args.point, 2) if args.point else None
+    region = [int(v) for v in _floats(args.region, 4)] if args.region else None
+    color = calibrate_color(image, point, args.radius_px, region)
+    print(f"ball colour HSV {color.hsv_lower} .. {color.hsv_upper}"
+          + (" (hue wraps through 0)" if color.wraps else ""))
+    update_calibration_file(args.calibration, color=color)
+    print(f"color section written to {args.calibration}")
+    return 0
+
+
+def guided_servo_procedure(calibration: ServoCalibration,
+                           send: Callable[[float, float], None], ask: Callable[[str], str],
+                           say: Callable[[str], None] = print, step_deg: float = 0.5,
+                           test_tilt_rad: float = 0.1) -> ServoCalibration:
+    """Level, sign and gain calibration of the servos, asking a person at the rig.
+
+    ``calibration`` is the starting :class:`~calibration.servo.ServoCalibration` (mechanism and
+    geometry), ``send(servo1_deg, servo2_deg)`` moves the servos, ``ask(prompt)`` returns the
+    person's answer. Returns the calibrated ServoCalibration.
+    """
+    from calibration.servo import ServoMap
+
+    cal = calibration
+    say("Levelling: put a spirit level on the plate. Answer + or - to nudge a servo by "
+        f"{step_deg}°, a number to nudge by that many degrees, or nothing when level.")
+    for axis, name in ((0, "servo 1 (θx: the +y/-y edges)"), (1, "servo 2 (θy: the +x/-x "
+                                                                  "edges)")):
+        while True:
+            send(*ServoMap(cal).tilt_to_servo(0.0, 0.0))
+            answer = ask(f"{name}: zero at {cal.zero_offset_deg[axis]:+.2f}°; level? ").strip()
+            if not answer:
+                break
+            if answer in ("+", "-"):
+                delta = step_deg if answer == "+" else -step_deg
+            else:
+                try:
+                    delta = float(answer)
+                except ValueError:
+                    say("answer +, -, a number of degrees, or nothing")
+                    continue
+            zero = list(cal.zero_offset_deg)
+            zero[axis] += delta
+            try:
+                cal = replace(cal, zero_offset_deg=(zero[0], zero[1]))
+            except CalibrationError as exc:
+                say(f"not possible: {exc}")
+    checks = ((0, (test_tilt_rad, 0.0), "Did the +y edge go UP?"),
+              (1, (0.0, test_tilt_rad), "Did the +x edge go DOWN?"))
+    for axis, tilt, question in checks:
+        send(*ServoMap(cal).tilt_to_servo(*tilt))
+        answer = ask(f"Commanded {math.degrees(test_tilt_rad):.1f}° about "
+                     f"{'x' if axis == 0 else 'y'}. {question} [y/n] ").strip().lower()
+        if answer.startswith("n"):
+            sign = list(cal.sign)
+            sign[axis] = -sign[axis]
+            cal = replace(cal, sign=(sign[0], sign[1]))
+            say(f"servo {axis + 1} sign flipped to {sign[axis]:+d}")
+        send(*ServoMap(cal).tilt_to_servo(*tilt))
+        answer = ask("Measured tilt in degrees (inclinometer or phone), nothing to skip: ")
+        if answer.strip():
+            try:
+                measured = abs(float(answer))
+            except ValueError:
+                say("not a number; gain left unchanged")
+                continue
+            if measured > 0:
+                gain = list(cal.gain)
+                gain[axis] *= math.degrees(test_tilt_rad) / measured
+                try:
+                    cal = replace(cal, gain=(gain[0], gain[1]))
+                    say(f"servo {axis + 1} gain now {gain[axis]:.3f}")
+                except CalibrationError as exc:
+                    say(f"gain not changed: {exc}")
+    send(*ServoMap(cal).tilt_to_servo(0.0, 0.0))
+    return cal
+
+
+def _cmd_servo(args: argparse.Namespace) -> int:
+    from calibration.file import update_calibration_file
+    from calibration.servo import ServoCalibration, ServoMap
+
+    common: dict[str, object] = {}
+    if args.zero_deg:
+        common["zero_offset_deg"] = tuple(_floats(args.zero_deg, 2))
+    if args.sign:
+        common["sign"] = tuple(int(v) for v in _floats(args.sign, 2))
+    if args.gain:
+        common["gain"] = tuple(_floats(args.gain, 2))
+    if args.limit_deg is not None:
+        common["limit_deg"] = args.limit_deg
+    if args.mechanism == "direct":
+        if args.max_tilt_rad is not None:
+            common["max_tilt_rad"] = args.max_tilt_rad
+        cal = ServoCalibration(mechanism="direct", **common)  # type: ignore[arg-type]
+    else:
+        if args.max_tilt_rad is not None:
+            common["max_tilt_rad"] = args.max_tilt_rad
+        cal = ServoCalibration.linkage_preset(
+            args.plate_size_m / 2, args.layout, args.horn_length_m, args.rod_length_m,
+            args.attachment_fraction, **common)
+    if args.guided:
+        def send(s1: float, s2: float) -> None:
+            print(f"  -> set servo 1 to {s1:+.2f}°, servo 2 to {s2:+.2f}° "
+                  f"(from the servo centre)")
+
+        cal = guided_servo_procedure(cal, send, input)
+    smap = ServoMap(cal)
+    t = cal.max_tilt_rad
+    print(f"servo map ({cal.mechanism}): ±{t:.2f} rad tilt -> servo 1 "
+          f"{smap.tilt_to_servo(t, 0)[0]:+.1f}°/{smap.tilt_to_servo(-t, 0)[0]:+.1f}°, servo 2 "
+          f"{smap.tilt_to_servo(0, t)[1]:+.1f}°/{smap.tilt_to_servo(0, -t)[1]:+.1f}°")
+    update_calibration_file(args.calibration, servo=cal)
+    print(f"servo section written to {args.calibration}")
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from calibration.file import SECTIONS, read_sections
+
+    sections = read_sections(args.file)
+    if not Path(args.file).exists():
+        raise CalibrationError(f"{args.file} does not exist")
+    for name in SECTIONS:
+        if name not in sections:
+            print(f"{name}: MISSING (run `ballplate-calibrate {name} ...`)")
+            continue
+        s = sections[name]
+        if name == "camera":
+            K = s.camera_matrix
+            print(f"camera: {s.image_size[0]}x{s.image_size[1]}, fx={K[0, 0]:.1f} "
+                  f"fy={K[1, 1]:.1f} cx={K[0, 2]:.1f} cy={K[1, 2]:.1f}, rms {s.rms_px:.3f} px")
+        elif name == "plate":
+            print(f"plate: {2 * s.plate_half_size_m:.3f} m, ball radius {s.ball_radius_m:.4f} m, "
+                  f"{s.method}{', pose per frame' if s.per_frame else ''}, camera "
+                  f"{np.linalg.norm(s.tvec_m):.3f} m away")
+        elif name == "color":
+            print(f"color: HSV {s.hsv_lower} .. {s.hsv_upper}")
+        else:
+            print(f"servo: {s.mechanism}, zero {s.zero_offset_deg}, sign {s.sign}, gain "
+                  f"{s.gain}, max tilt {s.max_tilt_rad} rad")
+    missing = [n for n in SECTIONS if n not in sections]
+    return 1 if missing else 0
+
+
+def _cmd_default(args: argparse.Namespace) -> int:
+    from calibration.file import default_calibration, save_calibration
+
+    save_calibration(default_calibration(args.plate_size_m / 2, args.ball_radius_m), args.output)
+    print(f"calibration of the simulated rig written to {args.output}")
+    return 0
+
+
+def _cmd_synthetic_frame(args: argparse.Namespace) -> int:
+    import cv2
+
+    from calibration.file import default_calibration, load_calibration
+    from calibration.plate import plate_rotation
+    from deploy.render import FrameRenderer, RenderConfig, Scene
+
+    cal = load_calibration(args.calibration) if args.calibration else default_calibration()
+    tilt = tuple(_floats(args.tilt_rad, 2))
+    r = cal.plate.ball_radius_m
+    position = plate_rotation(*tilt) @ np.array([args.ball_x_m, args.ball_y_m, r])
+    scene = Scene(position, r, (tilt[0], tilt[1]), cal.plate.plate_half_size_m,
+                  not args.no_ball)
+    image, truth = FrameRenderer(cal, RenderConfig(seed=args.seed)).render(scene)
+    if not cv2.imwrite(args.output, image):
+        raise CalibrationError(f"cannot write {args.output}")
+    if truth.ball_visible:
+        print(f"ball centre at pixel ({truth.ball_center_px[0]:.1f}, "
+              f"{truth.ball_center_px[1]:.1f}), radius {truth.ball_radius_px:.1f} px")
+    print(f"frame written to {args.output}")
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ballplate-calibrate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def calib_arg(q: argparse.ArgumentParser) -> None:
+        q.add_argument("-c", "-o", "--calibration", type=Path, required=True,
+                       help="calibration file to create or update (JSON)")
+
+    q = sub.add_parser("camera", help="intrinsics and distortion from chessboard photos")
+    q.add_argument("--images", required=True, help="folder of chessboard photos")
+    q.add_argument("--pattern", default="9x6", help="inner corners, columns x rows (9x6)")
+    q.add_argument("--square-mm", type=float, default=None, help="side of one square (mm)")
+    q.add_argument("--min-images", type=int, default=5, help="refuse with fewer usable images")
+    q.add_argument("--max-rms-px", type=float, default=1.0, help="refuse above this RMS error")
+    calib_arg(q)
+    q.set_defaults(func=_cmd_camera)
+
+    q = sub.add_parser("plate", help="camera pose relative to the level plate")
+    q.add_argument("--image", required=True, help="photo of the level plate")
+    how = q.add_mutually_exclusive_group()
+    how.add_argument("--corners", help="pixels of corners +x+y, -x+y, -x-y, +x-y: 'x,y x,y ...'")
+    how.add_argument("--click", action="store_true", help="click the four corners")
+    how.add_argument("--aruco", action="store_true", help="find the ArUco corner markers")
+    q.add_argument("--per-frame", action="store_true",
+                   help="measure the plate pose from the markers in every frame")
+    q.add_argument("--plate-size-m", type=float, default=0.30, help="side of the plate (m)")
+    q.add_argument("--ball-radius-m", type=float, default=0.02, help="ball radius (m)")
+    q.add_argument("--pivot-height-m", type=float, default=0.0,
+                   help="height of the tilt axes above the plate surface (m)")
+    q.add_argument("--marker-size-m", type=float, default=0.03, help="ArUco marker side (m)")
+    q.add_argument("--marker-inset-m", type=float, default=0.005,
+                   help="gap between a marker and the plate edges (m)")
+    q.add_argument("--dictionary", default="DICT_4X4_50", help="ArUco dictionary")
+    calib_arg(q)
+    q.set_defaults(func=_cmd_plate)
+
+    q = sub.add_parser("color", help="the ball's HSV range from a sample frame")
+    q.add_argument("--image", required=True, help="a frame with the ball in view")
+    where = q.add_mutually_exclusive_group(required=True)
+    where.add_argument("--point", help="a pixel on the ball: x,y")
+    where.add_argument("--region", help="a box on the ball: x,y,width,height")
+    q.add_argument("--radius-px", type=float, default=6.0, help="sample radius around --point")
+    calib_arg(q)
+    q.set_defaults(func=_cmd_color)
+
+    q = sub.add_parser("servo", help="tilt <-> servo angle mapping, guided levelling")
+    q.add_argument("--mechanism", choices=("direct", "linkage"), default="direct")
+    q.add_argument("--layout", choices=("edges", "corners"), default="edges",
+                   help="linkage: rods to the edges or towards the corners")
+    q.add_argument("--plate-size-m", type=float, default=0.30)
+    q.add_argument("--horn-length-m", type=float, default=0.035)
+    q.add_argument("--rod-length-m", type=float, default=0.08)
+    q.add_argument("--attachment-fraction", type=float, default=0.4,
+                   help="linkage: rod attachment distance as a fraction of the half size")
+    q.add_argument("--zero-deg", help="levelling offsets: s1,s2 (degrees)")
+    q.add_argument("--sign", help="mounting signs: ±1,±1")
+    q.add_argument("--gain", help="servo gains: g1,g2")
+    q.add_argument("--limit-deg", type=float, default=None, help="servo horn limit (degrees)")
+    q.add_argument("--max-tilt-rad", type=float, default=None, help="tilt that must be reachable")
+    q.add_argument("--guided", action="store_true",
+                   help="interactive levelling, sign and gain procedure")
+    calib_arg(q)
+    q.set_defaults(func=_cmd_servo)
+
+    q = sub.add_parser("show", help="validate a calibration file and summarise it")
+    q.add_argument("file", type=Path)
+    q.set_defaults(func=_cmd_show)
+
+    q = sub.add_parser("default", help="write the calibration of the simulated rig")
+    q.add_argument("-o", "--output", type=Path, required=True)
+    q.add_argument("--plate-size-m", type=float, default=0.30)
+    q.add_argument("--ball-radius-m", type=float, default=0.02)
+    q.set_defaults(func=_cmd_default)
+
+    q = sub.add_parser("synthetic-frame", help="render a frame of the simulated rig (PNG)")
+    q.add_argument("-o", "--output", required=True)
+    q.add_argument("--calibration", "-c", default=None, help="rig (default: the simulated one)")
+    q.add_argument("--ball-x-m", type=float, default=0.0)
+    q.add_argument("--ball-y-m", type=float, default=0.0)
+    q.add_argument("--tilt-rad", default="0,0", help="θx,θy")
+    q.add_argument("--no-ball", action="store_true")
+    q.add_argument("--seed", type=int, default=0)
+    q.set_defaults(func=_cmd_synthetic_frame)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``ballplate-calibrate``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    if getattr(args, "command", None) == "camera":
+        args.square_mm_given = args.square_mm is not None
+        args.square_mm = args.square_mm or 1.0
+    try:
+        return int(args.func(args))
+    except CalibrationError as exc:
+        print(f"ballplate-calibrate {args.command}: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
