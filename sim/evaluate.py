@@ -1,0 +1,463 @@
+"""Evaluation harness: run a controller on a seeded scenario set and measure it.
+
+Library use (the trainer's periodic held-out evaluation calls this)::
+
+    from sim.evaluate import evaluate
+    result = evaluate(controller, "edge", episodes=100, seed=0, preset="rig")
+    print(result.table())
+
+Command line: ``ballplate-eval --controller pid|lqr|PATH --scenarios NAME [NAME ...]
+--episodes N --seed S --preset P --out DIR`` prints a table, writes ``<set>.json`` and PNG figures
+(return histogram, trajectories) into DIR.
+
+Metrics, per episode, from the true ball state (d = distance of the ball centre from the plate
+centre, sampled at every control step):
+
+* dropped: the ball left the plate (the episode terminated).
+* settle time to r: the earliest time after which d < r holds at every step up to the end of the
+  episode; undefined when dropped or when d ≥ r at the end.
+* success: not dropped, and d < 2 cm at every step of the final second.
+* steady-state RMS error: RMS of d over the final 2 s (episodes that were not dropped).
+* control effort: mean tilt rate commanded, Σ(|Δθx| + |Δθy|) / episode time (rad/s).
+* return: sum of rewards.
+
+Set figures: success and drop rate over all episodes; median settle times over the episodes where
+they are defined (with the fraction that settled); mean steady-state RMS; mean effort; return mean
+and standard deviation. For the ``edge`` and ``hard`` sets the harness also counts the starts a
+braking oracle can save (:func:`sim.scenarios.brake_feasible`) and the success rate on those.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.scenarios import SCENARIO_SETS, ScenarioSet, brake_feasible, make_scenarios
+
+__all__ = ["EpisodeResult", "EvalResult", "EvaluationError", "evaluate", "load_controller",
+           "main"]
+
+SUCCESS_RADIUS_M = 0.02
+FINE_RADIUS_M = 0.005
+SUCCESS_WINDOW_S = 1.0
+STEADY_WINDOW_S = 2.0
+
+
+class EvaluationError(RuntimeError):
+    """A controller could not be loaded or an evaluation could not run."""
+
+
+@dataclass
+class EpisodeResult:
+    """What one episode measured."""
+
+    index: int
+    """Scenario index in its set."""
+    seed: int
+    """Scenario seed."""
+    edge: bool
+    """Edge start."""
+    feasible: bool | None
+    """The braking oracle saves this start (None: not checked)."""
+    steps: int
+    """Control steps run."""
+    dropped: bool
+    """The ball left the plate."""
+    success: bool
+    """Not dropped and within 2 cm over the final second."""
+    settle_2cm_s: float | None
+    """Settle time to 2 cm (s), None when undefined."""
+    settle_5mm_s: float | None
+    """Settle time to 5 mm (s), None when undefined."""
+    steady_rms_m: float | None
+    """RMS distance over the final 2 s (m), None when dropped."""
+    effort_radps: float
+    """Mean commanded tilt rate (rad/s)."""
+    episode_return: float
+    """Sum of rewards."""
+
+
+@dataclass
+class EvalResult:
+    """A controller's figures on one scenario set."""
+
+    controller: str
+    """Controller name or policy path."""
+    scenario_set: str
+    """Scenario set name."""
+    preset: str
+    """Environment preset."""
+    seed: int
+    """Scenario seed."""
+    episodes: int
+    """Episodes run."""
+    success_rate: float
+    """Fraction of successful episodes."""
+    drop_rate: float
+    """Fraction of dropped episodes."""
+    median_settle_2cm_s: float | None
+    """Median settle time to 2 cm over the episodes that settled (s)."""
+    settled_2cm_rate: float
+    """Fraction of episodes that settled to 2 cm."""
+    median_settle_5mm_s: float | None
+    """Median settle time to 5 mm over the episodes that settled (s)."""
+    settled_5mm_rate: float
+    """Fraction of episodes that settled to 5 mm."""
+    steady_rms_m: float | None
+    """Mean steady-state RMS error over the episodes not dropped (m)."""
+    effort_radps: float
+    """Mean commanded tilt rate (rad/s)."""
+    return_mean: float
+    """Mean return."""
+    return_std: float
+    """Standard deviation of the return."""
+    feasible: int | None
+    """Starts the braking oracle saves (None: not checked)."""
+    success_rate_feasible: float | None
+    """Success rate on those starts."""
+    episode_results: list[EpisodeResult] = field(default_factory=list, repr=False)
+    """Per-episode figures."""
+    trajectories: list[dict[str, list[float]]] = field(default_factory=list, repr=False)
+    """True plate-frame paths of the first episodes: t_s, x_m, y_m, d_m."""
+
+    def summary(self) -> dict[str, Any]:
+        """The set figures without per-episode data."""
+        out = asdict(self)
+        out.pop("episode_results")
+        out.pop("trajectories")
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """Everything, JSON-ready."""
+        out = self.summary()
+        out["episode_results"] = [asdict(e) for e in self.episode_results]
+        out["trajectories"] = self.trajectories
+        out["definitions"] = {
+            "success": f"not dropped and d < {SUCCESS_RADIUS_M} m at every step of the final "
+                       f"{SUCCESS_WINDOW_S} s",
+            "settle_time": "earliest time after which d < r at every step to the episode end",
+            "steady_rms_m": f"RMS of d over the final {STEADY_WINDOW_S} s, episodes not dropped",
+            "effort_radps": "sum of |dtheta_x| + |dtheta_y| over the episode / episode time",
+        }
+        return out
+
+    def table(self) -> str:
+        """A one-set table (see :func:`format_table` for several)."""
+        return format_table([self])
+
+
+def _fmt(value: float | None, scale: float = 1.0, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    return f"{value * scale:.{digits}f}"
+
+
+def format_table(results: list[EvalResult]) -> str:
+    """A Markdown table, one row per result."""
+    head = ("| controller | set | success | drop | settle 2 cm (s) | settle 5 mm (s) | "
+            "steady RMS (mm) | effort (rad/s) | return mean ± std | oracle-savable: success |")
+    rule = "|" + "---|" * 10
+    rows = [head, rule]
+    for r in results:
+        feasible = "—" if r.feasible is None else (
+            f"{r.feasible}/{r.episodes}: {_fmt(r.success_rate_feasible, 100, 0)} %")
+        rows.append(
+            f"| {r.controller} | {r.scenario_set} | {r.success_rate * 100:.0f} % | "
+            f"{r.drop_rate * 100:.0f} % | {_fmt(r.median_settle_2cm_s)} "
+            f"({r.settled_2cm_rate * 100:.0f} %) | {_fmt(r.median_settle_5mm_s)} "
+            f"({r.settled_5mm_rate * 100:.0f} %) | {_fmt(r.steady_rms_m, 1000)} | "
+            f"{r.effort_radps:.3f} | {r.return_mean:.1f} ± {r.return_std:.1f} | {feasible} |")
+    return "\n".join(rows)
+
+
+def _settle_time(d: np.ndarray, radius: float, period_s: float) -> float | None:
+    outside = np.flatnonzero(d >= radius)
+    if outside.size == 0:
+        return 0.0
+    last = int(outside[-1])
+    if last == d.size - 1:
+        return None
+    return (last + 1) * period_s
+
+
+def load_controller(spec: str, preset: str = "rig") -> Any:
+    """``"pid"``, ``"lqr"``, an ``.onnx`` policy or a ``.pth``/``.pt`` training checkpoint."""
+    from sim.controllers import make_controller
+
+    if spec in ("pid", "lqr"):
+        return make_controller(spec, preset=preset)
+    path = Path(spec)
+    suffix = path.suffix.lower()
+    if suffix not in (".onnx", ".pth", ".pt"):
+        raise EvaluationError(f"controller must be 'pid', 'lqr' or a policy file "
+                              f"(.onnx, .pth, .pt), got {spec!r}")
+    if not path.is_file():
+        raise EvaluationError(f"policy file {spec!r} does not exist")
+    if suffix == ".onnx":
+        try:
+            from deploy.policy import OnnxPolicy
+        except ImportError as exc:
+            raise EvaluationError(f"cannot load {spec!r}: deploy.policy.OnnxPolicy is not "
+                                  f"available ({exc}); is onnxruntime installed?") from exc
+        return OnnxPolicy(str(path))
+    try:
+        from training.policy import load_checkpoint_policy
+    except ImportError as exc:
+        raise EvaluationError(f"cannot load {spec!r}: training.policy.load_checkpoint_policy "
+                              f"is not available ({exc}); install the 'train' extra") from exc
+    return load_checkpoint_policy(str(path))
+
+
+def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 100,
+             seed: int = 0, preset: str = "rig", progress: bool = True,
+             name: str | None = None, check_feasibility: bool | None = None,
+             keep_trajectories: int = 10) -> EvalResult:
+    """Run ``controller`` (``reset()`` / ``act(obs)``) on every scenario of a set.
+
+    ``scenario_set`` is a set name (drawn with ``episodes``, ``seed``, ``preset``) or a ready
+    :class:`~sim.scenarios.ScenarioSet`. ``check_feasibility`` runs the braking oracle on each
+    start (default: for the ``edge`` and ``hard`` sets).
+    """
+    from sim.env import BallPlateEnv
+
+    if isinstance(scenario_set, str):
+        scenario_set = make_scenarios(scenario_set, episodes, seed, preset)
+    if check_feasibility is None:
+        check_feasibility = scenario_set.name in ("edge", "hard")
+    label = name or getattr(controller, "name", None) or type(controller).__name__
+    env = BallPlateEnv(config=scenario_set.config)
+    period = scenario_set.config.control_period_s
+    success_steps = int(round(SUCCESS_WINDOW_S / period))
+    steady_steps = int(round(STEADY_WINDOW_S / period))
+    max_steps = scenario_set.config.max_episode_steps
+    results: list[EpisodeResult] = []
+    trajectories: list[dict[str, list[float]]] = []
+    iterator: Any = scenario_set.scenarios
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc=f"{label} on {scenario_set.name}", unit="ep",
+                        file=sys.stderr)
+    try:
+        for sc in iterator:
+            feasible = brake_feasible(sc, scenario_set.config) if check_feasibility else None
+            obs, info = env.reset(seed=sc.seed, options=sc.options)
+            controller.reset()
+            d = np.empty(max_steps)
+            keep = len(trajectories) < keep_trajectories
+            xs: list[float] = []
+            ys: list[float] = []
+            total, effort, n = 0.0, 0.0, 0
+            terminated = False
+            for n in range(1, max_steps + 1):  # noqa: B007 - n is read after the loop
+                action = np.asarray(controller.act(obs), dtype=np.float64).reshape(2)
+                obs, reward, terminated, truncated, info = env.step(action)
+                total += reward
+                effort += abs(action[0]) + abs(action[1])
+                d[n - 1] = info["distance_m"]
+                if keep:
+                    xs.append(float(info["position_plate_m"][0]))
+                    ys.append(float(info["position_plate_m"][1]))
+                if terminated or truncated:
+                    break
+            d = d[:n]
+            dropped = bool(terminated)
+            full = n >= max_steps
+            success = (not dropped and full
+                       and bool(np.all(d[-success_steps:] < SUCCESS_RADIUS_M)))
+            results.append(EpisodeResult(
+                index=sc.index, seed=sc.seed, edge=sc.edge, feasible=feasible, steps=n,
+                dropped=dropped, success=success,
+                settle_2cm_s=None if dropped else _settle_time(d, SUCCESS_RADIUS_M, period),
+                settle_5mm_s=None if dropped else _settle_time(d, FINE_RADIUS_M, period),
+                steady_rms_m=None if dropped else float(np.sqrt(np.mean(d[-steady_steps:]**2))),
+                effort_radps=effort / (n * period), episode_return=float(total)))
+            if keep:
+                t = (np.arange(1, n + 1) * period).round(4).tolist()
+                trajectories.append({"index": sc.index, "t_s": t, "x_m": xs, "y_m": ys,
+                                     "d_m": d.tolist(), "dropped": dropped})
+    finally:
+        env.close()
+    return _aggregate(label, scenario_set, results, trajectories)
+
+
+def _aggregate(label: str, scenario_set: ScenarioSet, results: list[EpisodeResult],
+               trajectories: list[dict[str, Any]]) -> EvalResult:
+    n = len(results)
+    returns = np.array([r.episode_return for r in results])
+
+    def median(values: list[float | None]) -> float | None:
+        defined = [v for v in values if v is not None]
+        return float(np.median(defined)) if defined else None
+
+    s2 = [r.settle_2cm_s for r in results]
+    s5 = [r.settle_5mm_s for r in results]
+    rms = [r.steady_rms_m for r in results if r.steady_rms_m is not None]
+    checked = [r for r in results if r.feasible is not None]
+    feasible = [r for r in checked if r.feasible]
+    return EvalResult(
+        controller=label, scenario_set=scenario_set.name, preset=scenario_set.preset,
+        seed=scenario_set.seed, episodes=n,
+        success_rate=sum(r.success for r in results) / n,
+        drop_rate=sum(r.dropped for r in results) / n,
+        median_settle_2cm_s=median(s2), settled_2cm_rate=sum(v is not None for v in s2) / n,
+        median_settle_5mm_s=median(s5), settled_5mm_rate=sum(v is not None for v in s5) / n,
+        steady_rms_m=float(np.mean(rms)) if rms else None,
+        effort_radps=float(np.mean([r.effort_radps for r in results])),
+        return_mean=float(returns.mean()), return_std=float(returns.std()),
+        feasible=len(feasible) if checked else None,
+        success_rate_feasible=(sum(r.success for r in feasible) / len(feasible)
+                               if feasible else None),
+        episode_results=results, trajectories=trajectories)
+
+
+# ------------------------------------------------------------------------------- output files
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON through a temporary file and ``os.replace`` (never a half-written file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=1)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        with _suppress():
+            os.unlink(tmp)
+        raise
+
+
+def _suppress():  # noqa: ANN202 - context manager
+    import contextlib
+
+    return contextlib.suppress(OSError)
+
+
+def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[Path]:
+    """Return histogram and trajectory figures as PNGs (written atomically)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stem = f"{_slug(result.controller)}_{result.scenario_set}"
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    returns = [e.episode_return for e in result.episode_results]
+    ax.hist(returns, bins=20, color="tab:blue", edgecolor="white")
+    ax.axvline(result.return_mean, color="k", linestyle="--",
+               label=f"mean {result.return_mean:.1f}")
+    ax.set_xlabel("episode return")
+    ax.set_ylabel("episodes")
+    ax.set_title(f"{result.controller} on '{result.scenario_set}' ({result.episodes} episodes, "
+                 f"seed {result.seed})")
+    ax.legend()
+    fig.tight_layout()
+    paths.append(_savefig(fig, out_dir / f"{stem}_returns.png"))
+    plt.close(fig)
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    for tr in result.trajectories:
+        style = "--" if tr["dropped"] else "-"
+        ax1.plot(tr["x_m"], tr["y_m"], style, linewidth=1)
+        ax1.plot(tr["x_m"][:1], tr["y_m"][:1], "o", markersize=3, color="k")
+        ax2.plot(tr["t_s"], np.asarray(tr["d_m"]) * 1000, style, linewidth=1)
+    h = half_size_m
+    ax1.plot([-h, h, h, -h, -h], [-h, -h, h, h, -h], "k-", linewidth=1.5)
+    ax1.set_aspect("equal")
+    ax1.set_xlabel("x on plate (m)")
+    ax1.set_ylabel("y on plate (m)")
+    ax1.set_title("ball paths (dots: starts, dashed: dropped)")
+    ax2.axhline(SUCCESS_RADIUS_M * 1000, color="k", linestyle=":", label="2 cm")
+    ax2.set_yscale("log")
+    ax2.set_xlabel("time (s)")
+    ax2.set_ylabel("distance from centre (mm)")
+    ax2.set_title(f"{result.controller} on '{result.scenario_set}'")
+    ax2.legend()
+    fig.tight_layout()
+    paths.append(_savefig(fig, out_dir / f"{stem}_trajectories.png"))
+    plt.close(fig)
+    return paths
+
+
+def _savefig(fig: Any, path: Path) -> Path:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    except BaseException:
+        with _suppress():
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _slug(text: str) -> str:
+    base = Path(text).stem if ("/" in text or "." in text) else text
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in base)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``ballplate-eval``: evaluate a controller or policy on scenario sets."""
+    parser = argparse.ArgumentParser(
+        prog="ballplate-eval",
+        description="Evaluate a controller (pid, lqr) or a policy file (.onnx, .pth, .pt) on "
+                    "seeded scenario sets of the ball-and-plate simulator.")
+    parser.add_argument("--controller", default="lqr",
+                        help="pid, lqr, or a path to an .onnx policy or a .pth/.pt checkpoint")
+    parser.add_argument("--scenarios", nargs="+", default=["nominal"],
+                        help=f"scenario set(s): {', '.join(SCENARIO_SETS)} or all")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per set")
+    parser.add_argument("--seed", type=int, default=0, help="scenario seed")
+    parser.add_argument("--preset", default="rig", help="environment preset: rig, nominal, seed")
+    parser.add_argument("--out", default=None,
+                        help="output folder (default runs/eval/<controller>)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    args = parser.parse_args(argv)
+
+    sets = list(SCENARIO_SETS) if args.scenarios == ["all"] else args.scenarios
+    for name in sets:
+        if name not in SCENARIO_SETS:
+            parser.error(f"unknown scenario set {name!r}; choose from "
+                         f"{', '.join(SCENARIO_SETS)} or all")
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    try:
+        controller = load_controller(args.controller, args.preset)
+        out_dir = Path(args.out or Path("runs") / "eval" / _slug(args.controller))
+        results = []
+        for name in sets:
+            scenario_set = make_scenarios(name, args.episodes, args.seed, args.preset)
+            result = evaluate(controller, scenario_set, progress=not args.no_progress,
+                              name=args.controller)
+            results.append(result)
+            write_json_atomic(out_dir / f"{_slug(args.controller)}_{name}.json",
+                              {**result.to_dict(),
+                               "config_hash": scenario_set.config.config_hash(),
+                               "command": "ballplate-eval " + " ".join(
+                                   sys.argv[1:] if argv is None else argv)})
+            if not args.no_figures:
+                save_figures(result, out_dir, scenario_set.config.physics.plate_half_size_m)
+    except (EvaluationError, ValueError) as exc:
+        print(f"ballplate-eval: error: {exc}", file=sys.stderr)
+        return 2
+    print(format_table(results))
+    print(f"\nwritten to {out_dir}/")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
