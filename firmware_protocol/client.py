@@ -1,0 +1,590 @@
+"""Host side of the servo link: :class:`ServoLink` over any pyserial URL.
+
+``ServoLink("/dev/ttyUSB0")``, a pty path from ``ballplate-device-sim``, ``socket://host:port`` and
+``spy://...`` all take the same code path (``serial.serial_for_url``). In the control loop only
+:meth:`ServoLink.send` (non-blocking, latest-wins) and :meth:`ServoLink.read` (drains the port,
+keeps the newest telemetry) are called; neither blocks nor flushes. A device reset (new boot id)
+is noticed and recovered without blocking: the link says HELLO again and, if it was armed, arms
+again. On ``close()`` and on leaving the ``with`` block, also after an exception, the device is
+disarmed, which ramps the plate to level.
+
+Example::
+
+    with ServoLink(port, config=LinkConfig(level_deg=(0.0, 0.0))) as link:
+        link.arm()
+        while running:
+            sent_deg = link.send(s1_deg, s2_deg)
+            sample = link.read()
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+from firmware_protocol import codec
+from firmware_protocol.codec import (
+    PROTOCOL_MAJOR,
+    PROTOCOL_MINOR,
+    ErrorCode,
+    Frame,
+    State,
+    StreamDecoder,
+)
+from firmware_protocol.errors import (
+    DeviceNotConnectedError,
+    DeviceRejectedError,
+    HandshakeError,
+    LinkLostError,
+    ProtocolError,
+    ProtocolTimeoutError,
+    VersionMismatchError,
+)
+
+__all__ = ["LinkConfig", "LinkStats", "ServoLink", "TelemetrySample"]
+
+log = logging.getLogger(__name__)
+_U32 = 0xFFFFFFFF
+_READ_CHUNK = 65536
+
+
+def _host_us() -> int:
+    return int(time.monotonic() * 1e6) & _U32
+
+
+@dataclass
+class LinkConfig:
+    """How the host talks to the device and what it arms it with."""
+
+    baudrate: int = 115200
+    """Serial baud rate (ignored by ptys and sockets)."""
+    watchdog_ms: int = 100
+    """Device watchdog: longest gap between set-points before it levels the plate (10..5000)."""
+    slew_limit_deg_per_s: int = 600
+    """Fastest the device may move a servo while armed (°/s, 1..65535)."""
+    servo_min_deg: tuple[float, float] = (-45.0, -45.0)
+    """Lowest horn angle per servo (°, relative to the servo centre); set-points are clipped."""
+    servo_max_deg: tuple[float, float] = (45.0, 45.0)
+    """Highest horn angle per servo (°)."""
+    level_deg: tuple[float, float] = (0.0, 0.0)
+    """Horn angles that put the plate level (``ServoMap.tilt_to_servo(0, 0)``)."""
+    level_slew_deg_per_s: int | None = None
+    """Rate of the ramp to level after failsafe/DISARM (°/s); None keeps the device's value."""
+    telemetry_period_ms: int | None = None
+    """Period of unsolicited telemetry (5..1000 ms); None keeps the device's value (20)."""
+    handshake_timeout_s: float = 3.0
+    """How long connect() waits for HELLO_REPLY (a real Arduino boots ~1.5 s after opening)."""
+    request_timeout_s: float = 0.3
+    """How long a command waits for its ACK/NAK before it is sent again."""
+    request_retries: int = 3
+    """How many times a command is sent before ProtocolTimeoutError."""
+    write_timeout_s: float = 0.005
+    """Longest a write may block when the OS buffer is full; the set-point is then dropped."""
+    auto_recover: bool = True
+    """After a device reset, say HELLO again and re-arm if the host had armed."""
+    rearm_after_failsafe: bool = False
+    """Re-arm automatically when the device reports FAILSAFE while the host wants it armed."""
+    disarm_wait_s: float = 1.0
+    """On close, how long to wait for the servos to reach level (0: do not wait)."""
+
+    def __post_init__(self) -> None:
+        if not 10 <= self.watchdog_ms <= 5000:
+            raise ValueError(f"LinkConfig.watchdog_ms must lie in 10..5000, got "
+                             f"{self.watchdog_ms!r}")
+        if not 1 <= self.slew_limit_deg_per_s <= 65535:
+            raise ValueError("LinkConfig.slew_limit_deg_per_s must lie in 1..65535, got "
+                             f"{self.slew_limit_deg_per_s!r}")
+        for name in ("servo_min_deg", "servo_max_deg", "level_deg"):
+            value = tuple(float(v) for v in getattr(self, name))
+            if len(value) != 2 or not all(math.isfinite(v) and -90 <= v <= 90 for v in value):
+                raise ValueError(f"LinkConfig.{name} must be two angles within ±90°, "
+                                 f"got {getattr(self, name)!r}")
+            setattr(self, name, value)
+        for i in (0, 1):
+            lo, hi, lv = self.servo_min_deg[i], self.servo_max_deg[i], self.level_deg[i]
+            if not lo < hi:
+                raise ValueError(f"LinkConfig.servo_min_deg[{i}] ({lo}) must be below "
+                                 f"servo_max_deg[{i}] ({hi})")
+            if not lo <= lv <= hi:
+                raise ValueError(f"LinkConfig.level_deg[{i}] ({lv}) must lie within "
+                                 f"[{lo}, {hi}]")
+        if self.telemetry_period_ms is not None and not 5 <= self.telemetry_period_ms <= 1000:
+            raise ValueError("LinkConfig.telemetry_period_ms must be None or in 5..1000, got "
+                             f"{self.telemetry_period_ms!r}")
+        if self.level_slew_deg_per_s is not None and not 1 <= self.level_slew_deg_per_s <= 65535:
+            raise ValueError("LinkConfig.level_slew_deg_per_s must be None or in 1..65535, got "
+                             f"{self.level_slew_deg_per_s!r}")
+        for name in ("handshake_timeout_s", "request_timeout_s", "write_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"LinkConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.request_retries < 1:
+            raise ValueError(f"LinkConfig.request_retries must be >= 1, got "
+                             f"{self.request_retries!r}")
+        if self.disarm_wait_s < 0:
+            raise ValueError(f"LinkConfig.disarm_wait_s must be >= 0, got {self.disarm_wait_s!r}")
+
+
+@dataclass(frozen=True)
+class TelemetrySample:
+    """The newest TELEMETRY and what the host made of it."""
+
+    state: int
+    """Device state (``codec.State``)."""
+    servo_deg: tuple[float, float]
+    """Servo outputs after clamp and slew (or measured, with SERVO_FEEDBACK), degrees."""
+    fault_bits: int
+    """``codec.Fault`` bits."""
+    received_s: float
+    """``time.monotonic()`` when the host decoded it."""
+    rtt_s: float | None
+    """Set-point to telemetry round trip if this telemetry answered a new set-point, else None."""
+    fresh: bool
+    """True if it arrived during the ``read()`` call that returned it."""
+    telemetry: codec.Telemetry
+    """The raw message (counters, device time, boot id, sequence numbers)."""
+
+    @property
+    def state_name(self) -> str:
+        """``"boot"``, ``"idle"``, ``"armed"`` or ``"failsafe"``."""
+        return State.NAMES.get(self.state, f"unknown({self.state})")
+
+    @property
+    def armed(self) -> bool:
+        """True while the device accepts set-points."""
+        return self.state == State.ARMED
+
+
+@dataclass
+class LinkStats:
+    """Counters of one link session."""
+
+    setpoints_sent: int = 0
+    bytes_sent: int = 0
+    bytes_received: int = 0
+    telemetry_received: int = 0
+    write_stalls: int = 0
+    """Set-points dropped because the OS buffer stayed full for write_timeout_s."""
+    nonfinite_setpoints: int = 0
+    """Set-points that were NaN/inf and were replaced by the level position."""
+    resets_detected: int = 0
+    rearms: int = 0
+    naks: int = 0
+    rtt_s: deque[float] = field(default_factory=lambda: deque(maxlen=10000))
+    """Recent round-trip times (seconds)."""
+
+
+class ServoLink:
+    """A servo link to a ballplate device (real or simulated) over a pyserial URL."""
+
+    def __init__(self, port_url: str, baudrate: int | None = None,
+                 config: LinkConfig | None = None) -> None:
+        """Remember where the device is; nothing is opened until :meth:`connect`."""
+        self.port_url = port_url
+        self.config = config or LinkConfig()
+        if baudrate is not None:
+            self.config.baudrate = baudrate
+        self.stats = LinkStats()
+        self.hello: codec.HelloReply | None = None
+        self.link_lost = False
+        self._ser = None
+        self._decoder = StreamDecoder()
+        self._tx_seq = 0
+        self._want_armed = False
+        self._last_setpoint_seq: int | None = None
+        self._latest: TelemetrySample | None = None
+        self._last_tel_seq: int | None = None
+        self._replies: list[Frame] = []
+        self._pending_nonce: int | None = None
+        self._recover_sent_s = 0.0
+        self._rearm_sent_s = 0.0
+        self._pending_arm_seq: int | None = None
+        self._prefix_delimiter = True
+
+    # ---------------------------------------------------------------------------- properties
+    @property
+    def is_connected(self) -> bool:
+        """True between a successful connect() and close()."""
+        return self._ser is not None and self.hello is not None and not self.link_lost
+
+    @property
+    def boot_id(self) -> int | None:
+        """Boot id of the device session the link is talking to."""
+        return self.hello.boot_id if self.hello else None
+
+    @property
+    def drops(self) -> dict[str, int]:
+        """Frames from the device the host dropped, by reason (``codec.DROP_REASONS``)."""
+        return dict(self._decoder.drops)
+
+    @property
+    def recovering(self) -> bool:
+        """True while the link is re-handshaking or re-arming after a device reset."""
+        return self._pending_nonce is not None or self._pending_arm_seq is not None
+
+    def seconds_since_telemetry(self) -> float:
+        """Time since the last TELEMETRY arrived (inf if none yet): a stall or cut detector."""
+        if self._latest is None:
+            return math.inf
+        return time.monotonic() - self._latest.received_s
+
+    # ---------------------------------------------------------------------------- lifecycle
+    def connect(self) -> codec.HelloReply:
+        """Open the port and handshake; raises VersionMismatchError on another major version."""
+        import serial  # pyserial; imported here so the codec stays importable without it
+
+        if self._ser is not None:
+            raise ProtocolError(f"{self.port_url}: already connected; call close() first")
+        try:
+            self._ser = serial.serial_for_url(self.port_url, baudrate=self.config.baudrate,
+                                              timeout=0,
+                                              write_timeout=self.config.write_timeout_s)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise LinkLostError(f"cannot open {self.port_url!r}: {exc}; is the device "
+                                "plugged in / the simulated device running?") from exc
+        self.link_lost = False
+        try:
+            self.hello = self._handshake(self.config.handshake_timeout_s)
+            cfg = self.config
+            if cfg.telemetry_period_ms is not None:
+                self.set_config(codec.ConfigKey.TELEMETRY_PERIOD_MS, cfg.telemetry_period_ms)
+            if cfg.level_slew_deg_per_s is not None:
+                self.set_config(codec.ConfigKey.LEVEL_SLEW_DEG_PER_S, cfg.level_slew_deg_per_s)
+        except BaseException:
+            self._close_port()
+            raise
+        return self.hello
+
+    def _handshake(self, timeout_s: float) -> codec.HelloReply:
+        nonce = int.from_bytes(os.urandom(4), "little") | 1
+        deadline = time.monotonic() + timeout_s
+        next_send = 0.0
+        while time.monotonic() < deadline:
+            if time.monotonic() >= next_send:
+                self._write_frame(codec.Hello(PROTOCOL_MAJOR, PROTOCOL_MINOR, nonce))
+                next_send = time.monotonic() + 0.25
+            for frame in self._poll_frames():
+                m = frame.message
+                if isinstance(m, codec.HelloReply) and m.nonce == nonce:
+                    if m.proto_major != PROTOCOL_MAJOR:
+                        raise VersionMismatchError(
+                            f"{self.port_url}: the device speaks protocol "
+                            f"v{m.proto_major}.{m.proto_minor} (firmware "
+                            f"{m.fw_major}.{m.fw_minor}.{m.fw_patch}), this host speaks "
+                            f"v{PROTOCOL_MAJOR}.{PROTOCOL_MINOR}; major versions must match. "
+                            "Flash the firmware from this ballplate release or install the "
+                            "ballplate version that matches the firmware.")
+                    return m
+            time.sleep(0.002)
+        raise HandshakeError(
+            f"{self.port_url}: no HELLO_REPLY within {timeout_s:.1f} s (sent HELLO every "
+            f"0.25 s; decoder drops: {dict(self._decoder.drops)}). Check the baud rate "
+            f"({self.config.baudrate}), the cable and that the ballplate firmware is flashed.")
+
+    def close(self) -> None:
+        """Disarm (the device ramps to level), wait for level, close the port. Idempotent."""
+        if self._ser is None:
+            return
+        try:
+            if not self.link_lost and self.hello is not None:
+                self.disarm(wait_level_s=self.config.disarm_wait_s)
+        except ProtocolError as exc:
+            log.warning("%s: could not disarm on close: %s", self.port_url, exc)
+        finally:
+            self._close_port()
+
+    def _close_port(self) -> None:
+        ser, self._ser = self._ser, None
+        self.hello = None
+        self._want_armed = False
+        if ser is not None:
+            try:
+                ser.close()
+            except Exception as exc:  # noqa: BLE001 - closing a dead port may raise anything
+                log.debug("closing %s: %s", self.port_url, exc)
+
+    def __enter__(self) -> ServoLink:
+        if self._ser is None:
+            self.connect()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---------------------------------------------------------------------------- commands
+    def arm(self, watchdog_ms: int | None = None, slew_limit_deg_per_s: int | None = None
+            ) -> None:
+        """Arm with the configured limits (optionally overriding watchdog and slew limit)."""
+        cfg = self.config
+        if watchdog_ms is not None or slew_limit_deg_per_s is not None:
+            cfg.watchdog_ms = watchdog_ms if watchdog_ms is not None else cfg.watchdog_ms
+            cfg.slew_limit_deg_per_s = (slew_limit_deg_per_s if slew_limit_deg_per_s is not None
+                                        else cfg.slew_limit_deg_per_s)
+            cfg.__post_init__()
+        self._want_armed = True
+        for attempt in range(2):
+            try:
+                self._request(self._arm_message(), (codec.Ack,))
+                return
+            except DeviceRejectedError as exc:
+                if exc.code == ErrorCode.STALE_BOOT_ID and attempt == 0:
+                    self.hello = self._handshake(self.config.handshake_timeout_s)
+                    continue
+                self._want_armed = False
+                raise
+
+    def _arm_message(self) -> codec.Arm:
+        cfg = self.config
+        assert self.hello is not None
+        return codec.Arm(
+            cfg.watchdog_ms, cfg.slew_limit_deg_per_s,
+            _cdeg(cfg.servo_min_deg[0]), _cdeg(cfg.servo_max_deg[0]),
+            _cdeg(cfg.servo_min_deg[1]), _cdeg(cfg.servo_max_deg[1]),
+            _cdeg(cfg.level_deg[0]), _cdeg(cfg.level_deg[1]), self.hello.boot_id)
+
+    def disarm(self, wait_level_s: float = 0.0) -> None:
+        """DISARM (the device ramps to level); optionally wait until telemetry shows level."""
+        self._want_armed = False
+        self._request(codec.Disarm(), (codec.Ack,))
+        if wait_level_s <= 0:
+            return
+        level = self.config.level_deg
+        deadline = time.monotonic() + wait_level_s
+        while time.monotonic() < deadline:
+            sample = self.read()
+            if (sample is not None and sample.fresh and sample.state != State.ARMED
+                    and all(abs(s - lv) < 0.02 for s, lv in zip(sample.servo_deg, level,
+                                                                 strict=True))):
+                return
+            time.sleep(0.005)
+
+    def ping(self) -> float:
+        """Round trip of a PING (seconds)."""
+        t = _host_us()
+        self._request(codec.Ping(t), (codec.Pong,))
+        return ((_host_us() - t) & _U32) / 1e6
+
+    def get_config(self, key: int) -> int:
+        """Read a device config value (``codec.ConfigKey``)."""
+        reply = self._request(codec.GetConfig(key), (codec.ConfigValue,))
+        return reply.value  # type: ignore[attr-defined]
+
+    def set_config(self, key: int, value: int) -> int:
+        """Set a device config value (not while armed); returns the value now in force."""
+        reply = self._request(codec.SetConfig(key, value), (codec.ConfigValue,))
+        return reply.value  # type: ignore[attr-defined]
+
+    def _request(self, message: codec.Message, expect: tuple[type, ...]) -> codec.Message:
+        self._check_connected()
+        for _ in range(self.config.request_retries):
+            seq = self._write_frame(message)
+            deadline = time.monotonic() + self.config.request_timeout_s
+            while time.monotonic() < deadline:
+                for frame in self._poll_frames():
+                    reply = self._match(frame, message, seq, expect)
+                    if reply is not None:
+                        return reply
+                time.sleep(0.001)
+        raise ProtocolTimeoutError(
+            f"{self.port_url}: no answer to {type(message).__name__} after "
+            f"{self.config.request_retries} tries of {self.config.request_timeout_s:.2f} s; "
+            "the device may be stalled or the link broken")
+
+    def _match(self, frame: Frame, sent: codec.Message, seq: int,
+               expect: tuple[type, ...]) -> codec.Message | None:
+        m = frame.message
+        if isinstance(m, codec.Nak) and m.acked_seq == seq and m.acked_type == sent.TYPE:
+            self.stats.naks += 1
+            raise DeviceRejectedError(
+                m.error, f"{self.port_url}: the device refused {type(sent).__name__}: "
+                f"{ErrorCode.NAMES.get(m.error, m.error)} (code {m.error}, device state "
+                f"{State.NAMES.get(m.state, m.state)})")
+        if not isinstance(m, expect):
+            return None
+        if isinstance(m, codec.Ack):
+            return m if (m.acked_seq == seq and m.acked_type == sent.TYPE) else None
+        if isinstance(m, codec.Pong):
+            return m if m.echo_host_time_us == sent.host_time_us else None  # type: ignore
+        if isinstance(m, codec.ConfigValue):
+            return m if m.key == sent.key else None  # type: ignore[attr-defined]
+        return m
+
+    # ---------------------------------------------------------------------------- hot path
+    def send(self, servo1_deg: float, servo2_deg: float) -> tuple[float, float]:
+        """Send a latest-wins set-point; returns the angles actually sent (clipped, 0.01°).
+
+        Never blocks for longer than ``write_timeout_s`` and never flushes. Non-finite angles
+        are replaced by the level position. Raises LinkLostError if the port has gone.
+        """
+        self._check_connected()
+        cfg = self.config
+        out = []
+        for i, value in enumerate((servo1_deg, servo2_deg)):
+            if not math.isfinite(value):
+                self.stats.nonfinite_setpoints += 1
+                value = cfg.level_deg[i]
+            value = min(max(value, cfg.servo_min_deg[i]), cfg.servo_max_deg[i])
+            out.append(_cdeg(value))
+        self._last_setpoint_seq = self._write_frame(codec.Setpoint(out[0], out[1], _host_us()))
+        self.stats.setpoints_sent += 1
+        return out[0] / 100.0, out[1] / 100.0
+
+    def send_level(self) -> tuple[float, float]:
+        """Send the level position as a set-point."""
+        return self.send(*self.config.level_deg)
+
+    def read(self) -> TelemetrySample | None:
+        """Drain the port, handle every frame, return the newest telemetry (None until one)."""
+        self._check_connected()
+        if self._latest is not None and self._latest.fresh:
+            self._latest = _replace_fresh(self._latest, False)
+        self._poll_frames()
+        self._maybe_recover()
+        return self._latest
+
+    # ---------------------------------------------------------------------------- internals
+    def _check_connected(self) -> None:
+        if self.link_lost:
+            raise LinkLostError(f"{self.port_url}: the link was lost; close() and connect() "
+                                "again once the device is back")
+        if self._ser is None:
+            raise DeviceNotConnectedError(f"{self.port_url}: not connected; call connect() "
+                                          "or use the link as a context manager")
+
+    def _lost(self, exc: BaseException) -> LinkLostError:
+        self.link_lost = True
+        return LinkLostError(f"{self.port_url}: link lost ({exc}); the device watchdog will "
+                             "level the plate")
+
+    def _write_frame(self, message: codec.Message) -> int:
+        import serial
+
+        seq = self._tx_seq
+        self._tx_seq = (seq + 1) & 0xFF
+        wire = codec.encode_frame(message, seq)
+        if self._prefix_delimiter:
+            # After a partial write (or at start) a leading delimiter ends any half frame.
+            wire = b"\x00" + wire
+            self._prefix_delimiter = False
+        assert self._ser is not None
+        try:
+            n = self._ser.write(wire)
+        except serial.SerialTimeoutException:
+            self.stats.write_stalls += 1
+            self._prefix_delimiter = True
+            return seq
+        except (serial.SerialException, OSError) as exc:
+            raise self._lost(exc) from exc
+        if n is not None and n < len(wire):
+            self.stats.write_stalls += 1
+            self._prefix_delimiter = True
+        self.stats.bytes_sent += len(wire) if n is None else n
+        return seq
+
+    def _poll_frames(self) -> list[Frame]:
+        import serial
+
+        assert self._ser is not None
+        frames: list[Frame] = []
+        while True:
+            try:
+                data = self._ser.read(_READ_CHUNK)
+            except (serial.SerialException, OSError) as exc:
+                raise self._lost(exc) from exc
+            if not data:
+                break
+            self.stats.bytes_received += len(data)
+            frames += self._decoder.feed(data)
+            if len(data) < _READ_CHUNK:
+                break
+        now = time.monotonic()
+        for frame in frames:
+            self._handle(frame, now)
+        return frames
+
+    def _handle(self, frame: Frame, now: float) -> None:
+        m = frame.message
+        if isinstance(m, codec.Telemetry):
+            self.stats.telemetry_received += 1
+            if self.hello is not None and m.boot_id != self.hello.boot_id:
+                self._device_reset(m.boot_id)
+            rtt = None
+            if (self._last_tel_seq is not None and m.last_seq != self._last_tel_seq
+                    and m.state == State.ARMED and m.echo_host_time_us):
+                rtt = ((_host_us() - m.echo_host_time_us) & _U32) / 1e6
+                if rtt < 10.0:
+                    self.stats.rtt_s.append(rtt)
+                else:
+                    rtt = None
+            self._last_tel_seq = m.last_seq
+            self._latest = TelemetrySample(
+                m.state, (m.servo1_cdeg / 100.0, m.servo2_cdeg / 100.0), m.fault_bits, now, rtt,
+                True, m)
+        elif isinstance(m, codec.HelloReply):
+            if self._pending_nonce is not None and m.nonce == self._pending_nonce:
+                self._pending_nonce = None
+                self.hello = m
+                if self._want_armed:
+                    self._pending_arm_seq = self._write_frame(self._arm_message())
+                    self._rearm_sent_s = now
+            elif self.hello is not None and m.boot_id != self.hello.boot_id:
+                self._device_reset(m.boot_id)
+        elif isinstance(m, codec.Ack):
+            if self._pending_arm_seq is not None and m.acked_seq == self._pending_arm_seq:
+                self._pending_arm_seq = None
+                self.stats.rearms += 1
+        elif (isinstance(m, codec.Nak) and self._pending_arm_seq is not None
+              and m.acked_seq == self._pending_arm_seq):
+            self._pending_arm_seq = None
+            self.stats.naks += 1
+            log.warning("%s: re-arm refused: %s", self.port_url,
+                        ErrorCode.NAMES.get(m.error, m.error))
+
+    def _device_reset(self, new_boot_id: int) -> None:
+        if self._pending_nonce is not None:
+            return
+        self.stats.resets_detected += 1
+        log.warning("%s: device reset detected (boot id %08x -> %08x)", self.port_url,
+                    self.boot_id or 0, new_boot_id)
+        self._last_tel_seq = None
+        if self.config.auto_recover:
+            self._start_recovery()
+
+    def _start_recovery(self) -> None:
+        self._pending_nonce = int.from_bytes(os.urandom(4), "little") | 1
+        self._recover_sent_s = time.monotonic()
+        self._write_frame(codec.Hello(PROTOCOL_MAJOR, PROTOCOL_MINOR, self._pending_nonce))
+
+    def _maybe_recover(self) -> None:
+        now = time.monotonic()
+        if self._pending_nonce is not None and now - self._recover_sent_s > 0.25:
+            self._recover_sent_s = now
+            self._write_frame(codec.Hello(PROTOCOL_MAJOR, PROTOCOL_MINOR, self._pending_nonce))
+        if self._pending_arm_seq is not None and now - self._rearm_sent_s > 0.25:
+            self._pending_arm_seq = self._write_frame(self._arm_message())
+            self._rearm_sent_s = now
+        latest = self._latest
+        if (self.config.rearm_after_failsafe and self._want_armed and latest is not None
+                and latest.fresh and latest.state == State.FAILSAFE and not self.recovering
+                and self.hello is not None and latest.telemetry.boot_id == self.hello.boot_id):
+            self._pending_arm_seq = self._write_frame(self._arm_message())
+            self._rearm_sent_s = now
+        if (self._want_armed and latest is not None and latest.fresh and not self.recovering
+                and latest.state == State.IDLE and self.hello is not None
+                and latest.telemetry.boot_id == self.hello.boot_id and self.config.auto_recover
+                and now - self._rearm_sent_s > 0.25):
+            # The device is idle although we armed it (e.g. the ARM was lost after a reset).
+            self._pending_arm_seq = self._write_frame(self._arm_message())
+            self._rearm_sent_s = now
+
+
+def _cdeg(deg: float) -> int:
+    return int(round(deg * 100.0))
+
+
+def _replace_fresh(sample: TelemetrySample, fresh: bool) -> TelemetrySample:
+    return TelemetrySample(sample.state, sample.servo_deg, sample.fault_bits, sample.received_s,
+                           sample.rtt_s, fresh, sample.telemetry)

@@ -1,0 +1,815 @@
+"""``ballplate-device-sim``: the firmware's device logic on a pseudo-terminal, driving a plate.
+
+The process opens a pty pair in raw mode and prints one JSON line on stdout with the device path
+(and the control socket and world-state file). Behind the pty it runs
+:class:`~firmware_protocol.device_core.DeviceCore` (the line-by-line port of the C firmware's state
+machine, watchdog, clamping and slew limiting) ticked at 1 kHz, adds the wire time of the configured
+baud rate (10 bits per byte), the servos' own speed limit, and the plate in
+:class:`sim.physics.PlatePhysics` stepped in real time, tilted by the commanded servo angles
+mapped back through :meth:`calibration.servo.ServoMap.servo_to_tilt`. The true scene is published
+through :mod:`firmware_protocol.world_state` for the synthetic camera.
+
+Faults (CLI flags, the control socket, or :class:`DeviceSimHandle` methods): bytes dropped or
+bit-flipped with a given probability per byte (both directions), bursts of random bytes, added
+one-way latency, a stall (no reception, no ticks, no transmission; servos hold), and a reset
+(the device is gone for ``boot_time_s``, then boots with a new boot id).
+
+Control socket (``--control PATH``, a Unix stream socket, one JSON object per line each way)::
+
+    {"cmd": "drop", "x_m": 0.05, "y_m": -0.02, "vx_mps": 0.1, "vy_mps": 0.0, "height_m": 0.01}
+        -> {"ok": true, "episode": 3}
+    {"cmd": "remove"}                       -> {"ok": true}      (no ball in the scene)
+    {"cmd": "status"}                       -> {"ok": true, "episode": 3, "off_plate": false, ...}
+    {"cmd": "fault", "stall_s": 0.2}        -> {"ok": true}      (stall now)
+    {"cmd": "fault", "reset": true}         -> {"ok": true}      (reset now)
+    {"cmd": "fault", "garbage_bytes": 64}   -> {"ok": true}      (one burst each way now)
+    {"cmd": "fault", "drop_rate": 0.01, "flip_rate": 0.0, "latency_ms": 5}  (set rates)
+    {"cmd": "quit"}                         -> {"ok": true}
+
+From Python, :func:`start_device_sim` runs it as a separate process and returns a handle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import random
+import select
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import tty
+from collections import deque
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from firmware_protocol.codec import Capability, State
+from firmware_protocol.device_core import DeviceCore
+
+__all__ = ["DeviceSim", "DeviceSimConfig", "DeviceSimError", "DeviceSimHandle", "FaultConfig",
+           "main", "start_device_sim"]
+
+_U32 = 0xFFFFFFFF
+
+
+class DeviceSimError(RuntimeError):
+    """The simulated device could not start or does not answer its control socket."""
+
+
+@dataclass
+class FaultConfig:
+    """Faults injected on the simulated line and device."""
+
+    drop_rate: float = 0.0
+    """Probability that a byte (either direction) is lost."""
+    flip_rate: float = 0.0
+    """Probability that a byte (either direction) gets one random bit flipped."""
+    garbage_period_s: float = 0.0
+    """Every this many seconds a burst of random bytes goes each way (0: never)."""
+    garbage_bytes: int = 32
+    """Length of each garbage burst."""
+    latency_ms: float = 0.0
+    """Extra one-way delay of every byte, each direction (ms)."""
+    stall_at_s: float | None = None
+    """Seconds after start when the device stalls (None: never)."""
+    stall_for_s: float = 0.2
+    """How long a stall lasts."""
+    reset_at_s: float | None = None
+    """Seconds after start when the device resets (None: never)."""
+    seed: int | None = None
+    """Seed of the fault random generator (None: from os.urandom)."""
+
+    def __post_init__(self) -> None:
+        for name in ("drop_rate", "flip_rate"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"FaultConfig.{name} must lie in [0, 1], got {v!r}")
+        for name in ("garbage_period_s", "latency_ms", "stall_for_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"FaultConfig.{name} must be a finite number >= 0, got {v!r}")
+        if self.garbage_bytes < 0:
+            raise ValueError(f"FaultConfig.garbage_bytes must be >= 0, got {self.garbage_bytes!r}")
+        for name in ("stall_at_s", "reset_at_s"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"FaultConfig.{name} must be None or >= 0, got {v!r}")
+
+
+@dataclass
+class DeviceSimConfig:
+    """The simulated device, its line and its plate."""
+
+    baudrate: int = 115200
+    """Line speed whose wire time (10 bits per byte) the simulation adds."""
+    tick_hz: float = 1000.0
+    """Device tick rate (the firmware ticks at least every millisecond)."""
+    servo_speed_deg_per_s: float = 400.0
+    """The servos' own top speed (a hobby servo: 0.15 s per 60° is 400 °/s)."""
+    boot_time_s: float = 0.05
+    """How long the device is gone during a reset before it boots again."""
+    physics: bool = True
+    """Simulate the plate and ball (needs pybullet); False: protocol only."""
+    calibration_path: str | None = None
+    """Calibration file whose servo map turns servo angles into tilt (None: simulated rig)."""
+    world_state_path: str | None = None
+    """Where to publish the world state for the synthetic camera (None: not published)."""
+    control_path: str | None = None
+    """Unix socket for ball drops, status and faults (None: no control socket)."""
+    link_path: str | None = None
+    """Create a symlink to the pty device here (replaced if it exists)."""
+    initial_ball: tuple[float, float, float, float] | None = None
+    """Drop a ball at start: (x_m, y_m, vx_mps, vy_mps), plate frame."""
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    """Injected faults."""
+
+    def __post_init__(self) -> None:
+        if self.baudrate <= 0:
+            raise ValueError(f"DeviceSimConfig.baudrate must be > 0, got {self.baudrate!r}")
+        if not (math.isfinite(self.tick_hz) and 50 <= self.tick_hz <= 20000):
+            raise ValueError(f"DeviceSimConfig.tick_hz must lie in 50..20000, got "
+                             f"{self.tick_hz!r}")
+        if not self.servo_speed_deg_per_s > 0:
+            raise ValueError("DeviceSimConfig.servo_speed_deg_per_s must be > 0, got "
+                             f"{self.servo_speed_deg_per_s!r}")
+        if not self.boot_time_s >= 0:
+            raise ValueError(f"DeviceSimConfig.boot_time_s must be >= 0, got "
+                             f"{self.boot_time_s!r}")
+
+
+def _direct_servo_to_tilt(servo1_deg: float, servo2_deg: float) -> tuple[float, float]:
+    """Fallback mapping when the calibration package is unavailable: a direct-drive gimbal."""
+    return math.radians(servo1_deg), math.radians(servo2_deg)
+
+
+def _load_servo_to_tilt(path: str | None) -> Callable[[float, float], tuple[float, float]]:
+    from calibration.file import default_calibration, load_calibration
+
+    calibration = load_calibration(path) if path else default_calibration()
+    return calibration.servo_map().servo_to_tilt
+
+
+try:
+    from calibration.errors import CalibrationError as _CalibrationError
+
+    _RANGE_ERRORS: tuple[type[BaseException], ...] = (ValueError, ArithmeticError,
+                                                      _CalibrationError)
+except ImportError:
+    _RANGE_ERRORS = (ValueError, ArithmeticError)
+
+
+class _Plate:
+    """The physics scene, stepped in real time, and the ball episodes."""
+
+    def __init__(self, servo_to_tilt: Callable[[float, float], tuple[float, float]]) -> None:
+        from sim.physics import PhysicsParams, PlatePhysics
+
+        self.params = PhysicsParams()
+        self.physics = PlatePhysics(self.params)
+        self.servo_to_tilt = servo_to_tilt
+        self.dt_s = self.physics.dt_s
+        self.sim_time_s = 0.0
+        self.episode = 0
+        self.ball_present = False
+        self.off_plate = False
+        self.tilt_cmd = (0.0, 0.0)
+        self.physics.reset((0.0, 0.0), 0.0)
+
+    def drop(self, x_m: float, y_m: float, vx_mps: float, vy_mps: float, height_m: float) -> int:
+        half = self.params.plate_half_size_m
+        if not (abs(x_m) < half and abs(y_m) < half and height_m >= 0):
+            raise ValueError(f"drop point ({x_m}, {y_m}) must lie on the plate (|x|,|y| < {half}) "
+                             f"and height_m ({height_m}) must be >= 0")
+        tilt = self.physics.tilt()
+        offset = self.params.mount_offset_rad
+        self.physics.reset((x_m, y_m), height_m, (vx_mps, vy_mps),
+                           (tilt[0] - offset[0], tilt[1] - offset[1]))
+        self.physics.set_tilt(*self.tilt_cmd)
+        self.episode += 1
+        self.ball_present = True
+        self.off_plate = False
+        return self.episode
+
+    def set_servos(self, servo_deg: tuple[float, float]) -> None:
+        try:
+            self.tilt_cmd = self.servo_to_tilt(*servo_deg)
+        except _RANGE_ERRORS:
+            return  # out of the mechanism's reach (ServoRangeError): the linkage stops there
+        self.physics.set_tilt(*self.tilt_cmd)
+
+    def advance_to(self, t_s: float) -> bool:
+        n = int((t_s - self.sim_time_s) / self.dt_s)
+        if n <= 0:
+            return False
+        if n > 48:  # more than 0.2 s behind (the process was descheduled): do not catch up
+            self.sim_time_s = t_s - 48 * self.dt_s
+            n = 48
+        self.physics.step(n)
+        self.sim_time_s += n * self.dt_s
+        if self.ball_present and not self.off_plate and self.physics.ball_state().off_plate:
+            self.off_plate = True
+        return True
+
+    def snapshot(self) -> dict[str, Any]:
+        b = self.physics.ball_state()
+        return {"position_world_m": [float(v) for v in b.position_world_m],
+                "velocity_world_mps": [float(v) for v in b.velocity_world_mps],
+                "position_plate_m": [float(v) for v in b.position_plate_m],
+                "velocity_plate_mps": [float(v) for v in b.velocity_plate_mps],
+                "tilt_rad": list(self.physics.tilt())}
+
+    def close(self) -> None:
+        self.physics.close()
+
+
+class DeviceSim:
+    """The simulated device in this process; :meth:`run` serves it until :meth:`stop`."""
+
+    def __init__(self, config: DeviceSimConfig) -> None:
+        self.config = config
+        self.faults = config.faults
+        self._rng = random.Random(config.faults.seed if config.faults.seed is not None
+                                  else int.from_bytes(os.urandom(8), "little"))
+        self.master_fd, self.slave_fd = os.openpty()
+        # Raw at once: a cooked pty mangles bytes (CR/LF, echo) written before the host opens it.
+        tty.setraw(self.slave_fd)
+        tty.setraw(self.master_fd)
+        os.set_blocking(self.master_fd, False)
+        self.device_path = os.ttyname(self.slave_fd)
+        if config.link_path:
+            tmp = f"{config.link_path}.{os.getpid()}.tmp"
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            os.symlink(self.device_path, tmp)
+            os.replace(tmp, config.link_path)
+        self.t0 = time.monotonic()
+        self.byte_time_s = 10.0 / config.baudrate
+        self._rx: deque[tuple[float, int]] = deque()   # (arrival time, byte) host -> device
+        self._tx: deque[tuple[float, bytes]] = deque()  # (release time, bytes) device -> host
+        self._rx_clock = 0.0
+        self._tx_clock = 0.0
+        self._servo_cmd = [0.0, 0.0]   # what the firmware writes (deg)
+        self._servo_pos = [0.0, 0.0]   # where the horns are (deg)
+        self._last_servo_s = 0.0
+        self.device: DeviceCore | None = None
+        self._boot_s = 0.0
+        self.boot_ids: list[int] = []
+        self._down_until = 0.0          # reset in progress until then
+        self._stall_until = 0.0
+        self._stall_pending = self.faults.stall_at_s
+        self._reset_pending = self.faults.reset_at_s
+        self._next_garbage = self.faults.garbage_period_s or math.inf
+        self.counters = {"tx_overflow_bytes": 0, "dropped_bytes": 0, "flipped_bytes": 0,
+                         "garbage_bytes": 0, "resets": 0, "stalls": 0}
+        self._running = False
+        self._boot(0.0)
+        self.plate: _Plate | None = None
+        if config.physics:
+            try:
+                servo_to_tilt = _load_servo_to_tilt(config.calibration_path)
+            except ImportError:
+                servo_to_tilt = _direct_servo_to_tilt
+            self.plate = _Plate(servo_to_tilt)
+            if config.initial_ball is not None:
+                x, y, vx, vy = config.initial_ball
+                self.plate.drop(x, y, vx, vy, 0.0)
+        self.world = None
+        if config.world_state_path:
+            from firmware_protocol.world_state import WorldStateWriter
+
+            self.world = WorldStateWriter(config.world_state_path)
+        self._listener: socket.socket | None = None
+        self._clients: dict[socket.socket, bytearray] = {}
+        if config.control_path:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(config.control_path)
+            self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            self._listener.bind(config.control_path)
+            self._listener.listen(4)
+            self._listener.setblocking(False)
+
+    # ---------------------------------------------------------------------------- device
+    def _boot(self, now: float) -> None:
+        boot_id = self._rng.getrandbits(32)
+        while boot_id in self.boot_ids or boot_id == 0:
+            boot_id = self._rng.getrandbits(32)
+        self.boot_ids.append(boot_id)
+        self._boot_s = now
+        self.device = DeviceCore(boot_id, self._device_write, self._device_servo,
+                                 Capability.SIMULATED | Capability.TELEMETRY_ON_SETPOINT)
+        # A leading delimiter ends whatever half frame the host saw before the reset.
+        self._device_write(b"\x00")
+        self.device.tick(self._now_us(now))
+
+    def _now_us(self, now: float) -> int:
+        # The device clock (micros()) starts again at every boot.
+        return int((now - self._boot_s) * 1e6) & _U32
+
+    def _device_write(self, data: bytes) -> None:
+        now = time.monotonic() - self.t0
+        start = max(self._tx_clock, now)
+        self._tx_clock = start + len(data) * self.byte_time_s
+        self._tx.append((self._tx_clock + self.faults.latency_ms / 1000.0, self._corrupt(data)))
+
+    def _device_servo(self, channel: int, cdeg: int) -> None:
+        self._servo_cmd[channel] = cdeg / 100.0
+
+    def _corrupt(self, data: bytes) -> bytes:
+        f = self.faults
+        if not (f.drop_rate or f.flip_rate):
+            return data
+        out = bytearray()
+        rnd = self._rng.random
+        for b in data:
+            if f.drop_rate and rnd() < f.drop_rate:
+                self.counters["dropped_bytes"] += 1
+                continue
+            if f.flip_rate and rnd() < f.flip_rate:
+                b ^= 1 << self._rng.randrange(8)
+                self.counters["flipped_bytes"] += 1
+            out.append(b)
+        return bytes(out)
+
+    def stall(self, seconds: float) -> None:
+        """Stall the device now for ``seconds`` (no reception, ticks or transmission)."""
+        now = time.monotonic() - self.t0
+        self._stall_until = max(self._stall_until, now + seconds)
+        self.counters["stalls"] += 1
+
+    def reset(self) -> None:
+        """Reset the device now: gone for boot_time_s, then a new boot id."""
+        now = time.monotonic() - self.t0
+        self.device = None
+        self._rx.clear()
+        self._down_until = now + self.config.boot_time_s
+        self.counters["resets"] += 1
+
+    def garbage(self, n: int) -> None:
+        """Send ``n`` random bytes each way now."""
+        now = time.monotonic() - self.t0
+        self._rx.extend((now, self._rng.randrange(256)) for _ in range(n))
+        self._tx.append((now, bytes(self._rng.randrange(256) for _ in range(n))))
+        self.counters["garbage_bytes"] += 2 * n
+
+    # ---------------------------------------------------------------------------- loop
+    def _read_host(self, now: float) -> None:
+        try:
+            data = os.read(self.master_fd, 65536)
+        except BlockingIOError:
+            return
+        except OSError:
+            return  # no host has the slave open; nothing to read
+        data = self._corrupt(data)
+        lat = self.faults.latency_ms / 1000.0
+        for b in data:
+            self._rx_clock = max(self._rx_clock, now + lat) + self.byte_time_s
+            self._rx.append((self._rx_clock, b))
+
+    def _flush_tx(self, now: float) -> None:
+        while self._tx and self._tx[0][0] <= now:
+            _, data = self._tx.popleft()
+            try:
+                os.write(self.master_fd, data)
+            except (BlockingIOError, OSError):
+                # the host is not reading (pty buffer full): bytes are lost, like a UART's
+                self.counters["tx_overflow_bytes"] += len(data)
+
+    def _deliver_rx(self, now: float) -> None:
+        if not self._rx or self.device is None:
+            return
+        batch = bytearray()
+        while self._rx and self._rx[0][0] <= now:
+            batch.append(self._rx.popleft()[1])
+        if batch:
+            self.device.rx_bytes(bytes(batch), self._now_us(now))
+
+    def _move_servos(self, now: float) -> None:
+        dt = now - self._last_servo_s
+        self._last_servo_s = now
+        step = self.config.servo_speed_deg_per_s * dt
+        for i in (0, 1):
+            d = self._servo_cmd[i] - self._servo_pos[i]
+            self._servo_pos[i] += max(-step, min(step, d))
+
+    def _publish(self, now_mono: float) -> None:
+        if self.world is None:
+            return
+        from firmware_protocol.world_state import WorldState
+
+        if self.plate is None:
+            self.world.write(WorldState(now_mono, (0.0, 0.0, 0.0), 0.02,
+                                        tuple(math.radians(v) for v in self._servo_pos), 0.15,
+                                        False, 0, False))
+            return
+        p = self.plate.physics
+        b = p.ball_state()
+        pos = tuple(float(v) for v in b.position_world_m)
+        visible = self.plate.ball_present and pos[2] > -0.2
+        self.world.write(WorldState(now_mono, pos, self.plate.params.ball_radius_m, p.tilt(),
+                                    self.plate.params.plate_half_size_m, visible,
+                                    self.plate.episode, self.plate.off_plate))
+
+    def _scheduled_faults(self, now: float) -> None:
+        if self._stall_pending is not None and now >= self._stall_pending:
+            self._stall_pending = None
+            self.stall(self.faults.stall_for_s)
+        if self._reset_pending is not None and now >= self._reset_pending:
+            self._reset_pending = None
+            self.reset()
+        if now >= self._next_garbage:
+            self._next_garbage = now + self.faults.garbage_period_s
+            self.garbage(self.faults.garbage_bytes)
+
+    def step(self) -> float:
+        """One pass of the loop; returns how long to wait for the next one (s)."""
+        now = time.monotonic() - self.t0
+        self._scheduled_faults(now)
+        stalled = now < self._stall_until
+        if self.device is None and now >= self._down_until:
+            self._boot(now)
+        if not stalled:
+            self._read_host(now)
+            if self.device is not None:
+                self._deliver_rx(now)
+                self.device.tick(self._now_us(now))
+            else:
+                self._rx.clear()  # nobody listens while the device boots
+            self._flush_tx(now)
+        self._move_servos(now)
+        if self.plate is not None:
+            self.plate.set_servos((self._servo_pos[0], self._servo_pos[1]))
+            if self.plate.advance_to(now):
+                self._publish(self.t0 + now)
+        elif self.world is not None:
+            self._publish(self.t0 + now)
+        wait = 1.0 / self.config.tick_hz
+        if self._tx and not stalled:
+            wait = min(wait, max(0.0, self._tx[0][0] - now))
+        return wait
+
+    def run(self) -> None:
+        """Serve until stop() or a quit command."""
+        self._running = True
+        while self._running:
+            timeout = self.step()
+            fds = [self.master_fd] if time.monotonic() - self.t0 >= self._stall_until else []
+            if self._listener is not None:
+                fds.append(self._listener.fileno())
+                fds.extend(s.fileno() for s in self._clients)
+            readable, _, _ = select.select(fds, [], [], timeout)
+            if self._listener is not None and readable:
+                self._serve_control(readable)
+
+    def stop(self) -> None:
+        """Make run() return."""
+        self._running = False
+
+    def close(self) -> None:
+        """Release the pty, the socket, the physics and the world-state file."""
+        for s in list(self._clients):
+            s.close()
+        if self._listener is not None:
+            self._listener.close()
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.config.control_path)  # type: ignore[arg-type]
+        if self.config.link_path:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.config.link_path)
+        if self.plate is not None:
+            self.plate.close()
+        if self.world is not None:
+            self.world.close()
+        for fd in (self.master_fd, self.slave_fd):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    # ---------------------------------------------------------------------------- control
+    def _serve_control(self, readable: list[int]) -> None:
+        assert self._listener is not None
+        if self._listener.fileno() in readable:
+            with contextlib.suppress(BlockingIOError):
+                conn, _ = self._listener.accept()
+                conn.setblocking(False)
+                self._clients[conn] = bytearray()
+        for conn in [s for s in self._clients if s.fileno() in readable]:
+            try:
+                data = conn.recv(65536)
+            except BlockingIOError:
+                continue
+            except OSError:
+                data = b""
+            if not data:
+                self._clients.pop(conn).clear()
+                conn.close()
+                continue
+            buf = self._clients[conn]
+            buf += data
+            while b"\n" in buf:
+                line, _, rest = bytes(buf).partition(b"\n")
+                buf[:] = rest
+                reply = self.command(line)
+                conn.setblocking(True)
+                try:
+                    conn.sendall(json.dumps(reply).encode() + b"\n")
+                except OSError:
+                    pass
+                finally:
+                    conn.setblocking(False)
+
+    def command(self, line: bytes | str | dict) -> dict[str, Any]:
+        """Carry out one control command (JSON text or a dict); never raises."""
+        try:
+            cmd = line if isinstance(line, dict) else json.loads(line)
+            name = cmd.get("cmd")
+            if name == "drop":
+                if self.plate is None:
+                    return {"ok": False, "error": "the device runs without physics (--no-physics)"}
+                episode = self.plate.drop(float(cmd.get("x_m", 0.0)), float(cmd.get("y_m", 0.0)),
+                                          float(cmd.get("vx_mps", 0.0)),
+                                          float(cmd.get("vy_mps", 0.0)),
+                                          float(cmd.get("height_m", 0.0)))
+                return {"ok": True, "episode": episode}
+            if name == "remove":
+                if self.plate is not None:
+                    self.plate.ball_present = False
+                return {"ok": True}
+            if name == "status":
+                return {"ok": True, **self.status()}
+            if name == "fault":
+                if cmd.get("stall_s"):
+                    self.stall(float(cmd["stall_s"]))
+                if cmd.get("reset"):
+                    self.reset()
+                if cmd.get("garbage_bytes"):
+                    self.garbage(int(cmd["garbage_bytes"]))
+                for key in ("drop_rate", "flip_rate", "latency_ms"):
+                    if key in cmd:
+                        setattr(self.faults, key, float(cmd[key]))
+                self.faults.__post_init__()
+                return {"ok": True}
+            if name == "quit":
+                self.stop()
+                return {"ok": True}
+            return {"ok": False, "error": f"unknown cmd {name!r}; expected drop, remove, "
+                                          "status, fault or quit"}
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+
+    def status(self) -> dict[str, Any]:
+        """The device and the scene, for tests and the demo."""
+        now = time.monotonic() - self.t0
+        d = self.device
+        out: dict[str, Any] = {
+            "t_s": now, "device_up": d is not None, "stalled": now < self._stall_until,
+            "state": State.NAMES[d.state] if d else "down",
+            "boot_id": d.boot_id if d else None, "boot_count": len(self.boot_ids),
+            "servo_cmd_deg": list(self._servo_cmd), "servo_pos_deg": list(self._servo_pos),
+            "watchdog_trips": d.watchdog_trips if d else 0,
+            "rx_bad_frames": d.rx_bad_frames if d else 0,
+            "rejected_setpoints": d.rejected_setpoints if d else 0,
+            "rx_frames_ok": d.rx_frames_ok if d else 0,
+            "counters": dict(self.counters), "faults": asdict(self.faults),
+        }
+        if self.plate is not None:
+            out.update({"episode": self.plate.episode, "ball_present": self.plate.ball_present,
+                        "off_plate": self.plate.off_plate, **self.plate.snapshot()})
+        return out
+
+
+# -------------------------------------------------------------------------------- process API
+class DeviceSimHandle:
+    """A simulated device running in a child process (see :func:`start_device_sim`)."""
+
+    def __init__(self, process: subprocess.Popen, info: dict[str, Any],
+                 tmpdir: tempfile.TemporaryDirectory | None) -> None:
+        self.process = process
+        self.device_path: str = info["device"]
+        """The pty path to give ServoLink."""
+        self.control_path: str = info["control"]
+        self.world_state_path: str | None = info.get("world_state")
+        self.link_path: str | None = info.get("link")
+        self._tmpdir = tmpdir
+        self._sock: socket.socket | None = None
+        self._buf = b""
+        self._lock = threading.Lock()
+
+    def command(self, cmd: dict[str, Any], timeout_s: float = 5.0) -> dict[str, Any]:
+        """Send one control command and return the reply (raises DeviceSimError on failure)."""
+        with self._lock:
+            if self.process.poll() is not None:
+                raise DeviceSimError(f"the simulated device exited with code "
+                                     f"{self.process.returncode}")
+            if self._sock is None:
+                self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+                self._sock.settimeout(timeout_s)
+                self._sock.connect(self.control_path)
+            self._sock.sendall(json.dumps(cmd).encode() + b"\n")
+            while b"\n" not in self._buf:
+                chunk = self._sock.recv(65536)
+                if not chunk:
+                    raise DeviceSimError("the simulated device closed its control socket")
+                self._buf += chunk
+            line, _, self._buf = self._buf.partition(b"\n")
+        reply = json.loads(line)
+        if not reply.get("ok"):
+            raise DeviceSimError(f"control command {cmd!r} failed: {reply.get('error')}")
+        return reply
+
+    def drop_ball(self, x_m: float, y_m: float, vx_mps: float = 0.0, vy_mps: float = 0.0,
+                  height_m: float = 0.0) -> int:
+        """Release a ball above plate point (x, y) with in-plane velocity; returns the episode."""
+        return int(self.command({"cmd": "drop", "x_m": x_m, "y_m": y_m, "vx_mps": vx_mps,
+                                 "vy_mps": vy_mps, "height_m": height_m})["episode"])
+
+    def remove_ball(self) -> None:
+        """Take the ball out of the scene (the camera sees none)."""
+        self.command({"cmd": "remove"})
+
+    def status(self) -> dict[str, Any]:
+        """Device state, counters, ball and plate (see DeviceSim.status)."""
+        return self.command({"cmd": "status"})
+
+    def stall(self, seconds: float) -> None:
+        """Stall the device now."""
+        self.command({"cmd": "fault", "stall_s": seconds})
+
+    def reset_device(self) -> None:
+        """Reset the device now (new boot id after boot_time_s)."""
+        self.command({"cmd": "fault", "reset": True})
+
+    def garbage(self, n_bytes: int) -> None:
+        """One burst of random bytes each way now."""
+        self.command({"cmd": "fault", "garbage_bytes": n_bytes})
+
+    def set_faults(self, drop_rate: float | None = None, flip_rate: float | None = None,
+                   latency_ms: float | None = None) -> None:
+        """Change the per-byte fault rates and the latency."""
+        cmd: dict[str, Any] = {"cmd": "fault"}
+        for k, v in (("drop_rate", drop_rate), ("flip_rate", flip_rate),
+                     ("latency_ms", latency_ms)):
+            if v is not None:
+                cmd[k] = v
+        self.command(cmd)
+
+    def stop(self, timeout_s: float = 5.0) -> int:
+        """Stop the process (quit command, then SIGTERM, then SIGKILL); returns its exit code."""
+        if self.process.poll() is None:
+            try:
+                self.command({"cmd": "quit"}, timeout_s=1.0)
+            except (DeviceSimError, OSError, ValueError):
+                self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(timeout_s)
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+        if self.process.stdout:
+            self.process.stdout.close()
+        if self._tmpdir is not None:
+            self._tmpdir.cleanup()
+            self._tmpdir = None
+        return self.process.returncode
+
+    def __enter__(self) -> DeviceSimHandle:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def start_device_sim(baudrate: int = 115200, physics: bool = True,
+                     world_state_path: str | os.PathLike | None = None,
+                     faults: FaultConfig | None = None, calibration_path: str | None = None,
+                     link_path: str | None = None, servo_speed_deg_per_s: float | None = None,
+                     boot_time_s: float | None = None, startup_timeout_s: float = 30.0,
+                     extra_args: list[str] | None = None) -> DeviceSimHandle:
+    """Start ``ballplate-device-sim`` as a child process; returns once the pty is ready."""
+    tmpdir = tempfile.TemporaryDirectory(prefix="ballplate-devsim-")
+    control = os.path.join(tmpdir.name, "control.sock")
+    args = [sys.executable, "-m", "firmware_protocol.device_sim", "--baud", str(baudrate),
+            "--control", control]
+    if not physics:
+        args.append("--no-physics")
+    if world_state_path is not None:
+        args += ["--world-state", os.fspath(world_state_path)]
+    if calibration_path:
+        args += ["--calibration", calibration_path]
+    if link_path:
+        args += ["--link", link_path]
+    if servo_speed_deg_per_s is not None:
+        args += ["--servo-speed", str(servo_speed_deg_per_s)]
+    if boot_time_s is not None:
+        args += ["--boot-time-s", str(boot_time_s)]
+    args += _fault_args(faults or FaultConfig())
+    args += extra_args or []
+    root = str(Path(__file__).resolve().parent.parent)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, env=env,
+                            cwd=root)
+    assert proc.stdout is not None
+    deadline = time.monotonic() + startup_timeout_s
+    line = b""
+    while not line.endswith(b"\n"):
+        left = deadline - time.monotonic()
+        if left <= 0 or proc.poll() is not None:
+            proc.kill()
+            proc.wait()
+            tmpdir.cleanup()
+            raise DeviceSimError(f"the simulated device did not start within "
+                                 f"{startup_timeout_s:.0f} s (exit code {proc.returncode}); "
+                                 f"command: {' '.join(args)}")
+        ready, _, _ = select.select([proc.stdout], [], [], left)
+        if ready:
+            chunk = os.read(proc.stdout.fileno(), 4096)
+            if not chunk:
+                continue
+            line += chunk
+    info = json.loads(line.decode().splitlines()[0])
+    return DeviceSimHandle(proc, info, tmpdir)
+
+
+def _fault_args(f: FaultConfig) -> list[str]:
+    out = ["--drop-rate", repr(f.drop_rate), "--flip-rate", repr(f.flip_rate),
+           "--garbage-period-s", repr(f.garbage_period_s), "--garbage-bytes",
+           str(f.garbage_bytes), "--latency-ms", repr(f.latency_ms),
+           "--stall-for-s", repr(f.stall_for_s)]
+    if f.stall_at_s is not None:
+        out += ["--stall-at-s", repr(f.stall_at_s)]
+    if f.reset_at_s is not None:
+        out += ["--reset-at-s", repr(f.reset_at_s)]
+    if f.seed is not None:
+        out += ["--seed", str(f.seed)]
+    return out
+
+
+# -------------------------------------------------------------------------------- CLI
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="ballplate-device-sim",
+        description="Simulated ballplate device on a pseudo-terminal: the firmware's state "
+                    "machine and watchdog, servo dynamics, wire time and the plate physics. "
+                    "Prints a JSON line with the device path, then serves until killed.")
+    p.add_argument("--baud", type=int, default=115200, help="line speed for the wire time")
+    p.add_argument("--link", help="create a symlink to the pty device at this path")
+    p.add_argument("--world-state", help="publish the true scene to this file")
+    p.add_argument("--control", help="Unix socket for drop/status/fault commands")
+    p.add_argument("--calibration", help="calibration file (servo map); default: simulated rig")
+    p.add_argument("--no-physics", action="store_true", help="protocol only, no plate or ball")
+    p.add_argument("--ball", type=float, nargs=4, metavar=("X_M", "Y_M", "VX_MPS", "VY_MPS"),
+                   help="drop a ball at start")
+    p.add_argument("--servo-speed", type=float, default=400.0, help="servo top speed (deg/s)")
+    p.add_argument("--boot-time-s", type=float, default=0.05, help="device down time on reset")
+    p.add_argument("--tick-hz", type=float, default=1000.0, help="device tick rate")
+    g = p.add_argument_group("faults")
+    g.add_argument("--drop-rate", type=float, default=0.0, help="P(byte lost), each direction")
+    g.add_argument("--flip-rate", type=float, default=0.0, help="P(bit flip in a byte)")
+    g.add_argument("--garbage-period-s", type=float, default=0.0, help="burst every N s (0: off)")
+    g.add_argument("--garbage-bytes", type=int, default=32, help="burst length")
+    g.add_argument("--latency-ms", type=float, default=0.0, help="added one-way latency")
+    g.add_argument("--stall-at-s", type=float, help="stall the device at this time")
+    g.add_argument("--stall-for-s", type=float, default=0.2, help="stall length")
+    g.add_argument("--reset-at-s", type=float, help="reset the device at this time")
+    g.add_argument("--seed", type=int, help="fault random seed")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point of ``ballplate-device-sim``."""
+    a = _parser().parse_args(argv)
+    try:
+        faults = FaultConfig(a.drop_rate, a.flip_rate, a.garbage_period_s, a.garbage_bytes,
+                             a.latency_ms, a.stall_at_s, a.stall_for_s, a.reset_at_s, a.seed)
+        config = DeviceSimConfig(a.baud, a.tick_hz, a.servo_speed, a.boot_time_s,
+                                 not a.no_physics, a.calibration, a.world_state, a.control,
+                                 a.link, tuple(a.ball) if a.ball else None, faults)
+        sim = DeviceSim(config)
+    except (ValueError, OSError) as exc:
+        print(f"ballplate-device-sim: {exc}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, lambda *_: sim.stop())
+    signal.signal(signal.SIGINT, lambda *_: sim.stop())
+    info = {"device": sim.device_path, "link": config.link_path, "control": config.control_path,
+            "world_state": config.world_state_path, "baudrate": config.baudrate}
+    print(json.dumps(info), flush=True)
+    try:
+        sim.run()
+    finally:
+        sim.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
