@@ -84,12 +84,14 @@ def hsv_mask(hsv: np.ndarray, color: ColorCalibration) -> np.ndarray:
 
 def calibrate_color(image_bgr: np.ndarray, point_px: Sequence[float] | None = None,
                     radius_px: float = 6.0, region_px: Sequence[int] | None = None,
-                    hue_margin: int = 8, sat_margin: int = 50, val_margin: int = 70,
+                    hue_margin: int = 8, sat_margin: int = 50, value_fraction: float = 0.45,
                     min_saturation: int = 70) -> ColorCalibration:
     """HSV range of the ball from a sample frame and a point (with radius) or region on it.
 
     ``region_px`` is ``(x, y, width, height)``; otherwise a disc of ``radius_px`` around
-    ``point_px``. The 2nd–98th percentiles of the samples are widened by the margins. Refuses
+    ``point_px``. The 2nd–98th percentiles of the samples are widened by the margins; the value
+    (brightness) floor is ``value_fraction`` of the darkest sample, so the ball stays inside the
+    range when the light dims to that fraction (saturation and hue do not change with it). Refuses
     (CalibrationQualityError) when the sample is too grey to separate from a white plate.
     """
     if not isinstance(image_bgr, np.ndarray) or image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
@@ -130,6 +132,6 @@ def calibrate_color(image_bgr: np.ndarray, point_px: Sequence[float] | None = No
     centre = mean * (180 / (2 * math.pi))
     h_lo = int(math.floor(centre + o_lo - hue_margin)) % 180
     h_hi = int(math.ceil(centre + o_hi + hue_margin)) % 180
-    lower = (h_lo, int(max(min_saturation, s_lo - sat_margin)), int(max(30, v_lo - val_margin)))
-    upper = (h_hi, 255, int(min(255, v_hi + val_margin)))
+    lower = (h_lo, int(max(min_saturation, s_lo - sat_margin)), int(max(30, v_lo * value_fraction)))
+    upper = (h_hi, 255, 255)
     return ColorCalibration(lower, upper)

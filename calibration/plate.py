@@ -293,8 +293,9 @@ def _solve_pose(object_m: np.ndarray, image_px: np.ndarray,
     img = np.ascontiguousarray(image_px, dtype=np.float64).reshape(-1, 1, 2)
     flag = cv2.SOLVEPNP_IPPE if len(obj) >= 4 else cv2.SOLVEPNP_ITERATIVE
     ok, rvec, tvec = cv2.solvePnP(obj, img, camera.camera_matrix, camera.dist_coeffs, flags=flag)
-    if not ok:
-        raise CalibrationQualityError("solvePnP found no plate pose for the given points")
+    if not ok or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+        raise CalibrationQualityError("no plate pose fits the given points: check that they are "
+                                      "in the documented order and belong to the plate")
     if len(obj) > 4:
         rvec, tvec = cv2.solvePnPRefineLM(obj, img, camera.camera_matrix, camera.dist_coeffs,
                                           rvec, tvec)
@@ -318,7 +319,7 @@ def calibrate_plate_corners(corners_px: Sequence[Sequence[float]], camera: Camer
     h = plate_half_size_m
     obj = np.array([[h, h, 0], [-h, h, 0], [-h, -h, 0], [h, -h, 0]], dtype=float)
     pose, err = _solve_pose(obj, pix, camera)
-    if err > max_reprojection_px:
+    if not err <= max_reprojection_px:
         raise CalibrationQualityError(f"the four corners do not fit a square plate of side "
                                       f"{2 * h:.3f} m (reprojection error {err:.1f} px > "
                                       f"{max_reprojection_px} px): check their order and the "
@@ -380,7 +381,7 @@ def calibrate_plate_aruco(image: np.ndarray, camera: CameraCalibration, layout: 
                                       f"({layout.dictionary}) were found: check the lighting, "
                                       f"the dictionary and that the whole plate is in view")
     pose, err, used = found
-    if err > max_reprojection_px:
+    if not err <= max_reprojection_px:
         raise CalibrationQualityError(f"marker reprojection error {err:.2f} px exceeds "
                                       f"{max_reprojection_px} px: check the marker positions "
                                       f"and sizes in the layout")

@@ -1,0 +1,60 @@
+"""``ballplate-calibrate`` end to end on the simulated rig and the real chessboard photos."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from calibration.cli import main
+from calibration.file import load_calibration
+from calibration.plate import pixel_to_plate
+
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "chessboard_9x6"
+
+
+def test_whole_procedure_on_the_simulated_rig(tmp_path: Path, capsys) -> None:
+    rig, sim = tmp_path / "rig.json", tmp_path / "sim.json"
+    level, ball = tmp_path / "level.png", tmp_path / "ball.png"
+    assert main(["default", "-o", str(sim)]) == 0
+    assert main(["synthetic-frame", "-o", str(level), "--no-ball"]) == 0
+    assert main(["synthetic-frame", "-o", str(ball), "--ball-x-m", "0.05",
+                 "--ball-y-m", "-0.04"]) == 0
+    out = capsys.readouterr().out
+    centre = out.split("ball centre at pixel (")[1].split(")")[0]
+    # Start a real rig's file from the simulated camera, then calibrate the other sections.
+    simulated = load_calibration(sim)
+    from calibration.file import update_calibration_file
+
+    update_calibration_file(rig, camera=simulated.camera)
+    assert main(["plate", "--image", str(level), "--aruco", "-c", str(rig)]) == 0
+    assert main(["color", "--image", str(ball), "--point", centre, "-c", str(rig)]) == 0
+    assert main(["servo", "--mechanism", "linkage", "--layout", "edges", "--zero-deg", "1.5,-2",
+                 "-c", str(rig)]) == 0
+    assert main(["show", str(rig)]) == 0
+    cal = load_calibration(rig)
+    x, y = (float(v) for v in centre.split(","))
+    position = pixel_to_plate([x, y], cal.camera, cal.plate.pose(), cal.plate.ball_radius_m)
+    assert position == pytest.approx([0.05, -0.04], abs=1e-3)
+    assert cal.servo.zero_offset_deg == (1.5, -2.0)
+
+
+def test_camera_step_on_the_real_photos(tmp_path: Path, capsys) -> None:
+    if not DATA.exists():
+        pytest.skip(f"chessboard photographs not found at {DATA}")
+    rig = tmp_path / "rig.json"
+    assert main(["camera", "--images", str(DATA), "--pattern", "9x6", "--square-mm", "25",
+                 "-c", str(rig)]) == 0
+    assert "RMS reprojection error 0.4" in capsys.readouterr().out
+    assert main(["show", str(rig)]) == 1  # plate, color and servo still missing
+
+
+def test_failures_are_reported_not_raised(tmp_path: Path, capsys) -> None:
+    rig = tmp_path / "rig.json"
+    assert main(["plate", "--image", str(tmp_path / "x.png"), "--aruco", "-c", str(rig)]) == 2
+    assert "no camera section yet" in capsys.readouterr().err
+    assert main(["camera", "--images", str(tmp_path), "-c", str(rig)]) == 2
+    assert "no images" in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text("{")
+    assert main(["show", str(tmp_path / "bad.json")]) == 2
+    assert "not valid JSON" in capsys.readouterr().err
