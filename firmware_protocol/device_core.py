@@ -53,7 +53,11 @@ class DeviceCore:
     """
 
     def __init__(self, boot_id: int, write: Callable[[bytes], None],
-                 servo_write: Callable[[int, int], None], capabilities: int = 0) -> None:
+                 servo_write: Callable[[int, int], None], capabilities: int = 0,
+                 protocol_major: int = codec.PROTOCOL_MAJOR) -> None:
+        """``protocol_major`` other than this codec's emulates a firmware of another major
+        version (for testing the host's version check)."""
+        self.protocol_major = protocol_major
         self.write = write
         self.servo_write = servo_write
         self.state = State.BOOT
@@ -96,7 +100,7 @@ class DeviceCore:
         self.write(wire)
 
     def _send_hello_reply(self, nonce: int) -> None:
-        self._send(codec.HelloReply(codec.PROTOCOL_MAJOR, codec.PROTOCOL_MINOR, *FW_VERSION,
+        self._send(codec.HelloReply(self.protocol_major, codec.PROTOCOL_MINOR, *FW_VERSION,
                                     MAX_FRAME_LEN, self.capabilities, self.boot_id, nonce))
 
     def _send_telemetry(self, now_us: int) -> None:
@@ -200,7 +204,7 @@ class DeviceCore:
     def _handle_frame(self, type_: int, seq: int, m: codec.Message, now_us: int) -> None:
         self.rx_frames_ok = (self.rx_frames_ok + 1) & 0xFFFF
         if isinstance(m, codec.Hello):
-            self.hello_ok = m.proto_major == codec.PROTOCOL_MAJOR
+            self.hello_ok = m.proto_major == self.protocol_major
             self.version_mismatch = not self.hello_ok
             if self.version_mismatch:
                 self.fault_bits |= Fault.VERSION_MISMATCH

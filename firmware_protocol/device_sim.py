@@ -52,7 +52,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from firmware_protocol.codec import Capability, State
+from firmware_protocol.codec import PROTOCOL_MAJOR, Capability, State
 from firmware_protocol.device_core import DeviceCore
 
 __all__ = ["DeviceSim", "DeviceSimConfig", "DeviceSimError", "DeviceSimHandle", "FaultConfig",
@@ -131,6 +131,8 @@ class DeviceSimConfig:
     """Drop a ball at start: (x_m, y_m, vx_mps, vy_mps), plate frame."""
     faults: FaultConfig = field(default_factory=FaultConfig)
     """Injected faults."""
+    protocol_major: int = PROTOCOL_MAJOR
+    """Major protocol version the device claims (another value emulates a foreign firmware)."""
 
     def __post_init__(self) -> None:
         if self.baudrate <= 0:
@@ -305,7 +307,8 @@ class DeviceSim:
         self.boot_ids.append(boot_id)
         self._boot_s = now
         self.device = DeviceCore(boot_id, self._device_write, self._device_servo,
-                                 Capability.SIMULATED | Capability.TELEMETRY_ON_SETPOINT)
+                                 Capability.SIMULATED | Capability.TELEMETRY_ON_SETPOINT,
+                                 protocol_major=self.config.protocol_major)
         # A leading delimiter ends whatever half frame the host saw before the reset.
         self._device_write(b"\x00")
         self.device.tick(self._now_us(now))
@@ -693,7 +696,8 @@ def start_device_sim(baudrate: int = 115200, physics: bool = True,
                      world_state_path: str | os.PathLike | None = None,
                      faults: FaultConfig | None = None, calibration_path: str | None = None,
                      link_path: str | None = None, servo_speed_deg_per_s: float | None = None,
-                     boot_time_s: float | None = None, startup_timeout_s: float = 30.0,
+                     boot_time_s: float | None = None, protocol_major: int | None = None,
+                     startup_timeout_s: float = 30.0,
                      extra_args: list[str] | None = None) -> DeviceSimHandle:
     """Start ``ballplate-device-sim`` as a child process; returns once the pty is ready."""
     tmpdir = tempfile.TemporaryDirectory(prefix="ballplate-devsim-")
@@ -712,6 +716,8 @@ def start_device_sim(baudrate: int = 115200, physics: bool = True,
         args += ["--servo-speed", str(servo_speed_deg_per_s)]
     if boot_time_s is not None:
         args += ["--boot-time-s", str(boot_time_s)]
+    if protocol_major is not None:
+        args += ["--protocol-major", str(protocol_major)]
     args += _fault_args(faults or FaultConfig())
     args += extra_args or []
     root = str(Path(__file__).resolve().parent.parent)
@@ -773,6 +779,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--servo-speed", type=float, default=400.0, help="servo top speed (deg/s)")
     p.add_argument("--boot-time-s", type=float, default=0.05, help="device down time on reset")
     p.add_argument("--tick-hz", type=float, default=1000.0, help="device tick rate")
+    p.add_argument("--protocol-major", type=int, default=PROTOCOL_MAJOR,
+                   help="claim another major protocol version (tests the host's version check)")
     g = p.add_argument_group("faults")
     g.add_argument("--drop-rate", type=float, default=0.0, help="P(byte lost), each direction")
     g.add_argument("--flip-rate", type=float, default=0.0, help="P(bit flip in a byte)")
@@ -794,7 +802,8 @@ def main(argv: list[str] | None = None) -> int:
                              a.latency_ms, a.stall_at_s, a.stall_for_s, a.reset_at_s, a.seed)
         config = DeviceSimConfig(a.baud, a.tick_hz, a.servo_speed, a.boot_time_s,
                                  not a.no_physics, a.calibration, a.world_state, a.control,
-                                 a.link, tuple(a.ball) if a.ball else None, faults)
+                                 a.link, tuple(a.ball) if a.ball else None, faults,
+                                 a.protocol_major)
         sim = DeviceSim(config)
     except (ValueError, OSError) as exc:
         print(f"ballplate-device-sim: {exc}", file=sys.stderr)

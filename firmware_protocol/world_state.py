@@ -21,6 +21,7 @@ import mmap
 import os
 import struct
 import tempfile
+import time
 from dataclasses import dataclass, field
 
 __all__ = ["WorldState", "WorldStateReader", "WorldStateWriter", "WorldStateError"]
@@ -32,7 +33,8 @@ _PAYLOAD = struct.Struct("<d3dd2ddqBB")
 _FILE_SIZE = 128
 _SEQ_OFFSET = 8
 _PAYLOAD_OFFSET = _HEADER.size
-_READ_RETRIES = 1000
+_SPIN_TRIES = 200
+_READ_TIMEOUT_S = 0.1
 
 
 class WorldStateError(RuntimeError):
@@ -152,7 +154,17 @@ class WorldStateReader:
             return None
         mm = self._mm
         assert mm is not None
-        for _ in range(_READ_RETRIES):
+        deadline = None
+        tries = 0
+        while True:
+            tries += 1
+            if tries > _SPIN_TRIES:
+                # The writer was descheduled mid-update: let it run instead of spinning.
+                now = time.monotonic()
+                deadline = deadline or now + _READ_TIMEOUT_S
+                if now > deadline:
+                    break
+                time.sleep(0)
             seq1 = int.from_bytes(mm[_SEQ_OFFSET:_SEQ_OFFSET + 8], "little")
             if seq1 == 0:
                 return None
@@ -168,8 +180,8 @@ class WorldStateReader:
                                   ball_visible=bool(visible), episode=episode,
                                   off_plate=bool(off))
         raise WorldStateError(
-            f"{self.path}: the writer kept the seqlock busy for {_READ_RETRIES} tries; "
-            "is more than one process writing this file?")
+            f"{self.path}: the writer kept the seqlock busy for {_READ_TIMEOUT_S} s; "
+            "is more than one process writing this file, or did a writer die mid-update?")
 
     def close(self) -> None:
         """Unmap the file."""
