@@ -189,7 +189,7 @@ def _best_blob(bgr: np.ndarray, cfg: TrackerConfig, scale: float,
                 centre = np.array([m["m10"] / area, m["m01"] / area])
             radius = math.sqrt(pm["m00"] / math.pi) if pm["m00"] > 0 else r_enc
         else:
-            centre, radius = np.array([ex, ey]), r_enc + 0.5
+            centre, radius = _fit_outline(contour, np.array([ex, ey]), r_enc)
         circ_score = min(1.0, circularity / 0.85)
         size_score = 1.0
         if cfg.expected_radius_px is not None:
@@ -204,6 +204,28 @@ def _best_blob(bgr: np.ndarray, cfg: TrackerConfig, scale: float,
     if best is None:
         return None
     return best[5], best[1], best[2], best[3], best[4]
+
+
+def _fit_outline(contour: np.ndarray, centre: np.ndarray, r_enc: float
+                 ) -> tuple[np.ndarray, float]:
+    """Circle through the part of an occluded blob's outline that is the ball's own edge.
+
+    The points near the enclosing circle are the ball's rim; the occluder's edge lies inside it.
+    An algebraic least-squares fit (Kåsa) to the rim points removes the enclosing circle's bias
+    towards the outermost noisy pixels.
+    """
+    pts = contour.reshape(-1, 2).astype(np.float64)
+    rim = pts[np.hypot(*(pts - centre).T) > r_enc - 2.0]
+    if len(rim) < 8:
+        return centre, r_enc + 0.5
+    A = np.column_stack([rim, np.ones(len(rim))])
+    b = (rim**2).sum(axis=1)
+    (a0, a1, a2), *_ = np.linalg.lstsq(A, b, rcond=None)
+    fitted = np.array([a0 / 2, a1 / 2])
+    r2 = a2 + fitted @ fitted
+    if r2 <= 0 or np.hypot(*(fitted - centre)) > 0.5 * r_enc:
+        return centre, r_enc + 0.5
+    return fitted, float(np.sqrt(r2)) + 0.5
 
 
 def _window(center: Sequence[float], half: int, width: int, height: int
