@@ -46,6 +46,8 @@ from training.config import SACConfig, add_config_flags, config_from_args, load_
 
 __all__ = ["CURRICULUM_STAGES", "Trainer", "curriculum_at", "main"]
 
+SUCCESS_RADIUS_M = 0.02
+SUCCESS_WINDOW_S = 1.0
 CURRICULUM_STAGES = 8
 """The curriculum scale moves in this many equal steps (each rebuilds environments once)."""
 
@@ -81,13 +83,10 @@ def make_env(cfg: SACConfig, curriculum: float) -> Any:
     return gym.make(cfg.env_id, disable_env_checker=True, **kwargs)
 
 
-def episode_success(terminated: bool, info: dict[str, Any]) -> bool:
-    """Training-time success: the ball stayed on the plate and ended within 2 cm of the centre.
-
-    The same thresholds as the evaluation harness's settle criterion (2 cm); the harness's own
-    figures (settle times, 5 mm, RMS) come from ``sim.evaluate``.
-    """
-    return (not terminated) and float(info["distance_m"]) < 0.02
+def episode_success(terminated: bool, steps_within_2cm: int, period_s: float) -> bool:
+    """Training-time success, the evaluation harness's criterion (``sim.evaluate``): the ball was
+    not dropped and stayed within 2 cm of the centre for the whole final second."""
+    return (not terminated) and steps_within_2cm >= round(SUCCESS_WINDOW_S / period_s)
 
 
 @dataclass
@@ -120,7 +119,7 @@ class Trainer:
         self.env_config = env0.config
         obs_dim = env0.observation_space.shape[0]
         self.action_dim = env0.action_space.shape[0]
-        self.action_bound = float(env0.action_space.high[0])
+        self.action_bound = float(self.env_config.action_bound_rad)
         half = self.env_config.physics.plate_half_size_m
         vlim, tilt = self.env_config.velocity_limit_mps, self.env_config.tilt_limit_rad
         # Fixed observation scales (plate half size, velocity limit, tilt limit) put every input
@@ -147,6 +146,7 @@ class Trainer:
                              for i, env in enumerate(self.envs)])
         self.ep_return = np.zeros(cfg.num_envs)
         self.ep_length = np.zeros(cfg.num_envs, dtype=int)
+        self.steps_within = np.zeros(cfg.num_envs, dtype=int)
         self.eval_row: dict[str, float] = {}
         self._writer = None
 
@@ -180,11 +180,14 @@ class Trainer:
             next_obs[i], rewards[i], terminated[i] = o, r, float(term)
             self.ep_return[i] += r
             self.ep_length[i] += 1
+            within = float(info["distance_m"]) < SUCCESS_RADIUS_M
+            self.steps_within[i] = self.steps_within[i] + 1 if within else 0
             if term or trunc:
-                self.recent.append((self.ep_return[i], self.ep_length[i],
-                                    episode_success(term, info), bool(term)))
+                success = episode_success(term, int(self.steps_within[i]),
+                                          self.env_config.control_period_s)
+                self.recent.append((self.ep_return[i], self.ep_length[i], success, bool(term)))
                 self.episodes += 1
-                self.ep_return[i], self.ep_length[i] = 0.0, 0
+                self.ep_return[i], self.ep_length[i], self.steps_within[i] = 0.0, 0, 0
                 if self.env_curriculum[i] != self.curriculum:
                     env.close()
                     env = self.envs[i] = make_env(cfg, self.curriculum)
@@ -238,10 +241,11 @@ class Trainer:
                         self.train_step()
                         owed -= 1.0
                 self.wall_s = wall0 + time.perf_counter() - start
-                if self.env_step >= next_eval:
+                done = self.env_step >= cfg.total_env_steps
+                if self.env_step >= next_eval or (done and cfg.eval_interval_steps):
                     next_eval += cfg.eval_interval_steps
                     self.evaluate()
-                if self.env_step >= next_log or self.env_step >= cfg.total_env_steps:
+                if self.env_step >= next_log or done:
                     next_log += cfg.log_interval_steps
                     now = time.perf_counter()
                     row = self.log_row(sps=(self.env_step - last_step) / (now - last_t),
@@ -264,8 +268,6 @@ class Trainer:
         finally:
             signal.signal(signal.SIGTERM, previous_sigterm)
         bar.close()
-        if cfg.eval_interval_steps and self.env_step % cfg.eval_interval_steps != 0:
-            self.evaluate()
         if not (self.run_dir / "best_model.pth").exists():
             self.save_policy(self.run_dir / "best_model.pth")
         self.save_policy(self.run_dir / "final_model.pth")
@@ -281,16 +283,16 @@ class Trainer:
     def evaluate(self) -> None:
         """Deterministic policy on the held-out scenario set; keeps the best as best_model.pth."""
         from sim.evaluate import evaluate
-
         from training.policy import TorchPolicy
 
         cfg = self.cfg
-        report = evaluate(TorchPolicy(self.actor), scenarios=cfg.eval_scenarios,
-                          episodes=cfg.eval_episodes, seed=cfg.eval_seed, preset=cfg.env_preset)
-        summary = report.summary
-        self.eval_row = {"eval_success_rate": float(summary["success_rate"]),
-                         "eval_return_mean": float(summary["return_mean"]),
-                         "eval_settle_s": float(summary["settle_time_2cm_s_median"])}
+        result = evaluate(TorchPolicy(self.actor), cfg.eval_scenarios,
+                          episodes=cfg.eval_episodes, seed=cfg.eval_seed, preset=cfg.env_preset,
+                          progress=False, check_feasibility=False, keep_trajectories=0)
+        settle = result.median_settle_2cm_s
+        self.eval_row = {"eval_success_rate": result.success_rate,
+                         "eval_return_mean": result.return_mean,
+                         "eval_settle_s": math.nan if settle is None else settle}
         # Success first; among equal success rates the higher mean return wins.
         score = self.eval_row["eval_success_rate"] + 1e-6 * self.eval_row["eval_return_mean"]
         if score > self.best_eval:
@@ -458,6 +460,7 @@ class Trainer:
         self.obs = np.stack(obs)
         self.ep_return[:] = 0.0
         self.ep_length[:] = 0
+        self.steps_within[:] = 0
 
 
 def plot_curves(metrics_csv: Path, out_png: Path) -> None:

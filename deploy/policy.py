@@ -1,0 +1,172 @@
+"""ONNX policy runner for the deploy loop (onnxruntime and numpy only).
+
+``OnnxPolicy(path, expect={...})`` loads a model written by ``ballplate-export``, checks its input
+and output signature and its metadata against the observation contract and against what the
+caller expects (control period, action bound, preset, ...), and acts as a controller:
+``reset()`` / ``act(obs) -> [dθx, dθy]``. One observation runs through a preallocated I/O binding
+on one thread (no per-call allocation of input or output tensors).
+
+``default_policy_path()`` is the policy shipped inside the package (``deploy/policies/``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deploy.observation import OBS_DIM, OBS_NAMES
+
+__all__ = [
+    "OnnxPolicy",
+    "PolicyCorruptError",
+    "PolicyError",
+    "PolicyMismatchError",
+    "PolicyNotFoundError",
+    "default_policy_path",
+]
+
+METADATA_FORMAT = "ballplate-policy/1"
+ACTION_DIM = 2
+
+
+class PolicyError(Exception):
+    """A policy model could not be used."""
+
+
+class PolicyNotFoundError(PolicyError, FileNotFoundError):
+    """The model file does not exist."""
+
+
+class PolicyCorruptError(PolicyError):
+    """The file is not a loadable ONNX model."""
+
+
+class PolicyMismatchError(PolicyError):
+    """The model loads but does not fit: signature, metadata or observation shape."""
+
+
+def default_policy_path() -> Path:
+    """The shipped default policy, ``deploy/policies/default.onnx``."""
+    return Path(__file__).resolve().parent / "policies" / "default.onnx"
+
+
+def _same(expected: Any, found: str) -> bool:
+    """Compare an expected value with a metadata string (numbers with a relative tolerance)."""
+    if isinstance(expected, str):
+        return expected == found
+    try:
+        value = json.loads(found)
+    except json.JSONDecodeError:
+        return False
+    if isinstance(expected, (int, float)) and not isinstance(expected, bool):
+        return isinstance(value, (int, float)) and math.isclose(value, expected, rel_tol=1e-9,
+                                                                abs_tol=1e-12)
+    if isinstance(expected, (list, tuple)):
+        return isinstance(value, list) and len(value) == len(expected) and all(
+            _same(e, json.dumps(v) if not isinstance(v, str) else v)
+            for e, v in zip(expected, value, strict=True))
+    return value == expected
+
+
+class OnnxPolicy:
+    """A ``ballplate-export`` model as a controller.
+
+    ``expect`` maps metadata keys to required values, e.g. ``{"control_period_s": 0.02,
+    "action_bound_rad": 0.1, "env_preset": "rig"}``; a difference raises
+    :class:`PolicyMismatchError` naming the key, the expected and the found value.
+    """
+
+    def __init__(self, path: str | Path, expect: dict[str, Any] | None = None,
+                 threads: int = 1) -> None:
+        import onnxruntime as ort
+
+        path = Path(path)
+        if not path.is_file():
+            raise PolicyNotFoundError(f"policy model {path} does not exist; export one with "
+                                      f"ballplate-export CHECKPOINT -o {path}, or use "
+                                      f"default_policy_path()")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        options.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(str(path), options,
+                                                providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types
+            raise PolicyCorruptError(f"{path} is not a loadable ONNX model "
+                                     f"({type(exc).__name__}: {exc})") from exc
+        self.path = path
+        self.metadata: dict[str, str] = dict(
+            self.session.get_modelmeta().custom_metadata_map)
+        self._check_signature()
+        self._check_metadata(expect or {})
+        self.action_bound_rad = float(self.metadata["action_bound_rad"])
+        self.control_period_s = float(self.metadata["control_period_s"])
+        self.obs_names = tuple(json.loads(self.metadata["obs_names"]))
+        self._obs = np.zeros((1, OBS_DIM), dtype=np.float32)
+        self._action = np.zeros((1, ACTION_DIM), dtype=np.float32)
+        self._binding = self.session.io_binding()
+        self._binding.bind_input("obs", "cpu", 0, np.float32, list(self._obs.shape),
+                                 self._obs.ctypes.data)
+        self._binding.bind_output("action", "cpu", 0, np.float32, list(self._action.shape),
+                                  self._action.ctypes.data)
+
+    def _check_signature(self) -> None:
+        inputs, outputs = self.session.get_inputs(), self.session.get_outputs()
+        if len(inputs) != 1 or inputs[0].name != "obs":
+            raise PolicyMismatchError(f"{self.path}: expected one input named 'obs', found "
+                                      f"{[i.name for i in inputs]}")
+        if len(outputs) != 1 or outputs[0].name != "action":
+            raise PolicyMismatchError(f"{self.path}: expected one output named 'action', found "
+                                      f"{[o.name for o in outputs]}")
+        for arg, width in ((inputs[0], OBS_DIM), (outputs[0], ACTION_DIM)):
+            shape = arg.shape
+            if arg.type != "tensor(float)" or len(shape) != 2 or shape[1] != width:
+                raise PolicyMismatchError(
+                    f"{self.path}: expected {arg.name!r} float32 [batch, {width}], found "
+                    f"{arg.type} {shape}; export the model with ballplate-export")
+
+    def _check_metadata(self, expect: dict[str, Any]) -> None:
+        meta = self.metadata
+        if meta.get("ballplate_format") != METADATA_FORMAT:
+            raise PolicyMismatchError(
+                f"{self.path}: metadata ballplate_format is {meta.get('ballplate_format')!r}, "
+                f"expected {METADATA_FORMAT!r}; export the model with ballplate-export")
+        required = {"obs_names": list(OBS_NAMES), **expect}
+        for key, expected in required.items():
+            if key not in meta:
+                raise PolicyMismatchError(f"{self.path}: metadata lacks {key!r} (expected "
+                                          f"{expected!r}); found keys {sorted(meta)}")
+            if not _same(expected, meta[key]):
+                raise PolicyMismatchError(f"{self.path}: metadata {key} is {meta[key]}, "
+                                          f"expected {expected!r}")
+        for key in ("action_bound_rad", "control_period_s"):
+            if key not in meta:
+                raise PolicyMismatchError(f"{self.path}: metadata lacks {key!r}")
+
+    def reset(self) -> None:
+        """Nothing to forget: the policy has no memory."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Action ``[dθx, dθy]`` (float32, radians, within ±action_bound_rad) for one
+        observation of shape (8,)."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.shape != (OBS_DIM,):
+            raise PolicyMismatchError(f"observation must have shape ({OBS_DIM},) in the order "
+                                      f"{list(OBS_NAMES)}, got shape {obs.shape}")
+        self._obs[0] = obs
+        self.session.run_with_iobinding(self._binding)
+        return self._action[0].copy()
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Actions (float32 [n, 2]) for observations of shape (n, 8)."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim != 2 or obs.shape[1] != OBS_DIM:
+            raise PolicyMismatchError(f"observations must have shape (n, {OBS_DIM}), "
+                                      f"got {obs.shape}")
+        return self.session.run(["action"], {"obs": obs})[0]

@@ -1,0 +1,218 @@
+"""``ballplate-export CHECKPOINT -o policy.onnx``: the deterministic actor as a self-describing ONNX
+model.
+
+The graph takes ``obs`` (float32 [batch, 8], the observation of :mod:`deploy.observation`) and
+returns ``action`` (float32 [batch, 2], radians of tilt change per control step). Inside it: the
+fixed observation scaling, the actor MLP, ``tanh(mean) · action_bound`` and a clip to
+±action_bound. The model's ``metadata_props`` say what the policy was trained for (observation
+names, units and order; action bound; control period; environment id, preset and randomisation
+hash; estimator settings; ballplate version and git commit), and
+:class:`deploy.policy.OnnxPolicy` checks them against what the deploy side expects.
+
+The exporter checks its own output: ``onnx.checker`` passes and onnxruntime matches the torch
+actor within ``PARITY_TOLERANCE`` on random observations, or nothing is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import warnings
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from training.checkpoint import CheckpointError
+from training.policy import load_checkpoint_policy
+from training.sac import Actor
+
+__all__ = ["ACTION_NAMES", "PARITY_TOLERANCE", "export_policy", "main", "policy_metadata"]
+
+ACTION_NAMES = ("dtheta_x", "dtheta_y")
+PARITY_TOLERANCE = 1e-5
+"""Largest allowed |onnxruntime − torch| on any action component (radians)."""
+METADATA_FORMAT = "ballplate-policy/1"
+
+
+class DeterministicPolicy(nn.Module):
+    """What the ONNX graph computes: clip(tanh(mean(obs / scale)) · bound, ±bound)."""
+
+    def __init__(self, actor: Actor) -> None:
+        super().__init__()
+        self.actor = actor
+        self.bound = actor.action_bound
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.actor(obs).clamp(-self.bound, self.bound)
+
+
+def ballplate_version() -> str:
+    """The installed distribution's version, else pyproject.toml's, else ``unknown``."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("ballplate")
+    except metadata.PackageNotFoundError:
+        pass
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    if pyproject.is_file():
+        import tomllib
+
+        return str(tomllib.loads(pyproject.read_text())["project"]["version"])
+    return "unknown"
+
+
+def git_commit() -> str:
+    """HEAD of the source tree, ``+dirty`` when sim/training/deploy differ from it."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "sim", "training",
+                                "deploy"], cwd=root, capture_output=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("+dirty" if dirty.returncode else "")
+
+
+def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
+    """The ``metadata_props`` of an exported policy, from a checkpoint's ``policy`` entry."""
+    from deploy.observation import OBS_NAMES, OBS_UNITS
+
+    if list(policy["obs_names"]) != list(OBS_NAMES):
+        raise CheckpointError(f"checkpoint was trained on observations {policy['obs_names']}, "
+                              f"the observation contract is {list(OBS_NAMES)}")
+    values: dict[str, Any] = {
+        "ballplate_format": METADATA_FORMAT,
+        "obs_names": list(OBS_NAMES),
+        "obs_units": list(OBS_UNITS),
+        "obs_dim": len(OBS_NAMES),
+        "action_names": list(ACTION_NAMES),
+        "action_units": ["rad", "rad"],
+        "action_bound_rad": policy["action_bound_rad"],
+        "control_period_s": policy["control_period_s"],
+        "tilt_limit_rad": policy["tilt_limit_rad"],
+        "velocity_limit_mps": policy["velocity_limit_mps"],
+        "env_id": policy["env_id"],
+        "env_preset": policy["env_preset"],
+        "env_kwargs": policy["env_kwargs"],
+        "randomization_hash": policy["randomization_hash"],
+        "env_config_hash": policy["env_config_hash"],
+        "estimator": policy["estimator"],
+        "assumed_latency_s": policy["assumed_latency_s"],
+        "obs_scale": policy["obs_scale"],
+        "hidden_sizes": policy["hidden_sizes"],
+        "train_seed": policy["seed"],
+        "train_env_steps": policy["env_step"],
+        "ballplate_version": ballplate_version(),
+        "git_commit": git_commit(),
+        "exported_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+    }
+    return {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()}
+
+
+def export_policy(checkpoint: str | Path, out: str | Path, verify_samples: int = 4096,
+                  seed: int = 0) -> dict[str, Any]:
+    """Export a checkpoint's actor to ``out`` (atomically); returns metadata and parity figures.
+
+    Raises ``CheckpointError`` for an unusable checkpoint and ``RuntimeError`` when the ONNX
+    model fails the checker or the parity check (then nothing is written).
+    """
+    import onnx
+    import onnxruntime as ort
+
+    policy = load_checkpoint_policy(checkpoint)
+    module = DeterministicPolicy(policy.actor).eval()
+    meta = policy_metadata(policy.info)
+    obs_dim = policy.actor.obs_dim
+    example = torch.zeros((1, obs_dim), dtype=torch.float32)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmpdir:
+        raw = Path(tmpdir) / "raw.onnx"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(module, (example,), str(raw), input_names=["obs"],
+                              output_names=["action"], dynamo=False, opset_version=17,
+                              dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}})
+        model = onnx.load(str(raw))
+    # The tracer leaves the action width symbolic (it comes out of a chunk); pin it.
+    action_dim = policy.actor.action_dim
+    for dim, value in zip(model.graph.output[0].type.tensor_type.shape.dim, ("batch", action_dim),
+                          strict=True):
+        if isinstance(value, str):
+            dim.dim_param = value
+        else:
+            dim.dim_value = value
+    model.producer_name = "ballplate-export"
+    model.doc_string = ("ballplate ball-and-plate policy: obs float32 [batch, 8] "
+                        "(x, y, z, vx, vy, vz, theta_x, theta_y; m, m/s, rad) -> action float32 "
+                        "[batch, 2] (dtheta_x, dtheta_y; rad per control step)")
+    del model.metadata_props[:]
+    for key, value in meta.items():
+        model.metadata_props.add(key=key, value=value)
+    onnx.checker.check_model(model, full_check=True)
+    data = model.SerializeToString()
+
+    # Parity: random observations spanning the observation box, plus zeros.
+    rng = np.random.default_rng(seed)
+    scale = np.asarray(policy.info["obs_scale"], dtype=np.float32)
+    obs = (rng.uniform(-1.0, 1.0, (verify_samples, obs_dim)) * scale).astype(np.float32)
+    obs[0] = 0.0
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    session = ort.InferenceSession(data, options, providers=["CPUExecutionProvider"])
+    onnx_actions = session.run(["action"], {"obs": obs})[0]
+    with torch.inference_mode():
+        torch_actions = module(torch.from_numpy(obs)).numpy()
+    max_diff = float(np.max(np.abs(onnx_actions - torch_actions)))
+    if not max_diff <= PARITY_TOLERANCE:
+        raise RuntimeError(f"ONNX export differs from the torch actor by {max_diff:.3g} rad "
+                           f"(tolerance {PARITY_TOLERANCE}); not written")
+
+    fd, tmp = tempfile.mkstemp(prefix=out.name + ".", suffix=".tmp", dir=out.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return {"path": str(out), "bytes": len(data), "parity_max_abs_diff": max_diff,
+            "metadata": meta}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``ballplate-export``."""
+    parser = argparse.ArgumentParser(prog="ballplate-export",
+                                     description="Export a SAC checkpoint's deterministic actor "
+                                                 "to a self-describing ONNX model.")
+    parser.add_argument("checkpoint", help="a .pth written by ballplate-train "
+                                           "(best_model.pth, final_model.pth or checkpoint.pth)")
+    parser.add_argument("-o", "--output", required=True, help="ONNX file to write")
+    args = parser.parse_args(argv)
+    try:
+        result = export_policy(args.checkpoint, args.output)
+    except (CheckpointError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    meta = result["metadata"]
+    print(f"wrote {result['path']} ({result['bytes']} bytes); parity vs torch: max |diff| "
+          f"{result['parity_max_abs_diff']:.2e} rad; preset {meta['env_preset']}, randomisation "
+          f"{meta['randomization_hash']}, commit {meta['git_commit']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
