@@ -69,11 +69,11 @@ def _check_positive(owner: str, **values: float) -> None:
 class PIDConfig:
     """Gains and limits of the per-axis PID (defaults tuned on the ``rig`` preset, see docs)."""
 
-    kp_rad_per_m: float = 2.2
+    kp_rad_per_m: float = 2.6
     """Tilt per metre of position error."""
-    ki_rad_per_ms: float = 0.6
+    ki_rad_per_ms: float = 1.0
     """Tilt per metre-second of integrated error (removes level and trim offsets)."""
-    kd_rad_per_mps: float = 1.1
+    kd_rad_per_mps: float = 0.9
     """Tilt per m/s of ball velocity (damping)."""
     integral_limit_rad: float = 0.05
     """The integral term's tilt is clamped to ± this (anti-windup)."""
@@ -151,11 +151,11 @@ class LQRConfig:
     """Acceptable commanded tilt (weight 1/this²)."""
     integral_std_ms: float = 0.02
     """Acceptable integrated position error (metre-seconds); 0 disables integral action."""
-    action_std_rad: float = 0.01
+    action_std_rad: float = 0.007
     """Acceptable tilt change per step (weight 1/this² on the action)."""
     rolling_factor: float = ROLLING_FACTOR_HOLLOW
     """k in ẍ = k g θ: 3/5 for a ping-pong ball, 5/7 for a solid ball."""
-    delay_steps: int = 1
+    delay_steps: int = 2
     """Control steps between a command and the tilt acting on the ball (servo delay + slew)."""
     integral_limit_ms: float = 0.05
     """The integral state is clamped to ± this (anti-windup, metre-seconds)."""
