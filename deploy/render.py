@@ -227,20 +227,28 @@ class FrameRenderer:
         out = []
         ball = np.array(self.config.ball_bgr, dtype=float)
         kinds = ["strip", "specks", "yellow", "red", "blob"]
+        # Beside the plate, clear of it at any tilt (the plate outline moves ~10 % when tilted),
+        # so a distractor never touches the ball in the image: it must be rejected by its shape,
+        # size or hue, not by luck.
+        span = right - left
+        keep_out = (left - 0.12 * span, right + 0.12 * span)
+        sizes = {"strip": 45.0, "specks": 28.0, "yellow": 25.0, "red": 25.0, "blob": 52.0}
         for k in range(count):
             kind = kinds[k % len(kinds)]
-            side = rng.integers(2)
-            margin_lo, margin_hi = (5.0, left - 5.0) if side == 0 else (right + 5.0,
-                                                                         self.width - 5.0)
-            if margin_hi - margin_lo < 20:
-                margin_lo, margin_hi = 5.0, self.width - 5.0
-            x = rng.uniform(margin_lo, margin_hi)
-            y = rng.uniform(30, self.height - 30)
+            size = sizes[kind]
+            bands = [(size + 2.0, keep_out[0] - size),
+                     (keep_out[1] + size, self.width - size - 2.0)]
+            bands = [b for b in bands if b[1] > b[0]]
+            if not bands:
+                continue  # no room beside the plate in this image
+            lo_x, hi_x = bands[int(rng.integers(len(bands)))]
+            x = rng.uniform(lo_x, hi_x)
+            y = rng.uniform(size + 2.0, self.height - size - 2.0)
             if kind == "strip":
-                length, width, angle = rng.uniform(50, 90), rng.uniform(5, 9), rng.uniform(0, 180)
+                length, width, angle = rng.uniform(50, 88), rng.uniform(5, 9), rng.uniform(0, 180)
                 out.append((kind, (((x, y), (width, length), angle), ball)))
             elif kind == "specks":
-                pts = [(x + rng.uniform(-25, 25), y + rng.uniform(-25, 25), rng.uniform(1.5, 3))
+                pts = [(x + rng.uniform(-24, 24), y + rng.uniform(-24, 24), rng.uniform(1.5, 3))
                        for _ in range(6)]
                 out.append((kind, (pts, ball)))
             elif kind == "yellow":
@@ -248,7 +256,7 @@ class FrameRenderer:
             elif kind == "red":
                 out.append((kind, ((x, y, rng.uniform(15, 25)), np.array([60.0, 30, 200]))))
             else:
-                out.append((kind, ((x, y, rng.uniform(60, 75)), ball)))
+                out.append((kind, ((x, y, rng.uniform(48, 52)), ball)))
         return out
 
     def _project_plate_outline(self, pose: PlatePose, subdivisions: int = 8) -> np.ndarray:
