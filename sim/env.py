@@ -191,7 +191,7 @@ class BallPlateEnv(gym.Env):
         builder.reset()
         # The loop starts once the tracker sees the ball: one frame of the release point.
         state = physics.ball_state()
-        u0, v0 = self._measure(state)
+        u0, v0 = self._measure(float(state.position_plate_m[0]), float(state.position_plate_m[1]))
         builder.update(0.0, np.array((u0, v0)), tilt)
         self._last_state = state
         obs = self._observation(0.0)
@@ -234,18 +234,17 @@ class BallPlateEnv(gym.Env):
         physics = self._physics
         dt = physics.dt_s
         queue = self._servo_queue
+        step_simulation, cid = physics._p.stepSimulation, physics.client_id
         for k in range(self._steps_done, n_end):
-            t_k = k * dt
-            if queue and queue[0][0] <= t_k + 1e-12:
-                _, qx, qy = queue[0]
-                while queue and queue[0][0] <= t_k + 1e-12:
+            if queue and queue[0][0] <= k * dt + 1e-12:
+                _, qx, qy = queue.pop(0)
+                while queue and queue[0][0] <= k * dt + 1e-12:
                     _, qx, qy = queue.pop(0)
-                physics.set_tilt(*self._servo_tilt(qx, qy))
-            physics.step(1)
-            t_after = (k + 1) * dt
-            while self._next_frame_t <= t_after + 1e-12:
-                self._capture(physics.ball_state())
-                self._next_frame_t += self._frame_dt
+                physics.set_tilt(self._gain[0] * qx + self._offset[0],
+                                 self._gain[1] * qy + self._offset[1])
+            step_simulation(physicsClientId=cid)
+            if self._next_frame_t <= (k + 1) * dt + 1e-12:
+                self._capture((k + 1) * dt)
         self._steps_done = max(self._steps_done, n_end)
         self._t = t_end
         self._control_steps += 1
@@ -276,20 +275,24 @@ class BallPlateEnv(gym.Env):
         return (self._gain[0] * theta_x + self._offset[0],
                 self._gain[1] * theta_y + self._offset[1])
 
-    def _measure(self, state: Any) -> tuple[float, float]:
-        pp = state.position_plate_m
+    def _measure(self, u: float, v: float) -> tuple[float, float]:
         if self._noise > 0.0:
             nu, nv = self.np_random.normal(0.0, self._noise, size=2)
-            return float(pp[0] + nu), float(pp[1] + nv)
-        return float(pp[0]), float(pp[1])
+            return u + float(nu), v + float(nv)
+        return u, v
 
-    def _capture(self, state: Any) -> None:
-        u, v = self._measure(state)
-        seen = not (self._dropout > 0.0 and self.np_random.random() < self._dropout)
-        # The camera cannot see a ball that has fallen off the plate's square.
-        if state.off_plate and state.position_plate_m[2] < 0.0:
-            seen = False
-        self._frames.append((self._next_frame_t + self._latency, u, v, seen))
+    def _capture(self, t_s: float) -> None:
+        """Expose the camera frames due by physics time ``t_s`` (held until the next frame)."""
+        u, v, w = self._physics.ball_position_plate()
+        half = self._half
+        # The camera cannot see a ball that has fallen off the plate.
+        visible = abs(u) <= half and abs(v) <= half and w >= 0.0
+        while self._next_frame_t <= t_s + 1e-12:
+            mu, mv = self._measure(u, v)
+            seen = visible and not (self._dropout > 0.0
+                                    and self.np_random.random() < self._dropout)
+            self._frames.append((self._next_frame_t + self._latency, mu, mv, seen))
+            self._next_frame_t += self._frame_dt
 
     def _observation(self, t_s: float) -> np.ndarray:
         obs = self._builder.observation(t_s, (self._target[0], self._target[1]))

@@ -321,6 +321,16 @@ class PlatePhysics:
                                                               physicsClientId=self._cid)
         return qx, qy
 
+    def ball_position_plate(self) -> tuple[float, float, float]:
+        """The ball centre in the plate frame (metres), cheaper than :meth:`ball_state`."""
+        p, cid = self._p, self._cid
+        (px, py, pz), _ = p.getBasePositionAndOrientation(self._ball, physicsClientId=cid)
+        (qx, _, _, _), (qy, _, _, _) = p.getJointStates(self._plate, self._joints,
+                                                        physicsClientId=cid)
+        cx, sx, cy, sy = math.cos(qx), math.sin(qx), math.cos(qy), math.sin(qy)
+        return (cy * px + sx * sy * py - cx * sy * pz, cx * py + sx * pz,
+                sy * px - sx * cy * py + cx * cy * pz)
+
     def ball_state(self) -> BallState:
         """The ball's true position and velocity in the world and plate frames."""
         p, cid = self._p, self._cid
@@ -336,15 +346,13 @@ class PlatePhysics:
         ox, oy, oz = wx, wy * cx, wy * sx
         rx, ry, rz = vx - (oy * pz - oz * py), vy - (oz * px - ox * pz), vz - (ox * py - oy * px)
         # R^T with R = Rx(θx) Ry(θy): rows are R's columns.
-        pp = np.array((cy * px + sx * sy * py - cx * sy * pz, cx * py + sx * pz,
-                       sy * px - sx * cy * py + cx * cy * pz))
-        vp = np.array((cy * rx + sx * sy * ry - cx * sy * rz, cx * ry + sx * rz,
-                       sy * rx - sx * cy * ry + cx * cy * rz))
+        u, v, w = (cy * px + sx * sy * py - cx * sy * pz, cx * py + sx * pz,
+                   sy * px - sx * cy * py + cx * cy * pz)
+        vp = (cy * rx + sx * sy * ry - cx * sy * rz, cx * ry + sx * rz,
+              sy * rx - sx * cy * ry + cx * cy * rz)
         half = self.params.plate_half_size_m
-        off = abs(pp[0]) > half or abs(pp[1]) > half or pp[2] < 0.0
-        pw = np.array(pos)
-        vw = np.array(vel)
-        return BallState(pw, vw, pp, vp, bool(off))
+        off = abs(u) > half or abs(v) > half or w < 0.0
+        return BallState(np.array(pos), np.array(vel), np.array((u, v, w)), np.array(vp), off)
 
     def close(self) -> None:
         """Disconnect from PyBullet; the object cannot be used afterwards."""

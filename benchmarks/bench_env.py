@@ -1,0 +1,118 @@
+"""Environment steps per second against bare PyBullet stepping of the same scene, in one run.
+
+Baseline: the same plate-and-ball scene (built by ``sim.physics.PlatePhysics``), driven with raw
+PyBullet calls the way a minimal environment must: per control step set the two joint targets,
+step the physics (240 Hz, 4.8 substeps per 50 Hz control step on average), read the ball's
+position and velocity. The environment adds the servo and camera models, the observation builder
+(Kalman filter) and the reward. Also timed: the observation builder alone, to show its share.
+
+Run: ``.venv/bin/python benchmarks/bench_env.py [--steps N] [--repeats R]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from deploy.observation import ObservationBuilder  # noqa: E402
+from sim.env import BallPlateEnv  # noqa: E402
+
+
+def bench_env(preset: str, steps: int) -> float:
+    """Control steps per second of BallPlateEnv with a small constant action."""
+    env = BallPlateEnv(preset=preset)
+    env.reset(seed=0, options={"ball_xy_m": (0.0, 0.0), "ball_velocity_mps": (0.0, 0.0)})
+    action = np.zeros(2, dtype=np.float32)
+    done = 0
+    start = time.perf_counter()
+    while done < steps:
+        _, _, terminated, truncated, _ = env.step(action)
+        done += 1
+        if terminated or truncated:
+            env.reset(seed=done)
+    elapsed = time.perf_counter() - start
+    env.close()
+    return steps / elapsed
+
+
+def bench_bare(preset: str, steps: int) -> float:
+    """Control steps per second of raw PyBullet calls on the same scene."""
+    import pybullet as p
+
+    env = BallPlateEnv(preset=preset)
+    env.reset(seed=0, options={"ball_xy_m": (0.0, 0.0), "ball_velocity_mps": (0.0, 0.0)})
+    physics = env.physics
+    cid = physics.client_id
+    plate, ball = physics.body_ids
+    hz, control_hz = physics.params.physics_hz, env.config.control_hz
+    speed, force = physics.params.joint_max_speed_radps, physics.params.joint_max_torque_nm
+    gain = physics.params.joint_position_gain
+    n_done = 0
+    start = time.perf_counter()
+    for k in range(1, steps + 1):
+        for j in (0, 1):
+            p.setJointMotorControl2(plate, j, p.POSITION_CONTROL, targetPosition=0.0,
+                                    force=force, positionGain=gain, maxVelocity=speed,
+                                    physicsClientId=cid)
+        n_end = int(round(k / control_hz * hz))
+        for _ in range(n_end - n_done):
+            p.stepSimulation(physicsClientId=cid)
+        n_done = n_end
+        p.getBasePositionAndOrientation(ball, physicsClientId=cid)
+        p.getBaseVelocity(ball, physicsClientId=cid)
+    elapsed = time.perf_counter() - start
+    env.close()
+    return steps / elapsed
+
+
+def bench_builder(steps: int) -> float:
+    """Updates-plus-observations per second of the observation builder alone."""
+    builder = ObservationBuilder(0.02)
+    builder.update(0.0, np.array([0.01, 0.0]), (0.0, 0.0))
+    start = time.perf_counter()
+    for k in range(1, steps + 1):
+        t = k * 0.02
+        builder.update(t - 0.005, np.array([0.01, 0.001 * (k % 7)]), (0.01, 0.0))
+        builder.observation(t, (0.01, 0.0))
+    return steps / (time.perf_counter() - start)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print steps/s of the environment and of bare PyBullet, and their ratio."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=5000, help="control steps per timing")
+    parser.add_argument("--repeats", type=int, default=5, help="timings per figure (median)")
+    parser.add_argument("--preset", default="rig")
+    args = parser.parse_args(argv)
+
+    env_rates, bare_rates, builder_rates = [], [], []
+    for _ in range(args.repeats):  # interleaved, so drift of a noisy machine hits both alike
+        bare_rates.append(bench_bare(args.preset, args.steps))
+        env_rates.append(bench_env(args.preset, args.steps))
+        builder_rates.append(bench_builder(args.steps))
+    env_rate = statistics.median(env_rates)
+    bare_rate = statistics.median(bare_rates)
+    builder_rate = statistics.median(builder_rates)
+    per_step_env = 1e6 / env_rate
+    per_step_bare = 1e6 / bare_rate
+    per_step_builder = 1e6 / builder_rate
+    print(f"preset {args.preset}, {args.steps} control steps at 50 Hz (240 Hz physics), "
+          f"median of {args.repeats}")
+    print(f"bare PyBullet, same scene : {bare_rate:9.0f} steps/s  ({per_step_bare:6.1f} us/step)")
+    print(f"BallPlateEnv.step         : {env_rate:9.0f} steps/s  ({per_step_env:6.1f} us/step)")
+    print(f"  of which ObservationBuilder (update + observation): {per_step_builder:6.1f} us/step")
+    print(f"ratio env / bare (time per step): {per_step_env / per_step_bare:.2f}x "
+          f"(goal <= 2x); without the builder: "
+          f"{(per_step_env - per_step_builder) / per_step_bare:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
