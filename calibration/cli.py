@@ -353,7 +353,7 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--pivot-height-m", type=float, default=0.0,
                    help="height of the tilt axes above the plate surface (m)")
     q.add_argument("--marker-size-m", type=float, default=0.03, help="ArUco marker side (m)")
-    q.add_argument("--marker-inset-m", type=float, default=0.005,
+    q.add_argument("--marker-inset-m", type=float, default=0.01,
                    help="gap between a marker and the plate edges (m)")
     q.add_argument("--dictionary", default="DICT_4X4_50", help="ArUco dictionary")
     calib_arg(q)

@@ -122,8 +122,11 @@ class ArucoLayout:
 
     @classmethod
     def corners_of_plate(cls, plate_half_size_m: float, marker_size_m: float = 0.03,
-                         inset_m: float = 0.005, dictionary: str = "DICT_4X4_50") -> ArucoLayout:
-        """Markers 0..3 in the four corners of a square plate (+x+y, -x+y, -x-y, +x-y)."""
+                         inset_m: float = 0.01, dictionary: str = "DICT_4X4_50") -> ArucoLayout:
+        """Markers 0..3 in the four corners of a square plate (+x+y, -x+y, -x-y, +x-y).
+
+        ``inset_m`` is the white gap to the plate edges: ArUco needs a quiet zone around a marker.
+        """
         c = plate_half_size_m - inset_m - marker_size_m / 2
         centres = [(c, c), (-c, c), (-c, -c), (c, -c)]
         return cls(dictionary, tuple(ArucoMarker(i, xy, marker_size_m)
@@ -332,6 +335,9 @@ def _aruco_detector(layout: ArucoLayout) -> Any:
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, layout.dictionary))
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    # Small markers (5-6 px per cell at 640x480) are misread at the default 4 px per cell when
+    # foreshortened by the tilt: 94 % of markers found at 0.25 rad with 4, 100 % with 8.
+    params.perspectiveRemovePixelPerCell = 8
     return cv2.aruco.ArucoDetector(dictionary, params)
 
 

@@ -21,7 +21,7 @@ radius above the (tilted) plate (:func:`calibration.plate.pixel_to_plate`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -299,14 +299,19 @@ class BallMeasurement:
 class BallLocator:
     """Tracker + calibration: frames in, plate-frame ball positions (metres) out.
 
-    Keeps the last two detections to predict where the next search window goes. Pass the plate
-    tilt the frame was taken at (commanded or measured) for the exact parallax; with
-    ``calibration.plate.per_frame`` the pose is measured from the ArUco markers instead.
+    Keeps the last two detections to predict where the next search window goes. The plate tilt
+    the frame was taken at (commanded or measured) is needed for the plate-frame position: pass it
+    to :meth:`locate` or give a ``tilt_source``; without either the plate counts as level, which
+    at 0.2 rad of tilt costs ~3 mm RMS (15 mm at the rim). With ``calibration.plate.per_frame``
+    the pose is measured from the ArUco markers in each frame instead (~1.6 ms more per frame).
     """
 
-    def __init__(self, calibration: Calibration, config: TrackerConfig | None = None) -> None:
+    def __init__(self, calibration: Calibration, config: TrackerConfig | None = None,
+                 tilt_source: Callable[[], Sequence[float]] | None = None) -> None:
         self.calibration = calibration
         self.config = config or self.default_config(calibration)
+        self.tilt_source = tilt_source
+        """Called for the tilt when :meth:`locate` gets none (e.g. the commanded tilt)."""
         self._last: np.ndarray | None = None
         self._velocity = np.zeros(2)
 
@@ -354,10 +359,14 @@ class BallLocator:
         plate = self.calibration.plate
         pose, measured = None, False
         if plate.per_frame and plate.aruco is not None:
-            found = detect_plate_pose_aruco(image, self.calibration.camera, plate.aruco)
+            # One marker alone (the ball hides the others) gives a poorly constrained pose.
+            found = detect_plate_pose_aruco(image, self.calibration.camera, plate.aruco,
+                                            min_markers=2)
             if found is not None:
                 pose, measured = found[0], True
         if pose is None:
+            if tilt_rad is None and self.tilt_source is not None:
+                tilt_rad = self.tilt_source()
             pose = plate.pose(tilt_rad)
         position = pixel_to_plate(det.center_px, self.calibration.camera, pose,
                                   plate.ball_radius_m)

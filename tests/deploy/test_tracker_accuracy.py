@@ -56,6 +56,14 @@ def test_ignoring_the_tilt_costs_accuracy() -> None:
     assert np.sqrt(np.mean(np.square(right))) < 1e-3 < np.sqrt(np.mean(np.square(wrong)))
 
 
+def test_tilt_source_supplies_the_tilt() -> None:
+    rng = np.random.default_rng(3)
+    scene = ball_on_plate(rng, tilt_rad=0.25)
+    image, truth = FrameRenderer(CAL, RenderConfig()).render(scene)
+    locator = BallLocator(CAL, tilt_source=lambda: scene.tilt_rad)
+    assert np.linalg.norm(locator.locate(image).position_m - truth.ball_plate_m) < 1.5e-3
+
+
 def test_roi_search_agrees_with_the_full_frame_and_follows_a_moving_ball() -> None:
     renderer, locator = FrameRenderer(CAL, RenderConfig(seed=5)), BallLocator(CAL)
     from calibration.plate import plate_rotation
@@ -146,3 +154,20 @@ def test_tracker_config_is_validated() -> None:
         TrackerConfig(CAL.color, coarse_scale=3)
     with pytest.raises(ValueError, match="color"):
         TrackerConfig(color=(0, 0, 0))  # type: ignore[arg-type]
+
+
+def test_plate_pose_measured_per_frame_from_the_markers() -> None:
+    from dataclasses import replace
+
+    cal = CAL.with_section(plate=replace(CAL.plate, per_frame=True))
+    rng = np.random.default_rng(21)
+    renderer, locator = FrameRenderer(cal, RenderConfig(seed=21)), BallLocator(cal)
+    errors = []
+    for _ in range(20):
+        scene = ball_on_plate(rng, tilt_rad=0.25)
+        image, truth = renderer.render(scene)
+        locator.reset()
+        m = locator.locate(image)  # no tilt given: the markers tell it
+        assert m.found and m.plate_pose_measured
+        errors.append(np.linalg.norm(m.position_m - truth.ball_plate_m))
+    assert np.sqrt(np.mean(np.square(errors))) < 1.5e-3
