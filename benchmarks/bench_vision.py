@@ -67,7 +67,8 @@ def baseline(image: np.ndarray, lower, upper) -> tuple[float, float] | None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=300)
-    p.add_argument("--threads", type=int, default=1, help="cv2.setNumThreads (0 = OpenCV's own)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="cv2.setNumThreads (-1 = OpenCV default, 0 = no threading)")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args(argv)
     cv2.setNumThreads(args.threads)
@@ -95,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     t_render = timed(renderer.render, clean_scenes)
     robust_renderer = FrameRenderer(cal, ROBUST)
     robust_scenes = scenes(n, 2, speed=0.4)
-    t_render_robust = timed(robust_renderer.render, robust_scenes, repeat=1)
+    t_render_robust = timed(robust_renderer.render, robust_scenes)
 
     errors = []
     for i in range(n):
