@@ -286,9 +286,11 @@ def make_controller(name: str, preset: str = "rig", **overrides: object) -> Cont
     from sim.config import make_config
 
     env_config = make_config(preset)
+    # Beyond about 0.25 rad the small-angle model fails and a fast ball hops: the baselines
+    # keep to that even where the environment allows more (the seed preset's ±45°).
     common = {"control_hz": env_config.control_hz,
               "action_bound_rad": env_config.action_bound_rad,
-              "tilt_limit_rad": env_config.tilt_limit_rad}
+              "tilt_limit_rad": min(env_config.tilt_limit_rad, 0.25)}
     if name == "pid":
         return PIDController(PIDConfig(**{**common, **overrides}))
     if name == "lqr":

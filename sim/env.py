@@ -283,10 +283,19 @@ class BallPlateEnv(gym.Env):
 
     def _capture(self, t_s: float) -> None:
         """Expose the camera frames due by physics time ``t_s`` (held until the next frame)."""
-        u, v, w = self._physics.ball_position_plate()
+        physics = self._physics
+        u, v, w = physics.ball_position_plate()
         half = self._half
         # The camera cannot see a ball that has fallen off the plate.
         visible = abs(u) <= half and abs(v) <= half and w >= 0.0
+        lift = w - self.params.ball_radius_m
+        if lift > 1e-4:
+            # A ball in the air is seen from above, along the world vertical: the tracker
+            # reports where that line meets the rolling-ball plane of the plate.
+            qx, qy = physics.tilt()
+            s = lift / (math.cos(qx) * math.cos(qy))
+            u += s * math.cos(qx) * math.sin(qy)
+            v -= s * math.sin(qx)
         while self._next_frame_t <= t_s + 1e-12:
             mu, mv = self._measure(u, v)
             seen = visible and not (self._dropout > 0.0

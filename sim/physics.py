@@ -322,7 +322,7 @@ class PlatePhysics:
         return qx, qy
 
     def ball_position_plate(self) -> tuple[float, float, float]:
-        """The ball centre in the plate frame (metres), cheaper than :meth:`ball_state`."""
+        """The ball centre in the plate frame (metres); cheaper than :meth:`ball_state`."""
         p, cid = self._p, self._cid
         (px, py, pz), _ = p.getBasePositionAndOrientation(self._ball, physicsClientId=cid)
         (qx, _, _, _), (qy, _, _, _) = p.getJointStates(self._plate, self._joints,
