@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import random
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -265,7 +266,8 @@ class ServoLink:
         while time.monotonic() < deadline:
             if time.monotonic() >= next_send:
                 self._write_frame(codec.Hello(PROTOCOL_MAJOR, PROTOCOL_MINOR, nonce))
-                next_send = time.monotonic() + 0.25
+                # jittered, so retries cannot stay in step with a periodic disturbance
+                next_send = time.monotonic() + random.uniform(0.15, 0.35)
             for frame in self._poll_frames():
                 m = frame.message
                 if isinstance(m, codec.HelloReply) and m.nonce == nonce:
@@ -280,7 +282,7 @@ class ServoLink:
                     return m
             time.sleep(0.002)
         raise HandshakeError(
-            f"{self.port_url}: no HELLO_REPLY within {timeout_s:.1f} s (sent HELLO every "
+            f"{self.port_url}: no HELLO_REPLY within {timeout_s:.1f} s (sent HELLO about every "
             f"0.25 s; decoder drops: {dict(self._decoder.drops)}). Check the baud rate "
             f"({self.config.baudrate}), the cable and that the ballplate firmware is flashed.")
 
@@ -465,8 +467,10 @@ class ServoLink:
         seq = self._tx_seq
         self._tx_seq = (seq + 1) & 0xFF
         wire = codec.encode_frame(message, seq)
-        if self._prefix_delimiter:
-            # After a partial write (or at start) a leading delimiter ends any half frame.
+        if self._prefix_delimiter or not isinstance(message, codec.Setpoint):
+            # A leading delimiter ends any half frame or line garbage before this frame, so a
+            # command is not lost to it. Set-points skip it (one byte in 14) unless the previous
+            # write was cut short.
             wire = b"\x00" + wire
             self._prefix_delimiter = False
         assert self._ser is not None

@@ -11,7 +11,8 @@ through :mod:`firmware_protocol.world_state` for the synthetic camera.
 
 Faults (CLI flags, the control socket, or :class:`DeviceSimHandle` methods): bytes dropped or
 bit-flipped with a given probability per byte (both directions), bursts of random bytes, added
-one-way latency, a stall (no reception, no ticks, no transmission; servos hold), and a reset
+one-way latency, a stall (no ticks, no transmission, arriving bytes wait in a 64-byte UART
+buffer and the rest are lost; the servos hold), and a reset
 (the device is gone for ``boot_time_s``, then boots with a new boot id).
 
 Control socket (``--control PATH``, a Unix stream socket, one JSON object per line each way)::
@@ -117,6 +118,8 @@ class DeviceSimConfig:
     """The servos' own top speed (a hobby servo: 0.15 s per 60° is 400 °/s)."""
     boot_time_s: float = 0.05
     """How long the device is gone during a reset before it boots again."""
+    uart_rx_buffer_bytes: int = 64
+    """Bytes the UART holds while the device stalls (0: unlimited); the rest are lost."""
     physics: bool = True
     """Simulate the plate and ball (needs pybullet); False: protocol only."""
     calibration_path: str | None = None
@@ -270,8 +273,9 @@ class DeviceSim:
         self._stall_pending = self.faults.stall_at_s
         self._reset_pending = self.faults.reset_at_s
         self._next_garbage = self.faults.garbage_period_s or math.inf
-        self.counters = {"tx_overflow_bytes": 0, "dropped_bytes": 0, "flipped_bytes": 0,
-                         "garbage_bytes": 0, "resets": 0, "stalls": 0}
+        self.counters = {"tx_overflow_bytes": 0, "uart_overflow_bytes": 0, "dropped_bytes": 0,
+                         "flipped_bytes": 0, "garbage_bytes": 0, "resets": 0, "stalls": 0}
+        self._uart_buf = bytearray()
         self._running = False
         self._boot(0.0)
         self.plate: _Plate | None = None
@@ -353,6 +357,7 @@ class DeviceSim:
         now = time.monotonic() - self.t0
         self.device = None
         self._rx.clear()
+        self._uart_buf.clear()
         self._down_until = now + self.config.boot_time_s
         self.counters["resets"] += 1
 
@@ -387,9 +392,10 @@ class DeviceSim:
                 self.counters["tx_overflow_bytes"] += len(data)
 
     def _deliver_rx(self, now: float) -> None:
-        if not self._rx or self.device is None:
+        if self.device is None:
             return
-        batch = bytearray()
+        batch = self._uart_buf
+        self._uart_buf = bytearray()
         while self._rx and self._rx[0][0] <= now:
             batch.append(self._rx.popleft()[1])
         if batch:
@@ -439,14 +445,15 @@ class DeviceSim:
         stalled = now < self._stall_until
         if self.device is None and now >= self._down_until:
             self._boot(now)
-        if not stalled:
-            self._read_host(now)
-            if self.device is not None:
-                self._deliver_rx(now)
-                self.device.tick(self._now_us(now))
-            else:
-                self._rx.clear()  # nobody listens while the device boots
-            self._flush_tx(now)
+        self._read_host(now)
+        if self.device is None:
+            self._rx.clear()  # nobody listens while the device boots
+        elif stalled:
+            self._hold_in_uart_buffer(now)
+        else:
+            self._deliver_rx(now)
+            self.device.tick(self._now_us(now))
+        self._flush_tx(now)
         self._move_servos(now)
         if self.plate is not None:
             self.plate.set_servos((self._servo_pos[0], self._servo_pos[1]))
@@ -455,16 +462,27 @@ class DeviceSim:
         elif self.world is not None:
             self._publish(self.t0 + now)
         wait = 1.0 / self.config.tick_hz
-        if self._tx and not stalled:
+        if self._tx:
             wait = min(wait, max(0.0, self._tx[0][0] - now))
         return wait
+
+    def _hold_in_uart_buffer(self, now: float) -> None:
+        """While stalled, arriving bytes wait in the UART buffer; when it is full, the newest
+        are lost (an AVR's Serial buffer holds 64 bytes)."""
+        cap = self.config.uart_rx_buffer_bytes
+        while self._rx and self._rx[0][0] <= now:
+            byte = self._rx.popleft()[1]
+            if cap and len(self._uart_buf) >= cap:
+                self.counters["uart_overflow_bytes"] += 1
+            else:
+                self._uart_buf.append(byte)
 
     def run(self) -> None:
         """Serve until stop() or a quit command."""
         self._running = True
         while self._running:
             timeout = self.step()
-            fds = [self.master_fd] if time.monotonic() - self.t0 >= self._stall_until else []
+            fds = [self.master_fd]
             if self._listener is not None:
                 fds.append(self._listener.fileno())
                 fds.extend(s.fileno() for s in self._clients)
@@ -779,6 +797,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--servo-speed", type=float, default=400.0, help="servo top speed (deg/s)")
     p.add_argument("--boot-time-s", type=float, default=0.05, help="device down time on reset")
     p.add_argument("--tick-hz", type=float, default=1000.0, help="device tick rate")
+    p.add_argument("--uart-buffer", type=int, default=64,
+                   help="bytes the UART holds during a stall (0: unlimited)")
     p.add_argument("--protocol-major", type=int, default=PROTOCOL_MAJOR,
                    help="claim another major protocol version (tests the host's version check)")
     g = p.add_argument_group("faults")
@@ -798,12 +818,17 @@ def main(argv: list[str] | None = None) -> int:
     """Console entry point of ``ballplate-device-sim``."""
     a = _parser().parse_args(argv)
     try:
-        faults = FaultConfig(a.drop_rate, a.flip_rate, a.garbage_period_s, a.garbage_bytes,
-                             a.latency_ms, a.stall_at_s, a.stall_for_s, a.reset_at_s, a.seed)
-        config = DeviceSimConfig(a.baud, a.tick_hz, a.servo_speed, a.boot_time_s,
-                                 not a.no_physics, a.calibration, a.world_state, a.control,
-                                 a.link, tuple(a.ball) if a.ball else None, faults,
-                                 a.protocol_major)
+        faults = FaultConfig(
+            drop_rate=a.drop_rate, flip_rate=a.flip_rate, garbage_period_s=a.garbage_period_s,
+            garbage_bytes=a.garbage_bytes, latency_ms=a.latency_ms, stall_at_s=a.stall_at_s,
+            stall_for_s=a.stall_for_s, reset_at_s=a.reset_at_s, seed=a.seed)
+        config = DeviceSimConfig(
+            baudrate=a.baud, tick_hz=a.tick_hz, servo_speed_deg_per_s=a.servo_speed,
+            boot_time_s=a.boot_time_s, uart_rx_buffer_bytes=a.uart_buffer, physics=not a.no_physics,
+            calibration_path=a.calibration, world_state_path=a.world_state,
+            control_path=a.control, link_path=a.link,
+            initial_ball=tuple(a.ball) if a.ball else None, faults=faults,
+            protocol_major=a.protocol_major)
         sim = DeviceSim(config)
     except (ValueError, OSError) as exc:
         print(f"ballplate-device-sim: {exc}", file=sys.stderr)

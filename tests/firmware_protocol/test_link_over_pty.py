@@ -1,0 +1,229 @@
+"""ServoLink against the simulated device in a separate process, over a real pseudo-terminal."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from firmware_protocol.client import LinkConfig, ServoLink, TelemetrySample
+from firmware_protocol.codec import Capability, Fault, State
+from firmware_protocol.device_sim import DeviceSimHandle, FaultConfig, start_device_sim
+from firmware_protocol.errors import LinkLostError, VersionMismatchError
+
+pytestmark = pytest.mark.hil
+
+# Where tripping the watchdog is not the point, a generous one: this 2-core machine is shared,
+# and a descheduled test process must not look like a stalled host.
+CALM = 500
+
+
+@pytest.fixture
+def device() -> Iterator[DeviceSimHandle]:
+    handle = start_device_sim(physics=False)
+    yield handle
+    handle.stop()
+
+
+def _stream(link: ServoLink, seconds: float, servo_deg: tuple[float, float] = (10.0, -5.0),
+            period_s: float = 0.01) -> list[TelemetrySample]:
+    """A 100 Hz control loop: send, then read until the period is over."""
+    samples = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        t = time.monotonic()
+        link.send(*servo_deg)
+        while time.monotonic() - t < period_s:
+            s = link.read()
+            if s is not None and s.fresh:
+                samples.append(s)
+            time.sleep(0.001)
+    return samples
+
+
+def _read_for(link: ServoLink, seconds: float) -> list[TelemetrySample]:
+    samples = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        s = link.read()
+        if s is not None and s.fresh:
+            samples.append(s)
+        time.sleep(0.002)
+    return samples
+
+
+def test_handshake_arm_send_read(device: DeviceSimHandle) -> None:
+    with ServoLink(device.device_path, config=LinkConfig(watchdog_ms=CALM)) as link:
+        assert link.hello is not None and link.hello.proto_major == 1
+        assert link.hello.capabilities & Capability.SIMULATED
+        assert link.ping() > 0
+        link.arm()
+        assert link.send(60.0, -60.0) == (45.0, -45.0)  # clipped to the armed limits
+        assert link.send(12.346, -6.789) == (12.35, -6.79)  # 0.01° on the wire
+        samples = _stream(link, 0.5)
+        last = samples[-1]
+        assert last.state == State.ARMED and last.servo_deg == (10.0, -5.0)
+        assert last.telemetry.boot_id == link.boot_id
+        # round trip includes the wire time of 14 + 34 bytes at 115200 baud (4.2 ms)
+        assert len(link.stats.rtt_s) > 20
+        assert min(link.stats.rtt_s) >= 0.004
+        assert link.drops == {}
+    status = device.status()
+    assert status["state"] == "idle"  # the context manager disarmed it
+    assert status["rejected_setpoints"] == 0
+
+
+def test_host_silence_trips_the_watchdog_and_levels(device: DeviceSimHandle) -> None:
+    level = (3.0, -2.0)
+    cfg = LinkConfig(watchdog_ms=100, level_deg=level, level_slew_deg_per_s=200)
+    with ServoLink(device.device_path, config=cfg) as link:
+        link.arm()
+        _stream(link, 0.3, servo_deg=(20.0, 20.0))
+        samples = _read_for(link, 0.5)  # the host stops sending
+        assert samples[-1].state == State.FAILSAFE
+        assert samples[-1].fault_bits & Fault.WATCHDOG
+        assert samples[-1].servo_deg == level
+        # the ramp to level was bounded: intermediate positions were reported
+        assert any(level[0] < s.servo_deg[0] < 20.0 for s in samples)
+        # latched: set-points are refused until the host arms again
+        _stream(link, 0.2, servo_deg=(20.0, 20.0))
+        tel = link.read()
+        assert tel is not None and tel.state == State.FAILSAFE
+        assert tel.telemetry.rejected_setpoints > 0
+        assert tel.telemetry.watchdog_trips >= 1
+        link.arm(watchdog_ms=CALM)
+        assert _stream(link, 0.3, servo_deg=(20.0, 20.0))[-1].servo_deg == (20.0, 20.0)
+
+
+def test_device_reset_is_noticed_and_recovered(device: DeviceSimHandle) -> None:
+    with ServoLink(device.device_path, config=LinkConfig(watchdog_ms=CALM)) as link:
+        link.arm()
+        _stream(link, 0.2)
+        old_boot = link.boot_id
+        device.reset_device()
+        samples = _stream(link, 1.0)
+        assert link.stats.resets_detected == 1
+        assert link.boot_id != old_boot and link.boot_id == device.status()["boot_id"]
+        assert link.stats.rearms == 1
+        assert samples[-1].state == State.ARMED and samples[-1].servo_deg == (10.0, -5.0)
+        assert samples[-1].telemetry.boot_id == link.boot_id
+
+
+def test_version_mismatch_is_a_clear_error() -> None:
+    handle = start_device_sim(physics=False, protocol_major=2)
+    try:
+        with pytest.raises(VersionMismatchError, match=r"v2\.0.*v1\.0.*major versions must match"):
+            ServoLink(handle.device_path).connect()
+    finally:
+        handle.stop()
+
+
+def test_link_loss_is_detected() -> None:
+    handle = start_device_sim(physics=False)
+    link = ServoLink(handle.device_path)
+    link.connect()
+    link.arm()
+    handle.process.kill()
+    handle.process.wait()
+    with pytest.raises(LinkLostError):
+        for _ in range(500):
+            link.send(1.0, 1.0)
+            link.read()
+            time.sleep(0.002)
+    assert link.link_lost
+    link.close()  # no disarm possible, must not raise
+    handle.stop()
+
+
+def test_context_manager_disarms_and_levels_on_error(device: DeviceSimHandle) -> None:
+    level = (4.0, -3.0)
+    cfg = LinkConfig(watchdog_ms=CALM, level_deg=level)
+    with pytest.raises(RuntimeError, match="controller crashed"), \
+            ServoLink(device.device_path, config=cfg) as link:
+        link.arm()
+        _stream(link, 0.2, servo_deg=(-15.0, 15.0))
+        raise RuntimeError("controller crashed")
+    status = device.status()
+    assert status["state"] == "idle"
+    assert status["servo_cmd_deg"] == list(level)
+
+
+def test_noisy_line_keeps_working() -> None:
+    faults = FaultConfig(drop_rate=0.01, flip_rate=0.01, garbage_period_s=0.25,
+                         garbage_bytes=40, seed=3)
+    handle = start_device_sim(physics=False, faults=faults)
+    try:
+        with ServoLink(handle.device_path, config=LinkConfig(watchdog_ms=CALM,
+                                                              request_retries=10)) as link:
+            link.arm()
+            samples = _stream(link, 2.0)
+            # 1 % lost + 1 % flipped bytes: a 14-byte set-point and its 34-byte answer both get
+            # through about 0.98^48 = 38 % of the time (~75 of 200)
+            assert len(samples) > 40
+            assert samples[-1].state == State.ARMED and samples[-1].servo_deg == (10.0, -5.0)
+            assert sum(link.drops.values()) > 0
+            assert samples[-1].telemetry.rx_bad_frames > 0
+            assert samples[-1].telemetry.watchdog_trips == 0
+    finally:
+        handle.stop()
+
+
+@pytest.mark.parametrize(("watchdog_ms", "trips"), [(CALM, 0), (100, 1)])
+def test_device_stall(watchdog_ms: int, trips: int) -> None:
+    handle = start_device_sim(physics=False)
+    cfg = LinkConfig(watchdog_ms=watchdog_ms, rearm_after_failsafe=True)
+    try:
+        with ServoLink(handle.device_path, config=cfg) as link:
+            link.arm()
+            _stream(link, 0.2)
+            before = link.read()
+            assert before is not None
+            handle.stall(0.2)
+            samples = _stream(link, 1.0)
+            assert samples[0].received_s - before.received_s > 0.15  # silence during the stall
+            assert samples[-1].state == State.ARMED and samples[-1].servo_deg == (10.0, -5.0)
+            # a 200 ms stall outlasts a 100 ms watchdog (failsafe, then re-armed by the link)
+            assert (samples[-1].telemetry.watchdog_trips > 0) == (trips > 0)
+            assert link.stats.rearms == samples[-1].telemetry.watchdog_trips
+    finally:
+        handle.stop()
+
+
+def test_spy_url_takes_the_same_path(device: DeviceSimHandle, tmp_path: Path) -> None:
+    log = tmp_path / "spy.txt"
+    with ServoLink(f"spy://{device.device_path}?file={log}",
+                   config=LinkConfig(watchdog_ms=CALM)) as link:
+        link.arm()
+        assert _stream(link, 0.2)[-1].state == State.ARMED
+    assert "TX" in log.read_text() or "RX" in log.read_text()
+
+
+def test_ball_drop_world_state_and_fall_off(tmp_path: Path) -> None:
+    pytest.importorskip("pybullet")
+    from firmware_protocol.world_state import WorldStateReader
+
+    world = tmp_path / "world"
+    handle = start_device_sim(physics=True, world_state_path=world)
+    try:
+        reader = WorldStateReader(world)
+        with ServoLink(handle.device_path, config=LinkConfig(watchdog_ms=CALM)) as link:
+            link.arm()
+            _stream(link, 0.2, servo_deg=(0.0, 0.0))
+            assert handle.drop_ball(0.05, -0.03, 0.0, 0.0) == 1
+            _stream(link, 0.3, servo_deg=(0.0, 0.0))
+            state = reader.read()
+            assert state is not None and state.episode == 1 and state.ball_visible
+            assert state.ball_position_world_m[0] == pytest.approx(0.05, abs=0.02)
+            assert state.ball_position_world_m[1] == pytest.approx(-0.03, abs=0.02)
+            assert not state.off_plate
+            # tilt the plate hard: the ball rolls off and the device says so
+            _stream(link, 1.5, servo_deg=(0.0, 15.0))
+            status = handle.status()
+            assert status["off_plate"] and status["episode"] == 1
+            state = reader.read()
+            assert state is not None and state.off_plate
+            assert state.tilt_rad[1] == pytest.approx(0.2618, abs=0.01)  # 15° direct drive
+    finally:
+        handle.stop()
