@@ -341,7 +341,7 @@ def _aruco_detector(layout: ArucoLayout) -> Any:
     return cv2.aruco.ArucoDetector(dictionary, params)
 
 
-_DETECTORS: dict[int, Any] = {}
+_DETECTORS: dict[str, Any] = {}
 
 
 def detect_plate_pose_aruco(image: np.ndarray, camera: CameraCalibration, layout: ArucoLayout,
@@ -351,10 +351,9 @@ def detect_plate_pose_aruco(image: np.ndarray, camera: CameraCalibration, layout
     Returns the pose, the RMS reprojection error (pixels) and the ids used. Markers the ball
     hides are simply missing; fewer than ``min_markers`` found gives None.
     """
-    key = id(layout)
-    detector = _DETECTORS.get(key)
+    detector = _DETECTORS.get(layout.dictionary)
     if detector is None:
-        detector = _DETECTORS[key] = _aruco_detector(layout)
+        detector = _DETECTORS[layout.dictionary] = _aruco_detector(layout)
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     corners, ids, _ = detector.detectMarkers(gray)
     if ids is None:

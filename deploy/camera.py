@@ -18,6 +18,7 @@ import math
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -214,14 +215,21 @@ class SyntheticCamera(Camera):
     when there is none yet; ``firmware_protocol.world_state.WorldStateReader(path).read`` is one.
     Frames are rendered on demand in the caller's thread (about 1 ms), at most one per frame
     period; the frame's ``t_s`` is the state's ``t_s`` (physics time, ``time.monotonic()`` clock).
-    Motion blur uses the ball velocity from the last two states.
+    Motion blur uses the ball velocity from the last two states. ``latency_s`` delays what the
+    camera shows, as a real camera's exposure and transfer do: each frame shows the newest state
+    at least that old (the states are sampled whenever ``read_latest`` is called, so call it at
+    least at the frame rate).
     """
 
     def __init__(self, calibration: Calibration, state_source: Callable[[], Any | None],
                  fps: float = 100.0, render_config: RenderConfig | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, latency_s: float = 0.0) -> None:
         if not (math.isfinite(fps) and 0 < fps <= 1000):
             raise ValueError(f"SyntheticCamera fps must be in (0, 1000], got {fps!r}")
+        if not (math.isfinite(latency_s) and 0 <= latency_s <= 1):
+            raise ValueError(f"SyntheticCamera latency_s must be in [0, 1] s, got {latency_s!r}")
+        self.latency_s = float(latency_s)
+        self._history: deque[tuple[float, Any]] = deque()
         self.calibration = calibration
         self.state_source = state_source
         self.period_s = 1.0 / fps
@@ -245,6 +253,22 @@ class SyntheticCamera(Camera):
     def close(self) -> None:
         self._open = False
 
+    def _sample(self, now: float) -> Any | None:
+        """The state to show now: the newest one, or the newest at least ``latency_s`` old."""
+        state = self.state_source()
+        if self.latency_s == 0 or state is None:
+            return state
+        t = getattr(state, "t_s", None)
+        if not self._history or (isinstance(t, (int, float)) and t > self._history[-1][0]):
+            self._history.append((float(t) if isinstance(t, (int, float)) else now, state))
+        chosen = None
+        while self._history and self._history[0][0] <= now - self.latency_s + 1e-9:
+            chosen = self._history.popleft()
+        if chosen is not None:
+            self._history.appendleft(chosen)  # stays the answer until a newer one is old enough
+            return chosen[1]
+        return None
+
     def read_latest(self, timeout_s: float = 0.0) -> Frame | None:
         if not self._open:
             raise CameraNotOpenError("synthetic camera is not open: call open() or use it in a "
@@ -257,10 +281,10 @@ class SyntheticCamera(Camera):
             time.sleep(wait)
             now = self.clock()
         deadline = now + max(0.0, timeout_s)
-        state = self.state_source()
+        state = self._sample(now)
         while state is None and self.clock() < deadline:
             time.sleep(min(0.001, self.period_s))
-            state = self.state_source()
+            state = self._sample(self.clock())
         if state is None:
             return None
         # Keep the k/fps cadence; after a stall of more than a period, restart it from now.

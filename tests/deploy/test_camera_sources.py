@@ -125,3 +125,24 @@ def test_opencv_camera_that_cannot_open_says_so(tmp_path: Path) -> None:
     (tmp_path / "empty.avi").write_bytes(b"")
     with pytest.raises(CameraError):
         OpenCVCamera(str(tmp_path / "empty.avi"), first_frame_timeout_s=0.5).open()
+
+
+def test_synthetic_camera_latency_shows_an_older_state() -> None:
+    clock = FakeClock()
+    states: list = []
+
+    def newest():
+        return states[-1] if states else None
+
+    with SyntheticCamera(CAL, newest, fps=1000, clock=clock, latency_s=0.03) as cam:
+        shown = []
+        for k in range(10):
+            clock.t = 100.0 + 0.01 * k
+            states.append(_state(clock.t, xy=(-0.1 + 0.02 * k, 0.0)))
+            frame = cam.read_latest()
+            shown.append(None if frame is None else round(frame.t_s - 100.0, 3))
+    # Nothing is 30 ms old for the first three reads; then each frame is the state 30 ms ago.
+    assert shown[:3] == [None, None, None]
+    assert shown[3:] == [round(0.01 * (k - 3), 3) for k in range(3, 10)]
+    with pytest.raises(ValueError, match="latency_s"):
+        SyntheticCamera(CAL, newest, latency_s=-0.1)
