@@ -16,6 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from deploy.link import LinkStatus
 from deploy.observation import ObservationBuilder
 from deploy.scheduler import DeadlineScheduler
 from deploy.supervisor import Mode, SafetySupervisor
@@ -39,17 +40,19 @@ class Camera(Protocol):
 
 
 class Locator(Protocol):
-    """Finds the ball in a frame and returns its plate-frame position in metres."""
+    """Finds the ball in a frame taken at a plate tilt; returns its plate-frame position."""
 
-    def locate(self, image: np.ndarray) -> Any: ...
+    def locate(self, image: np.ndarray, tilt_rad: tuple[float, float]) -> Any: ...
 
 
-class ServoLink(Protocol):
-    """The serial link to the servo controller."""
+class Link(Protocol):
+    """The serial link to the servo controller (see :class:`deploy.link.SupervisedLink`)."""
 
-    def send(self, servo1_deg: float, servo2_deg: float) -> Any: ...
+    def send(self, servo1_deg: float, servo2_deg: float) -> tuple[float, float] | None: ...
 
     def read(self) -> Any: ...
+
+    def status(self) -> LinkStatus: ...
 
 
 @dataclass(frozen=True)
@@ -87,9 +90,8 @@ class ControlLoop:
     def __init__(self, *, camera: Camera, locator: Locator, builder: ObservationBuilder,
                  controller: Controller, supervisor: SafetySupervisor,
                  tilt_to_servo: Callable[[float, float], tuple[float, float]],
-                 link: ServoLink, config: LoopConfig,
+                 link: Link, config: LoopConfig,
                  telemetry: TelemetryLog | None = None,
-                 link_status: Callable[[], tuple[bool, str, float, int, int]] | None = None,
                  truth: Callable[[], tuple[float, float] | None] | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.camera = camera
@@ -101,7 +103,6 @@ class ControlLoop:
         self.link = link
         self.config = config
         self.telemetry = telemetry
-        self.link_status = link_status or (lambda: (True, "", math.nan, 0, 0))
         self.truth = truth
         self.clock = clock
         self.scheduler = DeadlineScheduler(config.period_s, clock=clock)
@@ -132,7 +133,7 @@ class ControlLoop:
             self._last_frame_index = frame.index
             row["frame_index"] = frame.index
             row["frame_age_ms"] = (t_frame - frame.t_s) * 1e3
-            loc = self.locator.locate(frame.image)
+            loc = self.locator.locate(frame.image, self.supervisor.tilt_rad)
             t_track = clock()
             found = bool(loc.found)
             row["ball_found"] = int(found)
@@ -165,7 +166,7 @@ class ControlLoop:
         if action is not None:
             row["action_x"], row["action_y"] = float(action[0]), float(action[1])
 
-        link_ok = self.link_status()[0]
+        link_ok = self.link.status().ok
         decision = self.supervisor.step(action, ball_visible=visible, link_ok=link_ok,
                                         stopping=stopping)
         s1, s2 = self.tilt_to_servo(*decision.tilt_rad)
@@ -179,12 +180,12 @@ class ControlLoop:
         row["mode"] = decision.mode.value
 
         self.link.read()
-        link_ok, device_state, rtt_ms, errors, reconnects = self.link_status()
-        row["link_ok"] = int(link_ok)
-        row["device_state"] = device_state
-        row["rtt_ms"] = rtt_ms
-        row["link_errors"] = errors
-        row["reconnects"] = reconnects
+        status = self.link.status()
+        row["link_ok"] = int(status.ok)
+        row["device_state"] = status.device_state
+        row["rtt_ms"] = status.rtt_ms
+        row["link_errors"] = status.errors
+        row["reconnects"] = status.reconnects
         if self.truth is not None:
             truth = self.truth()
             if truth is not None:

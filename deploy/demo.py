@@ -1,0 +1,270 @@
+"""``ballplate-demo``: the whole toolkit in the loop, without hardware.
+
+It starts the simulated device (``ballplate-device-sim``) as a separate process on a
+pseudo-terminal, points the synthetic camera at the world state it publishes, and runs the real
+deploy loop (:class:`deploy.cli.DeploySession`: tracker, estimator, policy, supervisor, servo
+mapping, serial protocol) with the shipped default policy. Balls are dropped at the starts of a
+seeded scenario set (ordinary and edge starts alternating by default), each episode is scored
+from the simulator's ground truth with the same success and settle definitions as
+``ballplate-eval``, and the same starts are also run in pure simulation, so the sim-to-"real" gap
+is measured in the same run.
+
+The demo imports the simulator (it runs the device and the pure-simulation comparison) but the
+loop it drives is the deploy path, which does not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deploy.observation import plate_rotation
+from deploy.telemetry import write_json_atomic
+
+__all__ = ["DemoConfig", "demo_starts", "main", "run_demo"]
+
+
+@dataclass
+class DemoConfig:
+    """What the demo runs."""
+
+    controller: str = "default"
+    """'default' (shipped policy), PATH.onnx, 'pid' or 'lqr'."""
+    episodes: int = 8
+    """Balls dropped."""
+    episode_s: float = 10.0
+    """Seconds per ball (the simulator's episode length)."""
+    scenarios: str = "mixed"
+    """Scenario set of the starts: 'mixed' (nominal and edge alternating) or a sim set name."""
+    seed: int = 0
+    """Seed of the scenario set."""
+    out_dir: str = "runs/demo"
+    """Telemetry, summary and plots go here."""
+    baudrate: int = 115200
+    """Line speed of the simulated device."""
+    corrupt_rate: float = 0.0
+    """Probability that a byte on the line is corrupted (bit flip), each direction."""
+    stall_at_s: float | None = None
+    """Device stall this long after the device starts (None: no stall)."""
+    stall_for_s: float = 0.2
+    """Length of the stall."""
+    reset_at_s: float | None = None
+    """Device reset this long after the device starts (None: no reset)."""
+    compare_sim: bool = True
+    """Also run the same starts in pure simulation and report both success rates."""
+    settle_pause_s: float = 0.6
+    """Time between balls for the plate to level."""
+    period_s: float | None = None
+    """Control period for pid/lqr (a trained policy uses its own)."""
+    faults_seed: int = 1
+    """Seed of the injected line faults."""
+    extra: dict[str, Any] = field(default_factory=dict)
+    """Free-form notes copied into the summary."""
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError(f"DemoConfig.episodes must be >= 1, got {self.episodes!r}")
+        if not (math.isfinite(self.episode_s) and self.episode_s >= 2.0):
+            raise ValueError(f"DemoConfig.episode_s must be >= 2 s (success is judged over the "
+                             f"final second), got {self.episode_s!r}")
+        if not 0.0 <= self.corrupt_rate <= 1.0:
+            raise ValueError(f"DemoConfig.corrupt_rate must lie in [0, 1], "
+                             f"got {self.corrupt_rate!r}")
+
+
+def demo_starts(cfg: DemoConfig) -> Any:
+    """The scenario set whose starts the demo drops balls at (a sim.scenarios.ScenarioSet)."""
+    from dataclasses import replace
+
+    from sim.scenarios import make_scenarios
+
+    if cfg.scenarios != "mixed":
+        return make_scenarios(cfg.scenarios, cfg.episodes, cfg.seed)
+    half = (cfg.episodes + 1) // 2
+    nominal = make_scenarios("nominal", half, cfg.seed)
+    edge = make_scenarios("edge", half, cfg.seed)
+    mixed = [s for pair in zip(nominal.scenarios, edge.scenarios, strict=True) for s in pair]
+    return replace(nominal, name="mixed", scenarios=tuple(mixed[:cfg.episodes]))
+
+
+def _true_plate_xy(state: Any) -> tuple[float, float] | None:
+    if state is None or not state.ball_visible:
+        return None
+    p = plate_rotation(*state.tilt_rad).T @ np.asarray(state.ball_position_world_m, float)
+    return float(p[0]), float(p[1])
+
+
+def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
+    """Run the demo; returns the summary (also written to ``out_dir/summary.json``)."""
+    from tqdm import tqdm
+
+    from calibration.file import default_calibration
+    from deploy.camera import SyntheticCamera
+    from deploy.cli import DeploySession
+    from deploy.link import SupervisedLink
+    from deploy.runtime import load_policy
+    from firmware_protocol.device_sim import FaultConfig, start_device_sim
+    from firmware_protocol.world_state import WorldStateReader
+    from sim.evaluate import FINE_RADIUS_M, SUCCESS_RADIUS_M
+    from sim.evaluate import _settle_time as settle_time
+
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    policy = load_policy(cfg.controller, cfg.period_s)
+    calibration = default_calibration()
+    starts = demo_starts(cfg)
+    faults = FaultConfig(flip_rate=cfg.corrupt_rate, stall_at_s=cfg.stall_at_s,
+                         stall_for_s=cfg.stall_for_s, reset_at_s=cfg.reset_at_s,
+                         seed=cfg.faults_seed)
+    tmp = tempfile.TemporaryDirectory(prefix="ballplate-demo-")
+    world_path = str(Path(tmp.name) / "world.bin")
+    episodes: list[dict[str, Any]] = []
+    t_wall = time.monotonic()
+    device = start_device_sim(cfg.baudrate, world_state_path=world_path, faults=faults)
+    try:
+        reader = WorldStateReader(world_path)
+        latest: dict[str, Any] = {"state": None}
+
+        def read_state() -> Any:
+            latest["state"] = reader.read()
+            return latest["state"]
+
+        def truth() -> tuple[float, float] | None:
+            return _true_plate_xy(latest["state"])
+
+        camera = SyntheticCamera(calibration, read_state, fps=max(60.0, 1.0 / policy.period_s))
+        link = SupervisedLink(device.device_path, cfg.baudrate)
+        session = DeploySession(policy, calibration, camera, link, out, truth=truth)
+        with session:
+            bar = tqdm(starts.scenarios, desc="demo", unit="ball", disable=not progress)
+            for scenario in bar:
+                device.remove_ball()
+                session.run(cfg.settle_pause_s)
+                session.loop.reset_episode()
+                opts = scenario.options
+                (x, y), (vx, vy) = opts["ball_xy_m"], opts["ball_velocity_mps"]
+                height = float(opts.get("params", {}).get("drop_height_m", 0.01))
+                episode = device.drop_ball(x, y, vx, vy, height)
+                distances: list[float] = []
+                dropped = False
+
+                def on_cycle(_: Any, distances: list[float] = distances) -> None:
+                    xy = truth()
+                    if xy is not None:
+                        distances.append(math.hypot(*xy))
+
+                def should_stop(episode: int = episode) -> bool:
+                    s = latest["state"]
+                    return s is not None and s.episode == episode and s.off_plate
+
+                session.run(cfg.episode_s, should_stop, on_cycle)
+                s = latest["state"]
+                dropped = bool(s is not None and s.episode == episode and s.off_plate)
+                d = np.asarray(distances)
+                last_second = d[-max(1, int(round(1.0 / policy.period_s))):]
+                complete = len(d) >= 0.95 * cfg.episode_s / policy.period_s
+                success = bool(not dropped and complete and d.size
+                               and np.all(last_second < SUCCESS_RADIUS_M))
+                episodes.append({
+                    "index": scenario.index, "edge": bool(scenario.edge),
+                    "start_xy_m": [x, y], "start_velocity_mps": [vx, vy],
+                    "dropped": dropped, "success": success,
+                    "settle_2cm_s": None if dropped else settle_time(d, SUCCESS_RADIUS_M,
+                                                                     policy.period_s),
+                    "settle_5mm_s": None if dropped else settle_time(d, FINE_RADIUS_M,
+                                                                     policy.period_s),
+                    "final_distance_m": float(d[-1]) if d.size else None})
+                bar.set_postfix(success=f"{sum(e['success'] for e in episodes)}/"
+                                        f"{len(episodes)}")
+            device_status = device.status()
+    finally:
+        device.stop()
+        tmp.cleanup()
+
+    settle = [e["settle_2cm_s"] for e in episodes if e["settle_2cm_s"] is not None]
+    summary = dict(session.summary or {})
+    summary.update({
+        "controller": cfg.controller,
+        "episodes": len(episodes),
+        "success_rate": sum(e["success"] for e in episodes) / len(episodes),
+        "drop_rate": sum(e["dropped"] for e in episodes) / len(episodes),
+        "settle_time_s_median": statistics.median(settle) if settle else None,
+        "wall_s": time.monotonic() - t_wall,
+        "episode_results": episodes,
+        "config": {k: v for k, v in asdict(cfg).items() if k != "extra"},
+        "device": {k: device_status.get(k) for k in ("counters", "state", "boot_id")
+                   if k in device_status},
+        **cfg.extra,
+    })
+    if cfg.compare_sim:
+        summary["sim_success_rate"] = _sim_success(policy, starts)
+    write_json_atomic(out / "summary.json", summary)
+    return summary
+
+
+def _sim_success(policy: Any, starts: Any) -> float:
+    """Success rate of the same controller on the same starts in pure simulation."""
+    from sim.evaluate import evaluate
+
+    result = evaluate(policy.controller, starts, progress=False, check_feasibility=False)
+    return float(result.success_rate)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ballplate-demo", description=__doc__.splitlines()[0])
+    d = DemoConfig()
+    p.add_argument("--controller", default=d.controller,
+                   help="'default' (shipped SAC policy), PATH.onnx, 'pid' or 'lqr'")
+    p.add_argument("--episodes", type=int, default=d.episodes, help="balls to drop")
+    p.add_argument("--episode-s", type=float, default=d.episode_s, help="seconds per ball")
+    p.add_argument("--scenarios", default=d.scenarios,
+                   help="'mixed' (nominal and edge starts alternating) or a scenario set name")
+    p.add_argument("--seed", type=int, default=d.seed, help="scenario seed")
+    p.add_argument("--out", default=d.out_dir, help="folder for telemetry, summary and plots")
+    p.add_argument("--json", help="also write the summary JSON here")
+    p.add_argument("--corrupt-rate", type=float, default=0.0,
+                   help="probability of a bit flip per byte on the line (e.g. 0.01)")
+    p.add_argument("--stall-at", type=float, help="device stall after this many seconds")
+    p.add_argument("--stall-for", type=float, default=0.2, help="stall length (s)")
+    p.add_argument("--reset-at", type=float, help="device reset after this many seconds")
+    p.add_argument("--period-ms", type=float, help="control period for pid/lqr")
+    p.add_argument("--no-compare-sim", action="store_true",
+                   help="skip the pure-simulation run of the same starts")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``ballplate-demo``."""
+    args = _parser().parse_args(argv)
+    try:
+        cfg = DemoConfig(controller=args.controller, episodes=args.episodes,
+                         episode_s=args.episode_s, scenarios=args.scenarios, seed=args.seed,
+                         out_dir=args.out, corrupt_rate=args.corrupt_rate,
+                         stall_at_s=args.stall_at, stall_for_s=args.stall_for,
+                         reset_at_s=args.reset_at, compare_sim=not args.no_compare_sim,
+                         period_s=None if args.period_ms is None else args.period_ms / 1000)
+        summary = run_demo(cfg)
+    except (ValueError, OSError) as exc:
+        print(f"ballplate-demo: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        write_json_atomic(args.json, summary)
+    keys = ("episodes", "success_rate", "sim_success_rate", "settle_time_s_median",
+            "latency_ms_p50", "latency_ms_p99", "deadline_misses", "link_errors", "reconnects")
+    print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
+    print(f"telemetry, summary.json and plots in {cfg.out_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,131 @@
+"""Assembling a deploy session: policy, observation builder, camera, link, loop, outputs.
+
+``ballplate-deploy`` (a real plate) and ``ballplate-demo`` (the simulated device) both build their
+loop here, so the demo exercises exactly the code a rig runs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from calibration.file import Calibration
+from deploy.camera import Camera, OpenCVCamera, SyntheticCamera
+from deploy.estimator import EstimatorConfig
+from deploy.observation import ROLLING_FACTOR_HOLLOW, ObservationBuilder
+from deploy.policy import OnnxPolicy, PolicyMismatchError, default_policy_path
+from deploy.supervisor import SafetyConfig
+
+__all__ = ["PolicySpec", "load_policy", "make_builder", "make_camera", "safety_config"]
+
+CLASSICAL = ("pid", "lqr")
+
+
+@dataclass
+class PolicySpec:
+    """A controller with the observation contract it was made for."""
+
+    name: str
+    """What the user asked for: 'default', a path, 'pid' or 'lqr'."""
+    controller: Any
+    """Object with ``reset()`` and ``act(obs)``."""
+    period_s: float
+    """Control period the controller expects (seconds)."""
+    estimator: EstimatorConfig
+    """Estimator settings of the observation contract."""
+    assumed_latency_s: float
+    """Exposure-to-estimator latency the estimator dates measurements back by (seconds)."""
+    velocity_limit_mps: float
+    """Velocity clip of the observation (m/s)."""
+    rolling_factor: float
+    """Translational share of gravity for the ball (3/5 hollow, 5/7 solid)."""
+    tilt_limit_rad: float
+    """Largest commanded tilt the controller was made for (radians)."""
+    action_bound_rad: float
+    """Largest tilt change per step (radians)."""
+    metadata: dict[str, str]
+    """The ONNX model's metadata (empty for classical controllers)."""
+
+
+def _estimator_from_json(text: str, where: str) -> EstimatorConfig:
+    try:
+        raw = json.loads(text)
+        known = {f.name for f in fields(EstimatorConfig)}
+        return EstimatorConfig(**{k: v for k, v in raw.items() if k in known})
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise PolicyMismatchError(f"{where}: metadata 'estimator' is not a valid estimator "
+                                  f"configuration ({exc})") from exc
+
+
+def load_policy(spec: str, period_s: float | None = None) -> PolicySpec:
+    """Load 'default', an ONNX path, or 'pid'/'lqr' (at ``period_s``, default 0.02 s).
+
+    Classical controllers take the observation contract of the ``rig`` preset; they import
+    ``sim.controllers`` (numpy and scipy only) when asked for.
+    """
+    if spec in CLASSICAL:
+        from sim import controllers
+        from sim.config import make_config
+
+        period = 0.02 if period_s is None else float(period_s)
+        env = make_config("rig", control_hz=1.0 / period)
+        if spec == "pid":
+            ctrl: Any = controllers.PIDController(controllers.PIDConfig(
+                control_hz=1.0 / period, tilt_limit_rad=env.tilt_limit_rad,
+                action_bound_rad=env.action_bound_rad))
+        else:
+            ctrl = controllers.LQRController(controllers.LQRConfig(
+                control_hz=1.0 / period, tilt_limit_rad=env.tilt_limit_rad,
+                action_bound_rad=env.action_bound_rad,
+                rolling_factor=env.physics.rolling_factor))
+        return PolicySpec(spec, ctrl, period, env.estimator, env.assumed_latency_s,
+                          env.velocity_limit_mps, env.physics.rolling_factor,
+                          env.tilt_limit_rad, env.action_bound_rad, {})
+    path = default_policy_path() if spec == "default" else Path(spec)
+    policy = OnnxPolicy(path)
+    meta = policy.metadata
+    if period_s is not None and not math.isclose(period_s, policy.control_period_s,
+                                                  rel_tol=1e-6):
+        raise PolicyMismatchError(f"{path}: the policy was trained for a control period of "
+                                  f"{policy.control_period_s} s, not {period_s} s; leave the "
+                                  f"period out to use the policy's own")
+    for key in ("estimator", "assumed_latency_s", "velocity_limit_mps", "tilt_limit_rad"):
+        if key not in meta:
+            raise PolicyMismatchError(f"{path}: metadata lacks {key!r}; re-export the policy "
+                                      f"with this version of ballplate-export")
+    return PolicySpec(
+        spec, policy, policy.control_period_s, _estimator_from_json(meta["estimator"], str(path)),
+        float(meta["assumed_latency_s"]), float(meta["velocity_limit_mps"]),
+        float(meta.get("rolling_factor", ROLLING_FACTOR_HOLLOW)),
+        float(meta["tilt_limit_rad"]), policy.action_bound_rad, meta)
+
+
+def make_builder(policy: PolicySpec, calibration: Calibration) -> ObservationBuilder:
+    """The observation builder of the policy's contract, for the calibrated ball."""
+    return ObservationBuilder(calibration.plate.ball_radius_m, policy.estimator,
+                              policy.velocity_limit_mps, policy.rolling_factor)
+
+
+def safety_config(policy: PolicySpec, tilt_limit_rad: float | None = None) -> SafetyConfig:
+    """Supervisor limits: the policy's tilt limit unless a tighter one is given."""
+    limit = policy.tilt_limit_rad if tilt_limit_rad is None else min(tilt_limit_rad,
+                                                                    policy.tilt_limit_rad)
+    return SafetyConfig(tilt_limit_rad=limit, action_bound_rad=policy.action_bound_rad,
+                        slew_limit_radps=policy.action_bound_rad / policy.period_s)
+
+
+def make_camera(spec: str, calibration: Calibration, world_state_path: str | None = None,
+                fps: float = 100.0) -> Camera:
+    """'sim' (synthetic frames of a world-state file), a device index, or a URL/path."""
+    if spec == "sim":
+        if not world_state_path:
+            raise ValueError("--camera sim needs --world-state PATH (the simulated device's "
+                             "world-state file)")
+        from firmware_protocol.world_state import WorldStateReader
+
+        return SyntheticCamera(calibration, WorldStateReader(world_state_path).read, fps=fps)
+    source: int | str = int(spec) if spec.isdigit() else spec
+    return OpenCVCamera(source)
