@@ -5,6 +5,7 @@
     ballplate-calibrate color  --image frame.png --point 320,240 -c rig.json (or --region x,y,w,h)
     ballplate-calibrate servo  --mechanism direct --guided -c rig.json
     ballplate-calibrate show rig.json
+    ballplate-calibrate markers -o plate.png           (printable ArUco plate template)
     ballplate-calibrate default -o sim.json            (the simulated rig)
     ballplate-calibrate synthetic-frame -o frame.png   (a rendered frame of the simulated rig)
 
@@ -299,6 +300,34 @@ def _cmd_default(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_markers(args: argparse.Namespace) -> int:
+    import cv2
+
+    from calibration.plate import ArucoLayout
+
+    half = args.plate_size_m / 2
+    layout = ArucoLayout.corners_of_plate(half, args.marker_size_m, args.marker_inset_m,
+                                          args.dictionary)
+    px_per_m = args.dpi / 0.0254
+    side = int(round(args.plate_size_m * px_per_m))
+    sheet = np.full((side, side), 255, np.uint8)
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, layout.dictionary))
+    for m in layout.markers:
+        n = int(round(m.size_m * px_per_m))
+        image = cv2.aruco.generateImageMarker(dictionary, m.marker_id, n, borderBits=1)
+        # Plate +x is to the right and +y up on the printed sheet (image rows run down).
+        x0 = int(round((m.center_m[0] + half) * px_per_m - n / 2))
+        y0 = int(round((half - m.center_m[1]) * px_per_m - n / 2))
+        sheet[y0:y0 + n, x0:x0 + n] = image
+    cv2.rectangle(sheet, (0, 0), (side - 1, side - 1), 160, 1)
+    if not cv2.imwrite(args.output, sheet):
+        raise CalibrationError(f"cannot write {args.output}")
+    print(f"plate template {args.plate_size_m * 1000:.0f} mm square at {args.dpi} dpi "
+          f"({side}x{side} px) written to {args.output}: print at 100 % scale, check the marker "
+          f"side measures {args.marker_size_m * 1000:.0f} mm, glue it with +x to the right")
+    return 0
+
+
 def _cmd_synthetic_frame(args: argparse.Namespace) -> int:
     import cv2
 
@@ -396,6 +425,15 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--plate-size-m", type=float, default=0.30)
     q.add_argument("--ball-radius-m", type=float, default=0.02)
     q.set_defaults(func=_cmd_default)
+
+    q = sub.add_parser("markers", help="printable plate template with the ArUco corner markers")
+    q.add_argument("-o", "--output", required=True, help="PNG to write")
+    q.add_argument("--plate-size-m", type=float, default=0.30)
+    q.add_argument("--marker-size-m", type=float, default=0.03)
+    q.add_argument("--marker-inset-m", type=float, default=0.01)
+    q.add_argument("--dictionary", default="DICT_4X4_50")
+    q.add_argument("--dpi", type=int, default=150)
+    q.set_defaults(func=_cmd_markers)
 
     q = sub.add_parser("synthetic-frame", help="render a frame of the simulated rig (PNG)")
     q.add_argument("-o", "--output", required=True)

@@ -259,8 +259,9 @@ class FrameRenderer:
                 out.append((kind, ((x, y, rng.uniform(48, 52)), ball)))
         return out
 
-    def _project_plate_outline(self, pose: PlatePose, subdivisions: int = 8) -> np.ndarray:
-        h = self.calibration.plate.plate_half_size_m
+    def _project_plate_outline(self, pose: PlatePose, subdivisions: int = 8,
+                               half_size_m: float | None = None) -> np.ndarray:
+        h = self.calibration.plate.plate_half_size_m if half_size_m is None else half_size_m
         t = np.linspace(-h, h, subdivisions, endpoint=False)
         edges = [np.stack([t, np.full_like(t, h)], 1), np.stack([np.full_like(t, h), -t], 1),
                  np.stack([-t, np.full_like(t, -h)], 1), np.stack([np.full_like(t, -h), t], 1)]
@@ -307,7 +308,7 @@ class FrameRenderer:
         for kind, spec in self._distractors:
             self._draw_distractor(img, kind, spec, lit)
         pose = self.plate_pose(scene.tilt_rad)
-        outline = self._project_plate_outline(pose)
+        outline = self._project_plate_outline(pose, half_size_m=scene.plate_half_size_m)
         cv2.fillPoly(img, [np.round(outline * _SCALE).astype(np.int32)], lit(cfg.plate_bgr),
                      cv2.LINE_AA, _SHIFT)
         if self._marker_cells:

@@ -58,3 +58,26 @@ def test_failures_are_reported_not_raised(tmp_path: Path, capsys) -> None:
     (tmp_path / "bad.json").write_text("{")
     assert main(["show", str(tmp_path / "bad.json")]) == 2
     assert "not valid JSON" in capsys.readouterr().err
+
+
+def test_printed_marker_template_is_detected_at_the_layout_positions(tmp_path: Path) -> None:
+    """Photograph the printed template head-on (a pinhole camera) and recover the layout."""
+    import cv2
+    import numpy as np
+
+    from calibration.camera import CameraCalibration
+    from calibration.plate import ArucoLayout, detect_plate_pose_aruco
+
+    sheet = tmp_path / "plate.png"
+    assert main(["markers", "-o", str(sheet), "--dpi", "100"]) == 0
+    image = cv2.imread(str(sheet))
+    side = image.shape[1]
+    px_per_m = side / 0.30
+    # A camera 1 m in front of the sheet whose focal length maps the sheet 1:1 onto pixels.
+    K = np.array([[px_per_m, 0, side / 2], [0, px_per_m, side / 2], [0, 0, 1.0]])
+    camera = CameraCalibration(K, np.zeros(5), (side, side), 0.0)
+    found = detect_plate_pose_aruco(image, camera, ArucoLayout.corners_of_plate(0.15))
+    assert found is not None and found[2] == [0, 1, 2, 3]
+    pose = found[0]
+    # Plate +y is up on the sheet, so the camera sees the plate from its +z side at 1 m.
+    assert pose.translation_m == pytest.approx([0.0, 0.0, 1.0], abs=2e-3)

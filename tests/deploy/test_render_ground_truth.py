@@ -108,3 +108,11 @@ def test_scene_values_are_validated() -> None:
         Scene(np.array([np.nan, 0.0, 0.0]), 0.02, (0.0, 0.0), 0.15)
     with pytest.raises(ValueError, match="ball_radius_m"):
         Scene(np.zeros(3), 0.0, (0.0, 0.0), 0.15)
+
+
+def test_plate_is_drawn_at_the_scenes_size() -> None:
+    renderer = FrameRenderer(CAL, RenderConfig(noise_std=0, markers=False))
+    small, _ = renderer.render(Scene(np.array([0.0, 0.0, 0.02]), 0.02, (0.0, 0.0), 0.10, False))
+    large, _ = renderer.render(Scene(np.array([0.0, 0.0, 0.02]), 0.02, (0.0, 0.0), 0.15, False))
+    bright = lambda img: int((img.min(axis=2) > 150).sum())  # noqa: E731
+    assert bright(small) == pytest.approx(bright(large) * (0.10 / 0.15) ** 2, rel=0.05)
