@@ -121,7 +121,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="'default' (the shipped policy), PATH.onnx, 'pid' or 'lqr'")
     p.add_argument("--port", required=True,
                    help="pyserial URL of the device: /dev/ttyUSB0, a pty path, socket://, spy://")
-    p.add_argument("--baud", type=int, default=115200, help="serial line speed")
+    p.add_argument("--baud", type=int, default=250000,
+                   help="serial line speed (the reference firmware uses 250000)")
     p.add_argument("--camera", default="0",
                    help="camera device index, a URL/path for OpenCV, or 'sim' (synthetic)")
     p.add_argument("--world-state", help="world-state file of the simulated device (--camera sim)")
