@@ -15,7 +15,7 @@ pytestmark = [pytest.mark.hil, pytest.mark.slow]
 
 
 def test_default_policy_keeps_ball_on_plate_for_20_s_in_9_of_10_trials(tmp_path) -> None:
-    summary = run_demo(DemoConfig(controller="lqr", episodes=10, episode_s=20.0,
+    summary = run_demo(DemoConfig(controller="default", episodes=10, episode_s=20.0,
                                   scenarios="mixed", seed=7, out_dir=str(tmp_path),
                                   compare_sim=False), progress=False)
     kept = [not e["dropped"] for e in summary["episode_results"]]
@@ -27,7 +27,7 @@ def test_default_policy_keeps_ball_on_plate_for_20_s_in_9_of_10_trials(tmp_path)
 
 
 def test_loop_recovers_from_corruption_stall_and_reset(tmp_path) -> None:
-    summary = run_demo(DemoConfig(controller="lqr", episodes=2, episode_s=10.0,
+    summary = run_demo(DemoConfig(controller="default", episodes=2, episode_s=10.0,
                                   scenarios="nominal", seed=3, out_dir=str(tmp_path),
                                   corrupt_rate=0.01, stall_at_s=5.0, stall_for_s=0.2,
                                   reset_at_s=16.0, compare_sim=False), progress=False)
