@@ -65,6 +65,17 @@ def _check_positive(owner: str, **values: float) -> None:
             raise ValueError(f"{owner}.{name} must be a positive finite number, got {value!r}")
 
 
+def _check_hold(owner: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{owner}.start_hold_s must be a finite number >= 0, got {value!r}")
+
+
+def _level(theta_x: float, theta_y: float, bound: float) -> np.ndarray:
+    """The action that moves the commanded tilt towards level, within ``bound``."""
+    return np.array([min(max(-theta_x, -bound), bound), min(max(-theta_y, -bound), bound)],
+                    dtype=np.float32)
+
+
 @dataclass(frozen=True)
 class PIDConfig:
     """Gains and limits of the per-axis PID (defaults tuned on the ``rig`` preset, see docs)."""
@@ -86,8 +97,12 @@ class PIDConfig:
     plate moves fling a ball near the edge (centrifugal ω²r and the jolt when the servo stops)."""
     tilt_limit_rad: float = 0.25
     """Largest commanded tilt (the environment's tilt limit)."""
+    start_hold_s: float = 0.0
+    """Keep the plate level this long after reset: a ball dropped from high up lands and bounces
+    meanwhile, and a tilted plate would throw it sideways (the observation cannot show height)."""
 
     def __post_init__(self) -> None:
+        _check_hold("PIDConfig", self.start_hold_s)
         _check_positive("PIDConfig", kp_rad_per_m=self.kp_rad_per_m,
                         kd_rad_per_mps=self.kd_rad_per_mps,
                         integral_limit_rad=self.integral_limit_rad, control_hz=self.control_hz,
@@ -115,11 +130,15 @@ class PIDController(Controller):
     def reset(self) -> None:
         """Clear the integrators."""
         self._integral = [0.0, 0.0]  # metre-seconds, plate x and y
+        self._t = 0.0
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """One step: action ``[Δθx, Δθy]``."""
         c = self.config
         x, y, vx, vy, theta_x, theta_y = plate_state(obs)
+        self._t += self._dt
+        if self._t <= c.start_hold_s:
+            return _level(theta_x, theta_y, min(c.action_bound_rad, c.rate_limit_rad))
         out = [0.0, 0.0]
         # Axis 0 drives θy from x with sign −1; axis 1 drives θx from y with sign +1.
         for axis, (e, v, current, sign) in enumerate(((x, vx, theta_y, -1.0),
@@ -167,8 +186,11 @@ class LQRConfig:
     """The controller's own largest tilt change per step (see PIDConfig.rate_limit_rad)."""
     tilt_limit_rad: float = 0.25
     """Largest commanded tilt."""
+    start_hold_s: float = 0.0
+    """Keep the plate level this long after reset (see PIDConfig.start_hold_s)."""
 
     def __post_init__(self) -> None:
+        _check_hold("LQRConfig", self.start_hold_s)
         _check_positive("LQRConfig", position_std_m=self.position_std_m,
                         velocity_std_mps=self.velocity_std_mps, tilt_std_rad=self.tilt_std_rad,
                         action_std_rad=self.action_std_rad, rolling_factor=self.rolling_factor,
@@ -249,11 +271,15 @@ class LQRController(Controller):
         self._history = [[0.0] * n, [0.0] * n]  # per axis: c(k−n) … c(k−1)
         self._integral = [0.0, 0.0]
         self._started = False
+        self._t = 0.0
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """One step: action ``[Δθx, Δθy]``."""
         c, K = self.config, self.K
         x, y, vx, vy, theta_x, theta_y = plate_state(obs)
+        self._t += self._dt
+        if self._t <= c.start_hold_s:
+            return _level(theta_x, theta_y, min(c.action_bound_rad, c.rate_limit_rad))
         n = c.delay_steps
         use_i = c.integral_std_ms > 0
         out = [0.0, 0.0]
@@ -288,9 +314,16 @@ def make_controller(name: str, preset: str = "rig", **overrides: object) -> Cont
     env_config = make_config(preset)
     # Beyond about 0.25 rad the small-angle model fails and a fast ball hops: the baselines
     # keep to that even where the environment allows more (the seed preset's ±45°).
-    common = {"control_hz": env_config.control_hz,
-              "action_bound_rad": env_config.action_bound_rad,
-              "tilt_limit_rad": min(env_config.tilt_limit_rad, 0.25)}
+    common: dict[str, object] = {"control_hz": env_config.control_hz,
+                                 "action_bound_rad": env_config.action_bound_rad,
+                                 "tilt_limit_rad": min(env_config.tilt_limit_rad, 0.25)}
+    ranges = env_config.randomization
+    drop = max(ranges.drop_height_m)
+    if drop > 0.05:
+        # Fall time plus the bounces: t0 (1 + 2e + 2e² + …) = t0 (1 + e) / (1 − e).
+        e = max(ranges.restitution)
+        fall = math.sqrt(2 * drop / GRAVITY_MPS2)
+        common["start_hold_s"] = fall * (1 + e) / (1 - e)
     if name == "pid":
         return PIDController(PIDConfig(**{**common, **overrides}))
     if name == "lqr":
