@@ -116,6 +116,7 @@ def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
     for m in columns.get("mode", np.zeros(0, dtype=object)):
         modes[str(m)] = modes.get(str(m), 0) + 1
     found = np.asarray(columns.get("ball_found", np.zeros(0)), dtype=float)
+    found = found[np.isfinite(found)]  # empty where no new frame came that cycle
     summary: dict[str, Any] = {
         "cycles": cycles,
         "deadline_misses": int(deadline_misses),
@@ -127,7 +128,7 @@ def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
                          for s in STAGES},
         "stage_ms_p99": {s: _percentile(np.asarray(columns.get(f"{s}_ms", []), float), 99)
                          for s in STAGES},
-        "ball_detected_fraction": float(np.nanmean(found)) if found.size else 0.0,
+        "ball_detected_fraction": float(found.mean()) if found.size else 0.0,
         "modes": modes,
     }
     errors = np.asarray(columns.get("link_errors", np.zeros(0)), dtype=float)

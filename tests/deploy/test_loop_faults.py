@@ -1,0 +1,78 @@
+"""The deploy loop degrades safely: no frames, no ball, a dead link; telemetry records it all."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from calibration.file import default_calibration
+from deploy.camera import SyntheticCamera
+from deploy.cli import DeploySession, main
+from deploy.link import SupervisedLink
+from deploy.runtime import load_policy
+from deploy.telemetry import TELEMETRY_COLUMNS, load_telemetry
+from firmware_protocol.device_sim import start_device_sim
+
+pytestmark = pytest.mark.hil
+
+
+@pytest.fixture
+def device():
+    handle = start_device_sim(115200, physics=False)
+    try:
+        yield handle
+    finally:
+        handle.stop()
+
+
+def test_camera_that_returns_nothing_keeps_the_plate_level(device, tmp_path) -> None:
+    calibration = default_calibration()
+    camera = SyntheticCamera(calibration, lambda: None, fps=100)
+    session = DeploySession(load_policy("pid"), calibration, camera,
+                            SupervisedLink(device.device_path, 115200), tmp_path)
+    with session:
+        session.run(1.0)
+    cols = load_telemetry(tmp_path / "telemetry.csv")
+    assert cols["cycle"].size >= 40
+    # After the grace cycles nothing but levelling: never the policy's command.
+    assert "active" not in set(cols["mode"][6:].astype(str))
+    assert np.all(cols["tilt_x_rad"] == 0.0) and np.all(cols["tilt_y_rad"] == 0.0)
+    assert np.nanmax(np.abs(cols["servo1_deg"])) == 0.0
+    assert np.nanmax(cols["link_ok"]) == 1  # the device was there and armed
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["ball_detected_fraction"] == 0.0
+    for png in ("trajectory.png", "tilt.png", "latency_hist.png"):
+        assert (tmp_path / png).stat().st_size > 1000
+
+
+def test_device_that_dies_mid_run_is_link_loss_not_a_crash(device, tmp_path) -> None:
+    calibration = default_calibration()
+    camera = SyntheticCamera(calibration, lambda: None, fps=100)
+    session = DeploySession(load_policy("pid"), calibration, camera,
+                            SupervisedLink(device.device_path, 115200), tmp_path)
+    with session:
+        session.run(0.3)
+        device.process.kill()
+        device.process.wait()
+        session.run(0.5)
+    cols = load_telemetry(tmp_path / "telemetry.csv")
+    assert cols["link_ok"][-1] == 0
+    assert "level_link_lost" in set(cols["mode"].astype(str))
+    assert list(load_telemetry(tmp_path / "telemetry.csv")) == list(TELEMETRY_COLUMNS)
+
+
+def test_cli_reports_missing_device_and_bad_calibration(tmp_path, capsys) -> None:
+    assert main(["--policy", "pid", "--port", str(tmp_path / "no-such-tty"), "--camera", "sim",
+                 "--world-state", str(tmp_path / "w.bin"), "--duration", "0.1",
+                 "--out", str(tmp_path / "o")]) == 1
+    assert "cannot open" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert main(["--policy", "pid", "--port", "x", "--calibration", str(bad),
+                 "--out", str(tmp_path / "o2")]) == 2
+    assert "bad.json" in capsys.readouterr().err
+    assert main(["--policy", str(tmp_path / "missing.onnx"), "--port", "x",
+                 "--out", str(tmp_path / "o3")]) == 2
+    assert "missing.onnx" in capsys.readouterr().err
