@@ -1,0 +1,120 @@
+"""Deploy loop latency and deadline misses in hardware in the loop, next to a bare pipeline.
+
+Runs ``ballplate-demo``'s real loop (simulated device on a pty, synthetic 640×480 frames, tracker,
+estimator, policy, supervisor, protocol) at a given rate and reports the compute latency from
+frame in hand to set-point bytes written (p50/p99) and the deadline miss rate. The baseline, in
+the same run and process, is the least work any such loop must do per cycle on the same frames:
+HSV threshold + moments on the full frame, one ONNX inference, one encoded set-point written to
+a pty. The ratio says what the loop's structure (ROI tracking, Kalman filter, supervisor,
+telemetry, link health) costs on top.
+
+    python benchmarks/bench_deploy.py --controller default --seconds 20
+    python benchmarks/bench_deploy.py --controller lqr --period-ms 10 --seconds 20   # 100 Hz
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pty
+import sys
+import time
+import tty
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def bare_pipeline_ms(frames: list[np.ndarray], repeats: int = 3) -> np.ndarray:
+    """Per-frame ms of threshold+moments, one ONNX inference and one set-point write."""
+    import cv2
+
+    from calibration.file import default_calibration
+    from deploy.policy import OnnxPolicy, default_policy_path
+    from firmware_protocol import codec
+
+    color = default_calibration().color
+    lo, hi = np.array(color.hsv_lower, np.uint8), np.array(color.hsv_upper, np.uint8)
+    policy = OnnxPolicy(default_policy_path())
+    master, slave = pty.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    times = []
+    obs = np.zeros(8, np.float32)
+    try:
+        for _ in range(repeats):
+            for img in frames:
+                t0 = time.perf_counter()
+                mask = cv2.inRange(cv2.cvtColor(img, cv2.COLOR_BGR2HSV), lo, hi)
+                m = cv2.moments(mask, binaryImage=True)
+                if m["m00"] > 0:
+                    obs[0], obs[1] = m["m10"] / m["m00"] * 1e-3, m["m01"] / m["m00"] * 1e-3
+                a = policy.act(obs)
+                os.write(master, codec.encode_frame(codec.Setpoint(int(a[0] * 1e4),
+                                                                   int(a[1] * 1e4), 0), 0))
+                times.append((time.perf_counter() - t0) * 1e3)
+                try:
+                    os.read(slave, 4096)
+                except BlockingIOError:
+                    pass
+    finally:
+        os.close(master)
+        os.close(slave)
+    return np.array(times)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--controller", default="default")
+    p.add_argument("--period-ms", type=float, default=None)
+    p.add_argument("--seconds", type=float, default=20.0)
+    p.add_argument("--out", default="runs/bench_deploy")
+    args = p.parse_args()
+
+    from deploy.demo import DemoConfig, run_demo
+    from deploy.telemetry import load_telemetry
+
+    episodes = max(1, int(args.seconds // 10))
+    summary = run_demo(DemoConfig(controller=args.controller, episodes=episodes,
+                                  episode_s=10.0, seed=11, out_dir=args.out,
+                                  period_s=None if args.period_ms is None
+                                  else args.period_ms / 1000, compare_sim=True),
+                       progress=False)
+    cols = load_telemetry(Path(args.out) / "telemetry.csv")
+    compute = cols["compute_ms"][np.isfinite(cols["compute_ms"])]
+
+    from calibration.file import default_calibration
+    from deploy.render import FrameRenderer
+    from firmware_protocol.world_state import WorldState
+
+    renderer = FrameRenderer(default_calibration())
+    rng = np.random.default_rng(0)
+    frames = [renderer.render(WorldState(0.0, (float(x), float(y), 0.02), 0.02, (0.05, -0.03),
+                                         0.15, True))[0]
+              for x, y in rng.uniform(-0.12, 0.12, size=(50, 2))]
+    bare = bare_pipeline_ms(frames)
+
+    rate = 1.0 / summary["period_s"]
+    print(f"deploy loop ({args.controller}, {rate:.0f} Hz, {summary['cycles']} cycles, "
+          f"{summary['episodes']} balls)")
+    print(f"  compute latency frame->bytes: p50 {np.percentile(compute, 50):.3f} ms, "
+          f"p99 {np.percentile(compute, 99):.3f} ms, max {compute.max():.3f} ms")
+    print(f"  deadline misses: {summary['deadline_misses']} of {summary['cycles']} "
+          f"({summary['deadline_miss_rate'] * 100:.2f} %)")
+    print(f"  stage p50 ms: " + ", ".join(f"{k} {v:.3f}" for k, v in
+                                           summary["stage_ms_p50"].items() if v is not None))
+    print(f"bare pipeline (full-frame threshold + moments, ONNX, pty write): "
+          f"p50 {np.percentile(bare, 50):.3f} ms, p99 {np.percentile(bare, 99):.3f} ms")
+    print(f"ratio loop/bare: p50 {np.percentile(compute, 50) / np.percentile(bare, 50):.2f}x, "
+          f"p99 {np.percentile(compute, 99) / np.percentile(bare, 99):.2f}x")
+    print(f"success in the loop {summary['success_rate'] * 100:.0f} % vs pure simulation of the "
+          f"same starts {summary['sim_success_rate'] * 100:.0f} % "
+          f"(settle median {summary['settle_time_s_median']} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
