@@ -15,6 +15,7 @@ telemetry, link health) costs on top.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import pty
 import sys
@@ -56,10 +57,8 @@ def bare_pipeline_ms(frames: list[np.ndarray], repeats: int = 3) -> np.ndarray:
                 os.write(master, codec.encode_frame(codec.Setpoint(int(a[0] * 1e4),
                                                                    int(a[1] * 1e4), 0), 0))
                 times.append((time.perf_counter() - t0) * 1e3)
-                try:
+                with contextlib.suppress(BlockingIOError):
                     os.read(slave, 4096)
-                except BlockingIOError:
-                    pass
     finally:
         os.close(master)
         os.close(slave)
@@ -104,7 +103,7 @@ def main() -> int:
           f"p99 {np.percentile(compute, 99):.3f} ms, max {compute.max():.3f} ms")
     print(f"  deadline misses: {summary['deadline_misses']} of {summary['cycles']} "
           f"({summary['deadline_miss_rate'] * 100:.2f} %)")
-    print(f"  stage p50 ms: " + ", ".join(f"{k} {v:.3f}" for k, v in
+    print("  stage p50 ms: " + ", ".join(f"{k} {v:.3f}" for k, v in
                                            summary["stage_ms_p50"].items() if v is not None))
     print(f"bare pipeline (full-frame threshold + moments, ONNX, pty write): "
           f"p50 {np.percentile(bare, 50):.3f} ms, p99 {np.percentile(bare, 99):.3f} ms")
