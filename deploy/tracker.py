@@ -5,8 +5,9 @@ opening (specks) and closing (the highlight's hole), external contours gated by 
 circularity, and a sub-pixel centre. The centre is the centroid (image moments) of the blob when
 the blob is a full disc; when something covers part of the ball (the plate rim, a hand, a servo
 arm) the blob is a disc with a chord cut off and its centroid moves away from the cut, so then the
-centre of the smallest enclosing circle is used, which stays on the true centre as long as more than
-half of the outline is visible.
+centre comes from a circle fitted to the outline without the points that lie inside the circle
+(the occluder's edge); it stays within about a pixel of the true centre with 40 % of the diameter
+hidden.
 
 Search: with a predicted position, only a window around it is examined (region-of-interest mode);
 without one, or when the window holds no ball, the whole frame is searched at half resolution and
@@ -179,17 +180,7 @@ def _best_blob(bgr: np.ndarray, cfg: TrackerConfig, scale: float,
             continue
         if circularity < cfg.min_circularity and visible > 0.9:
             continue  # a full blob that is not round (a strip, a blot)
-        if visible > 0.9:
-            # Whole disc: the blob's centroid over its pixels is the precise centre.
-            x, y, w, h = cv2.boundingRect(contour)
-            pm = cv2.moments(mask[y:y + h, x:x + w], binaryImage=True)
-            if pm["m00"] > 0:
-                centre = np.array([x + pm["m10"] / pm["m00"], y + pm["m01"] / pm["m00"]])
-            else:
-                centre = np.array([m["m10"] / area, m["m01"] / area])
-            radius = math.sqrt(pm["m00"] / math.pi) if pm["m00"] > 0 else r_enc
-        else:
-            centre, radius = _fit_outline(contour, np.array([ex, ey]), r_enc)
+        centre, radius = _centre(contour, mask, np.array([ex, ey]), r_enc, visible, scale)
         circ_score = min(1.0, circularity / 0.85)
         size_score = 1.0
         if cfg.expected_radius_px is not None:
@@ -206,26 +197,69 @@ def _best_blob(bgr: np.ndarray, cfg: TrackerConfig, scale: float,
     return best[5], best[1], best[2], best[3], best[4]
 
 
-def _fit_outline(contour: np.ndarray, centre: np.ndarray, r_enc: float
-                 ) -> tuple[np.ndarray, float]:
-    """Circle through the part of an occluded blob's outline that is the ball's own edge.
+def _centre(contour: np.ndarray, mask: np.ndarray, enclosing_centre: np.ndarray, r_enc: float,
+            visible: float, scale: float) -> tuple[np.ndarray, float]:
+    """Sub-pixel centre and radius of one candidate blob (window pixels)."""
+    if scale < 1:
+        return enclosing_centre, r_enc  # coarse pass: only where to look
+    fit_centre, fit_radius, cut = _fit_outline(contour, enclosing_centre, r_enc, visible)
+    if visible > 0.9 and cut < 0.03:
+        # Whole disc: the centroid of its pixels is the most precise centre.
+        x, y, w, h = cv2.boundingRect(contour)
+        m = cv2.moments(mask[y:y + h, x:x + w], binaryImage=True)
+        if m["m00"] > 0:
+            return (np.array([x + m["m10"] / m["m00"], y + m["m01"] / m["m00"]]),
+                    math.sqrt(m["m00"] / math.pi))
+    return fit_centre, fit_radius
 
-    The points near the enclosing circle are the ball's rim; the occluder's edge lies inside it.
-    An algebraic least-squares fit (Kåsa) to the rim points removes the enclosing circle's bias
-    towards the outermost noisy pixels.
+
+def _kasa(points: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Algebraic least-squares circle (Kåsa) through points (n, 2): centre and radius."""
+    # Normal equations of [x y 1]·a = x²+y², centred for conditioning (3x3, cheaper than lstsq).
+    mean = points.mean(axis=0)
+    p = points - mean
+    A = np.column_stack([p, np.ones(len(p))])
+    b = (p * p).sum(axis=1)
+    try:
+        a0, a1, a2 = np.linalg.solve(A.T @ A, A.T @ b)
+    except np.linalg.LinAlgError:
+        return None
+    centre = np.array([a0 / 2, a1 / 2])
+    r2 = a2 + centre @ centre
+    return (centre + mean, float(np.sqrt(r2))) if r2 > 0 else None
+
+
+def _fit_outline(contour: np.ndarray, enclosing_centre: np.ndarray, r_enc: float,
+                 visible: float) -> tuple[np.ndarray, float, float]:
+    """Circle through the part of a blob's outline that is the ball's own edge.
+
+    Whatever hides part of the ball (a rim, a hand) cuts into the disc, so its edge lies inside
+    the ball's circle. Starting from the points near the enclosing circle (or all points for a
+    nearly whole blob), the fit is repeated without the points more than a pixel inside it.
+    Returns the centre, the radius and the share of outline points found cut away.
     """
     pts = contour.reshape(-1, 2).astype(np.float64)
-    rim = pts[np.hypot(*(pts - centre).T) > r_enc - 2.0]
-    if len(rim) < 8:
-        return centre, r_enc + 0.5
-    A = np.column_stack([rim, np.ones(len(rim))])
-    b = (rim**2).sum(axis=1)
-    (a0, a1, a2), *_ = np.linalg.lstsq(A, b, rcond=None)
-    fitted = np.array([a0 / 2, a1 / 2])
-    r2 = a2 + fitted @ fitted
-    if r2 <= 0 or np.hypot(*(fitted - centre)) > 0.5 * r_enc:
-        return centre, r_enc + 0.5
-    return fitted, float(np.sqrt(r2)) + 0.5
+    keep = pts[np.hypot(*(pts - enclosing_centre).T) > r_enc - 2.0] if visible < 0.9 else pts
+    fit = _kasa(keep) if len(keep) >= 8 else None
+    if fit is None:
+        return enclosing_centre, r_enc + 0.5, 1.0
+    for _ in range(4):
+        residual = np.hypot(*(pts - fit[0]).T) - fit[1]
+        inside = residual < -1.0
+        if not inside.any() or (~inside).sum() < 8:
+            break
+        refit = _kasa(pts[~inside])
+        if refit is None:
+            break
+        moved = np.hypot(*(refit[0] - fit[0])) > 1e-3
+        fit = refit
+        if not moved:
+            break
+    residual = np.hypot(*(pts - fit[0]).T) - fit[1]
+    if np.hypot(*(fit[0] - enclosing_centre)) > 0.5 * r_enc:
+        return enclosing_centre, r_enc + 0.5, 1.0
+    # Pixel-centre contours run half a pixel inside the blob's edge.
+    return fit[0], fit[1] + 0.5, float(np.mean(residual < -1.0))
 
 
 def _window(center: Sequence[float], half: int, width: int, height: int

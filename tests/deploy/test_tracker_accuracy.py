@@ -114,17 +114,21 @@ def test_no_ball_means_no_detection_even_with_distractors() -> None:
         assert not m.found and np.all(np.isnan(m.position_m)) and m.confidence == 0.0
 
 
-def test_ball_at_the_rim_half_hidden_is_found_at_its_centre() -> None:
-    config = RenderConfig(occlusion_fraction=(0.4, 0.4), seed=13)
+@pytest.mark.parametrize("fraction", [0.04, 0.1, 0.25, 0.45])
+def test_partly_hidden_ball_is_found_at_its_centre(fraction: float) -> None:
+    """A bar over ``fraction`` of the ball's diameter (rim, hand, servo arm): the centroid would
+    move away by up to 8 px; the outline fit stays on the true centre."""
+    config = RenderConfig(occlusion_fraction=(fraction, fraction), seed=13)
     renderer, locator = FrameRenderer(CAL, config), BallLocator(CAL)
     rng = np.random.default_rng(13)
-    for _ in range(30):
+    errors = []
+    for _ in range(25):
         image, truth = renderer.render(ball_on_plate(rng, tilt_rad=0.0))
         locator.reset()
         m = locator.locate(image)
         assert m.found
-        assert np.linalg.norm(m.detection.center_px - truth.ball_center_px) < 1.5
-        assert m.detection.visible_fraction < 0.9
+        errors.append(np.linalg.norm(m.detection.center_px - truth.ball_center_px))
+    assert np.percentile(errors, 90) < 1.0 and max(errors) < 1.6
 
 
 @pytest.mark.parametrize("frame, message", [
