@@ -119,9 +119,10 @@ def brake_feasible(scenario: Scenario, config: EnvConfig, horizon_s: float = 1.5
     towards the tilt limit against the ball's motion towards the nearer edge until that motion
     has stopped (the start counts as savable then). Slamming the plate over at the servo's full
     speed can itself fling a ball near the edge (centrifugal ω²r, the jolt when the servo stops),
-    so the oracle tries several slew rates and the start is savable if any of them saves it. A
-    start that fails all of them is, for practical purposes, lost for every controller within
-    these limits. Uses PyBullet.
+    so the oracle tries several slew rates, each with and without keeping the plate level while
+    the ball is in the air (landing on a tilted plate throws it), and the start is savable if any
+    of them saves it. A start that fails all of them is, for practical purposes, lost for every
+    controller within these limits. Uses PyBullet.
     """
     from sim.physics import PlatePhysics
 
@@ -130,14 +131,15 @@ def brake_feasible(scenario: Scenario, config: EnvConfig, horizon_s: float = 1.5
     physics_params = replace(params.physics(config.physics), mount_offset_rad=(0.0, 0.0))
     physics = PlatePhysics(physics_params)
     try:
-        return any(_brake(physics, scenario, params, config.tilt_limit_rad, rate, horizon_s)
-                   for rate in slew_radps)
+        return any(_brake(physics, scenario, params, config.tilt_limit_rad, rate, horizon_s,
+                          level_in_air)
+                   for level_in_air in (False, True) for rate in slew_radps)
     finally:
         physics.close()
 
 
 def _brake(physics: Any, scenario: Scenario, params: EpisodeParams, limit: float,
-           slew_radps: float, horizon_s: float) -> bool:
+           slew_radps: float, horizon_s: float, level_in_air: bool) -> bool:
     physics.reset(scenario.options["ball_xy_m"], params.drop_height_m,
                   scenario.options["ball_velocity_mps"])
     step = slew_radps * physics.dt_s
@@ -155,9 +157,11 @@ def _brake(physics: Any, scenario: Scenario, params: EpisodeParams, limit: float
         if all(stopped):
             # At rest or moving inwards, away from the edge: a controller takes it from here.
             return True
-        # x axis: +θy accelerates towards +x; y axis: +θx accelerates towards −y.
-        goal = (0.0 if stopped[1] else math.copysign(limit, vy),
-                0.0 if stopped[0] else -math.copysign(limit, vx))
+        # x axis: +θy accelerates towards +x; y axis: +θx accelerates towards −y. While the
+        # ball is in the air the plate stays level: landing on a tilted plate throws it.
+        airborne = level_in_air and state.position_plate_m[2] > params.ball_radius_m + 1e-3
+        goal = (0.0 if stopped[1] or airborne else math.copysign(limit, vy),
+                0.0 if stopped[0] or airborne else -math.copysign(limit, vx))
         for i in (0, 1):
             command[i] += min(max(goal[i] - command[i], -step), step)
         physics.set_tilt(command[0], command[1])
