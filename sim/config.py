@@ -147,6 +147,8 @@ class RandomizationConfig:
         """
         if not (math.isfinite(curriculum) and 0.0 <= curriculum <= 1.0):
             raise ValueError(f"curriculum must lie in [0, 1], got {curriculum!r}")
+        if curriculum == 1.0:
+            return self
         changes: dict[str, Any] = {}
         for f in fields(self):
             if f.name in self._START_FIELDS:
