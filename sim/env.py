@@ -235,16 +235,27 @@ class BallPlateEnv(gym.Env):
         dt = physics.dt_s
         queue = self._servo_queue
         step_simulation, cid = physics._p.stepSimulation, physics.client_id
-        for k in range(self._steps_done, n_end):
-            if queue and queue[0][0] <= k * dt + 1e-12:
+        # Step the physics in runs between events (a servo command taking effect, a camera
+        # frame), so the common case is a tight loop of stepSimulation calls.
+        eps = 1e-12
+        k = self._steps_done
+        while k < n_end:
+            if queue and queue[0][0] <= k * dt + eps:
                 _, qx, qy = queue.pop(0)
-                while queue and queue[0][0] <= k * dt + 1e-12:
+                while queue and queue[0][0] <= k * dt + eps:
                     _, qx, qy = queue.pop(0)
                 physics.set_tilt(self._gain[0] * qx + self._offset[0],
                                  self._gain[1] * qy + self._offset[1])
-            step_simulation(physicsClientId=cid)
-            if self._next_frame_t <= (k + 1) * dt + 1e-12:
-                self._capture((k + 1) * dt)
+            stop = n_end
+            if queue:
+                stop = min(stop, max(k + 1, math.ceil(queue[0][0] / dt - 1e-9)))
+            # A frame is exposed after the first step that ends at or past its time.
+            stop = min(stop, max(k + 1, math.ceil(self._next_frame_t / dt - 1e-9)))
+            for _ in range(stop - k):
+                step_simulation(physicsClientId=cid)
+            k = stop
+            if self._next_frame_t <= k * dt + eps:
+                self._capture(k * dt)
         self._steps_done = max(self._steps_done, n_end)
         self._t = t_end
         self._control_steps += 1
