@@ -249,7 +249,7 @@ def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 1
                         file=sys.stderr)
     try:
         for sc in iterator:
-            feasible = brake_feasible(sc, scenario_set.config) if check_feasibility else None
+            feasible = _feasible(sc, scenario_set) if check_feasibility else None
             obs, info = env.reset(seed=sc.seed, options=sc.options)
             controller.reset()
             d = np.empty(max_steps)
@@ -288,6 +288,17 @@ def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 1
     finally:
         env.close()
     return _aggregate(label, scenario_set, results, trajectories)
+
+
+_FEASIBLE_CACHE: dict[tuple[str, str], bool] = {}
+
+
+def _feasible(scenario: Any, scenario_set: ScenarioSet) -> bool:
+    """brake_feasible, remembered per configuration and start (repeated evaluations reuse it)."""
+    key = (scenario_set.config.config_hash(), json.dumps(scenario.options, sort_keys=True))
+    if key not in _FEASIBLE_CACHE:
+        _FEASIBLE_CACHE[key] = brake_feasible(scenario, scenario_set.config)
+    return _FEASIBLE_CACHE[key]
 
 
 def _aggregate(label: str, scenario_set: ScenarioSet, results: list[EpisodeResult],
