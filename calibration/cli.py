@@ -3,7 +3,7 @@
     ballplate-calibrate camera --images DIR --pattern 9x6 --square-mm 25 -c rig.json
     ballplate-calibrate plate  --image level.png --aruco -c rig.json        (or --corners / --click)
     ballplate-calibrate color  --image frame.png --point 320,240 -c rig.json (or --region x,y,w,h)
-    ballplate-calibrate servo  --mechanism direct --guided -c rig.json
+    ballplate-calibrate servo  --mechanism direct --guided --port /dev/ttyUSB0 -c rig.json
     ballplate-calibrate show rig.json
     ballplate-calibrate markers -o plate.png           (printable ArUco plate template)
     ballplate-calibrate default -o sim.json            (the simulated rig)
@@ -18,10 +18,11 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,7 +32,7 @@ if TYPE_CHECKING:
     from calibration.camera import CameraCalibration
     from calibration.servo import ServoCalibration
 
-__all__ = ["guided_servo_procedure", "main"]
+__all__ = ["guided_servo_over_link", "guided_servo_procedure", "main"]
 
 
 def _floats(text: str, n: int | None = None) -> list[float]:
@@ -161,7 +162,8 @@ def _cmd_color(args: argparse.Namespace) -> int:
 def guided_servo_procedure(calibration: ServoCalibration,
                            send: Callable[[float, float], None], ask: Callable[[str], str],
                            say: Callable[[str], None] = print, step_deg: float = 0.5,
-                           test_tilt_rad: float = 0.1) -> ServoCalibration:
+                           test_tilt_rad: float = 0.1, max_nudges: int = 200
+                           ) -> ServoCalibration:
     """Level, sign and gain calibration of the servos, asking a person at the rig.
 
     ``calibration`` is the starting :class:`~calibration.servo.ServoCalibration` (mechanism and
@@ -175,7 +177,7 @@ def guided_servo_procedure(calibration: ServoCalibration,
         f"{step_deg}°, a number to nudge by that many degrees, or nothing when level.")
     for axis, name in ((0, "servo 1 (θx: the +y/-y edges)"), (1, "servo 2 (θy: the +x/-x "
                                                                   "edges)")):
-        while True:
+        for _ in range(max_nudges):
             send(*ServoMap(cal).tilt_to_servo(0.0, 0.0))
             answer = ask(f"{name}: zero at {cal.zero_offset_deg[axis]:+.2f}°; level? ").strip()
             if not answer:
@@ -194,6 +196,9 @@ def guided_servo_procedure(calibration: ServoCalibration,
                 cal = replace(cal, zero_offset_deg=(zero[0], zero[1]))
             except CalibrationError as exc:
                 say(f"not possible: {exc}")
+        else:
+            raise CalibrationError(f"{name} was not levelled after {max_nudges} nudges: check "
+                                   f"that the servo moves, then start again")
     checks = ((0, (test_tilt_rad, 0.0), "Did the +y edge go UP?"),
               (1, (0.0, test_tilt_rad), "Did the +x edge go DOWN?"))
     for axis, tilt, question in checks:
@@ -225,6 +230,68 @@ def guided_servo_procedure(calibration: ServoCalibration,
     return cal
 
 
+class _HeldSetpoint:
+    """Resends the newest set-point at ``rate_hz`` while a person answers a question, so the
+    device's watchdog stays fed and the telemetry is drained; call it to change the set-point."""
+
+    def __init__(self, link: Any, rate_hz: float = 50.0) -> None:
+        self.link = link
+        self.period_s = 1.0 / rate_hz
+        self._setpoint = (0.0, 0.0)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="servo-hold", daemon=True)
+        self.error: BaseException | None = None
+
+    def __call__(self, servo1_deg: float, servo2_deg: float) -> None:
+        if self.error is not None:
+            raise CalibrationError(f"the servo link failed: {self.error}") from self.error
+        with self._lock:
+            self._setpoint = (float(servo1_deg), float(servo2_deg))
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                with self._lock:
+                    setpoint = self._setpoint
+                self.link.send(*setpoint)
+                self.link.read()
+                self._stop.wait(self.period_s)
+        except Exception as exc:  # noqa: BLE001 - reported to the caller on the next call
+            self.error = exc
+
+    def __enter__(self) -> _HeldSetpoint:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
+def guided_servo_over_link(calibration: ServoCalibration, port_url: str,
+                           ask: Callable[[str], str], say: Callable[[str], None] = print
+                           ) -> ServoCalibration:
+    """Run :func:`guided_servo_procedure` driving the servos of a device over ``port_url``.
+
+    The device (real, or ``ballplate-device-sim``) is armed with the servo limits and levelled
+    on exit (the link disarms on close).
+    """
+    from firmware_protocol.client import LinkConfig, ServoLink
+    from firmware_protocol.errors import ProtocolError
+
+    limit = min(calibration.limit_deg, 90.0)
+    config = LinkConfig(servo_min_deg=(-limit, -limit), servo_max_deg=(limit, limit),
+                        level_deg=calibration.zero_offset_deg)
+    try:
+        with ServoLink(port_url, config=config) as link:
+            link.arm()
+            with _HeldSetpoint(link) as send:
+                return guided_servo_procedure(calibration, send, ask, say)
+    except ProtocolError as exc:
+        raise CalibrationError(f"servo link {port_url}: {exc}") from exc
+
+
 def _cmd_servo(args: argparse.Namespace) -> int:
     from calibration.file import update_calibration_file
     from calibration.servo import ServoCalibration, ServoMap
@@ -248,7 +315,9 @@ def _cmd_servo(args: argparse.Namespace) -> int:
         cal = ServoCalibration.linkage_preset(
             args.plate_size_m / 2, args.layout, args.horn_length_m, args.rod_length_m,
             args.attachment_fraction, **common)
-    if args.guided:
+    if args.guided and args.port:
+        cal = guided_servo_over_link(cal, args.port, input)
+    elif args.guided:
         def send(s1: float, s2: float) -> None:
             print(f"  -> set servo 1 to {s1:+.2f}°, servo 2 to {s2:+.2f}° "
                   f"(from the servo centre)")
@@ -413,6 +482,9 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--max-tilt-rad", type=float, default=None, help="tilt that must be reachable")
     q.add_argument("--guided", action="store_true",
                    help="interactive levelling, sign and gain procedure")
+    q.add_argument("--port", default=None,
+                   help="with --guided: drive the servos over this pyserial URL (the device, "
+                        "or ballplate-device-sim's pty); without it the angles are printed")
     calib_arg(q)
     q.set_defaults(func=_cmd_servo)
 
@@ -458,6 +530,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CalibrationError as exc:
         print(f"ballplate-calibrate {args.command}: {exc}", file=sys.stderr)
         return 2
+    except (EOFError, KeyboardInterrupt):
+        print(f"\nballplate-calibrate {args.command}: stopped; nothing written", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
