@@ -217,6 +217,11 @@ class ServoLink:
         return self.hello.boot_id if self.hello else None
 
     @property
+    def last_setpoint_seq(self) -> int | None:
+        """Sequence number of the newest set-point sent (TELEMETRY.last_seq echoes it)."""
+        return self._last_setpoint_seq
+
+    @property
     def drops(self) -> dict[str, int]:
         """Frames from the device the host dropped, by reason (``codec.DROP_REASONS``)."""
         return dict(self._decoder.drops)

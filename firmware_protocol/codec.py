@@ -311,8 +311,11 @@ def crc16(data: bytes) -> int:
 
 def cobs_encode(data: bytes) -> bytes:
     """Consistent Overhead Byte Stuffing: ``data`` without any 0x00 (delimiter not appended)."""
+    chunks = bytes(data).split(b"\x00")
+    if len(data) < 254:  # every frame of this protocol: no chunk can reach 254 bytes
+        return b"".join([_CODE[len(c) + 1] + c for c in chunks])
     out = bytearray()
-    for chunk in bytes(data).split(b"\x00"):
+    for chunk in chunks:
         while len(chunk) >= 254:
             out.append(0xFF)
             out += chunk[:254]
@@ -322,18 +325,31 @@ def cobs_encode(data: bytes) -> bytes:
     return bytes(out)
 
 
+_CODE = [bytes((i,)) for i in range(256)]
+
+
 def _cobs_decode(enc: bytes) -> bytes | None:
+    # Neither a code nor a data byte may be 0x00, so one scan rejects them all.
+    if 0 in enc:
+        return None
+    if 0xFF not in enc:  # no 254-byte block (every frame of this protocol): blocks end in 0x00
+        parts = []
+        i, n = 0, len(enc)
+        while i < n:
+            j = i + enc[i]
+            if j > n:
+                return None
+            parts.append(enc[i + 1:j])
+            i = j
+        return b"\x00".join(parts)
     out = bytearray()
     i, n = 0, len(enc)
     while i < n:
         code = enc[i]
         j = i + code
-        if code == 0 or j > n:
+        if j > n:
             return None
-        block = enc[i + 1:j]
-        if 0 in block:
-            return None
-        out += block
+        out += enc[i + 1:j]
         if code != 0xFF and j < n:
             out.append(0)
         i = j
@@ -375,7 +391,11 @@ def _decode(enc: bytes) -> tuple[Frame | None, str]:
     st = _STRUCTS[raw[0]]
     if len(raw) - 4 != st.size:
         return None, "length"
-    return Frame(raw[1], cls(*st.unpack_from(raw, 2))), ""
+    # The fields come straight from struct and need no checks: skip the frozen dataclass's
+    # __init__, which costs more than the whole rest of decoding.
+    message = object.__new__(cls)
+    message.__dict__.update(zip(_FIELDS[raw[0]], st.unpack_from(raw, 2), strict=True))
+    return Frame(raw[1], message), ""
 
 
 def decode_frame(encoded: bytes) -> Frame:

@@ -463,8 +463,10 @@ class DeviceSim:
             self._publish(self.t0 + now)
         wait = 1.0 / self.config.tick_hz
         if self._tx:
-            wait = min(wait, max(0.0, self._tx[0][0] - now))
-        return wait
+            wait = min(wait, self._tx[0][0] - now)
+        if self._rx and not stalled:
+            wait = min(wait, self._rx[0][0] - now)
+        return max(0.0, wait)
 
     def _hold_in_uart_buffer(self, now: float) -> None:
         """While stalled, arriving bytes wait in the UART buffer; when it is full, the newest
