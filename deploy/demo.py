@@ -60,6 +60,10 @@ class DemoConfig:
     """Length of the stall."""
     reset_at_s: float | None = None
     """Device reset this long after the device starts (None: no reset)."""
+    camera_fps: float = 60.0
+    """Frame rate of the synthetic camera."""
+    camera_latency_s: float = 0.03
+    """Delay from a frame's exposure to its delivery to the loop (seconds)."""
     compare_sim: bool = True
     """Also run the same starts in pure simulation and report both success rates."""
     settle_pause_s: float = 0.6
@@ -142,7 +146,10 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         def truth() -> tuple[float, float] | None:
             return _true_plate_xy(latest["state"])
 
-        camera = SyntheticCamera(calibration, read_state, fps=max(60.0, 1.0 / policy.period_s))
+        # A USB camera of a hobby rig: 60 fps, frames reaching the host 30 ms after exposure
+        # (inside the 20-60 ms the policy was trained with).
+        camera = SyntheticCamera(calibration, read_state, fps=cfg.camera_fps,
+                                 latency_s=cfg.camera_latency_s)
         link = SupervisedLink(device.device_path, cfg.baudrate)
         session = DeploySession(policy, calibration, camera, link, out, truth=truth)
         with session:
