@@ -227,3 +227,48 @@ def test_ball_drop_world_state_and_fall_off(tmp_path: Path) -> None:
             assert state.tilt_rad[1] == pytest.approx(0.2618, abs=0.01)  # 15° direct drive
     finally:
         handle.stop()
+
+
+def test_socket_url_through_a_tcp_to_pty_bridge(device: DeviceSimHandle) -> None:
+    """``socket://`` works: a ser2net-style bridge forwards TCP to the device's pty."""
+    import os
+    import select
+    import socket
+    import threading
+    import tty
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    port = server.getsockname()[1]
+    stop = threading.Event()
+
+    def bridge() -> None:
+        conn, _ = server.accept()
+        fd = os.open(device.device_path, os.O_RDWR | os.O_NOCTTY)
+        tty.setraw(fd)
+        try:
+            while not stop.is_set():
+                ready, _, _ = select.select([conn, fd], [], [], 0.05)
+                if conn in ready:
+                    data = conn.recv(4096)
+                    if not data:
+                        break
+                    os.write(fd, data)
+                if fd in ready:
+                    conn.sendall(os.read(fd, 4096))
+        finally:
+            os.close(fd)
+            conn.close()
+
+    thread = threading.Thread(target=bridge, daemon=True)
+    thread.start()
+    try:
+        with ServoLink(f"socket://127.0.0.1:{port}", config=LinkConfig(watchdog_ms=CALM)) as link:
+            link.arm()
+            samples = _stream(link, 0.3)
+            assert samples[-1].state == State.ARMED and samples[-1].servo_deg == (10.0, -5.0)
+    finally:
+        stop.set()
+        thread.join(2)
+        server.close()
