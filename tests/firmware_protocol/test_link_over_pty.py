@@ -272,3 +272,21 @@ def test_socket_url_through_a_tcp_to_pty_bridge(device: DeviceSimHandle) -> None
         stop.set()
         thread.join(2)
         server.close()
+
+
+def test_link_symlink_and_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    import os
+
+    from firmware_protocol.device_sim import main
+
+    link_path = tmp_path / "ballplate-tty"
+    handle = start_device_sim(physics=False, link_path=str(link_path))
+    try:
+        assert os.path.realpath(link_path) == os.path.realpath(handle.device_path)
+        with ServoLink(str(link_path)) as link:
+            assert link.hello is not None
+    finally:
+        handle.stop()
+    assert not link_path.exists()  # removed on exit
+    assert main(["--no-physics", "--drop-rate", "2"]) == 2
+    assert "drop_rate must lie in [0, 1], got 2.0" in capsys.readouterr().err
