@@ -88,6 +88,9 @@ class PIDConfig:
     """Tilt per m/s of ball velocity (damping)."""
     integral_limit_rad: float = 0.05
     """The integral term's tilt is clamped to ± this (anti-windup)."""
+    integral_zone_m: float = 0.03
+    """The integral only grows while the ball is this close to the centre (conditional
+    integration: a long recovery from the edge would otherwise wind it up)."""
     control_hz: float = 50.0
     """Control rate the controller is called at."""
     action_bound_rad: float = 0.1
@@ -104,6 +107,7 @@ class PIDConfig:
     def __post_init__(self) -> None:
         _check_hold("PIDConfig", self.start_hold_s)
         _check_positive("PIDConfig", kp_rad_per_m=self.kp_rad_per_m,
+                        integral_zone_m=self.integral_zone_m,
                         kd_rad_per_mps=self.kd_rad_per_mps,
                         integral_limit_rad=self.integral_limit_rad, control_hz=self.control_hz,
                         action_bound_rad=self.action_bound_rad,
@@ -148,7 +152,7 @@ class PIDController(Controller):
             desired = sign * (c.kp_rad_per_m * e + c.ki_rad_per_ms * integral
                               + c.kd_rad_per_mps * v)
             saturated = abs(desired) >= c.tilt_limit_rad and (desired * sign * e) > 0
-            if not saturated:
+            if not saturated and abs(e) < c.integral_zone_m:
                 integral = min(max(integral + e * self._dt, -i_limit), i_limit)
                 self._integral[axis] = integral
             desired = min(max(desired, -c.tilt_limit_rad), c.tilt_limit_rad)
@@ -178,6 +182,8 @@ class LQRConfig:
     """Control steps between a command and the tilt acting on the ball (servo delay + slew)."""
     integral_limit_ms: float = 0.05
     """The integral state is clamped to ± this (anti-windup, metre-seconds)."""
+    integral_zone_m: float = 0.03
+    """The integral only grows while the ball is this close to the centre (see PIDConfig)."""
     control_hz: float = 50.0
     """Control rate the controller is called at."""
     action_bound_rad: float = 0.1
@@ -192,6 +198,7 @@ class LQRConfig:
     def __post_init__(self) -> None:
         _check_hold("LQRConfig", self.start_hold_s)
         _check_positive("LQRConfig", position_std_m=self.position_std_m,
+                        integral_zone_m=self.integral_zone_m,
                         velocity_std_mps=self.velocity_std_mps, tilt_std_rad=self.tilt_std_rad,
                         action_std_rad=self.action_std_rad, rolling_factor=self.rolling_factor,
                         integral_limit_ms=self.integral_limit_ms, control_hz=self.control_hz,
@@ -297,7 +304,7 @@ class LQRController(Controller):
             a = min(max(a, -bound), bound)
             new = min(max(current + a, -c.tilt_limit_rad), c.tilt_limit_rad)
             a = new - current
-            if use_i and abs(new) < c.tilt_limit_rad:
+            if use_i and abs(new) < c.tilt_limit_rad and abs(p) < c.integral_zone_m:
                 self._integral[axis] = min(max(self._integral[axis] + p * self._dt,
                                                -c.integral_limit_ms), c.integral_limit_ms)
             hist[:-1] = hist[1:]
