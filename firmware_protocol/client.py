@@ -84,7 +84,8 @@ class LinkConfig:
     request_retries: int = 3
     """How many times a command is sent before ProtocolTimeoutError."""
     write_timeout_s: float = 0.005
-    """Longest a write may block when the OS buffer is full; the set-point is then dropped."""
+    """Longest a write may block on ports other than a plain POSIX device/pty (``socket://``,
+    ``spy://``); on those a write never blocks. A set-point that does not fit is dropped."""
     auto_recover: bool = True
     """After a device reset, say HELLO again and re-arm if the host had armed."""
     rearm_after_failsafe: bool = False
@@ -204,6 +205,7 @@ class ServoLink:
         self._rearm_sent_s = 0.0
         self._pending_arm_seq: int | None = None
         self._prefix_delimiter = True
+        self._fd: int | None = None
 
     # ---------------------------------------------------------------------------- properties
     @property
@@ -252,6 +254,7 @@ class ServoLink:
             raise LinkLostError(f"cannot open {self.port_url!r}: {exc}; is the device "
                                 "plugged in / the simulated device running?") from exc
         self.link_lost = False
+        self._fd = _plain_posix_fd(self._ser)
         try:
             self.hello = self._handshake(self.config.handshake_timeout_s)
             cfg = self.config
@@ -305,6 +308,7 @@ class ServoLink:
 
     def _close_port(self) -> None:
         ser, self._ser = self._ser, None
+        self._fd = None
         self.hello = None
         self._want_armed = False
         if ser is not None:
@@ -480,7 +484,16 @@ class ServoLink:
             self._prefix_delimiter = False
         assert self._ser is not None
         try:
-            n = self._ser.write(wire)
+            if self._fd is not None:
+                # A plain POSIX port (device, pty): one non-blocking write(2), which says exactly
+                # how much went out; pyserial's timed write can report a write that completed
+                # as timed out when the process was descheduled.
+                try:
+                    n = os.write(self._fd, wire)
+                except BlockingIOError:
+                    n = 0
+            else:
+                n = self._ser.write(wire)
         except serial.SerialTimeoutException:
             self.stats.write_stalls += 1
             self._prefix_delimiter = True
@@ -588,6 +601,18 @@ class ServoLink:
             # The device is idle although we armed it (e.g. the ARM was lost after a reset).
             self._pending_arm_seq = self._write_frame(self._arm_message())
             self._rearm_sent_s = now
+
+
+def _plain_posix_fd(ser: object) -> int | None:
+    """The file descriptor of a pyserial POSIX port whose write() is not overridden (spy://
+    overrides it to log), else None."""
+    try:
+        from serial import serialposix
+    except ImportError:  # Windows
+        return None
+    if isinstance(ser, serialposix.Serial) and type(ser).write is serialposix.Serial.write:
+        return ser.fd
+    return None
 
 
 def _cdeg(deg: float) -> int:

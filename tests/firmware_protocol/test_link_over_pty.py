@@ -182,7 +182,9 @@ def test_device_stall(watchdog_ms: int, trips: int) -> None:
             assert before is not None
             handle.stall(0.2)
             samples = _stream(link, 1.0)
-            assert samples[0].received_s - before.received_s > 0.15  # silence during the stall
+            times = [before.received_s] + [s.received_s for s in samples]
+            # silence during the stall (telemetry already on the wire may still arrive first)
+            assert max(b - a for a, b in zip(times, times[1:], strict=False)) > 0.15
             assert samples[-1].state == State.ARMED and samples[-1].servo_deg == (10.0, -5.0)
             # a 200 ms stall outlasts a 100 ms watchdog (failsafe, then re-armed by the link)
             assert (samples[-1].telemetry.watchdog_trips > 0) == (trips > 0)
