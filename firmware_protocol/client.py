@@ -591,7 +591,8 @@ class ServoLink:
         latest = self._latest
         if (self.config.rearm_after_failsafe and self._want_armed and latest is not None
                 and latest.fresh and latest.state == State.FAILSAFE and not self.recovering
-                and self.hello is not None and latest.telemetry.boot_id == self.hello.boot_id):
+                and self.hello is not None and latest.telemetry.boot_id == self.hello.boot_id
+                and now - self._rearm_sent_s > 0.1):  # telemetry sent before the ARM landed
             self._pending_arm_seq = self._write_frame(self._arm_message())
             self._rearm_sent_s = now
         if (self._want_armed and latest is not None and latest.fresh and not self.recovering
