@@ -209,7 +209,7 @@ def main() -> int:
                           "servo2_deg": 12.34, "rx_bad_frames": 0, "rejected_setpoints": 0,
                           "watchdog_trips": 0, "rx_frames_ok": 65535}) + "\n").encode()
     print(f"bytes per set-point: {sp_wire} on the wire (measured {use['bytes_per_setpoint']:.2f}"
-          f", {use['write_stalls']} writes reported late by pyserial); JSON line with the same "
+          f", {use['write_stalls']} write stalls); JSON line with the same "
           f"fields: {len(js)} ({len(js) / sp_wire:.1f}x)")
     print(f"bytes per telemetry: {tel_wire}; JSON line: {len(js_tel)} "
           f"({len(js_tel) / tel_wire:.1f}x)")
