@@ -511,7 +511,7 @@ class ServoLink:
 
         assert self._ser is not None
         frames: list[Frame] = []
-        while True:
+        for _ in range(64):  # until the port is empty (a pty hands out ~4 KB per read)
             try:
                 data = self._ser.read(_READ_CHUNK)
             except (serial.SerialException, OSError) as exc:
@@ -520,8 +520,6 @@ class ServoLink:
                 break
             self.stats.bytes_received += len(data)
             frames += self._decoder.feed(data)
-            if len(data) < _READ_CHUNK:
-                break
         now = time.monotonic()
         for frame in frames:
             self._handle(frame, now)

@@ -187,6 +187,7 @@ class _Plate:
         self.ball_present = False
         self.off_plate = False
         self.tilt_cmd = (0.0, 0.0)
+        self._servo_deg: tuple[float, float] | None = None
         self.physics.reset((0.0, 0.0), 0.0)
 
     def drop(self, x_m: float, y_m: float, vx_mps: float, vy_mps: float, height_m: float) -> int:
@@ -205,6 +206,9 @@ class _Plate:
         return self.episode
 
     def set_servos(self, servo_deg: tuple[float, float]) -> None:
+        if servo_deg == self._servo_deg:
+            return
+        self._servo_deg = servo_deg
         try:
             self.tilt_cmd = self.servo_to_tilt(*servo_deg)
         except _RANGE_ERRORS:
