@@ -148,3 +148,19 @@ def test_c_and_python_device_logic_agree(c_programs: dict[str, Path], seed: int)
     # the trace really exercised the state machine
     states = {line.rsplit(" ", 1)[1] for line in py_out}
     assert {"1", "2", "3"} <= states
+
+
+def test_c_firmware_under_address_and_undefined_behaviour_sanitizers(
+        tmp_path: Path) -> None:
+    cc = _compiler()
+    exe = tmp_path / "test_firmware_asan"
+    cmd = [cc, *FLAGS, "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+           *map(str, SOURCES), str(FIRMWARE / "tests" / "test_firmware.c"), "-o", str(exe)]
+    built = subprocess.run(cmd, capture_output=True, text=True)
+    if built.returncode != 0:
+        pytest.skip(f"{cc} cannot build with -fsanitize=address,undefined here: "
+                    f"{built.stderr.strip()[:200]}")
+    result = subprocess.run([str(exe), str(VECTORS_PATH), "100000"], capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "all C checks passed" in result.stdout
