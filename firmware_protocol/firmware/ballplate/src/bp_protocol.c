@@ -5,15 +5,16 @@
 
 uint16_t bp_crc16(const uint8_t *data, size_t len)
 {
-    uint16_t crc = 0xFFFFu;
+    uint32_t crc = 0xFFFFu; /* 32 bits: no integer promotion surprises on 16-bit int targets */
     size_t i;
     int b;
     for (i = 0; i < len; ++i) {
-        crc ^= (uint16_t)((uint16_t)data[i] << 8);
+        crc ^= (uint32_t)data[i] << 8;
         for (b = 0; b < 8; ++b)
-            crc = (crc & 0x8000u) ? (uint16_t)((crc << 1) ^ 0x1021u) : (uint16_t)(crc << 1);
+            crc = (crc & 0x8000u) ? ((crc << 1) ^ 0x1021u) : (crc << 1);
+        crc &= 0xFFFFu;
     }
-    return crc;
+    return (uint16_t)crc;
 }
 
 size_t bp_cobs_encode(const uint8_t *in, size_t len, uint8_t *out, size_t cap)
