@@ -19,6 +19,7 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import os
@@ -79,6 +80,10 @@ class LinkConfig:
     """Period of unsolicited telemetry (5..1000 ms); None keeps the device's value (20)."""
     handshake_timeout_s: float = 3.0
     """How long connect() waits for HELLO_REPLY (a real Arduino boots ~1.5 s after opening)."""
+    open_delay_s: float = 0.0
+    """Wait this long after opening the port before the first HELLO: boards that reset when the
+    port opens (Uno, Nano) run their bootloader first, and some bootloaders hang on early bytes
+    (2.0 is safe for those)."""
     request_timeout_s: float = 0.3
     """How long a command waits for its ACK/NAK before it is sent again."""
     request_retries: int = 3
@@ -126,6 +131,8 @@ class LinkConfig:
         if self.request_retries < 1:
             raise ValueError(f"LinkConfig.request_retries must be >= 1, got "
                              f"{self.request_retries!r}")
+        if not self.open_delay_s >= 0:
+            raise ValueError(f"LinkConfig.open_delay_s must be >= 0, got {self.open_delay_s!r}")
         if self.disarm_wait_s < 0:
             raise ValueError(f"LinkConfig.disarm_wait_s must be >= 0, got {self.disarm_wait_s!r}")
 
@@ -188,7 +195,7 @@ class ServoLink:
         self.port_url = port_url
         self.config = config or LinkConfig()
         if baudrate is not None:
-            self.config.baudrate = baudrate
+            self.config = dataclasses.replace(self.config, baudrate=baudrate)
         self.stats = LinkStats()
         self.hello: codec.HelloReply | None = None
         self.link_lost = False
@@ -199,7 +206,6 @@ class ServoLink:
         self._last_setpoint_seq: int | None = None
         self._latest: TelemetrySample | None = None
         self._last_tel_seq: int | None = None
-        self._replies: list[Frame] = []
         self._pending_nonce: int | None = None
         self._recover_sent_s = 0.0
         self._rearm_sent_s = 0.0
@@ -256,6 +262,8 @@ class ServoLink:
         self.link_lost = False
         self._fd = _plain_posix_fd(self._ser)
         try:
+            if self.config.open_delay_s:
+                time.sleep(self.config.open_delay_s)
             self.hello = self._handshake(self.config.handshake_timeout_s)
             cfg = self.config
             if cfg.telemetry_period_ms is not None:
@@ -331,10 +339,10 @@ class ServoLink:
         """Arm with the configured limits (optionally overriding watchdog and slew limit)."""
         cfg = self.config
         if watchdog_ms is not None or slew_limit_deg_per_s is not None:
-            cfg.watchdog_ms = watchdog_ms if watchdog_ms is not None else cfg.watchdog_ms
-            cfg.slew_limit_deg_per_s = (slew_limit_deg_per_s if slew_limit_deg_per_s is not None
-                                        else cfg.slew_limit_deg_per_s)
-            cfg.__post_init__()
+            self.config = dataclasses.replace(
+                cfg, watchdog_ms=cfg.watchdog_ms if watchdog_ms is None else watchdog_ms,
+                slew_limit_deg_per_s=(cfg.slew_limit_deg_per_s if slew_limit_deg_per_s is None
+                                      else slew_limit_deg_per_s))
         self._want_armed = True
         for attempt in range(2):
             try:
