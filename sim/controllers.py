@@ -29,7 +29,7 @@ from deploy.observation import (
 )
 
 __all__ = ["Controller", "LQRConfig", "LQRController", "PIDConfig", "PIDController",
-           "make_controller", "plate_state"]
+           "lqr_gain", "lqr_model", "make_controller", "plate_state", "riccati_iteration"]
 
 
 class Controller:
@@ -241,9 +241,11 @@ def lqr_model(config: LQRConfig) -> tuple[np.ndarray, np.ndarray]:
 
 
 def lqr_gain(config: LQRConfig) -> np.ndarray:
-    """The state feedback gain K (``a = −K s``) from the discrete algebraic Riccati equation."""
-    from scipy.linalg import solve_discrete_are
+    """The state feedback gain K (``a = −K s``) from the discrete algebraic Riccati equation.
 
+    Solved with ``scipy.linalg.solve_discrete_are``; where SciPy is not installed (a deploy-only
+    board) the same equation is solved by iterating the Riccati recursion in numpy.
+    """
     A, B = lqr_model(config)
     n = config.delay_steps
     q = [1 / config.position_std_m**2, 1 / config.velocity_std_mps**2]
@@ -252,8 +254,28 @@ def lqr_gain(config: LQRConfig) -> np.ndarray:
         q.append(1 / config.integral_std_ms**2)
     Q = np.diag(q)
     R = np.array([[1 / config.action_std_rad**2]])
-    P = solve_discrete_are(A, B, Q, R)
+    try:
+        from scipy.linalg import solve_discrete_are
+    except ImportError:
+        P = riccati_iteration(A, B, Q, R)
+    else:
+        P = solve_discrete_are(A, B, Q, R)
     return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+
+
+def riccati_iteration(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                      tol: float = 1e-10, max_iter: int = 200_000) -> np.ndarray:
+    """Solve the discrete algebraic Riccati equation by fixed-point iteration (numpy only)."""
+    P = Q.copy()
+    for _ in range(max_iter):
+        BtP = B.T @ P
+        K = np.linalg.solve(R + BtP @ B, BtP @ A)
+        P_next = Q + A.T @ P @ (A - B @ K)
+        P_next = 0.5 * (P_next + P_next.T)
+        if np.max(np.abs(P_next - P)) <= tol * max(1.0, np.max(np.abs(P))):
+            return P_next
+        P = P_next
+    raise RuntimeError("the Riccati iteration did not converge; check the LQR weights")
 
 
 class LQRController(Controller):

@@ -56,3 +56,27 @@ def test_controllers_import_without_pybullet() -> None:
     code = ("import sys; import sim.controllers; "
             "assert 'pybullet' not in sys.modules, 'pybullet imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_riccati_iteration_matches_scipy() -> None:
+    from scipy.linalg import solve_discrete_are
+
+    from sim.controllers import riccati_iteration
+
+    config = LQRConfig(delay_steps=3)
+    A, B = lqr_model(config)
+    Q = np.diag(np.linspace(1.0, 100.0, A.shape[0]))
+    R = np.array([[50.0]])
+    P = riccati_iteration(A, B, Q, R)
+    np.testing.assert_allclose(P, solve_discrete_are(A, B, Q, R), rtol=1e-6)
+
+
+def test_lqr_works_without_scipy() -> None:
+    code = ("import sys; sys.modules['scipy'] = None; sys.modules['scipy.linalg'] = None\n"
+            "import numpy as np\n"
+            "from sim.controllers import LQRController\n"
+            "c = LQRController(); c.reset()\n"
+            "a = c.act(np.array([0.05, 0, 0.02, 0, 0, 0, 0, 0], dtype=np.float32))\n"
+            "assert a[1] < 0, a\n"
+            "assert 'pybullet' not in sys.modules\n")
+    subprocess.run([sys.executable, "-c", code], check=True)
