@@ -120,6 +120,8 @@ class BallPlateEnv(gym.Env):
                                            config.velocity_limit_mps,
                                            config.physics.rolling_factor)
         self._physics_hz = config.physics.physics_hz
+        self._period_s = config.control_period_s
+        self._max_steps = config.max_episode_steps
         self._half = config.physics.plate_half_size_m
         self.params: EpisodeParams | None = None
         self._reset_state()
@@ -148,6 +150,7 @@ class BallPlateEnv(gym.Env):
               ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode; see the class docstring for ``options``."""
         super().reset(seed=seed)
+        self._rng = self.np_random
         options = dict(options or {})
         known = {"ball_xy_m", "ball_velocity_mps", "tilt_rad", "params"}
         unknown = sorted(set(options) - known)
@@ -195,8 +198,7 @@ class BallPlateEnv(gym.Env):
         builder.update(0.0, np.array((u0, v0)), tilt)
         self._last_state = state
         obs = self._observation(0.0)
-        info = self._info(state, 0.0, {"reward_distance": 0.0, "reward_velocity": 0.0,
-                                       "reward_angle": 0.0, "reward_bonus": 0.0})
+        info = self._info(state, 0.0, rewards=False)
         info["params"] = params.to_dict()
         info["start"] = {"ball_xy_m": list(xy), "ball_velocity_mps": list(velocity),
                          "tilt_rad": list(tilt), "edge": edge}
@@ -226,9 +228,9 @@ class BallPlateEnv(gym.Env):
         self._target = [tx, ty]
         self._servo_queue.append((self._t + self._delay, tx, ty))
 
-        period = cfg.control_period_s
+        period = self._period_s
         if self._jitter > 0.0:
-            period += self.np_random.uniform(-self._jitter, self._jitter)
+            period += self._rng.uniform(-self._jitter, self._jitter)
         t_end = self._t + period
         n_end = int(round(t_end * self._physics_hz))
         physics = self._physics
@@ -270,12 +272,11 @@ class BallPlateEnv(gym.Env):
         self._last_state = state
         obs = self._observation(t_end)
 
-        terms = self._reward_terms(state, tx, ty)
-        reward = terms["reward_distance"] + terms["reward_velocity"] + terms["reward_angle"] \
-            + terms["reward_bonus"]
+        info = self._info(state, t_end)
+        reward = info["reward_distance"] + info["reward_velocity"] + info["reward_angle"] \
+            + info["reward_bonus"]
         terminated = state.off_plate
-        truncated = (not terminated) and self._control_steps >= cfg.max_episode_steps
-        info = self._info(state, t_end, terms)
+        truncated = (not terminated) and self._control_steps >= self._max_steps
         if self.render_mode == "human":
             self.render()
         return obs, float(reward), bool(terminated), bool(truncated), info
@@ -288,7 +289,7 @@ class BallPlateEnv(gym.Env):
 
     def _measure(self, u: float, v: float) -> tuple[float, float]:
         if self._noise > 0.0:
-            nu, nv = self.np_random.normal(0.0, self._noise, size=2)
+            nu, nv = self._rng.normal(0.0, self._noise, size=2)
             return u + float(nu), v + float(nv)
         return u, v
 
@@ -309,8 +310,7 @@ class BallPlateEnv(gym.Env):
             v -= s * math.sin(qx)
         while self._next_frame_t <= t_s + 1e-12:
             mu, mv = self._measure(u, v)
-            seen = visible and not (self._dropout > 0.0
-                                    and self.np_random.random() < self._dropout)
+            seen = visible and not (self._dropout > 0.0 and self._rng.random() < self._dropout)
             self._frames.append((self._next_frame_t + self._latency, mu, mv, seen))
             self._next_frame_t += self._frame_dt
 
@@ -320,31 +320,25 @@ class BallPlateEnv(gym.Env):
             np.clip(obs, self._obs_low, self._obs_high, out=obs)
         return obs
 
-    def _reward_terms(self, state: Any, tx: float, ty: float) -> dict[str, float]:
+    def _info(self, state: Any, t_s: float, rewards: bool = True) -> dict[str, Any]:
+        """The true state and the reward terms (zero at reset)."""
         rw = self.config.reward
         pp, vp = state.position_plate_m, state.velocity_plate_mps
+        tx, ty = self._target
         d = math.hypot(pp[0], pp[1])
-        speed = math.hypot(vp[0], vp[1])
         return {
-            "reward_distance": -rw.distance_weight * d / self._half,
-            "reward_velocity": -rw.velocity_weight * speed,
-            "reward_angle": -rw.angle_weight * (tx * tx + ty * ty),
-            "reward_bonus": rw.bonus if d < rw.bonus_radius_m else 0.0,
-        }
-
-    def _info(self, state: Any, t_s: float, terms: dict[str, float]) -> dict[str, Any]:
-        pp = state.position_plate_m
-        info = {
             "t_s": t_s,
             "position_plate_m": pp,
-            "velocity_plate_mps": state.velocity_plate_mps,
+            "velocity_plate_mps": vp,
             "position_world_m": state.position_world_m,
-            "distance_m": math.hypot(pp[0], pp[1]),
-            "commanded_tilt_rad": (self._target[0], self._target[1]),
+            "distance_m": d,
+            "commanded_tilt_rad": (tx, ty),
             "off_plate": state.off_plate,
+            "reward_distance": -rw.distance_weight * d / self._half if rewards else 0.0,
+            "reward_velocity": -rw.velocity_weight * math.hypot(vp[0], vp[1]) if rewards else 0.0,
+            "reward_angle": -rw.angle_weight * (tx * tx + ty * ty) if rewards else 0.0,
+            "reward_bonus": (rw.bonus if d < rw.bonus_radius_m else 0.0) if rewards else 0.0,
         }
-        info.update(terms)
-        return info
 
     def true_tilt(self) -> tuple[float, float]:
         """The plate's true tilt now (joint angles, radians)."""
