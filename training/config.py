@@ -46,6 +46,8 @@ class SACConfig:
     """Environments stepped together; the actor acts on all of them in one batched call."""
     total_env_steps: int = 200_000
     """Environment steps (summed over all environments) to train for."""
+    max_wall_s: float = 0.0
+    """Stop (and finish the run normally) after this much training wall time; 0: no limit."""
 
     # --- networks ---
     hidden_sizes: tuple[int, ...] = (256, 256)
@@ -54,6 +56,9 @@ class SACConfig:
     """Lower clip of the actor's log standard deviation."""
     log_std_max: float = 2.0
     """Upper clip of the actor's log standard deviation."""
+    obs_scale_fraction: float = 1.0
+    """Networks see the observation divided by this fraction of its limits (plate half size
+    for positions, velocity limit, tilt limit), so that typical values are of order one."""
 
     # --- SAC ---
     gamma: float = 0.99
@@ -90,10 +95,11 @@ class SACConfig:
     # --- evaluation, logging, checkpoints ---
     eval_interval_steps: int = 20_000
     """Environment steps between evaluations on the held-out scenario set; 0: never."""
-    eval_scenarios: str = "edge"
-    """Scenario set of the periodic evaluation (``best_model.pth`` is chosen by it)."""
-    eval_episodes: int = 30
-    """Episodes per periodic evaluation."""
+    eval_scenarios: str = "randomized,edge"
+    """Scenario set(s) of the periodic evaluation, comma-separated; ``best_model.pth`` is the
+    actor with the best mean success rate over them (ties: the higher mean return)."""
+    eval_episodes: int = 20
+    """Episodes per scenario set and periodic evaluation."""
     eval_seed: int = 2_000_003
     """Seed of the held-out evaluation episodes (keep it apart from the test seed)."""
     log_interval_steps: int = 2_000
@@ -134,7 +140,7 @@ class SACConfig:
             raise ValueError(f"SACConfig.hidden_sizes must be positive widths, "
                              f"got {self.hidden_sizes!r}")
         for name in ("actor_lr", "critic_lr", "alpha_lr", "adam_eps", "initial_alpha",
-                     "utd_ratio"):
+                     "utd_ratio", "obs_scale_fraction"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"SACConfig.{name} must be a positive finite number, "
@@ -143,6 +149,10 @@ class SACConfig:
             value = getattr(self, name)
             if not (0.0 < value <= 1.0):
                 raise ValueError(f"SACConfig.{name} must lie in (0, 1], got {value!r}")
+        if not (math.isfinite(self.max_wall_s) and self.max_wall_s >= 0):
+            raise ValueError(f"SACConfig.max_wall_s must be >= 0, got {self.max_wall_s!r}")
+        if not self.eval_scenarios.strip():
+            raise ValueError("SACConfig.eval_scenarios must name at least one scenario set")
         for name in ("edge_start_fraction", "curriculum_start_scale"):
             value = getattr(self, name)
             if not (0.0 <= value <= 1.0):

@@ -122,9 +122,11 @@ class Trainer:
         self.action_bound = float(self.env_config.action_bound_rad)
         half = self.env_config.physics.plate_half_size_m
         vlim, tilt = self.env_config.velocity_limit_mps, self.env_config.tilt_limit_rad
-        # Fixed observation scales (plate half size, velocity limit, tilt limit) put every input
-        # near [-1, 1]; they are part of the actor, so the exported graph applies them too.
-        obs_scale = torch.tensor([half] * 3 + [vlim] * 3 + [tilt] * 2, dtype=torch.float32)
+        # Fixed observation scales (a fraction of the plate half size, velocity limit and tilt
+        # limit) make typical inputs of order one; they are part of the actor, so the exported
+        # graph applies them too.
+        limits = torch.tensor([half] * 3 + [vlim] * 3 + [tilt] * 2, dtype=torch.float32)
+        obs_scale = limits * cfg.obs_scale_fraction
 
         self.actor = Actor(obs_dim, self.action_dim, cfg.hidden_sizes, obs_scale,
                            self.action_bound)
@@ -241,7 +243,8 @@ class Trainer:
                         self.train_step()
                         owed -= 1.0
                 self.wall_s = wall0 + time.perf_counter() - start
-                done = self.env_step >= cfg.total_env_steps
+                done = self.env_step >= cfg.total_env_steps or (
+                    cfg.max_wall_s > 0 and self.wall_s >= cfg.max_wall_s)
                 if self.env_step >= next_eval or (done and cfg.eval_interval_steps):
                     next_eval += cfg.eval_interval_steps
                     self.evaluate()
@@ -257,6 +260,8 @@ class Trainer:
                 if cfg.checkpoint_interval_steps and self.env_step >= next_ckpt:
                     next_ckpt += cfg.checkpoint_interval_steps
                     self.save_checkpoint()
+                if done:
+                    break
         except KeyboardInterrupt:
             bar.close()
             print(f"\ninterrupted at step {self.env_step}: writing a checkpoint ...",
@@ -286,13 +291,14 @@ class Trainer:
         from training.policy import TorchPolicy
 
         cfg = self.cfg
-        result = evaluate(TorchPolicy(self.actor), cfg.eval_scenarios,
-                          episodes=cfg.eval_episodes, seed=cfg.eval_seed, preset=cfg.env_preset,
-                          progress=False, check_feasibility=False, keep_trajectories=0)
-        settle = result.median_settle_2cm_s
-        self.eval_row = {"eval_success_rate": result.success_rate,
-                         "eval_return_mean": result.return_mean,
-                         "eval_settle_s": math.nan if settle is None else settle}
+        results = [evaluate(TorchPolicy(self.actor), name.strip(), episodes=cfg.eval_episodes,
+                            seed=cfg.eval_seed, preset=cfg.env_preset, progress=False,
+                            check_feasibility=False, keep_trajectories=0)
+                   for name in cfg.eval_scenarios.split(",")]
+        settles = [r.median_settle_2cm_s for r in results if r.median_settle_2cm_s is not None]
+        self.eval_row = {"eval_success_rate": float(np.mean([r.success_rate for r in results])),
+                         "eval_return_mean": float(np.mean([r.return_mean for r in results])),
+                         "eval_settle_s": float(np.median(settles)) if settles else math.nan}
         # Success first; among equal success rates the higher mean return wins.
         score = self.eval_row["eval_success_rate"] + 1e-6 * self.eval_row["eval_return_mean"]
         if score > self.best_eval:
