@@ -177,6 +177,7 @@ class PlatePhysics:
             raise PhysicsError("PyBullet could not connect (a GUI needs a display)")
         self._plate = -1
         self._ball = -1
+        self._sphere_shapes: dict[float, int] = {}
         self._built_plate: tuple[float, float, float] | None = None
         self._built_ball: float | None = None
         self._joints = [0, 1]
@@ -204,8 +205,14 @@ class PlatePhysics:
         if params.ball_radius_m != self._built_ball:
             if self._ball >= 0:
                 p.removeBody(self._ball, physicsClientId=cid)
-            shape = p.createCollisionShape(p.GEOM_SPHERE, radius=params.ball_radius_m,
-                                           physicsClientId=cid)
+            # PyBullet never frees a collision shape (removeCollisionShape refuses while the
+            # removed body's shape is still referenced), so a radius drawn anew every episode
+            # would leak one per reset. Shapes are kept per radius rounded to 10 µm.
+            key = round(params.ball_radius_m, 5)
+            shape = self._sphere_shapes.get(key)
+            if shape is None:
+                shape = p.createCollisionShape(p.GEOM_SPHERE, radius=key, physicsClientId=cid)
+                self._sphere_shapes[key] = shape
             visual = -1
             if self.gui:
                 visual = p.createVisualShape(p.GEOM_SPHERE, radius=params.ball_radius_m,
