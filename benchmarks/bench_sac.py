@@ -5,9 +5,10 @@ Stable-Baselines3, side by side in one run, on BallPlate-v0.
     nice .venv/bin/python benchmarks/bench_sac.py --env-steps 0       # update speed only
 
 Both use the original design's networks (256×256 actor and twin critics), batch 256, replay 1e6,
-Adam 3e-4, γ 0.99, τ 0.005, automatic temperature from 1.0 with target entropy −2, 5000 random
-steps first, one update per environment step, 4 environments, 1 thread, the same start
-distribution (edge starts, no curriculum). What differs is only how the update is computed.
+Adam 3e-4, γ 0.99, τ 0.005, and the default policy's settings (automatic temperature from 0.2
+with target entropy −4, actions within 0.03 rad per step), 5000 random steps first, one update
+per environment step, 4 environments, 1 thread, the same start distribution (half edge starts,
+no curriculum). What differs is only how the update is computed.
 
 Part 1 (update speed): both fill a buffer from the same environment, then time the same number
 of updates, alternating between the two in several rounds; the ratio of the medians is the
@@ -41,8 +42,9 @@ def sb3_model(cfg, seed: int):
     torch.set_num_threads(cfg.threads)
     return SAC("MlpPolicy", venv, learning_rate=cfg.actor_lr, buffer_size=cfg.buffer_size,
                learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=cfg.tau,
-               gamma=cfg.gamma, train_freq=1, gradient_steps=-1, ent_coef="auto_1.0",
-               target_entropy=-2.0, policy_kwargs={"net_arch": list(cfg.hidden_sizes)},
+               gamma=cfg.gamma, train_freq=1, gradient_steps=-1,
+               ent_coef=f"auto_{cfg.initial_alpha}", target_entropy=cfg.target_entropy,
+               policy_kwargs={"net_arch": list(cfg.hidden_sizes)},
                seed=seed, device="cpu", verbose=0)
 
 
@@ -137,8 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes per set")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
-    cfg = SACConfig(env_preset="rig", num_envs=4, curriculum_steps=0, threads=args.threads,
-                    initial_alpha=1.0, target_entropy=-2.0, seed=0)
+    cfg = SACConfig(env_preset="rig", env_kwargs={"action_bound_rad": 0.03}, num_envs=4,
+                    curriculum_steps=0, threads=args.threads, initial_alpha=0.2,
+                    target_entropy=-4.0, seed=0)
     ours, theirs = update_speed(cfg, args.rounds, args.updates)
     mo, mt = statistics.median(ours), statistics.median(theirs)
     print(f"\nSAC updates/s (median of {args.rounds} rounds, {args.threads} thread(s)): "

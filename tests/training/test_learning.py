@@ -53,6 +53,7 @@ def test_sac_learns_to_centre_the_ball_on_an_easy_setting(tmp_path):
     assert trainer.run() == 0
     baseline = _success_rate(_Zero(), cfg)
     learned = _success_rate(TorchPolicy(trainer.actor), cfg)
+    print(f"zero-action success {baseline:.0%}, SAC success {learned:.0%}")
     assert baseline <= 0.35, f"the easy setting is too easy: doing nothing wins {baseline:.0%}"
     assert learned >= 0.8, f"SAC success {learned:.0%} after {trainer.updates} updates " \
                            f"(zero-action baseline {baseline:.0%})"
