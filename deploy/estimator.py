@@ -71,8 +71,10 @@ class EstimatorState:
 class BallStateEstimator:
     """Constant-velocity Kalman filter with outlier gating, dropouts and prediction ahead.
 
-    Both axes share one covariance structure, so the filter keeps a 2×2 covariance per axis and
-    updates the two axes with the same vectorised arithmetic.
+    The two axes are independent and share one structure, so the state is kept as plain floats
+    (position and velocity per axis, and the three distinct entries of each axis's 2×2
+    covariance): numpy calls on arrays of two cost more than the arithmetic itself, and this runs
+    every control step in training.
     """
 
     def __init__(self, config: EstimatorConfig | None = None) -> None:
@@ -82,9 +84,9 @@ class BallStateEstimator:
     def reset(self) -> None:
         """Forget everything: the next measurement starts the filter."""
         self._t: float | None = None
-        self._x = np.zeros((2, 2))  # rows: axis; columns: position, velocity
-        self._P = np.zeros((2, 2, 2))  # per axis 2x2 covariance
-        self._last_accept_t: float | None = None
+        self._x = [0.0, 0.0, 0.0, 0.0]  # p0, v0, p1, v1
+        self._P = [0.0] * 6  # per axis: var(p), cov(p, v), var(v)
+        self._last_accept_t = 0.0
         self._rejected_in_row = 0
         self.accepted = 0
         self.rejected = 0
@@ -95,31 +97,35 @@ class BallStateEstimator:
         """True once a first measurement has started the filter."""
         return self._t is not None
 
-    def _start(self, t_s: float, z: np.ndarray) -> None:
+    def _start(self, t_s: float, z0: float, z1: float) -> None:
         cfg = self.config
+        r = cfg.position_noise_m**2
+        v = cfg.initial_velocity_std_mps**2
         self._t = t_s
-        self._x[:, 0] = z
-        self._x[:, 1] = 0.0
-        self._P[:] = 0.0
-        self._P[:, 0, 0] = cfg.position_noise_m**2
-        self._P[:, 1, 1] = cfg.initial_velocity_std_mps**2
+        self._x = [z0, 0.0, z1, 0.0]
+        self._P = [r, 0.0, v, r, 0.0, v]
         self._last_accept_t = t_s
         self._rejected_in_row = 0
 
     @staticmethod
-    def _propagate(x: np.ndarray, P: np.ndarray, dt: float, accel: np.ndarray,
-                   q: float) -> tuple[np.ndarray, np.ndarray]:
-        x = x.copy()
-        x[:, 0] += x[:, 1] * dt + 0.5 * accel * dt * dt
-        x[:, 1] += accel * dt
-        # P' = F P F^T + Q with F = [[1, dt], [0, 1]] and the white-acceleration Q.
-        p00, p01, p11 = P[:, 0, 0], P[:, 0, 1], P[:, 1, 1]
-        n00 = p00 + 2 * dt * p01 + dt * dt * p11 + q * dt**4 / 4
-        n01 = p01 + dt * p11 + q * dt**3 / 2
-        n11 = p11 + q * dt * dt
-        Pn = np.empty_like(P)
-        Pn[:, 0, 0], Pn[:, 0, 1], Pn[:, 1, 0], Pn[:, 1, 1] = n00, n01, n01, n11
-        return x, Pn
+    def _propagate(x: list[float], P: list[float], dt: float, a0: float, a1: float,
+                   q: float) -> tuple[list[float], list[float]]:
+        # x' = F x + B a and P' = F P F^T + Q, F = [[1, dt], [0, 1]], white-acceleration Q.
+        dt2 = dt * dt
+        xn = [x[0] + x[1] * dt + 0.5 * a0 * dt2, x[1] + a0 * dt,
+              x[2] + x[3] * dt + 0.5 * a1 * dt2, x[3] + a1 * dt]
+        q4, q3, q2 = q * dt2 * dt2 / 4, q * dt2 * dt / 2, q * dt2
+        Pn: list[float] = []
+        for i in (0, 3):
+            p00, p01, p11 = P[i], P[i + 1], P[i + 2]
+            Pn += [p00 + 2 * dt * p01 + dt2 * p11 + q4, p01 + dt * p11 + q3, p11 + q2]
+        return xn, Pn
+
+    @staticmethod
+    def _accel(accel_mps2: np.ndarray | None) -> tuple[float, float]:
+        if accel_mps2 is None:
+            return 0.0, 0.0
+        return float(accel_mps2[0]), float(accel_mps2[1])
 
     def update(self, t_s: float, position_m: np.ndarray | None,
                accel_mps2: np.ndarray | None = None) -> EstimatorState:
@@ -130,45 +136,47 @@ class BallStateEstimator:
         interval (from the plate tilt); zero when omitted. Times must not go backwards.
         """
         cfg = self.config
+        z0 = z1 = 0.0
         if position_m is not None:
-            z = np.asarray(position_m, dtype=float).reshape(2)
-            if not np.all(np.isfinite(z)):
+            z0, z1 = float(position_m[0]), float(position_m[1])
+            if not (math.isfinite(z0) and math.isfinite(z1)):
                 position_m = None
         if self._t is None:
             if position_m is None:
                 self.missing += 1
-                return self.state(t_s)
-            self._start(t_s, z)
-            self.accepted += 1
+            else:
+                self._start(t_s, z0, z1)
+                self.accepted += 1
             return self.state(t_s)
         dt = t_s - self._t
         if dt < -1e-9:
             raise ValueError(f"estimator time went backwards: last {self._t:.6f} s, "
                              f"now {t_s:.6f} s")
-        accel = np.zeros(2) if accel_mps2 is None else np.asarray(accel_mps2, dtype=float)
-        self._x, self._P = self._propagate(self._x, self._P, max(dt, 0.0), accel,
+        a0, a1 = self._accel(accel_mps2)
+        self._x, self._P = self._propagate(self._x, self._P, max(dt, 0.0), a0, a1,
                                            cfg.accel_noise_mps2**2)
         self._t = t_s
         if position_m is None:
             self.missing += 1
             return self.state(t_s)
+        x, P = self._x, self._P
         r = cfg.position_noise_m**2
-        innovation = z - self._x[:, 0]
-        s = self._P[:, 0, 0] + r
-        if np.any(innovation**2 > cfg.gate_sigma**2 * s):
+        i0, i1 = z0 - x[0], z1 - x[2]
+        s0, s1 = P[0] + r, P[3] + r
+        gate = cfg.gate_sigma**2
+        if i0 * i0 > gate * s0 or i1 * i1 > gate * s1:
             self.rejected += 1
             self._rejected_in_row += 1
             if self._rejected_in_row >= cfg.reacquire_after:
-                self._start(t_s, z)
+                self._start(t_s, z0, z1)
             return self.state(t_s)
-        k0 = self._P[:, 0, 0] / s
-        k1 = self._P[:, 0, 1] / s
-        self._x[:, 0] += k0 * innovation
-        self._x[:, 1] += k1 * innovation
-        p00, p01, p11 = self._P[:, 0, 0].copy(), self._P[:, 0, 1].copy(), self._P[:, 1, 1].copy()
-        self._P[:, 0, 0] = (1 - k0) * p00
-        self._P[:, 0, 1] = self._P[:, 1, 0] = (1 - k0) * p01
-        self._P[:, 1, 1] = p11 - k1 * p01
+        for axis, (innovation, s) in enumerate(((i0, s0), (i1, s1))):
+            j, xi = 3 * axis, 2 * axis
+            p00, p01, p11 = P[j], P[j + 1], P[j + 2]
+            k0, k1 = p00 / s, p01 / s
+            x[xi] += k0 * innovation
+            x[xi + 1] += k1 * innovation
+            P[j], P[j + 1], P[j + 2] = (1 - k0) * p00, (1 - k0) * p01, p11 - k1 * p01
         self._last_accept_t = t_s
         self._rejected_in_row = 0
         self.accepted += 1
@@ -183,9 +191,8 @@ class BallStateEstimator:
         t = self._t if t_s is None else t_s
         x, P = self._x, self._P
         if t > self._t:
-            accel = np.zeros(2) if accel_mps2 is None else np.asarray(accel_mps2, dtype=float)
-            x, P = self._propagate(x, P, t - self._t, accel, self.config.accel_noise_mps2**2)
-        assert self._last_accept_t is not None
+            a0, a1 = self._accel(accel_mps2)
+            x, P = self._propagate(x, P, t - self._t, a0, a1, self.config.accel_noise_mps2**2)
         lost = (t - self._last_accept_t) > self.config.max_dropout_s
-        return EstimatorState(t, x[:, 0].copy(), x[:, 1].copy(),
-                              float(np.sqrt(P[:, 0, 0].max())), lost)
+        return EstimatorState(t, np.array((x[0], x[2])), np.array((x[1], x[3])),
+                              math.sqrt(max(P[0], P[3])), lost)

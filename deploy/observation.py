@@ -81,8 +81,9 @@ def plate_rotation(theta_x: float, theta_y: float) -> np.ndarray:
 def rolling_acceleration(theta_x: float, theta_y: float,
                          rolling_factor: float = ROLLING_FACTOR_SOLID) -> np.ndarray:
     """In-plane acceleration (plate frame, m/s²) of a ball rolling on the tilted plate."""
-    gravity_plate = plate_rotation(theta_x, theta_y).T @ np.array([0.0, 0.0, -GRAVITY_MPS2])
-    return rolling_factor * gravity_plate[:2]
+    # Gravity in the plate frame is R^T (0, 0, -g) = -g (R[2, 0], R[2, 1], R[2, 2]).
+    g = rolling_factor * GRAVITY_MPS2
+    return np.array((g * math.cos(theta_x) * math.sin(theta_y), -g * math.sin(theta_x)))
 
 
 class ObservationBuilder:
@@ -132,9 +133,18 @@ class ObservationBuilder:
     def compose(self, position_uv_m: np.ndarray, velocity_uv_mps: np.ndarray,
                 tilt_rad: tuple[float, float]) -> np.ndarray:
         """Observation vector from a plate-frame position and velocity and the commanded tilt."""
+        # R @ (u, v, r) and R @ (u', v', 0) with R = plate_rotation(θx, θy), written out: this
+        # runs every control step and numpy on 3-vectors costs more than the arithmetic.
         theta_x, theta_y = float(tilt_rad[0]), float(tilt_rad[1])
-        R = plate_rotation(theta_x, theta_y)
-        p = R @ np.array([position_uv_m[0], position_uv_m[1], self.ball_radius_m])
-        v = R @ np.array([velocity_uv_mps[0], velocity_uv_mps[1], 0.0])
-        v = np.clip(v, -self.velocity_limit_mps, self.velocity_limit_mps)
-        return np.array([p[0], p[1], p[2], v[0], v[1], v[2], theta_x, theta_y], dtype=np.float32)
+        cx, sx = math.cos(theta_x), math.sin(theta_x)
+        cy, sy = math.cos(theta_y), math.sin(theta_y)
+        u, v, r = float(position_uv_m[0]), float(position_uv_m[1]), self.ball_radius_m
+        a, b = float(velocity_uv_mps[0]), float(velocity_uv_mps[1])
+        lim = self.velocity_limit_mps
+        vx = cy * a
+        vy = sx * sy * a + cx * b
+        vz = -cx * sy * a + sx * b
+        return np.array((cy * u + sy * r, sx * sy * u + cx * v - sx * cy * r,
+                         -cx * sy * u + sx * v + cx * cy * r,
+                         min(max(vx, -lim), lim), min(max(vy, -lim), lim),
+                         min(max(vz, -lim), lim), theta_x, theta_y), dtype=np.float32)
