@@ -21,19 +21,14 @@ from typing import Any
 
 from calibration.errors import CalibrationError
 from calibration.file import Calibration, default_calibration, load_calibration
+from deploy.atomic import write_json_atomic
 from deploy.camera import Camera, CameraError
 from deploy.link import SupervisedLink
 from deploy.loop import ControlLoop, CycleResult, LoopConfig
 from deploy.policy import PolicyError
 from deploy.runtime import PolicySpec, load_policy, make_builder, make_camera, safety_config
 from deploy.supervisor import SafetySupervisor
-from deploy.telemetry import (
-    TelemetryLog,
-    load_telemetry,
-    plot_telemetry,
-    summarize,
-    write_json_atomic,
-)
+from deploy.telemetry import TelemetryLog, load_telemetry, plot_telemetry, summarize
 from deploy.tracker import BallLocator
 from firmware_protocol.errors import ProtocolError
 

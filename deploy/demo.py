@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from deploy.atomic import write_json_atomic
 from deploy.observation import plate_rotation
-from deploy.telemetry import write_json_atomic
 
 __all__ = ["DemoConfig", "demo_starts", "main", "run_demo"]
 
@@ -119,8 +119,7 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     from deploy.runtime import load_policy
     from firmware_protocol.device_sim import FaultConfig, start_device_sim
     from firmware_protocol.world_state import WorldStateReader
-    from sim.evaluate import FINE_RADIUS_M, SUCCESS_RADIUS_M
-    from sim.evaluate import _settle_time as settle_time
+    from sim.evaluate import FINE_RADIUS_M, SUCCESS_RADIUS_M, settle_time
 
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)

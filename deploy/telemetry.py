@@ -9,18 +9,18 @@ complete file is never confused with the remains of a crash (which stay readable
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from deploy.atomic import save_figure_atomic
+
 __all__ = ["STAGES", "TELEMETRY_COLUMNS", "TelemetryLog", "load_telemetry", "plot_telemetry",
-           "summarize", "write_json_atomic"]
+           "summarize"]
 
 STAGES: tuple[str, ...] = ("capture", "track", "estimate", "infer", "send", "telemetry")
 """Stages of one cycle, in order; each has a ``<stage>_ms`` column."""
@@ -35,21 +35,6 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
     "true_u_m", "true_v_m", "episode",
 )
 """Columns of the telemetry CSV; ``compute_ms`` runs from frame in hand to set-point written."""
-
-
-def write_json_atomic(path: str | os.PathLike[str], data: Any) -> None:
-    """Write ``data`` as JSON to ``path`` through a temporary file and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2, sort_keys=True)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class TelemetryLog:
@@ -171,7 +156,7 @@ def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike
     ax.set_aspect("equal")
     ax.set_title("Ball trajectory on the plate")
     ax.legend(loc="upper right", fontsize=8)
-    paths.append(_save(fig, out / "trajectory.png"))
+    paths.append(_save_tight(fig, out / "trajectory.png"))
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     axes[0].plot(t, np.degrees(np.asarray(columns["tilt_x_rad"], float)), label="θx")
@@ -184,7 +169,7 @@ def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike
     axes[1].set_xlabel("time (s)")
     axes[1].legend(fontsize=8)
     fig.suptitle("Tilt and ball position")
-    paths.append(_save(fig, out / "tilt.png"))
+    paths.append(_save_tight(fig, out / "tilt.png"))
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
     series = [(s, np.asarray(columns.get(f"{s}_ms", []), float)) for s in STAGES]
@@ -202,17 +187,10 @@ def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike
     ax.set_ylabel("cycles")
     ax.set_title("Per-stage latency of the deploy loop")
     ax.legend(fontsize=7)
-    paths.append(_save(fig, out / "latency_hist.png"))
+    paths.append(_save_tight(fig, out / "latency_hist.png"))
     return paths
 
 
-def _save(fig: Any, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    tmp = path.with_name(f".{path.stem}.tmp.png")
+def _save_tight(fig: Any, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
-
+    return save_figure_atomic(fig, path)

@@ -32,15 +32,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from deploy.atomic import save_figure_atomic, write_json_atomic
 from sim.scenarios import SCENARIO_SETS, ScenarioSet, brake_feasible, make_scenarios
 
 __all__ = ["EpisodeResult", "EvalResult", "EvaluationError", "evaluate", "load_controller",
@@ -179,7 +178,8 @@ def format_table(results: list[EvalResult]) -> str:
     return "\n".join(rows)
 
 
-def _settle_time(d: np.ndarray, radius: float, period_s: float) -> float | None:
+def settle_time(d: np.ndarray, radius: float, period_s: float) -> float | None:
+    """Time after which ``d`` (one distance per period) stays below ``radius``; None if never."""
     outside = np.flatnonzero(d >= radius)
     if outside.size == 0:
         return 0.0
@@ -277,8 +277,8 @@ def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 1
             results.append(EpisodeResult(
                 index=sc.index, seed=sc.seed, edge=sc.edge, feasible=feasible, steps=n,
                 dropped=dropped, success=success,
-                settle_2cm_s=None if dropped else _settle_time(d, SUCCESS_RADIUS_M, period),
-                settle_5mm_s=None if dropped else _settle_time(d, FINE_RADIUS_M, period),
+                settle_2cm_s=None if dropped else settle_time(d, SUCCESS_RADIUS_M, period),
+                settle_5mm_s=None if dropped else settle_time(d, FINE_RADIUS_M, period),
                 steady_rms_m=None if dropped else float(np.sqrt(np.mean(d[-steady_steps:]**2))),
                 effort_radps=effort / (n * period), episode_return=float(total)))
             if keep:
@@ -332,27 +332,6 @@ def _aggregate(label: str, scenario_set: ScenarioSet, results: list[EpisodeResul
 
 
 # ------------------------------------------------------------------------------- output files
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON through a temporary file and ``os.replace`` (never a half-written file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=1)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        with _suppress():
-            os.unlink(tmp)
-        raise
-
-
-def _suppress():  # noqa: ANN202 - context manager
-    import contextlib
-
-    return contextlib.suppress(OSError)
-
-
 def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[Path]:
     """Return histogram and trajectory figures as PNGs (written atomically)."""
     import matplotlib
@@ -375,8 +354,7 @@ def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[
                  f"seed {result.seed})")
     ax.legend()
     fig.tight_layout()
-    paths.append(_savefig(fig, out_dir / f"{stem}_returns.png"))
-    plt.close(fig)
+    paths.append(save_figure_atomic(fig, out_dir / f"{stem}_returns.png"))
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
     for tr in result.trajectories:
@@ -397,22 +375,8 @@ def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[
     ax2.set_title(f"{result.controller} on '{result.scenario_set}'")
     ax2.legend()
     fig.tight_layout()
-    paths.append(_savefig(fig, out_dir / f"{stem}_trajectories.png"))
-    plt.close(fig)
+    paths.append(save_figure_atomic(fig, out_dir / f"{stem}_trajectories.png"))
     return paths
-
-
-def _savefig(fig: Any, path: Path) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    except BaseException:
-        with _suppress():
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def _slug(text: str) -> str:

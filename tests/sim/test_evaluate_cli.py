@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import json
 
-from sim.evaluate import _settle_time, main
+from sim.evaluate import main, settle_time
 
 
-def test_settle_time_definition() -> None:
+def testsettle_time_definition() -> None:
     import numpy as np
 
     d = np.array([0.05, 0.03, 0.01, 0.03, 0.01, 0.005, 0.004])
-    assert _settle_time(d, 0.02, 0.1) == 0.4  # inside from the 5th sample on
-    assert _settle_time(d, 0.001, 0.1) is None
-    assert _settle_time(np.array([0.001, 0.001]), 0.02, 0.1) == 0.0
+    assert settle_time(d, 0.02, 0.1) == 0.4  # inside from the 5th sample on
+    assert settle_time(d, 0.001, 0.1) is None
+    assert settle_time(np.array([0.001, 0.001]), 0.02, 0.1) == 0.0
 
 
 def test_cli_writes_json_and_figures(tmp_path, capsys) -> None:
