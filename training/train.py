@@ -476,6 +476,7 @@ def plot_curves(metrics_csv: Path, out_png: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     with open(metrics_csv, newline="") as f:
         rows = list(csv.DictReader(f))
@@ -503,6 +504,7 @@ def plot_curves(metrics_csv: Path, out_png: Path) -> None:
             ax.set_ylim(-0.02, 1.02)
         ax.set_title(title)
         ax.set_xlabel("environment steps")
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k"))
         ax.grid(alpha=0.3)
     fig.suptitle(f"SAC training: {metrics_csv.parent.name}")
     fig.tight_layout()
