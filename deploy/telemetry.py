@@ -155,7 +155,7 @@ def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike
     ax.set_ylabel("v (mm)")
     ax.set_aspect("equal")
     ax.set_title("Ball trajectory on the plate")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=8)
     paths.append(_save_tight(fig, out / "trajectory.png"))
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
