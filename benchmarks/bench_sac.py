@@ -112,7 +112,7 @@ def learning(cfg, env_steps: int, episodes: int) -> None:
     ours_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     model = sb3_model(cfg, cfg.seed)
-    model.learn(env_steps, progress_bar=True)
+    model.learn(env_steps, progress_bar=False)
     theirs_s = time.perf_counter() - t0
     print(f"\ntraining wall time for {env_steps} env steps: ballplate {ours_s:.0f} s, SB3 "
           f"{theirs_s:.0f} s, ratio {theirs_s / ours_s:.2f}×")
@@ -132,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     from training.config import SACConfig
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=5, help="alternating timing rounds")
+    parser.add_argument("--rounds", type=int, default=5,
+                        help="alternating timing rounds (0: skip part 1)")
     parser.add_argument("--updates", type=int, default=300, help="updates per round")
     parser.add_argument("--env-steps", type=int, default=30_000,
                         help="env steps each trainer learns for in part 2 (0: skip part 2)")
@@ -142,11 +143,13 @@ def main(argv: list[str] | None = None) -> int:
     cfg = SACConfig(env_preset="rig", env_kwargs={"action_bound_rad": 0.03}, num_envs=4,
                     curriculum_steps=0, threads=args.threads, initial_alpha=0.2,
                     target_entropy=-4.0, seed=0)
-    ours, theirs = update_speed(cfg, args.rounds, args.updates)
-    mo, mt = statistics.median(ours), statistics.median(theirs)
-    print(f"\nSAC updates/s (median of {args.rounds} rounds, {args.threads} thread(s)): "
-          f"ballplate {mo:.1f}, Stable-Baselines3 {mt:.1f}, ratio {mo / mt:.2f}× "
-          f"(target ≥ 2×)")
+    if args.rounds:
+        ours, theirs = update_speed(cfg, args.rounds, args.updates)
+        mo, mt = statistics.median(ours), statistics.median(theirs)
+        ratios = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
+        print(f"\nSAC updates/s (median of {args.rounds} rounds, {args.threads} thread(s)): "
+              f"ballplate {mo:.1f}, Stable-Baselines3 {mt:.1f}, ratio {mo / mt:.2f}× "
+              f"(median of the per-round ratios {ratios:.2f}×; target ≥ 2×)")
     if args.env_steps:
         learning(cfg, args.env_steps, args.episodes)
     return 0

@@ -570,7 +570,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    trainer = Trainer(cfg, run_dir)
+    try:
+        trainer = Trainer(cfg, run_dir)
+    except ValueError as exc:  # e.g. an unknown environment option in env_kwargs
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.resume:
         trainer.load_checkpoint(run_dir / "checkpoint.pth")
         print(f"resuming {run_dir} at step {trainer.env_step}", file=sys.stderr)
