@@ -7,8 +7,9 @@
 Each run gets a folder ``runs/<name>/`` with ``config.json`` (the resolved config),
 ``env_config.json``, ``metrics.csv`` (and TensorBoard events when ``tensorboard`` is installed),
 ``curves.png``, ``checkpoint.pth`` (everything needed to continue: networks, optimiser moments,
-temperature, replay buffer, RNG states) and ``best_model.pth`` (the actor that did best on the
-held-out evaluation). Ctrl-C writes a checkpoint before it stops.
+temperature, replay buffer, RNG states), ``best_model.pth`` (the actor that did best on the
+held-out evaluation) and ``final_model.pth`` (the actor at the end). Ctrl-C (or SIGTERM) writes
+a checkpoint before it stops; ``max_wall_s`` ends a run on a time budget.
 
 The loop: ``num_envs`` environments are stepped one after the other with actions from one
 batched actor call; their transitions go into the preallocated replay buffer; after
