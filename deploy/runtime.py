@@ -15,7 +15,7 @@ from typing import Any
 from calibration.file import Calibration
 from deploy.camera import Camera, OpenCVCamera, SyntheticCamera
 from deploy.estimator import EstimatorConfig
-from deploy.observation import ROLLING_FACTOR_HOLLOW, ObservationBuilder
+from deploy.observation import ObservationBuilder
 from deploy.policy import OnnxPolicy, PolicyMismatchError, default_policy_path
 from deploy.supervisor import SafetyConfig
 
@@ -92,14 +92,15 @@ def load_policy(spec: str, period_s: float | None = None) -> PolicySpec:
         raise PolicyMismatchError(f"{path}: the policy was trained for a control period of "
                                   f"{policy.control_period_s} s, not {period_s} s; leave the "
                                   f"period out to use the policy's own")
-    for key in ("estimator", "assumed_latency_s", "velocity_limit_mps", "tilt_limit_rad"):
+    for key in ("estimator", "assumed_latency_s", "velocity_limit_mps", "tilt_limit_rad",
+                "rolling_factor"):
         if key not in meta:
             raise PolicyMismatchError(f"{path}: metadata lacks {key!r}; re-export the policy "
                                       f"with this version of ballplate-export")
     return PolicySpec(
         spec, policy, policy.control_period_s, _estimator_from_json(meta["estimator"], str(path)),
         float(meta["assumed_latency_s"]), float(meta["velocity_limit_mps"]),
-        float(meta.get("rolling_factor", ROLLING_FACTOR_HOLLOW)),
+        float(meta["rolling_factor"]),
         float(meta["tilt_limit_rad"]), policy.action_bound_rad, meta)
 
 

@@ -83,6 +83,18 @@ def git_commit() -> str:
     return head + ("+dirty" if dirty.returncode else "")
 
 
+def _rolling_factor_of(policy: dict[str, Any]) -> float:
+    """The ball's rolling factor of the environment a checkpoint was trained in.
+
+    Checkpoints written before it was recorded name their preset and overrides; the factor is a
+    property of that configuration (the estimator's acceleration input), so it is recomputed.
+    """
+    from sim.config import make_config
+
+    kwargs = json.loads(policy.get("env_kwargs") or "{}")
+    return float(make_config(policy["env_preset"], **kwargs).physics.rolling_factor)
+
+
 def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
     """The ``metadata_props`` of an exported policy, from a checkpoint's ``policy`` entry."""
     from deploy.observation import OBS_NAMES, OBS_UNITS
@@ -92,6 +104,7 @@ def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
                               f"the observation contract is {list(OBS_NAMES)}")
     values: dict[str, Any] = {
         "ballplate_format": METADATA_FORMAT,
+        "rolling_factor": policy.get("rolling_factor", _rolling_factor_of(policy)),
         "obs_names": list(OBS_NAMES),
         "obs_units": list(OBS_UNITS),
         "obs_dim": len(OBS_NAMES),

@@ -380,6 +380,7 @@ class Trainer:
             "assumed_latency_s": env_cfg.assumed_latency_s,
             "tilt_limit_rad": env_cfg.tilt_limit_rad,
             "velocity_limit_mps": env_cfg.velocity_limit_mps,
+            "rolling_factor": env_cfg.physics.rolling_factor,
             "seed": self.cfg.seed, "env_step": self.env_step, "updates": self.updates,
         }
 
