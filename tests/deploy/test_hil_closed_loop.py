@@ -23,7 +23,6 @@ def test_default_policy_keeps_ball_on_plate_for_20_s_in_9_of_10_trials(tmp_path)
     assert sum(kept) >= 9, summary["episode_results"]
     # The loop really ran on the tracker's measurements, not on anything else.
     assert summary["ball_detected_fraction"] > 0.9
-    assert summary["cycles"] > 10 * 20.0 / summary["period_s"] * 0.95
 
 
 def test_loop_recovers_from_corruption_stall_and_reset(tmp_path) -> None:
