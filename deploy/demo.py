@@ -161,13 +161,13 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
                 (x, y), (vx, vy) = opts["ball_xy_m"], opts["ball_velocity_mps"]
                 height = float(opts.get("params", {}).get("drop_height_m", 0.01))
                 episode = device.drop_ball(x, y, vx, vy, height)
-                distances: list[float] = []
-                dropped = False
+                t_drop = time.monotonic()
+                samples: list[tuple[float, float]] = []
 
-                def on_cycle(_: Any, distances: list[float] = distances) -> None:
+                def on_cycle(result: Any, samples: list[tuple[float, float]] = samples) -> None:
                     xy = truth()
                     if xy is not None:
-                        distances.append(math.hypot(*xy))
+                        samples.append((result.row["t_s"], math.hypot(*xy)))
 
                 def should_stop(episode: int = episode) -> bool:
                     s = latest["state"]
@@ -176,9 +176,15 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
                 session.run(cfg.episode_s, should_stop, on_cycle)
                 s = latest["state"]
                 dropped = bool(s is not None and s.episode == episode and s.off_plate)
-                d = np.asarray(distances)
+                # Score on the simulator's control grid (a late cycle must not shorten the
+                # episode): the true distance interpolated at drop + k * period.
+                t, dist = (np.asarray(v) for v in zip(*samples, strict=True)) if samples else (
+                    np.zeros(0), np.zeros(0))
+                grid = t_drop + policy.period_s * np.arange(
+                    1, int(round(cfg.episode_s / policy.period_s)) + 1)
+                d = np.interp(grid[grid <= t[-1]], t, dist) if t.size else np.zeros(0)
+                complete = t.size > 0 and t[-1] - t_drop >= cfg.episode_s - 2 * policy.period_s
                 last_second = d[-max(1, int(round(1.0 / policy.period_s))):]
-                complete = len(d) >= 0.95 * cfg.episode_s / policy.period_s
                 success = bool(not dropped and complete and d.size
                                and np.all(last_second < SUCCESS_RADIUS_M))
                 episodes.append({
