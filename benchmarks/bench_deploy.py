@@ -65,6 +65,18 @@ def bare_pipeline_ms(frames: list[np.ndarray], repeats: int = 3) -> np.ndarray:
     return np.array(times)
 
 
+def idle_scheduler_misses(period_s: float, cycles: int) -> tuple[int, float]:
+    """Deadline misses of the same scheduler doing no work: the platform's own floor."""
+    from deploy.scheduler import DeadlineScheduler
+
+    sched = DeadlineScheduler(period_s)
+    sched.start()
+    for _ in range(cycles):
+        sched.wait()
+    late = np.array(sched.stats.lateness_s) * 1e3
+    return sched.stats.deadline_misses, float(np.percentile(late, 99))
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--controller", default="default")
@@ -96,6 +108,8 @@ def main() -> int:
               for x, y in rng.uniform(-0.12, 0.12, size=(50, 2))]
     bare = bare_pipeline_ms(frames)
 
+    idle_misses, idle_late_p99 = idle_scheduler_misses(summary["period_s"], summary["cycles"])
+
     rate = 1.0 / summary["period_s"]
     print(f"deploy loop ({args.controller}, {rate:.0f} Hz, {summary['cycles']} cycles, "
           f"{summary['episodes']} balls)")
@@ -103,6 +117,9 @@ def main() -> int:
           f"p99 {np.percentile(compute, 99):.3f} ms, max {compute.max():.3f} ms")
     print(f"  deadline misses: {summary['deadline_misses']} of {summary['cycles']} "
           f"({summary['deadline_miss_rate'] * 100:.2f} %)")
+    print(f"idle scheduler, same period and cycle count, no work: {idle_misses} misses "
+          f"({idle_misses / summary['cycles'] * 100:.2f} %), lateness p99 {idle_late_p99:.3f} ms "
+          f"(the platform's own stalls)")
     print("  stage p50 ms: " + ", ".join(f"{k} {v:.3f}" for k, v in
                                            summary["stage_ms_p50"].items() if v is not None))
     print(f"bare pipeline (full-frame threshold + moments, ONNX, pty write): "

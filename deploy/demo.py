@@ -226,9 +226,14 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
 
 def _sim_success(policy: Any, starts: Any) -> float:
     """Success rate of the same controller on the same starts in pure simulation."""
+    from dataclasses import replace
+
     from sim.evaluate import evaluate
 
-    result = evaluate(policy.controller, starts, progress=False, check_feasibility=False)
+    # The same starts at the controller's own rate (a pid/lqr run at --period-ms 10 is 100 Hz).
+    config = replace(starts.config, control_hz=1.0 / policy.period_s)
+    result = evaluate(policy.controller, replace(starts, config=config), progress=False,
+                      check_feasibility=False)
     return float(result.success_rate)
 
 
