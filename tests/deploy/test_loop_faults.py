@@ -27,11 +27,16 @@ def device():
         handle.stop()
 
 
-def test_camera_that_returns_nothing_keeps_the_plate_level(device, tmp_path) -> None:
+def blind_pid_session(device, out_dir) -> DeploySession:
+    """A PID session on the device whose camera never delivers a frame."""
     calibration = default_calibration()
     camera = SyntheticCamera(calibration, lambda: None, fps=100)
-    session = DeploySession(load_policy("pid"), calibration, camera,
-                            SupervisedLink(device.device_path, 115200), tmp_path)
+    return DeploySession(load_policy("pid"), calibration, camera,
+                         SupervisedLink(device.device_path, 115200), out_dir)
+
+
+def test_camera_that_returns_nothing_keeps_the_plate_level(device, tmp_path) -> None:
+    session = blind_pid_session(device, tmp_path)
     with session:
         session.run(1.0)
     cols = load_telemetry(tmp_path / "telemetry.csv")
@@ -48,10 +53,7 @@ def test_camera_that_returns_nothing_keeps_the_plate_level(device, tmp_path) -> 
 
 
 def test_device_that_dies_mid_run_is_link_loss_not_a_crash(device, tmp_path) -> None:
-    calibration = default_calibration()
-    camera = SyntheticCamera(calibration, lambda: None, fps=100)
-    session = DeploySession(load_policy("pid"), calibration, camera,
-                            SupervisedLink(device.device_path, 115200), tmp_path)
+    session = blind_pid_session(device, tmp_path)
     with session:
         session.run(0.3)
         device.process.kill()
