@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -30,6 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from deploy.atomic import write_bytes_atomic
 from training.checkpoint import CheckpointError
 from training.policy import load_checkpoint_policy
 from training.sac import Actor
@@ -191,17 +191,7 @@ def export_policy(checkpoint: str | Path, out: str | Path, verify_samples: int =
         raise RuntimeError(f"ONNX export differs from the torch actor by {max_diff:.3g} rad "
                            f"(tolerance {PARITY_TOLERANCE}); not written")
 
-    fd, tmp = tempfile.mkstemp(prefix=out.name + ".", suffix=".tmp", dir=out.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_bytes_atomic(out, data)
     return {"path": str(out), "bytes": len(data), "parity_max_abs_diff": max_diff,
             "metadata": meta}
 

@@ -30,10 +30,8 @@ import csv
 import functools
 import json
 import math
-import os
 import signal
 import sys
-import tempfile
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -43,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from deploy.atomic import save_figure_atomic, write_text_atomic
 from training.config import SACConfig, add_config_flags, config_from_args, load_config_file
 
 __all__ = ["CURRICULUM_STAGES", "Trainer", "curriculum_at", "main"]
@@ -220,9 +219,10 @@ class Trainer:
 
         cfg = self.cfg
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        _atomic_write_text(self.run_dir / "config.json", json.dumps(cfg.to_dict(), indent=2))
-        _atomic_write_text(self.run_dir / "env_config.json",
-                           json.dumps(self.env_config.to_dict(), indent=2, default=repr))
+        write_text_atomic(self.run_dir / "config.json",
+                          json.dumps(cfg.to_dict(), indent=2) + "\n")
+        write_text_atomic(self.run_dir / "env_config.json",
+                          json.dumps(self.env_config.to_dict(), indent=2, default=repr) + "\n")
         self._open_tensorboard()
         bar = tqdm(total=cfg.total_env_steps, initial=self.env_step, unit="step",
                    dynamic_ncols=True, desc=self.run_dir.name, mininterval=1.0)
@@ -510,11 +510,7 @@ def plot_curves(metrics_csv: Path, out_png: Path) -> None:
         ax.grid(alpha=0.3)
     fig.suptitle(f"SAC training: {metrics_csv.parent.name}")
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=out_png.parent)
-    os.close(fd)
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, out_png)
+    save_figure_atomic(fig, out_png, dpi=90)
 
 
 def _plain(obj: Any) -> Any:
@@ -527,11 +523,6 @@ def _next_multiple(value: int, interval: int) -> float:
     return math.inf if interval <= 0 else (value // interval + 1) * interval
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        f.write(text + "\n")
-    os.replace(tmp, path)
 
 
 def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
