@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from deploy.validation import require_positive
+
 __all__ = ["BallStateEstimator", "EstimatorConfig", "EstimatorState"]
 
 
@@ -41,12 +43,10 @@ class EstimatorConfig:
     """Without an accepted measurement for this long the ball counts as lost (seconds)."""
 
     def __post_init__(self) -> None:
-        for name in ("position_noise_m", "accel_noise_mps2", "initial_velocity_std_mps",
-                     "gate_sigma", "max_dropout_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"EstimatorConfig.{name} must be a positive finite number, "
-                                 f"got {value!r}")
+        require_positive("EstimatorConfig", position_noise_m=self.position_noise_m,
+                         accel_noise_mps2=self.accel_noise_mps2,
+                         initial_velocity_std_mps=self.initial_velocity_std_mps,
+                         gate_sigma=self.gate_sigma, max_dropout_s=self.max_dropout_s)
         if self.reacquire_after < 1:
             raise ValueError(f"EstimatorConfig.reacquire_after must be >= 1, "
                              f"got {self.reacquire_after!r}")

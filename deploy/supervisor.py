@@ -14,6 +14,8 @@ from enum import Enum
 
 import numpy as np
 
+from deploy.validation import require_positive
+
 __all__ = ["Mode", "SafetyConfig", "SafetySupervisor", "SupervisorDecision"]
 
 
@@ -46,12 +48,10 @@ class SafetyConfig:
     """Largest accepted tilt change per cycle from the policy (radians)."""
 
     def __post_init__(self) -> None:
-        for name in ("tilt_limit_rad", "slew_limit_radps", "level_rate_radps",
-                     "action_bound_rad"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"SafetyConfig.{name} must be a positive finite number, "
-                                 f"got {value!r}")
+        require_positive("SafetyConfig", tilt_limit_rad=self.tilt_limit_rad,
+                         slew_limit_radps=self.slew_limit_radps,
+                         level_rate_radps=self.level_rate_radps,
+                         action_bound_rad=self.action_bound_rad)
         if self.tilt_limit_rad > math.radians(45):
             raise ValueError(f"SafetyConfig.tilt_limit_rad must be at most 45° (0.785 rad), "
                              f"got {self.tilt_limit_rad!r}")

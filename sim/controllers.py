@@ -27,6 +27,7 @@ from deploy.observation import (
     ROLLING_FACTOR_HOLLOW,
     plate_rotation,
 )
+from deploy.validation import require_positive
 
 __all__ = ["Controller", "LQRConfig", "LQRController", "PIDConfig", "PIDController",
            "lqr_gain", "lqr_model", "make_controller", "plate_state", "riccati_iteration"]
@@ -57,12 +58,6 @@ def plate_state(obs: np.ndarray) -> tuple[float, float, float, float, float, flo
     p = Rt @ o[0:3]
     v = Rt @ o[3:6]
     return float(p[0]), float(p[1]), float(v[0]), float(v[1]), theta_x, theta_y
-
-
-def _check_positive(owner: str, **values: float) -> None:
-    for name, value in values.items():
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{owner}.{name} must be a positive finite number, got {value!r}")
 
 
 def _check_hold(owner: str, value: float) -> None:
@@ -106,7 +101,7 @@ class PIDConfig:
 
     def __post_init__(self) -> None:
         _check_hold("PIDConfig", self.start_hold_s)
-        _check_positive("PIDConfig", kp_rad_per_m=self.kp_rad_per_m,
+        require_positive("PIDConfig", kp_rad_per_m=self.kp_rad_per_m,
                         integral_zone_m=self.integral_zone_m,
                         kd_rad_per_mps=self.kd_rad_per_mps,
                         integral_limit_rad=self.integral_limit_rad, control_hz=self.control_hz,
@@ -197,7 +192,7 @@ class LQRConfig:
 
     def __post_init__(self) -> None:
         _check_hold("LQRConfig", self.start_hold_s)
-        _check_positive("LQRConfig", position_std_m=self.position_std_m,
+        require_positive("LQRConfig", position_std_m=self.position_std_m,
                         integral_zone_m=self.integral_zone_m,
                         velocity_std_mps=self.velocity_std_mps, tilt_std_rad=self.tilt_std_rad,
                         action_std_rad=self.action_std_rad, rolling_factor=self.rolling_factor,
