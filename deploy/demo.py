@@ -64,6 +64,10 @@ class DemoConfig:
     """Frame rate of the synthetic camera."""
     camera_latency_s: float = 0.03
     """Delay from a frame's exposure to its delivery to the loop (seconds)."""
+    watchdog_ms: int = 250
+    """Device watchdog sent in ARM. Longer than a real rig's 100 ms default: this shared VM
+    deschedules processes for 50-110 ms at a time (docs/RESULTS.md), which would trip a 100 ms
+    watchdog with nothing wrong in the loop; a 200 ms injected stall still shows as an outage."""
     compare_sim: bool = True
     """Also run the same starts in pure simulation and report both success rates."""
     settle_pause_s: float = 0.6
@@ -117,6 +121,7 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     from deploy.cli import DeploySession
     from deploy.link import SupervisedLink
     from deploy.runtime import load_policy
+    from firmware_protocol.client import LinkConfig
     from firmware_protocol.device_sim import FaultConfig, start_device_sim
     from firmware_protocol.world_state import WorldStateReader
     from sim.evaluate import FINE_RADIUS_M, SUCCESS_RADIUS_M, settle_time
@@ -149,7 +154,8 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         # (inside the 20-60 ms the policy was trained with).
         camera = SyntheticCamera(calibration, read_state, fps=cfg.camera_fps,
                                  latency_s=cfg.camera_latency_s)
-        link = SupervisedLink(device.device_path, cfg.baudrate)
+        link = SupervisedLink(device.device_path, cfg.baudrate,
+                              LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True))
         session = DeploySession(policy, calibration, camera, link, out, truth=truth)
         with session:
             bar = tqdm(starts.scenarios, desc="demo", unit="ball", disable=not progress)
