@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -22,7 +23,7 @@ from typing import Any
 from calibration.errors import CalibrationError
 from calibration.file import Calibration, default_calibration, load_calibration
 from deploy.atomic import write_json_atomic
-from deploy.camera import Camera, CameraError
+from deploy.camera import Camera, CameraError, SyntheticCamera
 from deploy.link import SupervisedLink
 from deploy.loop import ControlLoop, CycleResult, LoopConfig
 from deploy.policy import PolicyError
@@ -69,8 +70,6 @@ class DeploySession:
     def _camera_latency(self) -> float:
         # A synthetic frame is stamped with its exposure time; a real one when it arrived, so the
         # estimator dates it back by the latency the policy was trained with.
-        from deploy.camera import SyntheticCamera
-
         return 0.0 if isinstance(self.camera, SyntheticCamera) else self.policy.assumed_latency_s
 
     def __enter__(self) -> DeploySession:
@@ -136,8 +135,6 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``ballplate-deploy``."""
-    import math
-
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
