@@ -63,23 +63,23 @@ def bench_bare(preset: str, steps: int) -> float:
                                     physicsClientId=cid)
         n_end = int(round(k / control_hz * hz))
         for _ in range(n_end - n_done):
-            p.stepSimulation(physicsClientId=cid)
+            p.stepSimulation(cid)  # positional client id, as the environment passes it
         n_done = n_end
-        p.getBasePositionAndOrientation(ball, physicsClientId=cid)
-        p.getBaseVelocity(ball, physicsClientId=cid)
+        p.getBasePositionAndOrientation(ball, cid)
+        p.getBaseVelocity(ball, cid)
     elapsed = time.perf_counter() - start
     env.close()
     return steps / elapsed
 
 
 def bench_builder(steps: int) -> float:
-    """Updates-plus-observations per second of the observation builder alone."""
+    """Updates-plus-observations per second of the observation builder alone (the env's path)."""
     builder = ObservationBuilder(0.02)
-    builder.update(0.0, np.array([0.01, 0.0]), (0.0, 0.0))
+    builder.update_xy(0.0, 0.01, 0.0, (0.0, 0.0))
     start = time.perf_counter()
     for k in range(1, steps + 1):
         t = k * 0.02
-        builder.update(t - 0.005, np.array([0.01, 0.001 * (k % 7)]), (0.01, 0.0))
+        builder.update_xy(t - 0.005, 0.01, 0.001 * (k % 7), (0.01, 0.0))
         builder.observation(t, (0.01, 0.0))
     return steps / (time.perf_counter() - start)
 

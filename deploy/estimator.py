@@ -135,30 +135,38 @@ class BallStateEstimator:
         the tracker found no ball. ``accel_mps2`` is the known acceleration input over the last
         interval (from the plate tilt); zero when omitted. Times must not go backwards.
         """
+        a0, a1 = self._accel(accel_mps2)
+        if position_m is None:
+            self.update_xy(t_s, None, 0.0, a0, a1)
+        else:
+            self.update_xy(t_s, float(position_m[0]), float(position_m[1]), a0, a1)
+        return self.state(t_s)
+
+    def update_xy(self, t_s: float, z0: float | None, z1: float, a0: float = 0.0,
+                  a1: float = 0.0) -> None:
+        """:meth:`update` on plain floats, returning nothing (the simulator's per-step path).
+
+        ``z0`` is ``None`` when no ball was seen; ``a0``, ``a1`` the acceleration input.
+        """
         cfg = self.config
-        z0 = z1 = 0.0
-        if position_m is not None:
-            z0, z1 = float(position_m[0]), float(position_m[1])
-            if not (math.isfinite(z0) and math.isfinite(z1)):
-                position_m = None
+        seen = z0 is not None and math.isfinite(z0) and math.isfinite(z1)
         if self._t is None:
-            if position_m is None:
+            if not seen:
                 self.missing += 1
             else:
                 self._start(t_s, z0, z1)
                 self.accepted += 1
-            return self.state(t_s)
+            return
         dt = t_s - self._t
         if dt < -1e-9:
             raise ValueError(f"estimator time went backwards: last {self._t:.6f} s, "
                              f"now {t_s:.6f} s")
-        a0, a1 = self._accel(accel_mps2)
         self._x, self._P = self._propagate(self._x, self._P, max(dt, 0.0), a0, a1,
                                            cfg.accel_noise_mps2**2)
         self._t = t_s
-        if position_m is None:
+        if not seen:
             self.missing += 1
-            return self.state(t_s)
+            return
         x, P = self._x, self._P
         r = cfg.position_noise_m**2
         i0, i1 = z0 - x[0], z1 - x[2]
@@ -169,7 +177,7 @@ class BallStateEstimator:
             self._rejected_in_row += 1
             if self._rejected_in_row >= cfg.reacquire_after:
                 self._start(t_s, z0, z1)
-            return self.state(t_s)
+            return
         for axis, (innovation, s) in enumerate(((i0, s0), (i1, s1))):
             j, xi = 3 * axis, 2 * axis
             p00, p01, p11 = P[j], P[j + 1], P[j + 2]
@@ -180,7 +188,6 @@ class BallStateEstimator:
         self._last_accept_t = t_s
         self._rejected_in_row = 0
         self.accepted += 1
-        return self.state(t_s)
 
     def state(self, t_s: float | None = None, accel_mps2: np.ndarray | None = None
               ) -> EstimatorState:
@@ -196,3 +203,17 @@ class BallStateEstimator:
         lost = (t - self._last_accept_t) > self.config.max_dropout_s
         return EstimatorState(t, np.array((x[0], x[2])), np.array((x[1], x[3])),
                               math.sqrt(max(P[0], P[3])), lost)
+
+    def predict_xy(self, t_s: float, a0: float = 0.0, a1: float = 0.0
+                   ) -> tuple[float, float, float, float]:
+        """Position and velocity ``(p0, p1, v0, v1)`` at ``t_s`` as plain floats (zeros before
+        the first measurement): the numbers of :meth:`state` without building arrays."""
+        if self._t is None:
+            return 0.0, 0.0, 0.0, 0.0
+        x = self._x
+        if t_s > self._t:
+            dt = t_s - self._t
+            dt2 = dt * dt
+            return (x[0] + x[1] * dt + 0.5 * a0 * dt2, x[2] + x[3] * dt + 0.5 * a1 * dt2,
+                    x[1] + a0 * dt, x[3] + a1 * dt)
+        return x[0], x[2], x[1], x[3]

@@ -120,26 +120,44 @@ class ObservationBuilder:
         ``tilt_rad`` is the commanded tilt (θx, θy) that held during the interval before ``t_s``;
         it gives the estimator its acceleration input.
         """
-        accel = rolling_acceleration(*self._tilt, self.rolling_factor)
+        if measured_uv_m is None:
+            self.update_xy(t_s, None, 0.0, tilt_rad)
+        else:
+            self.update_xy(t_s, float(measured_uv_m[0]), float(measured_uv_m[1]), tilt_rad)
+        return self.estimator.state(t_s)
+
+    def update_xy(self, t_s: float, u: float | None, v: float,
+                  tilt_rad: tuple[float, float]) -> None:
+        """:meth:`update` on plain floats (``u`` None: unseen), returning nothing."""
+        a0, a1 = self._accel()
         self._tilt = (float(tilt_rad[0]), float(tilt_rad[1]))
-        return self.estimator.update(t_s, measured_uv_m, accel)
+        self.estimator.update_xy(t_s, u, v, a0, a1)
+
+    def _accel(self) -> tuple[float, float]:
+        """:func:`rolling_acceleration` of the held tilt, as two floats."""
+        theta_x, theta_y = self._tilt
+        g = self.rolling_factor * GRAVITY_MPS2
+        return g * math.cos(theta_x) * math.sin(theta_y), -g * math.sin(theta_x)
 
     def observation(self, t_s: float, tilt_rad: tuple[float, float]) -> np.ndarray:
         """The observation at ``t_s`` (predicted ahead from the last measurement)."""
-        accel = rolling_acceleration(*self._tilt, self.rolling_factor)
-        est = self.estimator.state(t_s, accel)
-        return self.compose(est.position_m, est.velocity_mps, tilt_rad)
+        u, v, a, b = self.estimator.predict_xy(t_s, *self._accel())
+        return self._compose(u, v, a, b, float(tilt_rad[0]), float(tilt_rad[1]))
 
     def compose(self, position_uv_m: np.ndarray, velocity_uv_mps: np.ndarray,
                 tilt_rad: tuple[float, float]) -> np.ndarray:
         """Observation vector from a plate-frame position and velocity and the commanded tilt."""
+        return self._compose(float(position_uv_m[0]), float(position_uv_m[1]),
+                             float(velocity_uv_mps[0]), float(velocity_uv_mps[1]),
+                             float(tilt_rad[0]), float(tilt_rad[1]))
+
+    def _compose(self, u: float, v: float, a: float, b: float, theta_x: float,
+                 theta_y: float) -> np.ndarray:
         # R @ (u, v, r) and R @ (u', v', 0) with R = plate_rotation(θx, θy), written out: this
         # runs every control step and numpy on 3-vectors costs more than the arithmetic.
-        theta_x, theta_y = float(tilt_rad[0]), float(tilt_rad[1])
         cx, sx = math.cos(theta_x), math.sin(theta_x)
         cy, sy = math.cos(theta_y), math.sin(theta_y)
-        u, v, r = float(position_uv_m[0]), float(position_uv_m[1]), self.ball_radius_m
-        a, b = float(velocity_uv_mps[0]), float(velocity_uv_mps[1])
+        r = self.ball_radius_m
         lim = self.velocity_limit_mps
         vx = cy * a
         vy = sx * sy * a + cx * b

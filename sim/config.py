@@ -201,6 +201,12 @@ class RewardConfig:
     """Added while the ball is within ``bonus_radius_m`` of the centre (+1 in the original)."""
     bonus_radius_m: float = 0.05
     """Radius of the bonus disc (metres; 5 cm in the original)."""
+    precision_bonus: float = 0.0
+    """Added, on top of ``bonus``, while the ball is within ``precision_radius_m`` (not in the
+    original: 0 keeps its reward). A reward for being inside the success radius, so that the
+    policy is paid for settling there quickly rather than anywhere inside the 5 cm disc."""
+    precision_radius_m: float = 0.02
+    """Radius of the precision disc (metres; 2 cm, the evaluation's success radius)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):

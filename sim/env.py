@@ -59,7 +59,8 @@ class BallPlateEnv(gym.Env):
     **Reward** (each term in ``info``; d = true ball distance from the plate centre, v = its true
     speed on the plate, θ the commanded tilt): ``reward_distance = -w_d · d / half_size``,
     ``reward_velocity = -w_v · |v|``, ``reward_angle = -0.5 (θx² + θy²)``, ``reward_bonus = +1``
-    while d < 5 cm. No termination penalty (the original report removed it). The report does not
+    while d < 5 cm, ``reward_precision = +precision_bonus`` while d < 2 cm (0 by default, so the
+    original's reward). No termination penalty (the original report removed it). The report does not
     give its distance and velocity terms' form; these are ours (weights in ``RewardConfig``).
 
     **Episode end**: terminated when the ball's centre leaves the plate's square or falls below
@@ -230,7 +231,8 @@ class BallPlateEnv(gym.Env):
 
         period = self._period_s
         if self._jitter > 0.0:
-            period += self._rng.uniform(-self._jitter, self._jitter)
+            # Generator.uniform(-j, j) is -j + 2j·random(), bit for bit, at a third of the cost.
+            period += -self._jitter + 2.0 * self._jitter * self._rng.random()
         t_end = self._t + period
         n_end = int(round(t_end * self._physics_hz))
         physics = self._physics
@@ -238,26 +240,31 @@ class BallPlateEnv(gym.Env):
         queue = self._servo_queue
         step_simulation, cid = physics._p.stepSimulation, physics.client_id
         # Step the physics in runs between events (a servo command taking effect, a camera
-        # frame), so the common case is a tight loop of stepSimulation calls.
+        # frame), so the common case is a tight loop of stepSimulation calls. Event times are
+        # turned into step indices: a command acts at the first step at or after its time, a
+        # frame is exposed after the first step that ends at or past its time.
         eps = 1e-12
+        ceil = math.ceil
         k = self._steps_done
+        frame_k = ceil(self._next_frame_t / dt - 1e-9)
         while k < n_end:
             if queue and queue[0][0] <= k * dt + eps:
                 _, qx, qy = queue.pop(0)
                 while queue and queue[0][0] <= k * dt + eps:
                     _, qx, qy = queue.pop(0)
-                physics.set_tilt(self._gain[0] * qx + self._offset[0],
-                                 self._gain[1] * qy + self._offset[1])
-            stop = n_end
+                gain, offset = self._gain, self._offset
+                physics.set_tilt(gain[0] * qx + offset[0], gain[1] * qy + offset[1])
+            stop = n_end if frame_k > n_end else (frame_k if frame_k > k else k + 1)
             if queue:
-                stop = min(stop, max(k + 1, math.ceil(queue[0][0] / dt - 1e-9)))
-            # A frame is exposed after the first step that ends at or past its time.
-            stop = min(stop, max(k + 1, math.ceil(self._next_frame_t / dt - 1e-9)))
+                servo_k = ceil(queue[0][0] / dt - 1e-9)
+                if servo_k < stop:
+                    stop = servo_k if servo_k > k else k + 1
             for _ in range(stop - k):
-                step_simulation(physicsClientId=cid)
+                step_simulation(cid)
             k = stop
             if self._next_frame_t <= k * dt + eps:
                 self._capture(k * dt)
+                frame_k = ceil(self._next_frame_t / dt - 1e-9)
         self._steps_done = max(self._steps_done, n_end)
         self._t = t_end
         self._control_steps += 1
@@ -267,14 +274,14 @@ class BallPlateEnv(gym.Env):
         while frames and frames[0][0] <= t_end + 1e-12:
             arrival, u, v, seen = frames.pop(0)
             stamp = max(arrival - cfg.assumed_latency_s, 0.0)
-            builder.update(stamp, np.array((u, v)) if seen else None, (tx, ty))
+            builder.update_xy(stamp, u if seen else None, v, (tx, ty))
         state = physics.ball_state()
         self._last_state = state
         obs = self._observation(t_end)
 
         info = self._info(state, t_end)
         reward = info["reward_distance"] + info["reward_velocity"] + info["reward_angle"] \
-            + info["reward_bonus"]
+            + info["reward_bonus"] + info["reward_precision"]
         terminated = state.off_plate
         truncated = (not terminated) and self._control_steps >= self._max_steps
         if self.render_mode == "human":
@@ -289,8 +296,8 @@ class BallPlateEnv(gym.Env):
 
     def _measure(self, u: float, v: float) -> tuple[float, float]:
         if self._noise > 0.0:
-            nu, nv = self._rng.normal(0.0, self._noise, size=2)
-            return u + float(nu), v + float(nv)
+            nu, nv = self._rng.normal(0.0, self._noise, size=2).tolist()
+            return u + nu, v + nv
         return u, v
 
     def _capture(self, t_s: float) -> None:
@@ -338,6 +345,8 @@ class BallPlateEnv(gym.Env):
             "reward_velocity": -rw.velocity_weight * math.hypot(vp[0], vp[1]) if rewards else 0.0,
             "reward_angle": -rw.angle_weight * (tx * tx + ty * ty) if rewards else 0.0,
             "reward_bonus": (rw.bonus if d < rw.bonus_radius_m else 0.0) if rewards else 0.0,
+            "reward_precision": ((rw.precision_bonus if d < rw.precision_radius_m else 0.0)
+                                 if rewards else 0.0),
         }
 
     def true_tilt(self) -> tuple[float, float]:

@@ -131,7 +131,7 @@ class PhysicsParams:
         return out
 
 
-@dataclass
+@dataclass(slots=True)
 class BallState:
     """The ball's true state at one instant."""
 
@@ -306,21 +306,22 @@ class PlatePhysics:
 
     def set_tilt(self, theta_x: float, theta_y: float) -> None:
         """Joint position targets (the servo output), before the mounting offset is added."""
-        p, prm = self._p, self.params
-        for j, target, off in zip(self._joints, (theta_x, theta_y),
-                                  prm.mount_offset_rad, strict=True):
-            p.setJointMotorControl2(self._plate, j, p.POSITION_CONTROL,
-                                    targetPosition=target + off,
-                                    force=prm.joint_max_torque_nm,
-                                    positionGain=prm.joint_position_gain,
-                                    maxVelocity=prm.joint_max_speed_radps,
-                                    physicsClientId=self._cid)
+        set_motor, plate, cid = self._p.setJointMotorControl2, self._plate, self._cid
+        prm = self.params
+        off_x, off_y = prm.mount_offset_rad
+        force, gain, speed = (prm.joint_max_torque_nm, prm.joint_position_gain,
+                              prm.joint_max_speed_radps)
+        mode = self._p.POSITION_CONTROL
+        set_motor(plate, 0, mode, targetPosition=theta_x + off_x, force=force,
+                  positionGain=gain, maxVelocity=speed, physicsClientId=cid)
+        set_motor(plate, 1, mode, targetPosition=theta_y + off_y, force=force,
+                  positionGain=gain, maxVelocity=speed, physicsClientId=cid)
 
     def step(self, n: int = 1) -> None:
         """Advance the physics by ``n`` steps of :attr:`dt_s`."""
         step, cid = self._p.stepSimulation, self._cid
         for _ in range(n):
-            step(physicsClientId=cid)
+            step(cid)
 
     def tilt(self) -> tuple[float, float]:
         """The plate's true tilt (θx, θy) in radians: the joint angles, mounting offset included."""
@@ -331,9 +332,10 @@ class PlatePhysics:
     def ball_position_plate(self) -> tuple[float, float, float]:
         """The ball centre in the plate frame (metres); cheaper than :meth:`ball_state`."""
         p, cid = self._p, self._cid
-        (px, py, pz), _ = p.getBasePositionAndOrientation(self._ball, physicsClientId=cid)
-        (qx, _, _, _), (qy, _, _, _) = p.getJointStates(self._plate, self._joints,
-                                                        physicsClientId=cid)
+        # Positional client ids: PyBullet parses keywords noticeably slower, and these run
+        # every physics event of every control step.
+        (px, py, pz), _ = p.getBasePositionAndOrientation(self._ball, cid)
+        (qx, _, _, _), (qy, _, _, _) = p.getJointStates(self._plate, self._joints, cid)
         cx, sx, cy, sy = math.cos(qx), math.sin(qx), math.cos(qy), math.sin(qy)
         return (cy * px + sx * sy * py - cx * sy * pz, cx * py + sx * pz,
                 sy * px - sx * cy * py + cx * cy * pz)
@@ -341,13 +343,10 @@ class PlatePhysics:
     def ball_state(self) -> BallState:
         """The ball's true position and velocity in the world and plate frames."""
         p, cid = self._p, self._cid
-        pos, _ = p.getBasePositionAndOrientation(self._ball, physicsClientId=cid)
-        vel, _ = p.getBaseVelocity(self._ball, physicsClientId=cid)
-        (qx, wx, _, _), (qy, wy, _, _) = p.getJointStates(self._plate, self._joints,
-                                                          physicsClientId=cid)
+        (px, py, pz), _ = p.getBasePositionAndOrientation(self._ball, cid)
+        (vx, vy, vz), _ = p.getBaseVelocity(self._ball, cid)
+        (qx, wx, _, _), (qy, wy, _, _) = p.getJointStates(self._plate, self._joints, cid)
         # Plain floats: a handful of numpy calls on 3-vectors cost more than the arithmetic.
-        px, py, pz = pos
-        vx, vy, vz = vel
         cx, sx, cy, sy = math.cos(qx), math.sin(qx), math.cos(qy), math.sin(qy)
         # Plate angular velocity: wx about world x plus wy about the gimbal's y axis (0, cx, sx).
         ox, oy, oz = wx, wy * cx, wy * sx
@@ -355,11 +354,13 @@ class PlatePhysics:
         # R^T with R = Rx(θx) Ry(θy): rows are R's columns.
         u, v, w = (cy * px + sx * sy * py - cx * sy * pz, cx * py + sx * pz,
                    sy * px - sx * cy * py + cx * cy * pz)
-        vp = (cy * rx + sx * sy * ry - cx * sy * rz, cx * ry + sx * rz,
-              sy * rx - sx * cy * ry + cx * cy * rz)
         half = self.params.plate_half_size_m
         off = abs(u) > half or abs(v) > half or w < 0.0
-        return BallState(np.array(pos), np.array(vel), np.array((u, v, w)), np.array(vp), off)
+        # One array, four views of it: cheaper than four small arrays.
+        a = np.array((px, py, pz, vx, vy, vz, u, v, w,
+                      cy * rx + sx * sy * ry - cx * sy * rz, cx * ry + sx * rz,
+                      sy * rx - sx * cy * ry + cx * cy * rz))
+        return BallState(a[0:3], a[3:6], a[6:9], a[9:12], off)
 
     def close(self) -> None:
         """Disconnect from PyBullet; the object cannot be used afterwards."""

@@ -8,7 +8,7 @@ import numpy as np
 
 from sim.env import BallPlateEnv
 
-TERMS = ("reward_distance", "reward_velocity", "reward_angle", "reward_bonus")
+TERMS = ("reward_distance", "reward_velocity", "reward_angle", "reward_bonus", "reward_precision")
 
 
 def test_terms_add_up_and_follow_their_definitions(nominal_env: BallPlateEnv) -> None:
@@ -26,7 +26,22 @@ def test_terms_add_up_and_follow_their_definitions(nominal_env: BallPlateEnv) ->
         assert math.isclose(info["reward_velocity"], -0.5 * speed, rel_tol=1e-9)
         assert math.isclose(info["reward_angle"], -0.5 * (tx * tx + ty * ty), rel_tol=1e-9)
         assert info["reward_bonus"] == (1.0 if d < 0.05 else 0.0)
+        assert info["reward_precision"] == 0.0  # off by default: the original's reward
         assert not terminated
+
+
+def test_precision_bonus_pays_inside_its_radius_only() -> None:
+    env = BallPlateEnv(preset="nominal", reward={"precision_bonus": 2.0, "precision_radius_m": 0.02})
+    try:
+        for start, inside in (((0.005, 0.0), True), ((0.035, 0.0), False)):
+            env.reset(seed=0, options={"ball_xy_m": start, "ball_velocity_mps": (0.0, 0.0)})
+            _, reward, _, _, info = env.step(np.zeros(2))
+            assert (info["distance_m"] < 0.02) == inside
+            assert info["reward_precision"] == (2.0 if inside else 0.0)
+            assert info["reward_bonus"] == 1.0
+            assert math.isclose(reward, sum(info[t] for t in TERMS), rel_tol=1e-12)
+    finally:
+        env.close()
 
 
 def test_bonus_is_off_far_from_centre(nominal_env: BallPlateEnv) -> None:
