@@ -31,7 +31,8 @@ def test_terms_add_up_and_follow_their_definitions(nominal_env: BallPlateEnv) ->
 
 
 def test_precision_bonus_pays_inside_its_radius_only() -> None:
-    env = BallPlateEnv(preset="nominal", reward={"precision_bonus": 2.0, "precision_radius_m": 0.02})
+    env = BallPlateEnv(preset="nominal",
+                       reward={"precision_bonus": 2.0, "precision_radius_m": 0.02})
     try:
         for start, inside in (((0.005, 0.0), True), ((0.035, 0.0), False)):
             env.reset(seed=0, options={"ball_xy_m": start, "ball_velocity_mps": (0.0, 0.0)})
