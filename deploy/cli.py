@@ -41,13 +41,15 @@ log = logging.getLogger("ballplate.deploy")
 class DeploySession:
     """One run of the loop with its parts; a context manager that always levels and disarms.
 
-    ``truth`` (simulation only) returns the true plate-frame ball position for the telemetry.
+    ``truth`` (simulation only) returns the true plate-frame ball position for the telemetry;
+    ``locator`` replaces the tracker (default: :class:`deploy.tracker.BallLocator` of the
+    calibration; the demo's ground-truth diagnostic passes another).
     """
 
     def __init__(self, policy: PolicySpec, calibration: Calibration, camera: Camera,
                  link: SupervisedLink, out_dir: str | Path,
                  truth: Callable[[], tuple[float, float] | None] | None = None,
-                 tilt_limit_rad: float | None = None) -> None:
+                 tilt_limit_rad: float | None = None, locator: Any = None) -> None:
         self.policy = policy
         self.calibration = calibration
         self.camera = camera
@@ -57,8 +59,8 @@ class DeploySession:
         self.servo_map = calibration.servo_map()
         self.telemetry = TelemetryLog(self.out_dir / "telemetry.csv")
         self.loop = ControlLoop(
-            camera=camera, locator=BallLocator(calibration), builder=make_builder(policy,
-                                                                                  calibration),
+            camera=camera, locator=locator if locator is not None else BallLocator(calibration),
+            builder=make_builder(policy, calibration),
             controller=policy.controller,
             supervisor=SafetySupervisor(safety_config(policy, tilt_limit_rad), policy.period_s),
             tilt_to_servo=self.servo_map.tilt_to_servo, link=link,

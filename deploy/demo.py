@@ -31,7 +31,8 @@ import numpy as np
 from deploy.atomic import write_json_atomic
 from deploy.observation import plate_rotation
 
-__all__ = ["DemoConfig", "demo_starts", "main", "run_demo"]
+__all__ = ["DemoConfig", "TruthLocator", "demo_starts", "device_episode", "main",
+           "paired_outcomes", "run_demo", "sim_episodes"]
 
 
 @dataclass
@@ -76,6 +77,22 @@ class DemoConfig:
     """Control period for pid/lqr (a trained policy uses its own)."""
     faults_seed: int = 1
     """Seed of the injected line faults."""
+    scenario_physics: bool = True
+    """Each ball gets its scenario's physics on the device (ball, contact, servo speed, mount
+    and linkage error), as in the pure-simulation run; False leaves the device's own defaults
+    (a diagnostic: that is how the demo ran before the gap was separated)."""
+    truth_measurements: bool = False
+    """Diagnostic only: feed the loop the true ball position of each rendered frame instead of
+    the tracker's (separates the tracker from the rest of the loop; never the demo's default)."""
+    start: str = "held"
+    """How a ball starts: 'held' at its release point until the loop has seen it, then let go
+    (the simulator's episode start: one frame of the release point, acted on at once), or
+    'dropped' (let go at once: the loop first sees it a camera latency and a frame later)."""
+    hold_timeout_s: float = 1.0
+    """A held ball is let go after this long even if the loop has not seen it."""
+    line_latency_ms: float = 0.0
+    """Extra one-way delay on the serial line, each direction (ms); a diagnostic knob for the
+    command-to-servo delay."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form notes copied into the summary."""
 
@@ -88,6 +105,14 @@ class DemoConfig:
         if not 0.0 <= self.corrupt_rate <= 1.0:
             raise ValueError(f"DemoConfig.corrupt_rate must lie in [0, 1], "
                              f"got {self.corrupt_rate!r}")
+        if self.start not in ("held", "dropped"):
+            raise ValueError(f"DemoConfig.start must be 'held' or 'dropped', got {self.start!r}")
+        if not (math.isfinite(self.hold_timeout_s) and self.hold_timeout_s > 0):
+            raise ValueError(f"DemoConfig.hold_timeout_s must be positive, "
+                             f"got {self.hold_timeout_s!r}")
+        if not (math.isfinite(self.line_latency_ms) and self.line_latency_ms >= 0):
+            raise ValueError(f"DemoConfig.line_latency_ms must be >= 0, "
+                             f"got {self.line_latency_ms!r}")
 
 
 def demo_starts(cfg: DemoConfig) -> Any:
@@ -103,6 +128,112 @@ def demo_starts(cfg: DemoConfig) -> Any:
     edge = make_scenarios("edge", half, cfg.seed)
     mixed = [s for pair in zip(nominal.scenarios, edge.scenarios, strict=True) for s in pair]
     return replace(nominal, name="mixed", scenarios=tuple(mixed[:cfg.episodes]))
+
+
+def device_episode(starts: Any, scenario: Any) -> dict[str, Any]:
+    """The ``drop_ball`` keywords that give the device a scenario's physics: the simulator's
+    episode parameters (ball, contact, servo speed, mount offset, linkage gain and trim)."""
+    from sim.config import EpisodeParams
+
+    params = EpisodeParams(**{k: tuple(v) if isinstance(v, list) else v
+                              for k, v in scenario.options["params"].items()})
+    return {"physics": params.physics(starts.config.physics).to_dict(),
+            "servo_gain": params.servo_gain, "servo_offset_rad": params.servo_offset_rad}
+
+
+class TruthLocator:
+    """Diagnostic locator: the true ball position behind each rendered frame (no tracker).
+
+    It reads the ground truth the synthetic camera kept for the frame it returned last, so the
+    frame's timing (rate, latency) is the camera's and only the image processing is skipped.
+    """
+
+    def __init__(self, camera: Any) -> None:
+        self.camera = camera
+
+    def locate(self, image: np.ndarray, tilt_rad: Any = None) -> Any:
+        from deploy.tracker import BallMeasurement, Detection
+
+        truth = self.camera.last_truth
+        found = truth is not None and bool(truth.ball_visible)
+        position = (np.asarray(truth.ball_plate_m, float)[:2] if found
+                    else np.full(2, np.nan))
+        return BallMeasurement(found, position, 1.0 if found else 0.0, Detection.not_found())
+
+
+def _run_ball(cfg: DemoConfig, session: Any, device: Any, scenario: Any, starts: Any,
+              latest: dict[str, Any], truth: Any) -> dict[str, Any]:
+    """Drop one ball of the scenario set, run the loop on it and score it from the truth."""
+    from sim.evaluate import FINE_RADIUS_M, SUCCESS_RADIUS_M, settle_time
+
+    period = session.policy.period_s
+    device.remove_ball()
+    session.run(cfg.settle_pause_s)
+    session.loop.reset_episode()
+    opts = scenario.options
+    (x, y), (vx, vy) = opts["ball_xy_m"], opts["ball_velocity_mps"]
+    height = float(opts.get("params", {}).get("drop_height_m", 0.01))
+    held = cfg.start == "held"
+    episode = device.drop_ball(x, y, vx, vy, height, hold=held, **(
+        device_episode(starts, scenario) if cfg.scenario_physics else {}))
+    t_drop = time.monotonic()
+    # The episode's clock starts when the ball is let go: at once, or (held) right after the
+    # first cycle that saw it, as the simulator's episode starts with one frame of the release
+    # point that the policy acts on at once.
+    ball: dict[str, Any] = {"t0": None if held else t_drop, "first_seen_s": None,
+                            "levelled_cycles": 0, "failsafe_cycles": 0}
+    samples: list[tuple[float, float]] = []
+    misses_before = session.loop.scheduler.stats.deadline_misses
+
+    def on_cycle(result: Any) -> None:
+        row = result.row
+        if row.get("ball_found") == 1 and ball["first_seen_s"] is None:
+            ball["first_seen_s"] = row["t_s"] - t_drop
+        if ball["t0"] is None and (ball["first_seen_s"] is not None
+                                   or time.monotonic() - t_drop > cfg.hold_timeout_s):
+            device.release_ball()
+            ball["t0"] = time.monotonic()
+            return
+        if ball["t0"] is None:
+            return
+        xy = truth()
+        if xy is not None:
+            samples.append((row["t_s"], math.hypot(*xy)))
+        ball["levelled_cycles"] += result.mode.value.startswith("level")
+        ball["failsafe_cycles"] += row.get("device_state") == "failsafe"
+
+    def should_stop() -> bool:
+        s = latest["state"]
+        if s is not None and s.episode == episode and s.off_plate:
+            return True
+        return ball["t0"] is not None and time.monotonic() - ball["t0"] >= cfg.episode_s
+
+    session.run(cfg.episode_s + cfg.hold_timeout_s + 1.0, should_stop, on_cycle)
+    s = latest["state"]
+    dropped = bool(s is not None and s.episode == episode and s.off_plate)
+    t0 = ball["t0"] if ball["t0"] is not None else t_drop
+    # Score on the simulator's control grid (a late cycle must not shorten the episode): the
+    # true distance interpolated at release + k * period.
+    t, dist = (np.asarray(v) for v in zip(*samples, strict=True)) if samples else (
+        np.zeros(0), np.zeros(0))
+    grid = t0 + period * np.arange(1, int(round(cfg.episode_s / period)) + 1)
+    d = np.interp(grid[grid <= t[-1]], t, dist) if t.size else np.zeros(0)
+    complete = t.size > 0 and t[-1] - t0 >= cfg.episode_s - 2 * period
+    last_second = d[-max(1, int(round(1.0 / period))):]
+    success = bool(not dropped and complete and d.size
+                   and np.all(last_second < SUCCESS_RADIUS_M))
+    return {
+        "index": scenario.index, "edge": bool(scenario.edge),
+        "start_xy_m": [x, y], "start_velocity_mps": [vx, vy],
+        "dropped": dropped, "success": success,
+        "settle_2cm_s": None if dropped else settle_time(d, SUCCESS_RADIUS_M, period),
+        "settle_5mm_s": None if dropped else settle_time(d, FINE_RADIUS_M, period),
+        "final_distance_m": float(d[-1]) if d.size else None,
+        "first_seen_s": ball["first_seen_s"],
+        "released_after_s": t0 - t_drop,
+        "late_cycles": session.loop.scheduler.stats.deadline_misses - misses_before,
+        "levelled_cycles": ball["levelled_cycles"],
+        "failsafe_cycles": ball["failsafe_cycles"]}
 
 
 def _true_plate_xy(state: Any) -> tuple[float, float] | None:
@@ -124,8 +255,6 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     from firmware_protocol.client import LinkConfig
     from firmware_protocol.device_sim import FaultConfig, start_device_sim
     from firmware_protocol.world_state import WorldStateReader
-    from sim.evaluate import FINE_RADIUS_M, SUCCESS_RADIUS_M, settle_time
-
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     policy = load_policy(cfg.controller, cfg.period_s)
@@ -133,7 +262,7 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     starts = demo_starts(cfg)
     faults = FaultConfig(flip_rate=cfg.corrupt_rate, stall_at_s=cfg.stall_at_s,
                          stall_for_s=cfg.stall_for_s, reset_at_s=cfg.reset_at_s,
-                         seed=cfg.faults_seed)
+                         latency_ms=cfg.line_latency_ms, seed=cfg.faults_seed)
     tmp = tempfile.TemporaryDirectory(prefix="ballplate-demo-")
     world_path = str(Path(tmp.name) / "world.bin")
     episodes: list[dict[str, Any]] = []
@@ -156,52 +285,14 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
                                  latency_s=cfg.camera_latency_s)
         link = SupervisedLink(device.device_path, cfg.baudrate,
                               LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True))
-        session = DeploySession(policy, calibration, camera, link, out, truth=truth)
+        session = DeploySession(policy, calibration, camera, link, out, truth=truth,
+                                locator=TruthLocator(camera) if cfg.truth_measurements
+                                else None)
         with session:
             bar = tqdm(starts.scenarios, desc="demo", unit="ball", disable=not progress)
             for scenario in bar:
-                device.remove_ball()
-                session.run(cfg.settle_pause_s)
-                session.loop.reset_episode()
-                opts = scenario.options
-                (x, y), (vx, vy) = opts["ball_xy_m"], opts["ball_velocity_mps"]
-                height = float(opts.get("params", {}).get("drop_height_m", 0.01))
-                episode = device.drop_ball(x, y, vx, vy, height)
-                t_drop = time.monotonic()
-                samples: list[tuple[float, float]] = []
-
-                def on_cycle(result: Any, samples: list[tuple[float, float]] = samples) -> None:
-                    xy = truth()
-                    if xy is not None:
-                        samples.append((result.row["t_s"], math.hypot(*xy)))
-
-                def should_stop(episode: int = episode) -> bool:
-                    s = latest["state"]
-                    return s is not None and s.episode == episode and s.off_plate
-
-                session.run(cfg.episode_s, should_stop, on_cycle)
-                s = latest["state"]
-                dropped = bool(s is not None and s.episode == episode and s.off_plate)
-                # Score on the simulator's control grid (a late cycle must not shorten the
-                # episode): the true distance interpolated at drop + k * period.
-                t, dist = (np.asarray(v) for v in zip(*samples, strict=True)) if samples else (
-                    np.zeros(0), np.zeros(0))
-                grid = t_drop + policy.period_s * np.arange(
-                    1, int(round(cfg.episode_s / policy.period_s)) + 1)
-                d = np.interp(grid[grid <= t[-1]], t, dist) if t.size else np.zeros(0)
-                complete = t.size > 0 and t[-1] - t_drop >= cfg.episode_s - 2 * policy.period_s
-                last_second = d[-max(1, int(round(1.0 / policy.period_s))):]
-                success = bool(not dropped and complete and d.size
-                               and np.all(last_second < SUCCESS_RADIUS_M))
-                episodes.append({
-                    "index": scenario.index, "edge": bool(scenario.edge),
-                    "start_xy_m": [x, y], "start_velocity_mps": [vx, vy],
-                    "dropped": dropped, "success": success,
-                    "settle_2cm_s": None if dropped else settle_time(d, SUCCESS_RADIUS_M,
-                                                                     policy.period_s),
-                    "settle_5mm_s": None if dropped else settle_time(d, FINE_RADIUS_M,
-                                                                     policy.period_s),
-                    "final_distance_m": float(d[-1]) if d.size else None})
+                episodes.append(_run_ball(cfg, session, device, scenario, starts, latest,
+                                          truth))
                 bar.set_postfix(success=f"{sum(e['success'] for e in episodes)}/"
                                         f"{len(episodes)}")
             device_status = device.status()
@@ -220,18 +311,22 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         "wall_s": time.monotonic() - t_wall,
         "episode_results": episodes,
         "config": {k: v for k, v in asdict(cfg).items() if k != "extra"},
-        "device": {k: device_status.get(k) for k in ("counters", "state", "boot_id")
-                   if k in device_status},
+        "device": {k: device_status.get(k) for k in ("counters", "state", "boot_id",
+                                                     "watchdog_trips") if k in device_status},
         **cfg.extra,
     })
     if cfg.compare_sim:
-        summary["sim_success_rate"] = _sim_success(policy, starts)
+        sim = sim_episodes(policy, starts)
+        summary["sim_success_rate"] = sum(e["success"] for e in sim) / len(sim)
+        summary["sim_episode_results"] = sim
+        summary["paired"] = paired_outcomes(episodes, sim)
     write_json_atomic(out / "summary.json", summary)
     return summary
 
 
-def _sim_success(policy: Any, starts: Any) -> float:
-    """Success rate of the same controller on the same starts in pure simulation."""
+def sim_episodes(policy: Any, starts: Any) -> list[dict[str, Any]]:
+    """The same controller on the same starts in pure simulation: one result per ball, in the
+    demo's order (``index``, ``edge``, ``dropped``, ``success``, ``settle_2cm_s``)."""
     from dataclasses import replace
 
     from sim.evaluate import evaluate
@@ -240,7 +335,21 @@ def _sim_success(policy: Any, starts: Any) -> float:
     config = replace(starts.config, control_hz=1.0 / policy.period_s)
     result = evaluate(policy.controller, replace(starts, config=config), progress=False,
                       check_feasibility=False)
-    return float(result.success_rate)
+    return [{"index": e.index, "edge": bool(e.edge), "dropped": bool(e.dropped),
+             "success": bool(e.success), "settle_2cm_s": e.settle_2cm_s}
+            for e in result.episode_results]
+
+
+def paired_outcomes(loop: list[dict[str, Any]], sim: list[dict[str, Any]]) -> dict[str, int]:
+    """Success in the loop against success in simulation, ball by ball (same starts)."""
+    if len(loop) != len(sim):
+        raise ValueError(f"paired outcomes need one simulation result per ball: "
+                         f"{len(loop)} balls, {len(sim)} simulated")
+    pairs = [(a["success"], b["success"]) for a, b in zip(loop, sim, strict=True)]
+    return {"both": sum(a and b for a, b in pairs),
+            "loop_only": sum(a and not b for a, b in pairs),
+            "sim_only": sum(b and not a for a, b in pairs),
+            "neither": sum(not (a or b) for a, b in pairs)}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -263,6 +372,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--period-ms", type=float, help="control period for pid/lqr")
     p.add_argument("--no-compare-sim", action="store_true",
                    help="skip the pure-simulation run of the same starts")
+    p.add_argument("--start", choices=("held", "dropped"), default=d.start,
+                   help="'held': each ball waits at its release point until the loop has seen "
+                        "it (the simulator's start); 'dropped': let go at once")
+    g = p.add_argument_group("diagnostics (for separating the sim-to-real gap; not for use)")
+    g.add_argument("--device-default-physics", action="store_true",
+                   help="leave the device's own physics instead of each scenario's")
+    g.add_argument("--truth-measurements", action="store_true",
+                   help="feed the loop the true ball position of each frame, not the tracker's")
+    g.add_argument("--line-latency-ms", type=float, default=0.0,
+                   help="extra one-way delay on the serial line (ms)")
     return p
 
 
@@ -275,6 +394,9 @@ def main(argv: list[str] | None = None) -> int:
                          out_dir=args.out, corrupt_rate=args.corrupt_rate,
                          stall_at_s=args.stall_at, stall_for_s=args.stall_for,
                          reset_at_s=args.reset_at, compare_sim=not args.no_compare_sim,
+                         scenario_physics=not args.device_default_physics,
+                         truth_measurements=args.truth_measurements, start=args.start,
+                         line_latency_ms=args.line_latency_ms,
                          period_s=None if args.period_ms is None else args.period_ms / 1000)
         summary = run_demo(cfg)
     except (ValueError, OSError) as exc:
@@ -282,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.json:
         write_json_atomic(args.json, summary)
-    keys = ("episodes", "success_rate", "sim_success_rate", "settle_time_s_median",
+    keys = ("episodes", "success_rate", "sim_success_rate", "paired", "settle_time_s_median",
             "latency_ms_p50", "latency_ms_p99", "deadline_misses", "link_errors", "reconnects")
     print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
     print(f"telemetry, summary.json and plots in {cfg.out_dir}")

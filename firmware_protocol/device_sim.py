@@ -19,6 +19,10 @@ Control socket (``--control PATH``, a Unix stream socket, one JSON object per li
 
     {"cmd": "drop", "x_m": 0.05, "y_m": -0.02, "vx_mps": 0.1, "vy_mps": 0.0, "height_m": 0.01}
         -> {"ok": true, "episode": 3}
+        optional: "physics": {PhysicsParams field: value} (ball, contact, servo speed from this
+        drop on), "servo_gain": [gx, gy], "servo_offset_rad": [ox, oy] (linkage error),
+        "hold": true (the scene stands still, the ball at its release point, until "release")
+    {"cmd": "release"}                      -> {"ok": true, "released": true}  (let a held ball go)
     {"cmd": "remove"}                       -> {"ok": true}      (no ball in the scene)
     {"cmd": "status"}                       -> {"ok": true, "episode": 3, "off_plate": false, ...}
     {"cmd": "fault", "stall_s": 0.2}        -> {"ok": true}      (stall now)
@@ -49,7 +53,7 @@ import time
 import tty
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -187,38 +191,82 @@ class _Plate:
         self.ball_present = False
         self.off_plate = False
         self.tilt_cmd = (0.0, 0.0)
+        self.servo_gain: tuple[float, float] = (1.0, 1.0)
+        self.servo_offset_rad: tuple[float, float] = (0.0, 0.0)
+        self.held = False
         self._servo_deg: tuple[float, float] | None = None
         self.physics.reset((0.0, 0.0), 0.0)
 
-    def drop(self, x_m: float, y_m: float, vx_mps: float, vy_mps: float, height_m: float) -> int:
-        half = self.params.plate_half_size_m
+    def drop(self, x_m: float, y_m: float, vx_mps: float, vy_mps: float, height_m: float,
+             physics: dict[str, Any] | None = None,
+             servo_gain: tuple[float, float] = (1.0, 1.0),
+             servo_offset_rad: tuple[float, float] = (0.0, 0.0), hold: bool = False) -> int:
+        """Release a ball; ``physics`` changes PhysicsParams fields from here on (the ball,
+        its contact, the servo speed at the plate), ``servo_gain``/``servo_offset_rad`` are
+        the linkage's scale and trim error (achieved tilt = gain × commanded + offset), as in
+        the simulator's episode parameters. ``hold``: the scene stands still, the ball at its
+        release point, until :meth:`release` (a hand letting go once the camera has it)."""
+        from sim.physics import PhysicsParams
+
+        tilt = self.physics.tilt()
+        offset = self.params.mount_offset_rad
+        params = self.params
+        if physics:
+            known = {f.name for f in fields(PhysicsParams)}
+            unknown = sorted(set(physics) - known)
+            if unknown:
+                raise ValueError(f"unknown physics parameter(s) {unknown}; known: {sorted(known)}")
+            params = replace(self.params, **{k: tuple(v) if isinstance(v, list) else v
+                                             for k, v in physics.items()})
+        gain = tuple(float(v) for v in servo_gain)
+        trim = tuple(float(v) for v in servo_offset_rad)
+        if len(gain) != 2 or len(trim) != 2 or not all(
+                math.isfinite(v) for v in gain + trim) or not all(v > 0 for v in gain):
+            raise ValueError(f"servo_gain must be two positive numbers and servo_offset_rad two "
+                             f"finite angles, got {servo_gain!r}, {servo_offset_rad!r}")
+        half = params.plate_half_size_m
         if not (abs(x_m) < half and abs(y_m) < half and height_m >= 0):
             raise ValueError(f"drop point ({x_m}, {y_m}) must lie on the plate (|x|,|y| < {half}) "
                              f"and height_m ({height_m}) must be >= 0")
-        tilt = self.physics.tilt()
-        offset = self.params.mount_offset_rad
+        if params != self.params:
+            self.physics.configure(params)
+            self.params = params
+            self.dt_s = self.physics.dt_s
+        self.servo_gain, self.servo_offset_rad = gain, trim
+        self._servo_deg = None  # re-map the held servo angles through the new linkage error
         self.physics.reset((x_m, y_m), height_m, (vx_mps, vy_mps),
                            (tilt[0] - offset[0], tilt[1] - offset[1]))
         self.physics.set_tilt(*self.tilt_cmd)
         self.episode += 1
         self.ball_present = True
         self.off_plate = False
+        self.held = bool(hold)
         return self.episode
+
+    def release(self) -> bool:
+        """Let a held ball go (its start velocity from now); False when none was held."""
+        was_held, self.held = self.held, False
+        return was_held
 
     def set_servos(self, servo_deg: tuple[float, float]) -> None:
         if servo_deg == self._servo_deg:
             return
         self._servo_deg = servo_deg
         try:
-            self.tilt_cmd = self.servo_to_tilt(*servo_deg)
+            tx, ty = self.servo_to_tilt(*servo_deg)
         except _RANGE_ERRORS:
             return  # out of the mechanism's reach (ServoRangeError): the linkage stops there
+        (gx, gy), (ox, oy) = self.servo_gain, self.servo_offset_rad
+        self.tilt_cmd = (gx * tx + ox, gy * ty + oy)
         self.physics.set_tilt(*self.tilt_cmd)
 
     def advance_to(self, t_s: float) -> bool:
         n = int((t_s - self.sim_time_s) / self.dt_s)
         if n <= 0:
             return False
+        if self.held:  # the scene waits for release; its state is published as it is
+            self.sim_time_s += n * self.dt_s
+            return True
         if n > 48:  # more than 0.2 s behind (the process was descheduled): do not catch up
             self.sim_time_s = t_s - 48 * self.dt_s
             n = 48
@@ -563,11 +611,20 @@ class DeviceSim:
                 episode = self.plate.drop(float(cmd.get("x_m", 0.0)), float(cmd.get("y_m", 0.0)),
                                           float(cmd.get("vx_mps", 0.0)),
                                           float(cmd.get("vy_mps", 0.0)),
-                                          float(cmd.get("height_m", 0.0)))
+                                          float(cmd.get("height_m", 0.0)),
+                                          cmd.get("physics"),
+                                          tuple(cmd.get("servo_gain", (1.0, 1.0))),
+                                          tuple(cmd.get("servo_offset_rad", (0.0, 0.0))),
+                                          bool(cmd.get("hold", False)))
                 return {"ok": True, "episode": episode}
+            if name == "release":
+                if self.plate is None:
+                    return {"ok": False, "error": "the device runs without physics (--no-physics)"}
+                return {"ok": True, "released": self.plate.release()}
             if name == "remove":
                 if self.plate is not None:
                     self.plate.ball_present = False
+                    self.plate.held = False
                 return {"ok": True}
             if name == "status":
                 return {"ok": True, **self.status()}
@@ -586,8 +643,8 @@ class DeviceSim:
             if name == "quit":
                 self.stop()
                 return {"ok": True}
-            return {"ok": False, "error": f"unknown cmd {name!r}; expected drop, remove, "
-                                          "status, fault or quit"}
+            return {"ok": False, "error": f"unknown cmd {name!r}; expected drop, release, "
+                                          "remove, status, fault or quit"}
         except (ValueError, TypeError, KeyError, AttributeError) as exc:
             return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
 
@@ -608,7 +665,11 @@ class DeviceSim:
         }
         if self.plate is not None:
             out.update({"episode": self.plate.episode, "ball_present": self.plate.ball_present,
-                        "off_plate": self.plate.off_plate, **self.plate.snapshot()})
+                        "off_plate": self.plate.off_plate, **self.plate.snapshot(),
+                        "physics": self.plate.params.to_dict(),
+                        "servo_gain": list(self.plate.servo_gain),
+                        "servo_offset_rad": list(self.plate.servo_offset_rad),
+                        "held": self.plate.held})
         return out
 
 
@@ -652,10 +713,29 @@ class DeviceSimHandle:
         return reply
 
     def drop_ball(self, x_m: float, y_m: float, vx_mps: float = 0.0, vy_mps: float = 0.0,
-                  height_m: float = 0.0) -> int:
-        """Release a ball above plate point (x, y) with in-plane velocity; returns the episode."""
-        return int(self.command({"cmd": "drop", "x_m": x_m, "y_m": y_m, "vx_mps": vx_mps,
-                                 "vy_mps": vy_mps, "height_m": height_m})["episode"])
+                  height_m: float = 0.0, physics: dict[str, Any] | None = None,
+                  servo_gain: tuple[float, float] = (1.0, 1.0),
+                  servo_offset_rad: tuple[float, float] = (0.0, 0.0), hold: bool = False) -> int:
+        """Release a ball above plate point (x, y) with in-plane velocity; returns the episode.
+
+        ``physics`` (PhysicsParams field names) changes the ball, its contact and the servo
+        speed from this drop on; ``servo_gain``/``servo_offset_rad`` give the linkage a scale
+        and trim error. Together they replay a simulator episode's parameters on the device.
+        ``hold``: the scene stands still, the ball at its release point, until
+        :meth:`release_ball`.
+        """
+        cmd: dict[str, Any] = {"cmd": "drop", "x_m": x_m, "y_m": y_m, "vx_mps": vx_mps,
+                               "vy_mps": vy_mps, "height_m": height_m,
+                               "servo_gain": list(servo_gain),
+                               "servo_offset_rad": list(servo_offset_rad), "hold": hold}
+        if physics:
+            cmd["physics"] = {k: list(v) if isinstance(v, tuple) else v
+                              for k, v in physics.items()}
+        return int(self.command(cmd)["episode"])
+
+    def release_ball(self) -> bool:
+        """Let a ball held by ``drop_ball(..., hold=True)`` go; False when none was held."""
+        return bool(self.command({"cmd": "release"})["released"])
 
     def remove_ball(self) -> None:
         """Take the ball out of the scene (the camera sees none)."""

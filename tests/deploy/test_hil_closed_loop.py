@@ -53,3 +53,22 @@ def test_loop_recovers_from_corruption_stall_and_reset(tmp_path) -> None:
     after = np.arange(outage[-1] + 1, modes.size)
     assert np.any(modes[after] == "active")
     assert not any(e["dropped"] for e in summary["episode_results"]), summary["episode_results"]
+
+
+def test_demo_starts_each_ball_like_the_simulator_and_pairs_it_with_its_sim_run(
+        tmp_path) -> None:
+    # Held start: the ball waits at its release point until the loop has seen it, and is let
+    # go right after the cycle that acted on that frame (the simulator's episode start).
+    summary = run_demo(DemoConfig(controller="default", episodes=2, episode_s=3.0,
+                                  scenarios="mixed", seed=0, out_dir=str(tmp_path)),
+                       progress=False)
+    for ball in summary["episode_results"]:
+        assert ball["first_seen_s"] is not None
+        assert ball["released_after_s"] >= ball["first_seen_s"]
+        assert ball["released_after_s"] < DemoConfig().hold_timeout_s
+    # The same starts in pure simulation, ball by ball, in the same order.
+    sim = summary["sim_episode_results"]
+    assert [(b["index"], b["edge"]) for b in sim] == [
+        (b["index"], b["edge"]) for b in summary["episode_results"]]
+    assert sum(summary["paired"].values()) == 2
+    assert summary["sim_success_rate"] == sum(b["success"] for b in sim) / 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -10,7 +11,12 @@ import pytest
 
 from firmware_protocol.client import LinkConfig, ServoLink, TelemetrySample
 from firmware_protocol.codec import Capability, Fault, State
-from firmware_protocol.device_sim import DeviceSimHandle, FaultConfig, start_device_sim
+from firmware_protocol.device_sim import (
+    DeviceSimError,
+    DeviceSimHandle,
+    FaultConfig,
+    start_device_sim,
+)
 from firmware_protocol.errors import LinkLostError, VersionMismatchError
 
 pytestmark = pytest.mark.hil
@@ -293,3 +299,67 @@ def test_link_symlink_and_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFi
     assert not link_path.exists()  # removed on exit
     assert main(["--no-physics", "--drop-rate", "2"]) == 2
     assert "drop_rate must lie in [0, 1], got 2.0" in capsys.readouterr().err
+
+
+def test_drop_replays_a_simulator_episode_physics_and_linkage_error(tmp_path: Path) -> None:
+    """A drop can carry an episode's parameters, so the device runs what the simulator runs."""
+    pytest.importorskip("pybullet")
+    from sim.env import BallPlateEnv
+    from sim.scenarios import make_scenarios
+
+    scenario = make_scenarios("randomized", 1, seed=4).scenarios[0]
+    env = BallPlateEnv()
+    try:
+        env.reset(seed=scenario.seed, options=scenario.options)
+        expected = env.physics.params.to_dict()
+    finally:
+        env.close()
+    params = scenario.options["params"]
+    handle = start_device_sim(physics=True)
+    try:
+        with ServoLink(handle.device_path, config=LinkConfig(watchdog_ms=CALM)) as link:
+            link.arm()
+            handle.drop_ball(0.0, 0.0, physics=expected, servo_gain=params["servo_gain"],
+                             servo_offset_rad=params["servo_offset_rad"])
+            _stream(link, 0.3, servo_deg=(2.0, -3.0))
+            status = handle.status()
+        assert status["physics"] == expected
+        # achieved tilt = gain x commanded + trim + mounting offset, as in the simulator
+        gain, trim, mount = (params["servo_gain"], params["servo_offset_rad"],
+                             expected["mount_offset_rad"])
+        for axis, deg in enumerate((2.0, -3.0)):
+            want = gain[axis] * math.radians(deg) + trim[axis] + mount[axis]
+            assert status["tilt_rad"][axis] == pytest.approx(want, abs=2e-3)
+        with pytest.raises(DeviceSimError, match="unknown physics parameter"):
+            handle.drop_ball(0.0, 0.0, physics={"gravity": 1.0})
+    finally:
+        handle.stop()
+
+
+def test_a_held_ball_waits_at_its_release_point_until_let_go(tmp_path: Path) -> None:
+    pytest.importorskip("pybullet")
+    from firmware_protocol.world_state import WorldStateReader
+
+    world = tmp_path / "world"
+    handle = start_device_sim(physics=True, world_state_path=world)
+    try:
+        reader = WorldStateReader(world)
+        assert not handle.release_ball()  # nothing held
+        handle.drop_ball(0.08, 0.0, 0.3, 0.0, 0.005, hold=True)
+        time.sleep(0.3)
+        first = reader.read()
+        time.sleep(0.2)
+        second = reader.read()
+        assert first is not None and second is not None and second.t_s > first.t_s
+        assert second.ball_visible and handle.status()["held"]
+        # the scene stands still, the ball above its release point
+        assert second.ball_position_world_m == pytest.approx(first.ball_position_world_m)
+        assert second.ball_position_world_m[0] == pytest.approx(0.08, abs=1e-6)
+        assert second.ball_position_world_m[2] == pytest.approx(0.025, abs=1e-4)
+        assert handle.release_ball()
+        time.sleep(0.2)
+        moved = reader.read()
+        assert moved is not None and not handle.status()["held"]
+        assert moved.ball_position_world_m[0] > 0.08 + 0.03  # rolling at 0.3 m/s
+    finally:
+        handle.stop()
