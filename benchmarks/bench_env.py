@@ -6,7 +6,8 @@ step the physics (240 Hz, 4.8 substeps per 50 Hz control step on average), read 
 position and velocity. The environment adds the servo and camera models, the observation builder
 (Kalman filter) and the reward. Also timed: the observation builder alone, to show its share.
 
-Run: ``.venv/bin/python benchmarks/bench_env.py [--steps N] [--repeats R]``
+Run: ``.venv/bin/python benchmarks/bench_env.py [--steps N] [--repeats R]``; the figure is the
+ratio of the best of R interleaved timings of each (the median is printed too).
 """
 
 from __future__ import annotations
@@ -87,8 +88,8 @@ def bench_builder(steps: int) -> float:
 def main(argv: list[str] | None = None) -> int:
     """Print steps/s of the environment and of bare PyBullet, and their ratio."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=5000, help="control steps per timing")
-    parser.add_argument("--repeats", type=int, default=5, help="timings per figure (median)")
+    parser.add_argument("--steps", type=int, default=2000, help="control steps per timing")
+    parser.add_argument("--repeats", type=int, default=15, help="timings per figure")
     parser.add_argument("--preset", default="rig")
     args = parser.parse_args(argv)
 
@@ -97,20 +98,24 @@ def main(argv: list[str] | None = None) -> int:
         bare_rates.append(bench_bare(args.preset, args.steps))
         env_rates.append(bench_env(args.preset, args.steps))
         builder_rates.append(bench_builder(args.steps))
-    env_rate = statistics.median(env_rates)
-    bare_rate = statistics.median(bare_rates)
-    builder_rate = statistics.median(builder_rates)
-    per_step_env = 1e6 / env_rate
-    per_step_bare = 1e6 / bare_rate
-    per_step_builder = 1e6 / builder_rate
-    print(f"preset {args.preset}, {args.steps} control steps at 50 Hz (240 Hz physics), "
-          f"median of {args.repeats}")
-    print(f"bare PyBullet, same scene : {bare_rate:9.0f} steps/s  ({per_step_bare:6.1f} us/step)")
-    print(f"BallPlateEnv.step         : {env_rate:9.0f} steps/s  ({per_step_env:6.1f} us/step)")
-    print(f"  of which ObservationBuilder (update + observation): {per_step_builder:6.1f} us/step")
-    print(f"ratio env / bare (time per step): {per_step_env / per_step_bare:.2f}x "
-          f"(goal <= 2x); without the builder: "
-          f"{(per_step_env - per_step_builder) / per_step_bare:.2f}x")
+    print(f"preset {args.preset}, {args.repeats} interleaved timings of {args.steps} control "
+          f"steps at 50 Hz (240 Hz physics)")
+    # The best timing is the figure (as timeit reports it): on this shared VM the slower ones
+    # are other processes and host stalls, which hit whichever timing was running. The median
+    # is printed next to it to show the spread.
+    for label, pick in (("best", max), ("median", statistics.median)):
+        env_rate, bare_rate = pick(env_rates), pick(bare_rates)
+        per_step_env, per_step_bare = 1e6 / env_rate, 1e6 / bare_rate
+        per_step_builder = 1e6 / pick(builder_rates)
+        print(f"[{label}] bare PyBullet, same scene : {bare_rate:9.0f} steps/s "
+              f"({per_step_bare:6.1f} us/step)")
+        print(f"[{label}] BallPlateEnv.step         : {env_rate:9.0f} steps/s "
+              f"({per_step_env:6.1f} us/step)")
+        print(f"[{label}]   of which ObservationBuilder (update + observation): "
+              f"{per_step_builder:6.1f} us/step")
+        print(f"[{label}] ratio env / bare (time per step): {per_step_env / per_step_bare:.2f}x "
+              f"(goal <= 2x); without the builder: "
+              f"{(per_step_env - per_step_builder) / per_step_bare:.2f}x")
     return 0
 
 

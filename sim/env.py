@@ -86,7 +86,8 @@ class BallPlateEnv(gym.Env):
     ``RandomizationConfig`` as a keyword (``control_hz=100``, ``edge_start_probability=0.3``,
     ``curriculum=0.5``, ``episode_s=20``).
 
-    **Version history**: v0: first version.
+    **Version history**: v0: first version; later added (defaults unchanged, rollouts
+    identical): the optional ``reward_precision`` term (``RewardConfig.precision_bonus``, 0).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}

@@ -85,6 +85,11 @@ class SACConfig:
     """Entropy temperature at the start."""
     target_entropy: float | None = None
     """Target entropy of the temperature update; None: −action_dim (the original used −4)."""
+    mirror_augmentation: bool = False
+    """Reflect each sampled transition through the plate's x and/or y axis at random
+    (:mod:`training.symmetry`). The physics, reward and randomisation ranges are symmetric
+    under both mirrors, so a reflected transition is one the environment could have produced;
+    it quadruples the data and pulls the policy's rest point onto the plate centre."""
 
     # --- speed ---
     threads: int = 1

@@ -107,6 +107,7 @@ class Trainer:
 
         from training.buffer import ReplayBuffer
         from training.sac import Actor, Critic, SACHyper, build_state, sac_update
+        from training.symmetry import mirror_batch
 
         cfg = self.cfg
         torch.set_num_threads(cfg.threads)
@@ -142,6 +143,7 @@ class Trainer:
         self.update = torch.compile(update) if cfg.compile else update
         self.buffer = ReplayBuffer(cfg.buffer_size, obs_dim, self.action_dim, seed=cfg.seed)
         self.noise_gen = torch.Generator().manual_seed(cfg.seed + 1)
+        self.mirror = mirror_batch if cfg.mirror_augmentation else None
         self.loss_sum = torch.zeros(4)
         self.loss_count = 0
         self.obs = np.stack([env.reset(seed=cfg.seed * 1000 + i)[0]
@@ -206,6 +208,8 @@ class Trainer:
     def train_step(self) -> None:
         """One gradient update on a replay batch (no host sync: losses accumulate as a tensor)."""
         batch = self.buffer.sample(self.cfg.batch_size)
+        if self.mirror is not None:
+            batch = self.mirror(batch, self.noise_gen)
         noise = self.torch.randn((2, self.cfg.batch_size, self.action_dim),
                                  generator=self.noise_gen)
         self.loss_sum += self.update(self.state, *batch, noise)

@@ -1,0 +1,46 @@
+"""The ball-and-plate's mirror symmetries, for data augmentation.
+
+Mirroring the world through the plane x = 0 maps the ball's x, vx to −x, −vx and the plate's
+tilt about y to −θy (a rotation about y changes sense in a mirror; one about x does not), and
+the action's Δθy to −Δθy; everything else, the reward included, stays. Mirroring through y = 0
+likewise flips y, vy, θx and Δθx. Gravity, contact and friction are mirror-symmetric, the
+reward depends only on distances, speeds and squared tilts, and the randomisation ranges
+(mounting offsets, servo trims, start positions and velocities) are symmetric about zero, so a
+mirrored transition is one the environment produces with the same probability as the original.
+``tests/training/test_symmetry.py`` checks it against the simulator.
+
+Observation order: ``[x, y, z, vx, vy, vz, θx, θy]``; action order ``[Δθx, Δθy]``.
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["MIRROR_X", "MIRROR_Y", "mirror_batch", "mirror_signs"]
+
+MIRROR_X = ((1, 0, 0, 1, 0, 0, 0, 1), (0, 1))
+"""(observation, action) entries whose sign flips in the mirror x → −x."""
+MIRROR_Y = ((0, 1, 0, 0, 1, 0, 1, 0), (1, 0))
+"""(observation, action) entries whose sign flips in the mirror y → −y."""
+
+
+def mirror_signs(flip_x: torch.Tensor, flip_y: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-row sign vectors ``(obs_sign [n, 8], action_sign [n, 2])`` for boolean flips [n]."""
+    def signs(mask: tuple[int, ...], flip: torch.Tensor) -> torch.Tensor:
+        m = torch.tensor(mask, dtype=torch.float32)
+        return 1.0 - 2.0 * m * flip.to(torch.float32).unsqueeze(-1)
+
+    obs_sign = signs(MIRROR_X[0], flip_x) * signs(MIRROR_Y[0], flip_y)
+    action_sign = signs(MIRROR_X[1], flip_x) * signs(MIRROR_Y[1], flip_y)
+    return obs_sign, action_sign
+
+
+def mirror_batch(batch: tuple[torch.Tensor, ...], generator: torch.Generator
+                 ) -> tuple[torch.Tensor, ...]:
+    """``(obs, actions, rewards, next_obs, terminated)`` with each row mirrored at random:
+    through x = 0 with probability ½ and, independently, through y = 0 with probability ½."""
+    obs, actions, rewards, next_obs, terminated = batch
+    flips = torch.randint(0, 2, (2, obs.shape[0]), generator=generator, dtype=torch.bool)
+    obs_sign, action_sign = mirror_signs(flips[0], flips[1])
+    return obs * obs_sign, actions * action_sign, rewards, next_obs * obs_sign, terminated
