@@ -90,6 +90,10 @@ class SACConfig:
     (:mod:`training.symmetry`). The physics, reward and randomisation ranges are symmetric
     under both mirrors, so a reflected transition is one the environment could have produced;
     it quadruples the data and pulls the policy's rest point onto the plate centre."""
+    symmetric_policy: bool = False
+    """The deterministic policy (periodic evaluation, ``best_model.pth``, the ONNX export)
+    averages the actor over the plate's four mirror images, so its rest point is exactly the
+    centre (``training.sac.Actor``); the stochastic policy that explores is unchanged."""
 
     # --- speed ---
     threads: int = 1

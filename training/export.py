@@ -122,6 +122,7 @@ def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
         "estimator": policy["estimator"],
         "assumed_latency_s": policy["assumed_latency_s"],
         "obs_scale": policy["obs_scale"],
+        "mirror_symmetric": bool(policy.get("mirror_symmetric", False)),
         "hidden_sizes": policy["hidden_sizes"],
         "train_seed": policy["seed"],
         "train_env_steps": policy["env_step"],

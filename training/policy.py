@@ -24,7 +24,8 @@ def build_actor(policy: dict[str, Any]) -> Actor:
     return Actor(int(policy["obs_dim"]), int(policy["action_dim"]),
                  tuple(int(h) for h in policy["hidden_sizes"]),
                  torch.tensor(policy["obs_scale"], dtype=torch.float32),
-                 float(policy["action_bound_rad"]))
+                 float(policy["action_bound_rad"]),
+                 mirror_symmetric=bool(policy.get("mirror_symmetric", False)))
 
 
 class TorchPolicy:

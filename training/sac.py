@@ -21,6 +21,8 @@ import torch
 import torch.nn.functional as F  # noqa: N812  (the PyTorch convention)
 from torch import nn
 
+from training.symmetry import mirror_group
+
 __all__ = [
     "Actor",
     "AdamState",
@@ -53,15 +55,27 @@ class Actor(nn.Module):
 
     ``forward`` is the deterministic policy used at test time and in the ONNX export: the
     observation is normalised with fixed scales, the action is ``tanh(mean) · action_bound``.
+    With ``mirror_symmetric`` it is that action averaged over the plate's four mirror images
+    (:func:`training.symmetry.mirror_group`: each image's observation through the network, its
+    action mirrored back), so the policy is exactly mirror-symmetric: a ball at rest on the
+    level plate's centre gets zero action, whatever small bias the network learned. Training's
+    stochastic policy (:func:`actor_sample`) does not use it.
     """
 
     def __init__(self, obs_dim: int, action_dim: int, hidden_sizes: tuple[int, ...],
-                 obs_scale: torch.Tensor, action_bound: float) -> None:
+                 obs_scale: torch.Tensor, action_bound: float,
+                 mirror_symmetric: bool = False) -> None:
         super().__init__()
         self.obs_dim, self.action_dim = obs_dim, action_dim
         self.net = _mlp_module(obs_dim, 2 * action_dim, hidden_sizes)
         self.register_buffer("obs_scale", torch.as_tensor(obs_scale, dtype=torch.float32))
         self.action_bound = float(action_bound)
+        self.mirror_symmetric = bool(mirror_symmetric)
+        if self.mirror_symmetric:
+            obs_signs, action_signs = mirror_group()
+            # Not persistent: the weights file is the same with or without symmetrisation.
+            self.register_buffer("mirror_obs", obs_signs, persistent=False)
+            self.register_buffer("mirror_action", action_signs, persistent=False)
 
     def params(self) -> list[torch.Tensor]:
         """The weights as a flat list ``[w1, b1, w2, b2, ...]`` (what :func:`mlp` takes)."""
@@ -69,8 +83,12 @@ class Actor(nn.Module):
                 for p in (layer.weight, layer.bias)]
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        mean, _ = self.net(obs / self.obs_scale).chunk(2, dim=-1)
-        return torch.tanh(mean) * self.action_bound
+        if not self.mirror_symmetric:
+            mean, _ = self.net(obs / self.obs_scale).chunk(2, dim=-1)
+            return torch.tanh(mean) * self.action_bound
+        images = obs.unsqueeze(-2) * self.mirror_obs  # [..., 4, obs_dim]
+        mean, _ = self.net(images / self.obs_scale).chunk(2, dim=-1)
+        return (torch.tanh(mean) * self.mirror_action).mean(dim=-2) * self.action_bound
 
 
 class Critic(nn.Module):

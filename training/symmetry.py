@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["MIRROR_X", "MIRROR_Y", "mirror_batch", "mirror_signs"]
+__all__ = ["MIRROR_X", "MIRROR_Y", "mirror_batch", "mirror_group", "mirror_signs"]
 
 MIRROR_X = ((1, 0, 0, 1, 0, 0, 0, 1), (0, 1))
 """(observation, action) entries whose sign flips in the mirror x → −x."""
@@ -44,3 +44,11 @@ def mirror_batch(batch: tuple[torch.Tensor, ...], generator: torch.Generator
     flips = torch.randint(0, 2, (2, obs.shape[0]), generator=generator, dtype=torch.bool)
     obs_sign, action_sign = mirror_signs(flips[0], flips[1])
     return obs * obs_sign, actions * action_sign, rewards, next_obs * obs_sign, terminated
+
+
+def mirror_group() -> tuple[torch.Tensor, torch.Tensor]:
+    """Sign matrices of the four mirror images (identity, x, y, both): ``[4, 8]`` for the
+    observation and ``[4, 2]`` for the action. Each is its own inverse."""
+    flip_x = torch.tensor([False, True, False, True])
+    flip_y = torch.tensor([False, False, True, True])
+    return mirror_signs(flip_x, flip_y)

@@ -130,7 +130,7 @@ class Trainer:
         obs_scale = limits * cfg.obs_scale_fraction
 
         self.actor = Actor(obs_dim, self.action_dim, cfg.hidden_sizes, obs_scale,
-                           self.action_bound)
+                           self.action_bound, mirror_symmetric=cfg.symmetric_policy)
         self.critics = [Critic(obs_dim, self.action_dim, cfg.hidden_sizes) for _ in range(4)]
         self.state = build_state(self.actor, *self.critics, initial_alpha=cfg.initial_alpha)
         target_entropy = (-float(self.action_dim) if cfg.target_entropy is None
@@ -373,6 +373,7 @@ class Trainer:
             "obs_dim": self.actor.obs_dim, "action_dim": self.action_dim,
             "hidden_sizes": list(self.cfg.hidden_sizes),
             "obs_scale": self.actor.obs_scale.tolist(),
+            "mirror_symmetric": self.actor.mirror_symmetric,
             "action_bound_rad": self.action_bound,
             "control_period_s": env_cfg.control_period_s,
             "obs_names": list(OBS_NAMES), "obs_units": list(OBS_UNITS),

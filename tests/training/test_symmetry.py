@@ -69,3 +69,59 @@ def test_mirror_batch_flips_about_a_quarter_of_rows_each_way() -> None:
     assert torch.equal(m_next / next_obs < 0, ratio < 0)  # the same mirror for s and s'
     for flips in (flipped_x & flipped_y, flipped_x & ~flipped_y, ~flipped_x & flipped_y):
         assert 0.2 < flips.float().mean().item() < 0.3
+
+
+def _symmetric_checkpoint(tiny_run, tmp_path):
+    """The tiny run's actor, marked mirror-symmetric, with a sharpened output layer (so that
+    actions are not all near zero) and a bias that breaks the network's own symmetry."""
+    from training.checkpoint import load_checkpoint, save_checkpoint
+
+    payload = load_checkpoint(tiny_run / "best_model.pth")
+    last = max(k for k in payload["actor"] if k.endswith(".weight"))
+    payload["actor"][last] = payload["actor"][last] * 40.0
+    payload["actor"][last.replace("weight", "bias")] += 0.3
+    payload["policy"] = dict(payload["policy"], mirror_symmetric=True)
+    return save_checkpoint(tmp_path / "symmetric.pth", payload)
+
+
+def test_symmetric_actor_is_exactly_mirror_equivariant(tiny_run, tmp_path) -> None:
+    from training.policy import load_checkpoint_policy
+    from training.symmetry import mirror_group
+
+    policy = load_checkpoint_policy(_symmetric_checkpoint(tiny_run, tmp_path))
+    actor = policy.actor
+    assert actor.mirror_symmetric
+    obs_signs, action_signs = mirror_group()
+    obs = torch.randn(64, 8) * torch.tensor([0.1, 0.1, 0.02, 0.3, 0.3, 0.01, 0.1, 0.1])
+    with torch.inference_mode():
+        actions = actor(obs)
+        assert actions.abs().max() > 0.01  # not trivially zero
+        for g in range(4):
+            torch.testing.assert_close(actor(obs * obs_signs[g]), actions * action_signs[g],
+                                       atol=1e-7, rtol=0)
+        # The rest point: ball at rest on the level plate's centre (z is the ball's height).
+        rest = torch.tensor([[0.0, 0.0, 0.02, 0.0, 0.0, 0.0, 0.0, 0.0]])
+        assert actor(rest).abs().max() < 1e-8
+        # The same weights without symmetrisation are biased there.
+        plain = type(actor)(actor.obs_dim, actor.action_dim, (32, 32), actor.obs_scale,
+                            actor.action_bound)
+        plain.load_state_dict(actor.state_dict())
+        assert plain(rest).abs().max() > 1e-3
+
+
+def test_symmetric_actor_exports_with_parity_and_says_so(tiny_run, tmp_path) -> None:
+    import onnx
+
+    from deploy.policy import OnnxPolicy
+    from training.export import PARITY_TOLERANCE, export_policy
+    from training.policy import load_checkpoint_policy
+
+    checkpoint = _symmetric_checkpoint(tiny_run, tmp_path)
+    result = export_policy(checkpoint, tmp_path / "symmetric.onnx")
+    assert result["parity_max_abs_diff"] <= PARITY_TOLERANCE
+    meta = {p.key: p.value for p in onnx.load(str(tmp_path / "symmetric.onnx")).metadata_props}
+    assert meta["mirror_symmetric"] == "true"
+    onnx_policy = OnnxPolicy(tmp_path / "symmetric.onnx")
+    torch_policy = load_checkpoint_policy(checkpoint)
+    obs = np.array([0.05, -0.02, 0.02, 0.1, 0.05, 0.0, 0.01, -0.02], dtype=np.float32)
+    np.testing.assert_allclose(onnx_policy.act(obs), torch_policy.act(obs), atol=1e-6)
