@@ -110,15 +110,15 @@ class BallStateEstimator:
     @staticmethod
     def _propagate(x: list[float], P: list[float], dt: float, a0: float, a1: float,
                    q: float) -> tuple[list[float], list[float]]:
-        # x' = F x + B a and P' = F P F^T + Q, F = [[1, dt], [0, 1]], white-acceleration Q.
+        # x' = F x + B a and P' = F P F^T + Q, F = [[1, dt], [0, 1]], white-acceleration Q;
+        # written out per axis (this runs every camera frame of every training step).
         dt2 = dt * dt
         xn = [x[0] + x[1] * dt + 0.5 * a0 * dt2, x[1] + a0 * dt,
               x[2] + x[3] * dt + 0.5 * a1 * dt2, x[3] + a1 * dt]
         q4, q3, q2 = q * dt2 * dt2 / 4, q * dt2 * dt / 2, q * dt2
-        Pn: list[float] = []
-        for i in (0, 3):
-            p00, p01, p11 = P[i], P[i + 1], P[i + 2]
-            Pn += [p00 + 2 * dt * p01 + dt2 * p11 + q4, p01 + dt * p11 + q3, p11 + q2]
+        p00, p01, p11, r00, r01, r11 = P
+        Pn = [p00 + 2 * dt * p01 + dt2 * p11 + q4, p01 + dt * p11 + q3, p11 + q2,
+              r00 + 2 * dt * r01 + dt2 * r11 + q4, r01 + dt * r11 + q3, r11 + q2]
         return xn, Pn
 
     @staticmethod
@@ -178,13 +178,16 @@ class BallStateEstimator:
             if self._rejected_in_row >= cfg.reacquire_after:
                 self._start(t_s, z0, z1)
             return
-        for axis, (innovation, s) in enumerate(((i0, s0), (i1, s1))):
-            j, xi = 3 * axis, 2 * axis
-            p00, p01, p11 = P[j], P[j + 1], P[j + 2]
-            k0, k1 = p00 / s, p01 / s
-            x[xi] += k0 * innovation
-            x[xi + 1] += k1 * innovation
-            P[j], P[j + 1], P[j + 2] = (1 - k0) * p00, (1 - k0) * p01, p11 - k1 * p01
+        # Per axis: gain K = P[:, 0] / s, x += K · innovation, P = (I − K H) P.
+        p00, p01, p11, r00, r01, r11 = P
+        k0, k1 = p00 / s0, p01 / s0
+        x[0] += k0 * i0
+        x[1] += k1 * i0
+        P[0], P[1], P[2] = (1 - k0) * p00, (1 - k0) * p01, p11 - k1 * p01
+        k0, k1 = r00 / s1, r01 / s1
+        x[2] += k0 * i1
+        x[3] += k1 * i1
+        P[3], P[4], P[5] = (1 - k0) * r00, (1 - k0) * r01, r11 - k1 * r01
         self._last_accept_t = t_s
         self._rejected_in_row = 0
         self.accepted += 1

@@ -162,7 +162,9 @@ class ObservationBuilder:
         vx = cy * a
         vy = sx * sy * a + cx * b
         vz = -cx * sy * a + sx * b
+        vx = lim if vx > lim else (-lim if vx < -lim else vx)
+        vy = lim if vy > lim else (-lim if vy < -lim else vy)
+        vz = lim if vz > lim else (-lim if vz < -lim else vz)
         return np.array((cy * u + sy * r, sx * sy * u + cx * v - sx * cy * r,
-                         -cx * sy * u + sx * v + cx * cy * r,
-                         min(max(vx, -lim), lim), min(max(vy, -lim), lim),
-                         min(max(vz, -lim), lim), theta_x, theta_y), dtype=np.float32)
+                         -cx * sy * u + sx * v + cx * cy * r, vx, vy, vz, theta_x, theta_y),
+                        dtype=np.float32)

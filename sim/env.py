@@ -213,20 +213,22 @@ class BallPlateEnv(gym.Env):
         if self.params is None:
             raise RuntimeError("call reset() before step()")
         try:
-            ax, ay = float(action[0]), float(action[1])
-            if len(action) != 2:
-                raise IndexError
-        except (TypeError, IndexError, ValueError):
+            ax, ay = action.tolist() if isinstance(action, np.ndarray) else action
+            ax, ay = float(ax), float(ay)
+        except (TypeError, ValueError):
             raise ValueError(f"action must be a pair [dtheta_x, dtheta_y], "
                              f"got {action!r}") from None
         if not (math.isfinite(ax) and math.isfinite(ay)):
             raise ValueError(f"action must be finite, got action={[ax, ay]!r}")
         cfg = self.config
         bound, limit = cfg.action_bound_rad, cfg.tilt_limit_rad
-        ax = min(max(ax, -bound), bound)
-        ay = min(max(ay, -bound), bound)
-        tx = min(max(self._target[0] + ax, -limit), limit)
-        ty = min(max(self._target[1] + ay, -limit), limit)
+        # Clip the change to ±bound and the new target to ±limit (conditional expressions:
+        # this runs every step, and min/max calls cost more).
+        ax = bound if ax > bound else (-bound if ax < -bound else ax)
+        ay = bound if ay > bound else (-bound if ay < -bound else ay)
+        tx, ty = self._target[0] + ax, self._target[1] + ay
+        tx = limit if tx > limit else (-limit if tx < -limit else tx)
+        ty = limit if ty > limit else (-limit if ty < -limit else ty)
         self._target = [tx, ty]
         self._servo_queue.append((self._t + self._delay, tx, ty))
 
@@ -307,7 +309,7 @@ class BallPlateEnv(gym.Env):
         u, v, w = physics.ball_position_plate()
         half = self._half
         # The camera cannot see a ball that has fallen off the plate.
-        visible = abs(u) <= half and abs(v) <= half and w >= 0.0
+        visible = -half <= u <= half and -half <= v <= half and w >= 0.0
         lift = w - self.params.ball_radius_m
         if lift > 1e-4:
             # A ball in the air is seen from above, along the world vertical: the tracker
@@ -316,15 +318,21 @@ class BallPlateEnv(gym.Env):
             s = lift / (math.cos(qx) * math.cos(qy))
             u += s * math.cos(qx) * math.sin(qy)
             v -= s * math.sin(qx)
+        rng, noise, dropout = self._rng, self._noise, self._dropout
         while self._next_frame_t <= t_s + 1e-12:
-            mu, mv = self._measure(u, v)
-            seen = visible and not (self._dropout > 0.0 and self._rng.random() < self._dropout)
+            if noise > 0.0:  # what _measure does, inline: this runs every camera frame
+                nu, nv = rng.normal(0.0, noise, size=2).tolist()
+                mu, mv = u + nu, v + nv
+            else:
+                mu, mv = u, v
+            seen = visible and not (dropout > 0.0 and rng.random() < dropout)
             self._frames.append((self._next_frame_t + self._latency, mu, mv, seen))
             self._next_frame_t += self._frame_dt
 
     def _observation(self, t_s: float) -> np.ndarray:
         obs = self._builder.observation(t_s, (self._target[0], self._target[1]))
-        if obs[0] < -1.0 or obs[0] > 1.0 or obs[1] < -1.0 or obs[1] > 1.0:
+        x, y = obs[:2].tolist()
+        if not (-1.0 <= x <= 1.0 and -1.0 <= y <= 1.0):
             np.clip(obs, self._obs_low, self._obs_high, out=obs)
         return obs
 
@@ -333,7 +341,7 @@ class BallPlateEnv(gym.Env):
         rw = self.config.reward
         pp, vp = state.position_plate_m, state.velocity_plate_mps
         tx, ty = self._target
-        d = math.hypot(pp[0], pp[1])
+        d, speed = state.distance_m, state.speed_mps
         return {
             "t_s": t_s,
             "position_plate_m": pp,
@@ -343,7 +351,7 @@ class BallPlateEnv(gym.Env):
             "commanded_tilt_rad": (tx, ty),
             "off_plate": state.off_plate,
             "reward_distance": -rw.distance_weight * d / self._half if rewards else 0.0,
-            "reward_velocity": -rw.velocity_weight * math.hypot(vp[0], vp[1]) if rewards else 0.0,
+            "reward_velocity": -rw.velocity_weight * speed if rewards else 0.0,
             "reward_angle": -rw.angle_weight * (tx * tx + ty * ty) if rewards else 0.0,
             "reward_bonus": (rw.bonus if d < rw.bonus_radius_m else 0.0) if rewards else 0.0,
             "reward_precision": ((rw.precision_bonus if d < rw.precision_radius_m else 0.0)

@@ -145,6 +145,10 @@ class BallState:
     """Ball velocity relative to the plate surface, in the plate frame (m/s)."""
     off_plate: bool = False
     """True once the ball centre is outside the plate's square or below its top surface."""
+    distance_m: float = 0.0
+    """Distance of the ball centre from the plate centre, in the plate plane (metres)."""
+    speed_mps: float = 0.0
+    """Speed of the ball along the plate (the in-plane part of ``velocity_plate_mps``, m/s)."""
 
 
 def display_available() -> bool:
@@ -357,10 +361,11 @@ class PlatePhysics:
         half = self.params.plate_half_size_m
         off = abs(u) > half or abs(v) > half or w < 0.0
         # One array, four views of it: cheaper than four small arrays.
-        a = np.array((px, py, pz, vx, vy, vz, u, v, w,
-                      cy * rx + sx * sy * ry - cx * sy * rz, cx * ry + sx * rz,
+        pu, pv = cy * rx + sx * sy * ry - cx * sy * rz, cx * ry + sx * rz
+        a = np.array((px, py, pz, vx, vy, vz, u, v, w, pu, pv,
                       sy * rx - sx * cy * ry + cx * cy * rz))
-        return BallState(a[0:3], a[3:6], a[6:9], a[9:12], off)
+        return BallState(a[0:3], a[3:6], a[6:9], a[9:12], off, math.hypot(u, v),
+                         math.hypot(pu, pv))
 
     def close(self) -> None:
         """Disconnect from PyBullet; the object cannot be used afterwards."""
