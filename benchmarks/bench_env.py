@@ -26,21 +26,29 @@ from deploy.observation import ObservationBuilder  # noqa: E402
 from sim.env import BallPlateEnv  # noqa: E402
 
 
-def bench_env(preset: str, steps: int) -> float:
-    """Control steps per second of BallPlateEnv with a small constant action."""
+def bench_env(preset: str, steps: int) -> tuple[float, float, int]:
+    """``(step-only steps/s, steps/s with resets, resets)`` of BallPlateEnv, constant action.
+
+    The bare baseline never resets, so the figure compared with it times ``step`` alone; the
+    episode resets (a ball that rolls off a trimmed plate, a new drop) are timed apart.
+    """
     env = BallPlateEnv(preset=preset)
     env.reset(seed=0, options={"ball_xy_m": (0.0, 0.0), "ball_velocity_mps": (0.0, 0.0)})
     action = np.zeros(2, dtype=np.float32)
-    done = 0
-    start = time.perf_counter()
-    while done < steps:
+    clock = time.perf_counter
+    stepping = resetting = 0.0
+    resets = 0
+    for done in range(1, steps + 1):
+        t0 = clock()
         _, _, terminated, truncated, _ = env.step(action)
-        done += 1
+        t1 = clock()
+        stepping += t1 - t0
         if terminated or truncated:
             env.reset(seed=done)
-    elapsed = time.perf_counter() - start
+            resetting += clock() - t1
+            resets += 1
     env.close()
-    return steps / elapsed
+    return steps / stepping, steps / (stepping + resetting), resets
 
 
 def bench_bare(preset: str, steps: int) -> float:
@@ -93,10 +101,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--preset", default="rig")
     args = parser.parse_args(argv)
 
-    env_rates, bare_rates, builder_rates = [], [], []
+    env_rates, with_reset_rates, bare_rates, builder_rates = [], [], [], []
+    resets = 0
     for _ in range(args.repeats):  # interleaved, so drift of a noisy machine hits both alike
         bare_rates.append(bench_bare(args.preset, args.steps))
-        env_rates.append(bench_env(args.preset, args.steps))
+        step_rate, with_resets, n_resets = bench_env(args.preset, args.steps)
+        env_rates.append(step_rate)
+        with_reset_rates.append(with_resets)
+        resets += n_resets
         builder_rates.append(bench_builder(args.steps))
     print(f"preset {args.preset}, {args.repeats} interleaved timings of {args.steps} control "
           f"steps at 50 Hz (240 Hz physics)")
@@ -116,6 +128,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{label}] ratio env / bare (time per step): {per_step_env / per_step_bare:.2f}x "
               f"(goal <= 2x); without the builder: "
               f"{(per_step_env - per_step_builder) / per_step_bare:.2f}x")
+        per_step_reset = 1e6 / pick(with_reset_rates)
+        print(f"[{label}] with the episode resets counted in ({resets / args.repeats:.1f} per "
+              f"{args.steps} steps): {per_step_reset:6.1f} us/step, "
+              f"{per_step_reset / per_step_bare:.2f}x bare")
     return 0
 
 
