@@ -255,11 +255,15 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     from firmware_protocol.client import LinkConfig
     from firmware_protocol.device_sim import FaultConfig, start_device_sim
     from firmware_protocol.world_state import WorldStateReader
+
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     policy = load_policy(cfg.controller, cfg.period_s)
     calibration = default_calibration()
     starts = demo_starts(cfg)
+    # The pure-simulation run first: it takes seconds, and it loads the simulator now, together
+    # with the device process, so a long run never mixes two versions of the simulator's code.
+    sim = sim_episodes(policy, starts) if cfg.compare_sim else None
     faults = FaultConfig(flip_rate=cfg.corrupt_rate, stall_at_s=cfg.stall_at_s,
                          stall_for_s=cfg.stall_for_s, reset_at_s=cfg.reset_at_s,
                          latency_ms=cfg.line_latency_ms, seed=cfg.faults_seed)
@@ -315,8 +319,7 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
                                                      "watchdog_trips") if k in device_status},
         **cfg.extra,
     })
-    if cfg.compare_sim:
-        sim = sim_episodes(policy, starts)
+    if sim is not None:
         summary["sim_success_rate"] = sum(e["success"] for e in sim) / len(sim)
         summary["sim_episode_results"] = sim
         summary["paired"] = paired_outcomes(episodes, sim)
