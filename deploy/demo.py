@@ -32,7 +32,7 @@ from deploy.atomic import write_json_atomic
 from deploy.observation import plate_rotation
 
 __all__ = ["DemoConfig", "TruthLocator", "demo_starts", "device_episode", "main",
-           "paired_outcomes", "run_demo", "sim_episodes"]
+           "paired_outcomes", "run_demo", "score_ball", "sim_episodes"]
 
 
 @dataclass
@@ -161,11 +161,30 @@ class TruthLocator:
         return BallMeasurement(found, position, 1.0 if found else 0.0, Detection.not_found())
 
 
+def score_ball(t_s: np.ndarray, distance_m: np.ndarray, t0_s: float, period_s: float,
+               episode_s: float, dropped: bool) -> dict[str, Any]:
+    """Score one ball from the true distances sampled at cycle times ``t_s``, with the
+    definitions of ``ballplate-eval``, on the simulator's control grid: the distance is
+    interpolated at ``t0_s + k · period_s`` (k = 1 … episode_s / period_s), so late or missing
+    cycles neither shorten nor lengthen the episode. It counts as complete only when a sample
+    reaches the episode's end."""
+    from sim.evaluate import FINE_RADIUS_M, SUCCESS_RADIUS_M, settle_time
+
+    t, dist = np.asarray(t_s, float), np.asarray(distance_m, float)
+    grid = t0_s + period_s * np.arange(1, int(round(episode_s / period_s)) + 1)
+    d = np.interp(grid[grid <= t[-1] + 1e-9], t, dist) if t.size else np.zeros(0)
+    complete = bool(t.size and d.size == grid.size)
+    last_second = d[-max(1, int(round(1.0 / period_s))):]
+    success = bool(not dropped and complete and np.all(last_second < SUCCESS_RADIUS_M))
+    return {"dropped": bool(dropped), "success": success,
+            "settle_2cm_s": None if dropped else settle_time(d, SUCCESS_RADIUS_M, period_s),
+            "settle_5mm_s": None if dropped else settle_time(d, FINE_RADIUS_M, period_s),
+            "final_distance_m": float(d[-1]) if d.size else None}
+
+
 def _run_ball(cfg: DemoConfig, session: Any, device: Any, scenario: Any, starts: Any,
               latest: dict[str, Any], truth: Any) -> dict[str, Any]:
     """Drop one ball of the scenario set, run the loop on it and score it from the truth."""
-    from sim.evaluate import FINE_RADIUS_M, SUCCESS_RADIUS_M, settle_time
-
     period = session.policy.period_s
     device.remove_ball()
     session.run(cfg.settle_pause_s)
@@ -206,29 +225,21 @@ def _run_ball(cfg: DemoConfig, session: Any, device: Any, scenario: Any, starts:
         s = latest["state"]
         if s is not None and s.episode == episode and s.off_plate:
             return True
-        return ball["t0"] is not None and time.monotonic() - ball["t0"] >= cfg.episode_s
+        # Over once a cycle has sampled the ball at or past the episode's end: stopping by the
+        # clock instead would end an episode short whenever a stall spans its last cycles.
+        return bool(ball["t0"] is not None and samples
+                    and samples[-1][0] >= ball["t0"] + cfg.episode_s)
 
     session.run(cfg.episode_s + cfg.hold_timeout_s + 1.0, should_stop, on_cycle)
     s = latest["state"]
     dropped = bool(s is not None and s.episode == episode and s.off_plate)
     t0 = ball["t0"] if ball["t0"] is not None else t_drop
-    # Score on the simulator's control grid (a late cycle must not shorten the episode): the
-    # true distance interpolated at release + k * period.
     t, dist = (np.asarray(v) for v in zip(*samples, strict=True)) if samples else (
         np.zeros(0), np.zeros(0))
-    grid = t0 + period * np.arange(1, int(round(cfg.episode_s / period)) + 1)
-    d = np.interp(grid[grid <= t[-1]], t, dist) if t.size else np.zeros(0)
-    complete = t.size > 0 and t[-1] - t0 >= cfg.episode_s - 2 * period
-    last_second = d[-max(1, int(round(1.0 / period))):]
-    success = bool(not dropped and complete and d.size
-                   and np.all(last_second < SUCCESS_RADIUS_M))
     return {
         "index": scenario.index, "edge": bool(scenario.edge),
         "start_xy_m": [x, y], "start_velocity_mps": [vx, vy],
-        "dropped": dropped, "success": success,
-        "settle_2cm_s": None if dropped else settle_time(d, SUCCESS_RADIUS_M, period),
-        "settle_5mm_s": None if dropped else settle_time(d, FINE_RADIUS_M, period),
-        "final_distance_m": float(d[-1]) if d.size else None,
+        **score_ball(t, dist, t0, period, cfg.episode_s, dropped),
         "first_seen_s": ball["first_seen_s"],
         "released_after_s": t0 - t_drop,
         "late_cycles": session.loop.scheduler.stats.deadline_misses - misses_before,

@@ -3,9 +3,10 @@ physics, and loop and simulation outcomes are paired ball by ball."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from deploy.demo import DemoConfig, demo_starts, device_episode, paired_outcomes
+from deploy.demo import DemoConfig, demo_starts, device_episode, paired_outcomes, score_ball
 
 
 def test_paired_outcomes_count_each_ball_once() -> None:
@@ -41,3 +42,32 @@ def test_demo_config_names_a_bad_start() -> None:
         DemoConfig(start="thrown")
     with pytest.raises(ValueError, match="line_latency_ms"):
         DemoConfig(line_latency_ms=-1.0)
+
+
+def _cycles(t0: float, end_s: float, gap_at_s: float | None = None) -> np.ndarray:
+    """Cycle times every 20 ms after t0 up to end_s, with one 100 ms stall at gap_at_s."""
+    t = t0 + 0.02 * np.arange(1, int(round(end_s / 0.02)) + 1)
+    if gap_at_s is not None:
+        t = t[(t - t0 <= gap_at_s) | (t - t0 >= gap_at_s + 0.1 - 1e-9)]
+    return t
+
+
+def test_a_stall_over_the_last_cycles_does_not_fail_a_settled_ball() -> None:
+    t0 = 1000.0
+    t = _cycles(t0, 10.02, gap_at_s=9.92)  # a stall from 9.92 s to 10.02 s
+    dist = np.full(t.size, 0.008)
+    scored = score_ball(t, dist, t0, 0.02, 10.0, dropped=False)
+    assert scored["success"] and scored["settle_2cm_s"] == 0.0
+    # ... but an episode whose samples stop short of its end is not complete
+    short = t <= t0 + 9.92
+    assert not score_ball(t[short], dist[short], t0, 0.02, 10.0, dropped=False)["success"]
+
+
+def test_scoring_uses_the_final_second_on_the_control_grid() -> None:
+    t0 = 5.0
+    t = _cycles(t0, 10.0, gap_at_s=4.0)
+    dist = np.where(t - t0 < 9.5, 0.01, 0.03)  # leaves the 2 cm disc half a second before the end
+    scored = score_ball(t, dist, t0, 0.02, 10.0, dropped=False)
+    assert not scored["success"] and scored["settle_2cm_s"] is None
+    assert scored["final_distance_m"] == pytest.approx(0.03)
+    assert not score_ball(t, np.full(t.size, 0.01), t0, 0.02, 10.0, dropped=True)["success"]
