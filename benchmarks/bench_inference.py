@@ -43,24 +43,39 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     from onnx import numpy_helper
 
+    from training.symmetry import mirror_group
+
     torch.set_num_threads(1)
     policy = OnnxPolicy(args.model)
     model = onnx.load(args.model)
     weights = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
-    # Rebuild the actor from the graph's own tensors: Gemm weights are [out, in].
-    mats = [w for w in weights.values() if w.ndim == 2]
-    biases = [w for w in weights.values() if w.ndim == 1 and w.shape[0] != 8]
-    scale = next(w for w in weights.values() if w.ndim == 1 and w.shape[0] == 8)
+    # Rebuild the actor from the graph's own tensors, layer by layer in graph order: a Gemm
+    # weight is [out, in] (transB), a MatMul weight [in, out].
+    mats = []
+    for node in model.graph.node:
+        if node.op_type in ("Gemm", "MatMul"):
+            w = next(weights[name] for name in node.input if name in weights)
+            mats.append(w if node.op_type == "Gemm" else w.T)
+    biases = [weights[k] for k in sorted((k for k in weights if k.endswith(".bias")),
+                                         key=lambda k: int(k.split(".")[-2]))]
+    scale = weights["actor.obs_scale"]
     bound = policy.action_bound_rad
     if len(mats) != len(biases):
         raise SystemExit(f"unexpected graph initialisers: {[w.shape for w in weights.values()]}")
+    # A mirror-symmetric policy averages the actor over the plate's four mirror images.
+    symmetric = policy.metadata.get("mirror_symmetric") == "true"
+    if symmetric:
+        obs_signs_t, action_signs_t = mirror_group()
+    else:
+        obs_signs_t, action_signs_t = torch.ones(1, 8), torch.ones(1, 2)
+    obs_signs, action_signs = obs_signs_t.numpy(), action_signs_t.numpy()
 
     def numpy_act(obs: np.ndarray) -> np.ndarray:
-        x = obs / scale
+        x = (obs_signs * obs) / scale
         for w, b in zip(mats[:-1], biases[:-1], strict=True):
-            x = np.maximum(w @ x + b, 0.0)
-        mean = (mats[-1] @ x + biases[-1])[:2]
-        return np.clip(np.tanh(mean) * bound, -bound, bound)
+            x = np.maximum(x @ w.T + b, 0.0)
+        mean = (x @ mats[-1].T + biases[-1])[:, :2]
+        return np.clip((np.tanh(mean) * action_signs).mean(0) * bound, -bound, bound)
 
     layers: list[torch.nn.Module] = []
     for i, (w, b) in enumerate(zip(mats, biases, strict=True)):
@@ -73,8 +88,9 @@ def main(argv: list[str] | None = None) -> int:
 
     def torch_act(obs: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
-            mean = net(torch.from_numpy(obs) / scale_t)[:2]
-            return (torch.tanh(mean) * bound).clamp(-bound, bound).numpy()
+            mean = net(torch.from_numpy(obs) * obs_signs_t / scale_t)[:, :2]
+            action = (torch.tanh(mean) * action_signs_t).mean(0) * bound
+            return action.clamp(-bound, bound).numpy()
 
     options = ort.SessionOptions()
     options.intra_op_num_threads = 1
@@ -100,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         t = _timings(fn, obs, args.repeats)
         rows.append((name, float(np.median(t)), float(np.percentile(t, 99))))
     base = rows[0][1]
-    print(f"one observation, 1 thread, {args.repeats} calls each, model {args.model}")
+    print(f"one observation, 1 thread, {args.repeats} calls each, model {args.model}"
+          f"{' (mirror-symmetric: 4 images per call)' if symmetric else ''}")
     print(f"{'runner':32s} {'median µs':>10s} {'p99 µs':>10s} {'median vs torch':>16s}")
     for name, med, p99 in rows:
         print(f"{name:32s} {med:10.1f} {p99:10.1f} {base / med:15.2f}×")
