@@ -3,6 +3,7 @@ Stable-Baselines3, side by side in one run, on BallPlate-v0.
 
     nice .venv/bin/python benchmarks/bench_sac.py                     # both parts
     nice .venv/bin/python benchmarks/bench_sac.py --env-steps 0       # update speed only
+    nice .venv/bin/python benchmarks/bench_sac.py --bf16              # with bf16_matmuls
 
 Both use the original design's networks (256×256 actor and twin critics), batch 256, replay 1e6,
 Adam 3e-4, γ 0.99, τ 0.005, and the default policy's settings (automatic temperature from 0.2
@@ -139,15 +140,18 @@ def main(argv: list[str] | None = None) -> int:
                         help="env steps each trainer learns for in part 2 (0: skip part 2)")
     parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes per set")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--bf16", action="store_true",
+                        help="this trainer with bf16_matmuls (hidden layers in bfloat16)")
     args = parser.parse_args(argv)
     cfg = SACConfig(env_preset="rig", env_kwargs={"action_bound_rad": 0.03}, num_envs=4,
                     curriculum_steps=0, threads=args.threads, initial_alpha=0.2,
-                    target_entropy=-4.0, seed=0)
+                    target_entropy=-4.0, seed=0, bf16_matmuls=args.bf16)
     if args.rounds:
         ours, theirs = update_speed(cfg, args.rounds, args.updates)
         mo, mt = statistics.median(ours), statistics.median(theirs)
         ratios = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
-        print(f"\nSAC updates/s (median of {args.rounds} rounds, {args.threads} thread(s)): "
+        print(f"\nSAC updates/s (median of {args.rounds} rounds, {args.threads} thread(s)"
+              f"{', ballplate with bf16 hidden layers' if args.bf16 else ''}): "
               f"ballplate {mo:.1f}, Stable-Baselines3 {mt:.1f}, ratio {mo / mt:.2f}× "
               f"(median of the per-round ratios {ratios:.2f}×; target ≥ 2×)")
     if args.env_steps:

@@ -100,6 +100,10 @@ class SACConfig:
     """Torch intra-op threads (this machine has 2 cores shared by several jobs)."""
     compile: bool = True
     """Compile the whole update into one graph with ``torch.compile`` (15-25 s once per run)."""
+    bf16_matmuls: bool = False
+    """Hidden-layer matmuls of the update in bfloat16, output layers, weights and optimiser
+    state in float32 (``training.sac.mlp``): ~1.5× the updates per second on a CPU with AMX
+    or AVX-512 BF16; slower elsewhere (docs/RESULTS.md)."""
 
     # --- evaluation, logging, checkpoints ---
     eval_interval_steps: int = 20_000

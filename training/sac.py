@@ -104,23 +104,34 @@ class Critic(nn.Module):
                 for p in (layer.weight, layer.bias)]
 
 
-def mlp(params: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
-    """The MLP of ``params = [w1, b1, ..., w_out, b_out]``: ReLU between layers, linear out."""
+def mlp(params: list[torch.Tensor], x: torch.Tensor, bf16: bool = False) -> torch.Tensor:
+    """The MLP of ``params = [w1, b1, ..., w_out, b_out]``: ReLU between layers, linear out.
+
+    With ``bf16`` the hidden layers compute in bfloat16 (AMX on this CPU: ~1.5× faster
+    updates) and the output layer in float32, so Q-values and action means keep float32
+    resolution; weights and their gradients stay float32.
+    """
+    if bf16:
+        x = x.to(torch.bfloat16)
+        for i in range(0, len(params) - 2, 2):
+            x = torch.relu(F.linear(x, params[i].to(torch.bfloat16),
+                                    params[i + 1].to(torch.bfloat16)))
+        return F.linear(x.float(), params[-2], params[-1])
     for i in range(0, len(params) - 2, 2):
         x = torch.relu(F.linear(x, params[i], params[i + 1]))
     return F.linear(x, params[-2], params[-1])
 
 
 def actor_sample(actor: list[torch.Tensor], obs_n: torch.Tensor, noise: torch.Tensor,
-                 log_std_min: float = -20.0,
-                 log_std_max: float = 2.0) -> tuple[torch.Tensor, torch.Tensor]:
+                 log_std_min: float = -20.0, log_std_max: float = 2.0,
+                 bf16: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """Reparameterised sample ``a = tanh(μ + σ·ε)`` in (-1, 1) and its log-probability.
 
     ``obs_n`` is the normalised observation, ``noise`` is ε ~ N(0, I) of the action's shape.
     The density is the Gaussian's of ``z = μ + σ·ε`` (written out: (z − μ)/σ is ε) corrected for
     the tanh by log(1 − a² + 1e-6), as in the original design.
     """
-    mean, log_std = mlp(actor, obs_n).chunk(2, dim=-1)
+    mean, log_std = mlp(actor, obs_n, bf16).chunk(2, dim=-1)
     log_std = log_std.clamp(log_std_min, log_std_max)
     action = torch.tanh(mean + log_std.exp() * noise)
     log_prob = (-0.5 * noise.square() - log_std - _HALF_LOG_2PI
@@ -168,6 +179,8 @@ class SACHyper:
     target_entropy: float
     log_std_min: float
     log_std_max: float
+    bf16: bool = False
+    """Hidden-layer matmuls in bfloat16 (see :func:`mlp`)."""
 
 
 @dataclass
@@ -200,15 +213,16 @@ def sac_update(s: SACState, obs: torch.Tensor, actions: torch.Tensor, rewards: t
 
     # Critics: regress both Q's onto r + γ (min Q_target(s', a') − α log π(a'|s')), a' ~ π(s').
     next_a, next_log_prob = actor_sample(s.actor, next_obs, noise[0],
-                                         hp.log_std_min, hp.log_std_max)
+                                         hp.log_std_min, hp.log_std_max, hp.bf16)
     next_in = torch.cat([next_obs, next_a], dim=-1)
-    next_q = torch.min(mlp(s.q1_target, next_in), mlp(s.q2_target, next_in)).squeeze(-1)
+    next_q = torch.min(mlp(s.q1_target, next_in, hp.bf16),
+                       mlp(s.q2_target, next_in, hp.bf16)).squeeze(-1)
     target = rewards + hp.gamma * (1.0 - terminated) * (next_q - alpha * next_log_prob)
 
     def critic_loss_fn(q1: list[torch.Tensor], q2: list[torch.Tensor]) -> torch.Tensor:
         x = torch.cat([obs, actions], dim=-1)
-        return 0.5 * (F.mse_loss(mlp(q1, x).squeeze(-1), target)
-                      + F.mse_loss(mlp(q2, x).squeeze(-1), target))
+        return 0.5 * (F.mse_loss(mlp(q1, x, hp.bf16).squeeze(-1), target)
+                      + F.mse_loss(mlp(q2, x, hp.bf16).squeeze(-1), target))
 
     (g_q1, g_q2), critic_loss = torch.func.grad_and_value(critic_loss_fn, argnums=(0, 1))(
         s.q1, s.q2)
@@ -217,9 +231,10 @@ def sac_update(s: SACState, obs: torch.Tensor, actions: torch.Tensor, rewards: t
     # Actor: minimise α log π(a|s) − min Q(s, a) through a = tanh(μ + σ ε). The critics are
     # closed-over constants here, so no gradient is wasted on their weights.
     def actor_loss_fn(actor: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        a, log_prob = actor_sample(actor, obs, noise[1], hp.log_std_min, hp.log_std_max)
+        a, log_prob = actor_sample(actor, obs, noise[1], hp.log_std_min, hp.log_std_max,
+                                   hp.bf16)
         x = torch.cat([obs, a], dim=-1)
-        q = torch.min(mlp(s.q1, x), mlp(s.q2, x)).squeeze(-1)
+        q = torch.min(mlp(s.q1, x, hp.bf16), mlp(s.q2, x, hp.bf16)).squeeze(-1)
         return (alpha * log_prob - q).mean(), log_prob
 
     g_actor, (actor_loss, log_prob) = torch.func.grad_and_value(actor_loss_fn, has_aux=True)(

@@ -138,7 +138,7 @@ class Trainer:
         hp = SACHyper(gamma=cfg.gamma, tau=cfg.tau, actor_lr=cfg.actor_lr,
                       critic_lr=cfg.critic_lr, alpha_lr=cfg.alpha_lr, adam_eps=cfg.adam_eps,
                       target_entropy=target_entropy, log_std_min=cfg.log_std_min,
-                      log_std_max=cfg.log_std_max)
+                      log_std_max=cfg.log_std_max, bf16=cfg.bf16_matmuls)
         update = functools.partial(sac_update, hp=hp)
         self.update = torch.compile(update) if cfg.compile else update
         self.buffer = ReplayBuffer(cfg.buffer_size, obs_dim, self.action_dim, seed=cfg.seed)

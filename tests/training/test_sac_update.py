@@ -171,3 +171,25 @@ def test_one_update_matches_a_plain_autograd_and_torch_adam_reference():
     for mine, theirs in ((actor, ref_actor), *zip(critics, ref_critics, strict=True)):
         for p, q in zip(mine.parameters(), theirs.parameters(), strict=True):
             assert torch.allclose(p, q.detach(), atol=2e-6), "weights differ after one update"
+
+
+def test_bf16_update_stays_float32_and_close_to_the_float32_update():
+    """bf16_matmuls changes only the hidden layers' arithmetic: the weights, moments and losses
+    stay float32, and one update moves the weights as the float32 update does, to bf16's
+    precision (2^-8 relative on the hidden activations)."""
+    _, _, s32 = _state(seed=5)
+    _, _, s16 = _state(seed=5)
+    batch = _batch()
+    losses32 = sac_update(s32, *batch, _hyper())
+    losses16 = sac_update(s16, *batch, _hyper(bf16=True))
+    assert all(p.dtype == torch.float32 for p in s16.actor + s16.q1 + s16.critic_opt.v)
+    assert losses16.dtype == torch.float32
+    torch.testing.assert_close(losses16, losses32, rtol=0.05, atol=0.05)
+    _, _, s0 = _state(seed=5)
+    for before, p32, p16 in zip(s0.actor + s0.q1, s32.actor + s32.q1, s16.actor + s16.q1,
+                                strict=True):
+        step32, step16 = p32 - before, p16 - before
+        # Adam's first step is ±lr per weight wherever the gradient is not tiny: the bf16 step
+        # has the float32 step's sign almost everywhere.
+        agree = (torch.sign(step32) == torch.sign(step16)).float().mean()
+        assert agree > 0.9, agree
