@@ -112,14 +112,20 @@ class BallStateEstimator:
                    q: float) -> tuple[list[float], list[float]]:
         # x' = F x + B a and P' = F P F^T + Q, F = [[1, dt], [0, 1]], white-acceleration Q;
         # written out per axis (this runs every camera frame of every training step).
+        xn = BallStateEstimator._predict(x, dt, a0, a1)
         dt2 = dt * dt
-        xn = [x[0] + x[1] * dt + 0.5 * a0 * dt2, x[1] + a0 * dt,
-              x[2] + x[3] * dt + 0.5 * a1 * dt2, x[3] + a1 * dt]
         q4, q3, q2 = q * dt2 * dt2 / 4, q * dt2 * dt / 2, q * dt2
         p00, p01, p11, r00, r01, r11 = P
         Pn = [p00 + 2 * dt * p01 + dt2 * p11 + q4, p01 + dt * p11 + q3, p11 + q2,
               r00 + 2 * dt * r01 + dt2 * r11 + q4, r01 + dt * r11 + q3, r11 + q2]
         return xn, Pn
+
+    @staticmethod
+    def _predict(x: list[float], dt: float, a0: float, a1: float) -> list[float]:
+        """The state ``[p0, v0, p1, v1]`` ``dt`` later under the acceleration input."""
+        dt2 = dt * dt
+        return [x[0] + x[1] * dt + 0.5 * a0 * dt2, x[1] + a0 * dt,
+                x[2] + x[3] * dt + 0.5 * a1 * dt2, x[3] + a1 * dt]
 
     @staticmethod
     def _accel(accel_mps2: np.ndarray | None) -> tuple[float, float]:
@@ -213,10 +219,5 @@ class BallStateEstimator:
         the first measurement): the numbers of :meth:`state` without building arrays."""
         if self._t is None:
             return 0.0, 0.0, 0.0, 0.0
-        x = self._x
-        if t_s > self._t:
-            dt = t_s - self._t
-            dt2 = dt * dt
-            return (x[0] + x[1] * dt + 0.5 * a0 * dt2, x[2] + x[3] * dt + 0.5 * a1 * dt2,
-                    x[1] + a0 * dt, x[3] + a1 * dt)
+        x = self._predict(self._x, t_s - self._t, a0, a1) if t_s > self._t else self._x
         return x[0], x[2], x[1], x[3]

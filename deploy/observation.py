@@ -81,9 +81,14 @@ def plate_rotation(theta_x: float, theta_y: float) -> np.ndarray:
 def rolling_acceleration(theta_x: float, theta_y: float,
                          rolling_factor: float = ROLLING_FACTOR_SOLID) -> np.ndarray:
     """In-plane acceleration (plate frame, m/s²) of a ball rolling on the tilted plate."""
+    return np.array(_rolling_acceleration(theta_x, theta_y, rolling_factor))
+
+
+def _rolling_acceleration(theta_x: float, theta_y: float,
+                          rolling_factor: float) -> tuple[float, float]:
     # Gravity in the plate frame is R^T (0, 0, -g) = -g (R[2, 0], R[2, 1], R[2, 2]).
     g = rolling_factor * GRAVITY_MPS2
-    return np.array((g * math.cos(theta_x) * math.sin(theta_y), -g * math.sin(theta_x)))
+    return g * math.cos(theta_x) * math.sin(theta_y), -g * math.sin(theta_x)
 
 
 class ObservationBuilder:
@@ -135,9 +140,7 @@ class ObservationBuilder:
 
     def _accel(self) -> tuple[float, float]:
         """:func:`rolling_acceleration` of the held tilt, as two floats."""
-        theta_x, theta_y = self._tilt
-        g = self.rolling_factor * GRAVITY_MPS2
-        return g * math.cos(theta_x) * math.sin(theta_y), -g * math.sin(theta_x)
+        return _rolling_acceleration(self._tilt[0], self._tilt[1], self.rolling_factor)
 
     def observation(self, t_s: float, tilt_rad: tuple[float, float]) -> np.ndarray:
         """The observation at ``t_s`` (predicted ahead from the last measurement)."""

@@ -102,12 +102,12 @@ class PIDConfig:
     def __post_init__(self) -> None:
         _check_hold("PIDConfig", self.start_hold_s)
         require_positive("PIDConfig", kp_rad_per_m=self.kp_rad_per_m,
-                        integral_zone_m=self.integral_zone_m,
-                        kd_rad_per_mps=self.kd_rad_per_mps,
-                        integral_limit_rad=self.integral_limit_rad, control_hz=self.control_hz,
-                        action_bound_rad=self.action_bound_rad,
-                        rate_limit_rad=self.rate_limit_rad,
-                        tilt_limit_rad=self.tilt_limit_rad)
+                         integral_zone_m=self.integral_zone_m,
+                         kd_rad_per_mps=self.kd_rad_per_mps,
+                         integral_limit_rad=self.integral_limit_rad, control_hz=self.control_hz,
+                         action_bound_rad=self.action_bound_rad,
+                         rate_limit_rad=self.rate_limit_rad,
+                         tilt_limit_rad=self.tilt_limit_rad)
         if not (math.isfinite(self.ki_rad_per_ms) and self.ki_rad_per_ms >= 0):
             raise ValueError(f"PIDConfig.ki_rad_per_ms must be >= 0, got {self.ki_rad_per_ms!r}")
 
@@ -193,13 +193,13 @@ class LQRConfig:
     def __post_init__(self) -> None:
         _check_hold("LQRConfig", self.start_hold_s)
         require_positive("LQRConfig", position_std_m=self.position_std_m,
-                        integral_zone_m=self.integral_zone_m,
-                        velocity_std_mps=self.velocity_std_mps, tilt_std_rad=self.tilt_std_rad,
-                        action_std_rad=self.action_std_rad, rolling_factor=self.rolling_factor,
-                        integral_limit_ms=self.integral_limit_ms, control_hz=self.control_hz,
-                        action_bound_rad=self.action_bound_rad,
-                        rate_limit_rad=self.rate_limit_rad,
-                        tilt_limit_rad=self.tilt_limit_rad)
+                         integral_zone_m=self.integral_zone_m,
+                         velocity_std_mps=self.velocity_std_mps, tilt_std_rad=self.tilt_std_rad,
+                         action_std_rad=self.action_std_rad, rolling_factor=self.rolling_factor,
+                         integral_limit_ms=self.integral_limit_ms, control_hz=self.control_hz,
+                         action_bound_rad=self.action_bound_rad,
+                         rate_limit_rad=self.rate_limit_rad,
+                         tilt_limit_rad=self.tilt_limit_rad)
         if not (math.isfinite(self.integral_std_ms) and self.integral_std_ms >= 0):
             raise ValueError(f"LQRConfig.integral_std_ms must be >= 0, "
                              f"got {self.integral_std_ms!r}")

@@ -318,13 +318,9 @@ class BallPlateEnv(gym.Env):
             s = lift / (math.cos(qx) * math.cos(qy))
             u += s * math.cos(qx) * math.sin(qy)
             v -= s * math.sin(qx)
-        rng, noise, dropout = self._rng, self._noise, self._dropout
+        rng, dropout = self._rng, self._dropout
         while self._next_frame_t <= t_s + 1e-12:
-            if noise > 0.0:  # what _measure does, inline: this runs every camera frame
-                nu, nv = rng.normal(0.0, noise, size=2).tolist()
-                mu, mv = u + nu, v + nv
-            else:
-                mu, mv = u, v
+            mu, mv = self._measure(u, v)
             seen = visible and not (dropout > 0.0 and rng.random() < dropout)
             self._frames.append((self._next_frame_t + self._latency, mu, mv, seen))
             self._next_frame_t += self._frame_dt

@@ -22,18 +22,19 @@ MIRROR_X = ((1, 0, 0, 1, 0, 0, 0, 1), (0, 1))
 """(observation, action) entries whose sign flips in the mirror x → −x."""
 MIRROR_Y = ((0, 1, 0, 0, 1, 0, 1, 0), (1, 0))
 """(observation, action) entries whose sign flips in the mirror y → −y."""
+_MASKS = tuple(tuple(torch.tensor(m, dtype=torch.float32) for m in mirror)
+               for mirror in (MIRROR_X, MIRROR_Y))
 
 
 def mirror_signs(flip_x: torch.Tensor, flip_y: torch.Tensor
                  ) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-row sign vectors ``(obs_sign [n, 8], action_sign [n, 2])`` for boolean flips [n]."""
-    def signs(mask: tuple[int, ...], flip: torch.Tensor) -> torch.Tensor:
-        m = torch.tensor(mask, dtype=torch.float32)
-        return 1.0 - 2.0 * m * flip.to(torch.float32).unsqueeze(-1)
+    def signs(mask: torch.Tensor, flip: torch.Tensor) -> torch.Tensor:
+        return 1.0 - 2.0 * mask * flip.to(torch.float32).unsqueeze(-1)
 
-    obs_sign = signs(MIRROR_X[0], flip_x) * signs(MIRROR_Y[0], flip_y)
-    action_sign = signs(MIRROR_X[1], flip_x) * signs(MIRROR_Y[1], flip_y)
-    return obs_sign, action_sign
+    (x_obs, x_action), (y_obs, y_action) = _MASKS
+    return (signs(x_obs, flip_x) * signs(y_obs, flip_y),
+            signs(x_action, flip_x) * signs(y_action, flip_y))
 
 
 def mirror_batch(batch: tuple[torch.Tensor, ...], generator: torch.Generator
