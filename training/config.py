@@ -185,6 +185,11 @@ class SACConfig:
                              f"buffer_size ({self.buffer_size})")
         if not isinstance(self.env_kwargs, dict):
             raise ValueError(f"SACConfig.env_kwargs must be a mapping, got {self.env_kwargs!r}")
+        # A switch must be a real boolean: the string "false" from a config file is truthy.
+        for f in dataclasses.fields(self):
+            if str(f.type) == "bool" and not isinstance(getattr(self, f.name), bool):
+                raise ValueError(f"SACConfig.{f.name} must be true or false, "
+                                 f"got {getattr(self, f.name)!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form (tuples as lists)."""
