@@ -32,10 +32,9 @@ sys.path.insert(0, str(ROOT))
 def bare_pipeline_ms(frames: list[np.ndarray], repeats: int = 3) -> np.ndarray:
     """Per-frame ms of threshold+moments, one ONNX inference and one set-point write."""
     import cv2
-
-    from calibration.file import default_calibration
-    from deploy.policy import OnnxPolicy, default_policy_path
-    from firmware_protocol import codec
+    from ballplate.calibration.file import default_calibration
+    from ballplate.deploy.policy import OnnxPolicy, default_policy_path
+    from ballplate.firmware_protocol import codec
 
     color = default_calibration().color
     lo, hi = np.array(color.hsv_lower, np.uint8), np.array(color.hsv_upper, np.uint8)
@@ -67,7 +66,7 @@ def bare_pipeline_ms(frames: list[np.ndarray], repeats: int = 3) -> np.ndarray:
 
 def idle_scheduler_misses(period_s: float, cycles: int) -> tuple[int, float]:
     """Deadline misses of the same scheduler doing no work: the platform's own floor."""
-    from deploy.scheduler import DeadlineScheduler
+    from ballplate.deploy.scheduler import DeadlineScheduler
 
     sched = DeadlineScheduler(period_s)
     sched.start()
@@ -85,8 +84,8 @@ def main() -> int:
     p.add_argument("--out", default="runs/bench_deploy")
     args = p.parse_args()
 
-    from deploy.demo import DemoConfig, run_demo
-    from deploy.telemetry import load_telemetry
+    from ballplate.deploy.demo import DemoConfig, run_demo
+    from ballplate.deploy.telemetry import load_telemetry
 
     episodes = max(1, int(args.seconds // 10))
     summary = run_demo(DemoConfig(controller=args.controller, episodes=episodes,
@@ -97,9 +96,9 @@ def main() -> int:
     cols = load_telemetry(Path(args.out) / "telemetry.csv")
     compute = cols["compute_ms"][np.isfinite(cols["compute_ms"])]
 
-    from calibration.file import default_calibration
-    from deploy.render import FrameRenderer
-    from firmware_protocol.world_state import WorldState
+    from ballplate.calibration.file import default_calibration
+    from ballplate.deploy.render import FrameRenderer
+    from ballplate.firmware_protocol.world_state import WorldState
 
     renderer = FrameRenderer(default_calibration())
     rng = np.random.default_rng(0)

@@ -1,6 +1,7 @@
 """Environment steps per second against bare PyBullet stepping of the same scene, in one run.
 
-Baseline: the same plate-and-ball scene (built by ``sim.physics.PlatePhysics``), driven with raw
+Baseline: the same plate-and-ball scene (built by ``ballplate.sim.physics.PlatePhysics``), driven
+with raw
 PyBullet calls the way a minimal environment must: per control step set the two joint targets,
 step the physics (240 Hz, 4.8 substeps per 50 Hz control step on average), read the ball's
 position and velocity. The environment adds the servo and camera models, the observation builder
@@ -22,8 +23,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from deploy.observation import ObservationBuilder  # noqa: E402
-from sim.env import BallPlateEnv  # noqa: E402
+from ballplate.deploy.observation import ObservationBuilder  # noqa: E402
+from ballplate.sim.env import BallPlateEnv  # noqa: E402
 
 
 def bench_env(preset: str, steps: int) -> tuple[float, float, int]:

@@ -31,7 +31,7 @@ def _timings(fn, obs: np.ndarray, repeats: int) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from deploy.policy import OnnxPolicy, default_policy_path
+    from ballplate.deploy.policy import OnnxPolicy, default_policy_path
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=str(default_policy_path()))
@@ -41,9 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     import onnx
     import onnxruntime as ort
     import torch
+    from ballplate.training.symmetry import mirror_group
     from onnx import numpy_helper
-
-    from training.symmetry import mirror_group
 
     torch.set_num_threads(1)
     policy = OnnxPolicy(args.model)

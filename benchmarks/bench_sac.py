@@ -15,7 +15,7 @@ Part 1 (update speed): both fill a buffer from the same environment, then time t
 of updates, alternating between the two in several rounds; the ratio of the medians is the
 figure (target ≥ 2×). Part 2 (learning): both train for ``--env-steps`` environment steps from
 the same seed and their deterministic policies run the same held-out ``randomized`` and ``edge``
-scenarios (``sim.evaluate``).
+scenarios (``ballplate.sim.evaluate``).
 """
 
 from __future__ import annotations
@@ -33,10 +33,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def sb3_model(cfg, seed: int):
     import torch
+    from ballplate.training.train import make_env
     from stable_baselines3 import SAC
     from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from training.train import make_env
 
     venv = DummyVecEnv([lambda: make_env(cfg, 1.0) for _ in range(cfg.num_envs)])
     venv.seed(seed)
@@ -67,7 +66,7 @@ class SB3Controller:
 
 def update_speed(cfg, rounds: int, updates: int) -> tuple[list[float], list[float]]:
     """Updates/s of both, alternating rounds, on buffers filled from the same environment."""
-    from training.train import Trainer
+    from ballplate.training.train import Trainer
 
     trainer = Trainer(cfg, Path("/tmp/bench_sac_unused"))
     while trainer.env_step < 5_000:
@@ -99,9 +98,9 @@ def learning(cfg, env_steps: int, episodes: int) -> None:
     """Train both for env_steps and evaluate their deterministic policies on the same sets."""
     import dataclasses
 
-    from sim.evaluate import evaluate
-    from training.policy import TorchPolicy
-    from training.train import Trainer
+    from ballplate.sim.evaluate import evaluate
+    from ballplate.training.policy import TorchPolicy
+    from ballplate.training.train import Trainer
 
     out = Path("runs") / "bench_sac"
     cfg = dataclasses.replace(cfg, total_env_steps=env_steps, eval_interval_steps=0,
@@ -130,7 +129,7 @@ def learning(cfg, env_steps: int, episodes: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from training.config import SACConfig
+    from ballplate.training.config import SACConfig
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5,

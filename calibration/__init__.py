@@ -3,14 +3,15 @@
 Everything lands in one versioned JSON calibration file, validated on load. Imports only numpy and
 OpenCV, so the deploy path can load a calibration on a small board.
 
-- :mod:`calibration.camera`: chessboard intrinsics and distortion.
-- :mod:`calibration.plate`: camera pose relative to the plate (corners or ArUco markers),
+- :mod:`ballplate.calibration.camera`: chessboard intrinsics and distortion.
+- :mod:`ballplate.calibration.plate`: camera pose relative to the plate (corners or ArUco markers),
   pixel <-> plate metres with the ball-centre parallax.
-- :mod:`calibration.color`: the ball's HSV range.
-- :mod:`calibration.servo`: ``ServoMap`` (tilt <-> servo horn angles; direct drive or horn and
+- :mod:`ballplate.calibration.color`: the ball's HSV range.
+- :mod:`ballplate.calibration.servo`: ``ServoMap`` (tilt <-> servo horn angles; direct drive or
+  horn and
   push rod).
-- :mod:`calibration.file`: ``Calibration``, ``load_calibration``, ``save_calibration``,
+- :mod:`ballplate.calibration.file`: ``Calibration``, ``load_calibration``, ``save_calibration``,
   ``default_calibration`` (the simulated rig).
-- :mod:`calibration.cli`: ``ballplate-calibrate``.
-- :mod:`calibration.errors`: ``CalibrationError`` and its subclasses.
+- :mod:`ballplate.calibration.cli`: ``ballplate-calibrate``.
+- :mod:`ballplate.calibration.errors`: ``CalibrationError`` and its subclasses.
 """

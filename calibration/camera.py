@@ -1,7 +1,8 @@
 """Camera intrinsics and lens distortion from photographs of a chessboard.
 
 The model is OpenCV's pinhole camera with radial and tangential distortion (k1, k2, p1, p2, k3),
-the same model the synthetic camera renders through (:mod:`deploy.render`), so a calibration of the
+the same model the synthetic camera renders through (:mod:`ballplate.deploy.render`), so a
+calibration of the
 simulated rig and of a real camera are interchangeable.
 """
 
@@ -15,8 +16,7 @@ from typing import Any
 
 import cv2
 import numpy as np
-
-from calibration.errors import CalibrationError, CalibrationQualityError
+from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 
 __all__ = ["CameraCalibration", "CameraCalibrationReport", "calibrate_camera",
            "find_chessboard", "parse_pattern"]

@@ -25,12 +25,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-
-from calibration.errors import CalibrationError
+from ballplate.calibration.errors import CalibrationError
 
 if TYPE_CHECKING:
-    from calibration.camera import CameraCalibration
-    from calibration.servo import ServoCalibration
+    from ballplate.calibration.camera import CameraCalibration
+    from ballplate.calibration.servo import ServoCalibration
 
 __all__ = ["guided_servo_over_link", "guided_servo_procedure", "main"]
 
@@ -55,7 +54,7 @@ def _read_image(path: str) -> np.ndarray:
 
 
 def _camera_section(path: Path) -> CameraCalibration:
-    from calibration.file import read_sections
+    from ballplate.calibration.file import read_sections
 
     sections = read_sections(path)
     if "camera" not in sections:
@@ -66,8 +65,8 @@ def _camera_section(path: Path) -> CameraCalibration:
 
 
 def _cmd_camera(args: argparse.Namespace) -> int:
-    from calibration.camera import calibrate_camera, parse_pattern
-    from calibration.file import update_calibration_file
+    from ballplate.calibration.camera import calibrate_camera, parse_pattern
+    from ballplate.calibration.file import update_calibration_file
 
     report = calibrate_camera(Path(args.images), parse_pattern(args.pattern),
                               args.square_mm / 1000.0, args.min_images, args.max_rms_px)
@@ -109,8 +108,12 @@ def _click_corners(image: np.ndarray) -> list[list[float]]:
 
 
 def _cmd_plate(args: argparse.Namespace) -> int:
-    from calibration.file import update_calibration_file
-    from calibration.plate import ArucoLayout, calibrate_plate_aruco, calibrate_plate_corners
+    from ballplate.calibration.file import update_calibration_file
+    from ballplate.calibration.plate import (
+        ArucoLayout,
+        calibrate_plate_aruco,
+        calibrate_plate_corners,
+    )
 
     camera = _camera_section(args.calibration)
     image = _read_image(args.image)
@@ -145,8 +148,8 @@ def _cmd_plate(args: argparse.Namespace) -> int:
 
 
 def _cmd_color(args: argparse.Namespace) -> int:
-    from calibration.color import calibrate_color
-    from calibration.file import update_calibration_file
+    from ballplate.calibration.color import calibrate_color
+    from ballplate.calibration.file import update_calibration_file
 
     image = _read_image(args.image)
     point = _floats(args.point, 2) if args.point else None
@@ -166,11 +169,12 @@ def guided_servo_procedure(calibration: ServoCalibration,
                            ) -> ServoCalibration:
     """Level, sign and gain calibration of the servos, asking a person at the rig.
 
-    ``calibration`` is the starting :class:`~calibration.servo.ServoCalibration` (mechanism and
+    ``calibration`` is the starting :class:`~ballplate.calibration.servo.ServoCalibration`
+    (mechanism and
     geometry), ``send(servo1_deg, servo2_deg)`` moves the servos, ``ask(prompt)`` returns the
     person's answer. Returns the calibrated ServoCalibration.
     """
-    from calibration.servo import ServoMap
+    from ballplate.calibration.servo import ServoMap
 
     cal = calibration
     say("Levelling: put a spirit level on the plate. Answer + or - to nudge a servo by "
@@ -277,8 +281,8 @@ def guided_servo_over_link(calibration: ServoCalibration, port_url: str,
     The device (real, or ``ballplate-device-sim``) is armed with the servo limits and levelled
     on exit (the link disarms on close).
     """
-    from firmware_protocol.client import LinkConfig, ServoLink
-    from firmware_protocol.errors import ProtocolError
+    from ballplate.firmware_protocol.client import LinkConfig, ServoLink
+    from ballplate.firmware_protocol.errors import ProtocolError
 
     limit = min(calibration.limit_deg, 90.0)
     config = LinkConfig(servo_min_deg=(-limit, -limit), servo_max_deg=(limit, limit),
@@ -293,8 +297,8 @@ def guided_servo_over_link(calibration: ServoCalibration, port_url: str,
 
 
 def _cmd_servo(args: argparse.Namespace) -> int:
-    from calibration.file import update_calibration_file
-    from calibration.servo import ServoCalibration, ServoMap
+    from ballplate.calibration.file import update_calibration_file
+    from ballplate.calibration.servo import ServoCalibration, ServoMap
 
     common: dict[str, object] = {}
     if args.zero_deg:
@@ -334,7 +338,7 @@ def _cmd_servo(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from calibration.file import SECTIONS, read_sections
+    from ballplate.calibration.file import SECTIONS, read_sections
 
     sections = read_sections(args.file)
     if not Path(args.file).exists():
@@ -362,7 +366,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_default(args: argparse.Namespace) -> int:
-    from calibration.file import default_calibration, save_calibration
+    from ballplate.calibration.file import default_calibration, save_calibration
 
     save_calibration(default_calibration(args.plate_size_m / 2, args.ball_radius_m), args.output)
     print(f"calibration of the simulated rig written to {args.output}")
@@ -371,8 +375,7 @@ def _cmd_default(args: argparse.Namespace) -> int:
 
 def _cmd_markers(args: argparse.Namespace) -> int:
     import cv2
-
-    from calibration.plate import ArucoLayout
+    from ballplate.calibration.plate import ArucoLayout
 
     half = args.plate_size_m / 2
     layout = ArucoLayout.corners_of_plate(half, args.marker_size_m, args.marker_inset_m,
@@ -399,10 +402,9 @@ def _cmd_markers(args: argparse.Namespace) -> int:
 
 def _cmd_synthetic_frame(args: argparse.Namespace) -> int:
     import cv2
-
-    from calibration.file import default_calibration, load_calibration
-    from calibration.plate import plate_rotation
-    from deploy.render import FrameRenderer, RenderConfig, Scene
+    from ballplate.calibration.file import default_calibration, load_calibration
+    from ballplate.calibration.plate import plate_rotation
+    from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
 
     cal = load_calibration(args.calibration) if args.calibration else default_calibration()
     tilt = tuple(_floats(args.tilt_rad, 2))

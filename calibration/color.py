@@ -15,8 +15,7 @@ from typing import Any
 
 import cv2
 import numpy as np
-
-from calibration.errors import CalibrationError, CalibrationQualityError
+from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 
 __all__ = ["ColorCalibration", "calibrate_color", "hsv_mask"]
 

@@ -6,7 +6,8 @@ Layout::
      "camera": {...}, "plate": {...}, "color": {...}, "servo": {...}}
 
 A missing section, another schema version or an impossible value raises
-:class:`~calibration.errors.CalibrationFileError` naming the file and what to re-run; nothing is
+:class:`~ballplate.calibration.errors.CalibrationFileError` naming the file and what to re-run;
+nothing is
 ever filled in silently. Files are written atomically (temporary file + ``os.replace``), so a crash
 never leaves half a calibration behind. :func:`default_calibration` is the calibration of the
 simulated rig, so the hardware-in-the-loop demo runs without a calibration step.
@@ -23,12 +24,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from calibration.camera import CameraCalibration
-from calibration.color import ColorCalibration
-from calibration.errors import CalibrationError, CalibrationFileError
-from calibration.plate import ArucoLayout, PlateCalibration, look_at_pose
-from calibration.servo import ServoCalibration, ServoMap
+from ballplate.calibration.camera import CameraCalibration
+from ballplate.calibration.color import ColorCalibration
+from ballplate.calibration.errors import CalibrationError, CalibrationFileError
+from ballplate.calibration.plate import ArucoLayout, PlateCalibration, look_at_pose
+from ballplate.calibration.servo import ServoCalibration, ServoMap
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "SECTIONS", "Calibration", "default_calibration",
            "load_calibration", "read_sections", "save_calibration", "update_calibration_file"]
@@ -61,7 +61,7 @@ class Calibration:
                                        f"got {type(getattr(self, name)).__name__}")
 
     def servo_map(self) -> ServoMap:
-        """The :class:`~calibration.servo.ServoMap` of the servo section."""
+        """The :class:`~ballplate.calibration.servo.ServoMap` of the servo section."""
         return ServoMap(self.servo)
 
     def to_dict(self) -> dict[str, Any]:
@@ -192,7 +192,8 @@ SIM_HSV_UPPER = (24, 255, 255)
 
 def default_calibration(plate_half_size_m: float = SIM_PLATE_HALF_SIZE_M,
                         ball_radius_m: float = SIM_BALL_RADIUS_M) -> Calibration:
-    """The calibration of the simulated rig (what :class:`deploy.camera.SyntheticCamera` renders).
+    """The calibration of the simulated rig (what :class:`ballplate.deploy.camera.SyntheticCamera`
+    renders).
 
     Camera 0.55 m above the plate centre, 640x480, f = 600 px, mild barrel distortion; plate
     with ArUco markers (DICT_4X4_50, ids 0-3) in its corners; an orange ping-pong ball; a

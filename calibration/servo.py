@@ -14,7 +14,8 @@ carries them. Two mechanisms:
   ``servo_i = zero_i + sign_i · gain_i · degrees(φ_i)``.
 
 ``zero_offset_deg`` levels the plate, ``sign`` is the mounting direction and ``gain`` corrects a
-servo that turns more or less than commanded; the guided procedure in :mod:`calibration.cli`
+servo that turns more or less than commanded; the guided procedure in
+:mod:`ballplate.calibration.cli`
 measures all three.
 """
 
@@ -25,7 +26,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from calibration.errors import CalibrationError, ServoRangeError
+from ballplate.calibration.errors import CalibrationError, ServoRangeError
 
 __all__ = ["LinkageGeometry", "ServoCalibration", "ServoMap"]
 

@@ -5,7 +5,7 @@
   stale frames; the loop gets the newest one, stamped with ``time.monotonic()`` on arrival.
 - :class:`SyntheticCamera`: renders the newest simulated world state (any object with the
   ``WorldState`` fields, from a callable) at a fixed frame rate through the calibration's camera
-  model (:mod:`deploy.render`); the frame's time is the state's physics time.
+  model (:mod:`ballplate.deploy.render`); the frame's time is the state's physics time.
 
 Both are context managers (``with OpenCVCamera(0) as cam: ...``). ``read_latest`` never returns the
 same frame twice: ``None`` means "nothing new yet" (or nothing at all); a camera that fails to open
@@ -25,9 +25,8 @@ from typing import Any
 
 import cv2
 import numpy as np
-
-from calibration.file import Calibration
-from deploy.render import FrameRenderer, GroundTruth, RenderConfig, Scene
+from ballplate.calibration.file import Calibration
+from ballplate.deploy.render import FrameRenderer, GroundTruth, RenderConfig, Scene
 
 __all__ = ["Camera", "CameraError", "CameraNotOpenError", "Frame", "OpenCVCamera",
            "SyntheticCamera"]
@@ -212,7 +211,8 @@ class SyntheticCamera(Camera):
     """Renders the newest world state at ``fps`` frames per second.
 
     ``state_source`` returns the newest state (an object with the ``WorldState`` fields) or None
-    when there is none yet; ``firmware_protocol.world_state.WorldStateReader(path).read`` is one.
+    when there is none yet; ``ballplate.firmware_protocol.world_state.WorldStateReader(path).read``
+    is one.
     Frames are rendered on demand in the caller's thread (about 1 ms), at most one per frame
     period; the frame's ``t_s`` is the state's ``t_s`` (physics time, ``time.monotonic()`` clock).
     Motion blur uses the ball velocity from the last two states. ``latency_s`` delays what the

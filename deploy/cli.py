@@ -20,18 +20,24 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from calibration.errors import CalibrationError
-from calibration.file import Calibration, default_calibration, load_calibration
-from deploy.atomic import write_json_atomic
-from deploy.camera import Camera, CameraError, SyntheticCamera
-from deploy.link import SupervisedLink
-from deploy.loop import ControlLoop, CycleResult, LoopConfig
-from deploy.policy import PolicyError
-from deploy.runtime import PolicySpec, load_policy, make_builder, make_camera, safety_config
-from deploy.supervisor import SafetySupervisor
-from deploy.telemetry import TelemetryLog, load_telemetry, plot_telemetry, summarize
-from deploy.tracker import BallLocator
-from firmware_protocol.errors import ProtocolError
+from ballplate.calibration.errors import CalibrationError
+from ballplate.calibration.file import Calibration, default_calibration, load_calibration
+from ballplate.deploy.atomic import write_json_atomic
+from ballplate.deploy.camera import Camera, CameraError, SyntheticCamera
+from ballplate.deploy.link import SupervisedLink
+from ballplate.deploy.loop import ControlLoop, CycleResult, LoopConfig
+from ballplate.deploy.policy import PolicyError
+from ballplate.deploy.runtime import (
+    PolicySpec,
+    load_policy,
+    make_builder,
+    make_camera,
+    safety_config,
+)
+from ballplate.deploy.supervisor import SafetySupervisor
+from ballplate.deploy.telemetry import TelemetryLog, load_telemetry, plot_telemetry, summarize
+from ballplate.deploy.tracker import BallLocator
+from ballplate.firmware_protocol.errors import ProtocolError
 
 __all__ = ["DeploySession", "main"]
 
@@ -42,7 +48,7 @@ class DeploySession:
     """One run of the loop with its parts; a context manager that always levels and disarms.
 
     ``truth`` (simulation only) returns the true plate-frame ball position for the telemetry;
-    ``locator`` replaces the tracker (default: :class:`deploy.tracker.BallLocator` of the
+    ``locator`` replaces the tracker (default: :class:`ballplate.deploy.tracker.BallLocator` of the
     calibration; the demo's ground-truth diagnostic passes another).
     """
 

@@ -2,7 +2,8 @@
 
 It starts the simulated device (``ballplate-device-sim``) as a separate process on a
 pseudo-terminal, points the synthetic camera at the world state it publishes, and runs the real
-deploy loop (:class:`deploy.cli.DeploySession`: tracker, estimator, policy, supervisor, servo
+deploy loop (:class:`ballplate.deploy.cli.DeploySession`: tracker, estimator, policy, supervisor,
+servo
 mapping, serial protocol) with the shipped default policy. Balls are dropped at the starts of a
 seeded scenario set (ordinary and edge starts alternating by default), each episode is scored
 from the simulator's ground truth with the same success and settle definitions as
@@ -27,9 +28,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from deploy.atomic import write_json_atomic
-from deploy.observation import plate_rotation
+from ballplate.deploy.atomic import write_json_atomic
+from ballplate.deploy.observation import plate_rotation
 
 __all__ = ["DemoConfig", "TruthLocator", "demo_starts", "device_episode", "main",
            "paired_outcomes", "run_demo", "score_ball", "sim_episodes"]
@@ -119,7 +119,7 @@ def demo_starts(cfg: DemoConfig) -> Any:
     """The scenario set whose starts the demo drops balls at (a sim.scenarios.ScenarioSet)."""
     from dataclasses import replace
 
-    from sim.scenarios import make_scenarios
+    from ballplate.sim.scenarios import make_scenarios
 
     if cfg.scenarios != "mixed":
         return make_scenarios(cfg.scenarios, cfg.episodes, cfg.seed)
@@ -133,7 +133,7 @@ def demo_starts(cfg: DemoConfig) -> Any:
 def device_episode(starts: Any, scenario: Any) -> dict[str, Any]:
     """The ``drop_ball`` keywords that give the device a scenario's physics: the simulator's
     episode parameters (ball, contact, servo speed, mount offset, linkage gain and trim)."""
-    from sim.config import EpisodeParams
+    from ballplate.sim.config import EpisodeParams
 
     params = EpisodeParams(**{k: tuple(v) if isinstance(v, list) else v
                               for k, v in scenario.options["params"].items()})
@@ -152,7 +152,7 @@ class TruthLocator:
         self.camera = camera
 
     def locate(self, image: np.ndarray, tilt_rad: Any = None) -> Any:
-        from deploy.tracker import BallMeasurement, Detection
+        from ballplate.deploy.tracker import BallMeasurement, Detection
 
         truth = self.camera.last_truth
         found = truth is not None and bool(truth.ball_visible)
@@ -168,7 +168,7 @@ def score_ball(t_s: np.ndarray, distance_m: np.ndarray, t0_s: float, period_s: f
     interpolated at ``t0_s + k · period_s`` (k = 1 … episode_s / period_s), so late or missing
     cycles neither shorten nor lengthen the episode. It counts as complete only when a sample
     reaches the episode's end."""
-    from sim.evaluate import FINE_RADIUS_M, SUCCESS_RADIUS_M, settle_time
+    from ballplate.sim.evaluate import FINE_RADIUS_M, SUCCESS_RADIUS_M, settle_time
 
     t, dist = np.asarray(t_s, float), np.asarray(distance_m, float)
     grid = t0_s + period_s * np.arange(1, int(round(episode_s / period_s)) + 1)
@@ -256,16 +256,15 @@ def _true_plate_xy(state: Any) -> tuple[float, float] | None:
 
 def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     """Run the demo; returns the summary (also written to ``out_dir/summary.json``)."""
+    from ballplate.calibration.file import default_calibration
+    from ballplate.deploy.camera import SyntheticCamera
+    from ballplate.deploy.cli import DeploySession
+    from ballplate.deploy.link import SupervisedLink
+    from ballplate.deploy.runtime import load_policy
+    from ballplate.firmware_protocol.client import LinkConfig
+    from ballplate.firmware_protocol.device_sim import FaultConfig, start_device_sim
+    from ballplate.firmware_protocol.world_state import WorldStateReader
     from tqdm import tqdm
-
-    from calibration.file import default_calibration
-    from deploy.camera import SyntheticCamera
-    from deploy.cli import DeploySession
-    from deploy.link import SupervisedLink
-    from deploy.runtime import load_policy
-    from firmware_protocol.client import LinkConfig
-    from firmware_protocol.device_sim import FaultConfig, start_device_sim
-    from firmware_protocol.world_state import WorldStateReader
 
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -343,7 +342,7 @@ def sim_episodes(policy: Any, starts: Any) -> list[dict[str, Any]]:
     demo's order (``index``, ``edge``, ``dropped``, ``success``, ``settle_2cm_s``)."""
     from dataclasses import replace
 
-    from sim.evaluate import evaluate
+    from ballplate.sim.evaluate import evaluate
 
     # The same starts at the controller's own rate (a pid/lqr run at --period-ms 10 is 100 Hz).
     config = replace(starts.config, control_hz=1.0 / policy.period_s)

@@ -6,7 +6,7 @@ noise as on the rig. It works in the plate frame (metres along the plate's own x
 the camera measures.
 
 Model: per axis, a constant-velocity state ``[p, v]`` driven by a known acceleration input (gravity
-along the tilted plate, see :func:`deploy.observation.rolling_acceleration`) plus white
+along the tilted plate, see :func:`ballplate.deploy.observation.rolling_acceleration`) plus white
 acceleration noise. Measurements are positions; one that lies more than ``gate_sigma`` standard
 deviations from the prediction is rejected as an outlier, and after ``reacquire_after`` rejections
 in a row the filter restarts at the new measurement (the ball really is elsewhere: it was picked up
@@ -19,8 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from deploy.validation import require_positive
+from ballplate.deploy.validation import require_positive
 
 __all__ = ["BallStateEstimator", "EstimatorConfig", "EstimatorState"]
 

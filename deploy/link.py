@@ -1,6 +1,7 @@
 """The servo link as the control loop sees it: never raises in the hot path, reports its health.
 
-:class:`SupervisedLink` wraps a :class:`firmware_protocol.client.ServoLink`. A lost port (the
+:class:`SupervisedLink` wraps a :class:`ballplate.firmware_protocol.client.ServoLink`. A lost port
+(the
 cable pulled, the device process gone) is caught and turned into ``ok = False`` so the supervisor
 can level the plate; the link is then reopened every ``reconnect_interval_s``. The link also
 counts as unhealthy while telemetry is overdue (a stalled device), while it re-handshakes after a
@@ -16,8 +17,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from firmware_protocol.client import LinkConfig, ServoLink, TelemetrySample
-from firmware_protocol.errors import ProtocolError
+from ballplate.firmware_protocol.client import LinkConfig, ServoLink, TelemetrySample
+from ballplate.firmware_protocol.errors import ProtocolError
 
 __all__ = ["LinkStatus", "SupervisedLink"]
 

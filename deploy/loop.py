@@ -15,12 +15,11 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
-
-from deploy.link import LinkStatus
-from deploy.observation import ObservationBuilder
-from deploy.scheduler import DeadlineScheduler
-from deploy.supervisor import Mode, SafetySupervisor
-from deploy.telemetry import TelemetryLog
+from ballplate.deploy.link import LinkStatus
+from ballplate.deploy.observation import ObservationBuilder
+from ballplate.deploy.scheduler import DeadlineScheduler
+from ballplate.deploy.supervisor import Mode, SafetySupervisor
+from ballplate.deploy.telemetry import TelemetryLog
 
 __all__ = ["ControlLoop", "CycleResult", "LoopConfig"]
 
@@ -46,7 +45,8 @@ class Locator(Protocol):
 
 
 class Link(Protocol):
-    """The serial link to the servo controller (see :class:`deploy.link.SupervisedLink`)."""
+    """The serial link to the servo controller (see
+    :class:`ballplate.deploy.link.SupervisedLink`)."""
 
     def send(self, servo1_deg: float, servo2_deg: float) -> tuple[float, float] | None: ...
 

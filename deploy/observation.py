@@ -22,7 +22,8 @@ is ``R @ p`` in the world with ``R = Rx(θx) @ Ry(θy)``. Positive θy lowers th
 and the ball rolls towards +x; positive θx raises the +y edge and the ball rolls towards −y.
 
 How the numbers are made. The camera measures the ball centre in the plate frame (u, v); the
-:class:`~deploy.estimator.BallStateEstimator` filters it into position and velocity in the plate
+:class:`~ballplate.deploy.estimator.BallStateEstimator` filters it into position and velocity in
+the plate
 frame; :class:`ObservationBuilder` rotates both into the world frame with the commanded tilt, puts
 the ball centre one radius above the surface (it rolls on the plate) and clips the velocities.
 The simulator feeds the same builder with measured positions (noise, latency and frame rate
@@ -34,8 +35,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from deploy.estimator import BallStateEstimator, EstimatorConfig, EstimatorState
+from ballplate.deploy.estimator import BallStateEstimator, EstimatorConfig, EstimatorState
 
 __all__ = [
     "GRAVITY_MPS2",

@@ -17,8 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from deploy.observation import OBS_DIM, OBS_NAMES
+from ballplate.deploy.observation import OBS_DIM, OBS_NAMES
 
 __all__ = [
     "OnnxPolicy",

@@ -13,7 +13,8 @@ the plate (a ball-coloured strip, specks, discs of other hues, a large ball-colo
 occluder covering part of the ball (a rim, a hand, a servo arm). Drawing costs about 1 ms at
 640×480 (``benchmarks/bench_vision.py``); PyBullet's renderer takes 68 ms for the same frame.
 
-The scene comes from any object with the fields of ``firmware_protocol.world_state.WorldState``
+The scene comes from any object with the fields of
+``ballplate.firmware_protocol.world_state.WorldState``
 (``ball_position_world_m``, ``ball_radius_m``, ``tilt_rad``, ``plate_half_size_m``,
 ``ball_visible``); this module does not import ``firmware_protocol``.
 """
@@ -26,9 +27,8 @@ from typing import Any
 
 import cv2
 import numpy as np
-
-from calibration.file import SIM_BALL_BGR, Calibration
-from calibration.plate import PlatePose, plate_rotation
+from ballplate.calibration.file import SIM_BALL_BGR, Calibration
+from ballplate.calibration.plate import PlatePose, plate_rotation
 
 __all__ = ["FrameRenderer", "GroundTruth", "RenderConfig", "Scene"]
 

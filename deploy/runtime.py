@@ -12,12 +12,12 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from calibration.file import Calibration
-from deploy.camera import Camera, OpenCVCamera, SyntheticCamera
-from deploy.estimator import EstimatorConfig
-from deploy.observation import ObservationBuilder
-from deploy.policy import OnnxPolicy, PolicyMismatchError, default_policy_path
-from deploy.supervisor import SafetyConfig
+from ballplate.calibration.file import Calibration
+from ballplate.deploy.camera import Camera, OpenCVCamera, SyntheticCamera
+from ballplate.deploy.estimator import EstimatorConfig
+from ballplate.deploy.observation import ObservationBuilder
+from ballplate.deploy.policy import OnnxPolicy, PolicyMismatchError, default_policy_path
+from ballplate.deploy.supervisor import SafetyConfig
 
 __all__ = ["PolicySpec", "load_policy", "make_builder", "make_camera", "safety_config"]
 
@@ -64,11 +64,11 @@ def load_policy(spec: str, period_s: float | None = None) -> PolicySpec:
     """Load 'default', an ONNX path, or 'pid'/'lqr' (at ``period_s``, default 0.02 s).
 
     Classical controllers take the observation contract of the ``rig`` preset; they import
-    ``sim.controllers`` (numpy and scipy only) when asked for.
+    ``ballplate.sim.controllers`` (numpy and scipy only) when asked for.
     """
     if spec in CLASSICAL:
-        from sim import controllers
-        from sim.config import make_config
+        from ballplate.sim import controllers
+        from ballplate.sim.config import make_config
 
         period = 0.02 if period_s is None else float(period_s)
         env = make_config("rig", control_hz=1.0 / period)
@@ -125,7 +125,7 @@ def make_camera(spec: str, calibration: Calibration, world_state_path: str | Non
         if not world_state_path:
             raise ValueError("--camera sim needs --world-state PATH (the simulated device's "
                              "world-state file)")
-        from firmware_protocol.world_state import WorldStateReader
+        from ballplate.firmware_protocol.world_state import WorldStateReader
 
         return SyntheticCamera(calibration, WorldStateReader(world_state_path).read, fps=fps)
     source: int | str = int(spec) if spec.isdigit() else spec

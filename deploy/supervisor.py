@@ -13,8 +13,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
-
-from deploy.validation import require_positive
+from ballplate.deploy.validation import require_positive
 
 __all__ = ["Mode", "SafetyConfig", "SafetySupervisor", "SupervisorDecision"]
 

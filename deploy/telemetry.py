@@ -16,8 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from deploy.atomic import save_figure_atomic
+from ballplate.deploy.atomic import save_figure_atomic
 
 __all__ = ["STAGES", "TELEMETRY_COLUMNS", "TelemetryLog", "load_telemetry", "plot_telemetry",
            "summarize"]

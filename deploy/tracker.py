@@ -14,9 +14,10 @@ without one, or when the window holds no ball, the whole frame is searched at ha
 the best candidate refined in a full-resolution window. "Not found" is a :class:`Detection` with
 ``found=False``, never an exception; a frame that is not an image raises :class:`FrameError`.
 
-:class:`BallLocator` combines the tracker with a :class:`~calibration.file.Calibration`: it keeps
+:class:`BallLocator` combines the tracker with a :class:`~ballplate.calibration.file.Calibration`:
+it keeps
 the prediction between frames, undistorts the centre and intersects its ray with the plane one ball
-radius above the (tilted) plate (:func:`calibration.plate.pixel_to_plate`).
+radius above the (tilted) plate (:func:`ballplate.calibration.plate.pixel_to_plate`).
 """
 
 from __future__ import annotations
@@ -27,10 +28,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-
-from calibration.color import ColorCalibration, hsv_mask
-from calibration.file import Calibration
-from calibration.plate import detect_plate_pose_aruco, pixel_to_plate, plate_to_pixel
+from ballplate.calibration.color import ColorCalibration, hsv_mask
+from ballplate.calibration.file import Calibration
+from ballplate.calibration.plate import detect_plate_pose_aruco, pixel_to_plate, plate_to_pixel
 
 __all__ = ["BallLocator", "BallMeasurement", "Detection", "FrameError", "TrackerConfig",
            "detect_ball", "validate_frame"]
@@ -336,7 +336,8 @@ class BallLocator:
     Keeps the last two detections to predict where the next search window goes. The plate tilt
     the frame was taken at (commanded or measured) is needed for the plate-frame position: pass it
     to :meth:`locate` or give a ``tilt_source``; without either the plate counts as level, which
-    at 0.2 rad of tilt costs ~3 mm RMS (15 mm at the rim). With ``calibration.plate.per_frame``
+    at 0.2 rad of tilt costs ~3 mm RMS (15 mm at the rim). With
+    ``ballplate.calibration.plate.per_frame``
     the pose is measured from the ArUco markers in each frame instead (~1.6 ms more per frame).
     """
 

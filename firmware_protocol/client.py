@@ -28,8 +28,8 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
-from firmware_protocol import codec
-from firmware_protocol.codec import (
+from ballplate.firmware_protocol import codec
+from ballplate.firmware_protocol.codec import (
     PROTOCOL_MAJOR,
     PROTOCOL_MINOR,
     ErrorCode,
@@ -37,7 +37,7 @@ from firmware_protocol.codec import (
     State,
     StreamDecoder,
 )
-from firmware_protocol.errors import (
+from ballplate.firmware_protocol.errors import (
     DeviceNotConnectedError,
     DeviceRejectedError,
     HandshakeError,

@@ -14,7 +14,7 @@ from collections import Counter
 from dataclasses import dataclass, fields
 from typing import ClassVar, NamedTuple
 
-from firmware_protocol.errors import EncodeError, FrameError
+from ballplate.firmware_protocol.errors import EncodeError, FrameError
 
 __all__ = [
     "Ack", "Arm", "ConfigValue", "Disarm", "Frame", "GetConfig", "Hello", "HelloReply", "Message",

@@ -12,8 +12,8 @@ import binascii
 import struct
 from collections.abc import Callable
 
-from firmware_protocol import codec
-from firmware_protocol.codec import (
+from ballplate.firmware_protocol import codec
+from ballplate.firmware_protocol.codec import (
     MAX_ENCODED_LEN,
     MAX_FRAME_LEN,
     MIN_FRAME_LEN,

@@ -2,12 +2,15 @@
 
 The process opens a pty pair in raw mode and prints one JSON line on stdout with the device path
 (and the control socket and world-state file). Behind the pty it runs
-:class:`~firmware_protocol.device_core.DeviceCore` (the line-by-line port of the C firmware's state
+:class:`~ballplate.firmware_protocol.device_core.DeviceCore` (the line-by-line port of the C
+firmware's state
 machine, watchdog, clamping and slew limiting) ticked at 1 kHz, adds the wire time of the configured
 baud rate (10 bits per byte), the servos' own speed limit, and the plate in
-:class:`sim.physics.PlatePhysics` stepped in real time, tilted by the commanded servo angles
-mapped back through :meth:`calibration.servo.ServoMap.servo_to_tilt`. The true scene is published
-through :mod:`firmware_protocol.world_state` for the synthetic camera.
+:class:`ballplate.sim.physics.PlatePhysics` stepped in real time, tilted by the commanded servo
+angles
+mapped back through :meth:`ballplate.calibration.servo.ServoMap.servo_to_tilt`. The true scene is
+published
+through :mod:`ballplate.firmware_protocol.world_state` for the synthetic camera.
 
 Faults (CLI flags, the control socket, or :class:`DeviceSimHandle` methods): bytes dropped or
 bit-flipped with a given probability per byte (both directions), bursts of random bytes, added
@@ -57,8 +60,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from firmware_protocol.codec import PROTOCOL_MAJOR, Capability, State
-from firmware_protocol.device_core import DeviceCore
+from ballplate.firmware_protocol.codec import PROTOCOL_MAJOR, Capability, State
+from ballplate.firmware_protocol.device_core import DeviceCore
 
 __all__ = ["DeviceSim", "DeviceSimConfig", "DeviceSimError", "DeviceSimHandle", "FaultConfig",
            "main", "start_device_sim"]
@@ -161,14 +164,14 @@ def _direct_servo_to_tilt(servo1_deg: float, servo2_deg: float) -> tuple[float, 
 
 
 def _load_servo_to_tilt(path: str | None) -> Callable[[float, float], tuple[float, float]]:
-    from calibration.file import default_calibration, load_calibration
+    from ballplate.calibration.file import default_calibration, load_calibration
 
     calibration = load_calibration(path) if path else default_calibration()
     return calibration.servo_map().servo_to_tilt
 
 
 try:
-    from calibration.errors import CalibrationError as _CalibrationError
+    from ballplate.calibration.errors import CalibrationError as _CalibrationError
 
     _RANGE_ERRORS: tuple[type[BaseException], ...] = (ValueError, ArithmeticError,
                                                       _CalibrationError)
@@ -180,7 +183,7 @@ class _Plate:
     """The physics scene, stepped in real time, and the ball episodes."""
 
     def __init__(self, servo_to_tilt: Callable[[float, float], tuple[float, float]]) -> None:
-        from sim.physics import PhysicsParams, PlatePhysics
+        from ballplate.sim.physics import PhysicsParams, PlatePhysics
 
         self.params = PhysicsParams()
         self.physics = PlatePhysics(self.params)
@@ -206,7 +209,7 @@ class _Plate:
         the linkage's scale and trim error (achieved tilt = gain × commanded + offset), as in
         the simulator's episode parameters. ``hold``: the scene stands still, the ball at its
         release point, until :meth:`release` (a hand letting go once the camera has it)."""
-        from sim.physics import PhysicsParams
+        from ballplate.sim.physics import PhysicsParams
 
         tilt = self.physics.tilt()
         offset = self.params.mount_offset_rad
@@ -342,7 +345,7 @@ class DeviceSim:
                 self.plate.drop(x, y, vx, vy, 0.0)
         self.world = None
         if config.world_state_path:
-            from firmware_protocol.world_state import WorldStateWriter
+            from ballplate.firmware_protocol.world_state import WorldStateWriter
 
             self.world = WorldStateWriter(config.world_state_path)
         self._listener: socket.socket | None = None
@@ -464,7 +467,7 @@ class DeviceSim:
     def _publish(self, now_mono: float) -> None:
         if self.world is None:
             return
-        from firmware_protocol.world_state import WorldState
+        from ballplate.firmware_protocol.world_state import WorldState
 
         if self.plate is None:
             self.world.write(WorldState(now_mono, (0.0, 0.0, 0.0), 0.02,
@@ -806,7 +809,7 @@ def start_device_sim(baudrate: int = 115200, physics: bool = True,
     """Start ``ballplate-device-sim`` as a child process; returns once the pty is ready."""
     tmpdir = tempfile.TemporaryDirectory(prefix="ballplate-devsim-")
     control = os.path.join(tmpdir.name, "control.sock")
-    args = [sys.executable, "-m", "firmware_protocol.device_sim", "--baud", str(baudrate),
+    args = [sys.executable, "-m", "ballplate.firmware_protocol.device_sim", "--baud", str(baudrate),
             "--control", control]
     if not physics:
         args.append("--no-physics")

@@ -1,5 +1,6 @@
 """Shared wire vectors: one text file that the Python codec and the C firmware are both checked
-against (``vectors.txt`` next to this file; regenerate: ``python -m firmware_protocol.vectors``).
+against (``vectors.txt`` next to this file; regenerate: ``python -m
+ballplate.firmware_protocol.vectors``).
 
 Line formats (whitespace-separated, ``#`` starts a comment line)::
 
@@ -21,7 +22,7 @@ import tempfile
 from dataclasses import fields
 from pathlib import Path
 
-from firmware_protocol import codec
+from ballplate.firmware_protocol import codec
 
 __all__ = ["VECTORS_PATH", "generate", "main", "message_fields", "parse"]
 

@@ -1,8 +1,10 @@
 """The simulated ball-and-plate world.
 
-Holds the PyBullet environment ``BallPlate-v0`` (registered on import), its presets and domain
+Holds the PyBullet environment ``ballplate/BallPlate-v0`` (registered on import), its presets and
+domain
 randomisation, the seeded scenario sets, and the classical PID and LQR baselines with the
-evaluation harness. May import ``deploy.observation`` and ``deploy.estimator`` (the shared
+evaluation harness. May import ``ballplate.deploy.observation`` and ``ballplate.deploy.estimator``
+(the shared
 observation contract), never ``training``. PyBullet is imported lazily, when an environment is
 built.
 """
@@ -11,7 +13,7 @@ from __future__ import annotations
 
 __all__ = ["ENV_ID"]
 
-ENV_ID = "BallPlate-v0"
+ENV_ID = "ballplate/BallPlate-v0"
 
 
 def _register() -> None:
@@ -19,8 +21,13 @@ def _register() -> None:
         import gymnasium as gym
     except ImportError:  # deploy-only install: no gymnasium, nothing to register
         return
+    from ballplate.sim.config import EnvConfig
+
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="sim.env:BallPlateEnv", max_episode_steps=None)
+        # The horizon of the default presets (10 s at 50 Hz); the environment also truncates at its
+        # own config's horizon, so a ``control_hz`` override passes ``max_episode_steps`` as well.
+        gym.register(id=ENV_ID, entry_point="ballplate.sim.env:BallPlateEnv",
+                     max_episode_steps=EnvConfig().max_episode_steps)
 
 
 _register()

@@ -30,9 +30,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
-
-from deploy.estimator import EstimatorConfig
-from sim.physics import PhysicsParams
+from ballplate.deploy.estimator import EstimatorConfig
+from ballplate.sim.physics import PhysicsParams
 
 __all__ = [
     "PRESETS",

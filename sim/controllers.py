@@ -2,7 +2,8 @@
 
 Both follow the controller protocol of the toolkit: ``reset()`` at the start of an episode and
 ``act(obs) -> [Δθx, Δθy]`` (radians, within ±``action_bound_rad``) from the 8-value observation of
-:mod:`deploy.observation`. They are pure numpy/scipy (no PyBullet), so the deploy loop can run them.
+:mod:`ballplate.deploy.observation`. They are pure numpy/scipy (no PyBullet), so the deploy loop
+can run them.
 
 Plant model (both): the observation's position and velocity are rotated back into the plate frame
 with the commanded tilt, where a ball rolling without slipping obeys, for small tilts,
@@ -20,14 +21,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from deploy.observation import (
+from ballplate.deploy.observation import (
     GRAVITY_MPS2,
     OBS_DIM,
     ROLLING_FACTOR_HOLLOW,
     plate_rotation,
 )
-from deploy.validation import require_positive
+from ballplate.deploy.validation import require_positive
 
 __all__ = ["Controller", "LQRConfig", "LQRController", "PIDConfig", "PIDController",
            "lqr_gain", "lqr_model", "make_controller", "plate_state", "riccati_iteration"]
@@ -333,7 +333,7 @@ class LQRController(Controller):
 
 def make_controller(name: str, preset: str = "rig", **overrides: object) -> Controller:
     """``"pid"`` or ``"lqr"`` configured for a preset's rate, limits and ball."""
-    from sim.config import make_config
+    from ballplate.sim.config import make_config
 
     env_config = make_config(preset)
     # Beyond about 0.25 rad the small-angle model fails and a fast ball hops: the baselines

@@ -8,17 +8,16 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
-
-from deploy.observation import ObservationBuilder, observation_bounds
-from sim.config import (
+from ballplate.deploy.observation import ObservationBuilder, observation_bounds
+from ballplate.sim.config import (
     EnvConfig,
     EpisodeParams,
     make_config,
     sample_episode_params,
     sample_start,
 )
-from sim.physics import PlatePhysics, display_available
+from ballplate.sim.physics import PlatePhysics, display_available
+from gymnasium import spaces
 
 __all__ = ["BallPlateEnv"]
 
@@ -30,10 +29,12 @@ class BallPlateEnv(gym.Env):
     y) carries a ball. Each control step the agent changes the commanded tilt; hobby servos
     follow it late, at limited speed, with gain and trim errors; a camera measures the ball's
     position late, noisily, at its own frame rate, sometimes not at all; the same Kalman filter
-    and observation builder as the deploy loop (:class:`deploy.observation.ObservationBuilder`)
+    and observation builder as the deploy loop
+    (:class:`ballplate.deploy.observation.ObservationBuilder`)
     turn those measurements into the observation. The true state is in ``info``.
 
-    **Observation** (``Box(8,)``, float32; frames and estimator in :mod:`deploy.observation`):
+    **Observation** (``Box(8,)``, float32; frames and estimator in
+    :mod:`ballplate.deploy.observation`):
 
     =====  ========  =====  ================================================  ==============
     index  name      unit   meaning                                           bounds
@@ -72,7 +73,7 @@ class BallPlateEnv(gym.Env):
     up to 0.3 m/s in any direction. ``reset(seed=..., options={"ball_xy_m": (x, y),
     "ball_velocity_mps": (vx, vy), "tilt_rad": (θx, θy), "params": {name: value}})`` replays any
     scenario exactly; ``info["params"]`` holds every sampled value
-    (:class:`sim.config.EpisodeParams`).
+    (:class:`ballplate.sim.config.EpisodeParams`).
 
     **Timing**: physics at 240 Hz; each control step lasts one period plus uniform jitter, and
     the number of physics steps is whatever brings the simulated time closest to the control
@@ -81,7 +82,8 @@ class BallPlateEnv(gym.Env):
     ``observation_latency_s`` later, stamped with the arrival time minus ``assumed_latency_s``.
 
     **Arguments**: ``preset`` (``"rig"`` default, ``"nominal"``, ``"seed"``), ``config`` (a full
-    :class:`sim.config.EnvConfig`, overrides the preset), ``render_mode`` (``"human"`` opens the
+    :class:`ballplate.sim.config.EnvConfig`, overrides the preset), ``render_mode`` (``"human"``
+    opens the
     PyBullet GUI, ``"rgb_array"`` returns a 320×240 image), and any field of ``EnvConfig`` or
     ``RandomizationConfig`` as a keyword (``control_hz=100``, ``edge_start_probability=0.3``,
     ``curriculum=0.5``, ``episode_s=20``).

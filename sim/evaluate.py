@@ -2,7 +2,7 @@
 
 Library use (the trainer's periodic held-out evaluation calls this)::
 
-    from sim.evaluate import evaluate
+    from ballplate.sim.evaluate import evaluate
     result = evaluate(controller, "edge", episodes=100, seed=0, preset="rig")
     print(result.table())
 
@@ -24,7 +24,8 @@ centre, sampled at every control step):
 Set figures: success and drop rate over all episodes; median settle times over the episodes where
 they are defined (with the fraction that settled); mean steady-state RMS; mean effort; return mean
 and standard deviation. For the ``edge`` and ``hard`` sets the harness also counts the starts a
-braking oracle can save (:func:`sim.scenarios.brake_feasible`) and the success rate on those.
+braking oracle can save (:func:`ballplate.sim.scenarios.brake_feasible`) and the success rate on
+those.
 """
 
 from __future__ import annotations
@@ -38,9 +39,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from deploy.atomic import save_figure_atomic, write_json_atomic
-from sim.scenarios import SCENARIO_SETS, ScenarioSet, brake_feasible, make_scenarios
+from ballplate.deploy.atomic import save_figure_atomic, write_json_atomic
+from ballplate.sim.scenarios import SCENARIO_SETS, ScenarioSet, brake_feasible, make_scenarios
 
 __all__ = ["EpisodeResult", "EvalResult", "EvaluationError", "evaluate", "load_controller",
            "main"]
@@ -191,7 +191,7 @@ def settle_time(d: np.ndarray, radius: float, period_s: float) -> float | None:
 
 def load_controller(spec: str, preset: str = "rig") -> Any:
     """``"pid"``, ``"lqr"``, an ``.onnx`` policy or a ``.pth``/``.pt`` training checkpoint."""
-    from sim.controllers import make_controller
+    from ballplate.sim.controllers import make_controller
 
     if spec in ("pid", "lqr"):
         return make_controller(spec, preset=preset)
@@ -204,13 +204,13 @@ def load_controller(spec: str, preset: str = "rig") -> Any:
         raise EvaluationError(f"policy file {spec!r} does not exist")
     if suffix == ".onnx":
         try:
-            from deploy.policy import OnnxPolicy
+            from ballplate.deploy.policy import OnnxPolicy
         except ImportError as exc:
             raise EvaluationError(f"cannot load {spec!r}: deploy.policy.OnnxPolicy is not "
                                   f"available ({exc}); is onnxruntime installed?") from exc
         return OnnxPolicy(str(path))
     try:
-        from training.policy import load_checkpoint_policy
+        from ballplate.training.policy import load_checkpoint_policy
     except ImportError as exc:
         raise EvaluationError(f"cannot load {spec!r}: training.policy.load_checkpoint_policy "
                               f"is not available ({exc}); install the 'train' extra") from exc
@@ -224,10 +224,11 @@ def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 1
     """Run ``controller`` (``reset()`` / ``act(obs)``) on every scenario of a set.
 
     ``scenario_set`` is a set name (drawn with ``episodes``, ``seed``, ``preset``) or a ready
-    :class:`~sim.scenarios.ScenarioSet`. ``check_feasibility`` runs the braking oracle on each
+    :class:`~ballplate.sim.scenarios.ScenarioSet`. ``check_feasibility`` runs the braking oracle on
+    each
     start (default: for the ``edge`` and ``hard`` sets).
     """
-    from sim.env import BallPlateEnv
+    from ballplate.sim.env import BallPlateEnv
 
     if isinstance(scenario_set, str):
         scenario_set = make_scenarios(scenario_set, episodes, seed, preset)

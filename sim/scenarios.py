@@ -27,8 +27,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-
-from sim.config import (
+from ballplate.sim.config import (
     EnvConfig,
     EpisodeParams,
     make_config,
@@ -124,7 +123,7 @@ def brake_feasible(scenario: Scenario, config: EnvConfig, horizon_s: float = 1.5
     of them saves it. A start that fails all of them is, for practical purposes, lost for every
     controller within these limits. Uses PyBullet.
     """
-    from sim.physics import PlatePhysics
+    from ballplate.sim.physics import PlatePhysics
 
     params = EpisodeParams(**{k: tuple(v) if isinstance(v, list) else v
                               for k, v in scenario.options["params"].items()})

@@ -13,8 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-
-from deploy.atomic import write_atomic
+from ballplate.deploy.atomic import write_atomic
 
 __all__ = [
     "CHECKPOINT_FORMAT",

@@ -36,10 +36,10 @@ class SACConfig:
     """Name of the run folder; empty: ``<env_preset>_s<seed>_<UTC time>``."""
 
     # --- environment ---
-    env_id: str = "BallPlate-v0"
+    env_id: str = "ballplate/BallPlate-v0"
     """Gymnasium id of the environment (registered by importing ``sim``)."""
     env_preset: str = "rig"
-    """Preset of the environment (``seed``, ``rig``, ``nominal``; see ``sim.config``)."""
+    """Preset of the environment (``seed``, ``rig``, ``nominal``; see ``ballplate.sim.config``)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Extra keyword arguments for the environment constructor."""
     num_envs: int = 4
@@ -87,13 +87,13 @@ class SACConfig:
     """Target entropy of the temperature update; None: −action_dim (the original used −4)."""
     mirror_augmentation: bool = False
     """Reflect each sampled transition through the plate's x and/or y axis at random
-    (:mod:`training.symmetry`). The physics, reward and randomisation ranges are symmetric
+    (:mod:`ballplate.training.symmetry`). The physics, reward and randomisation ranges are symmetric
     under both mirrors, so a reflected transition is one the environment could have produced;
     it quadruples the data and pulls the policy's rest point onto the plate centre."""
     symmetric_policy: bool = False
     """The deterministic policy (periodic evaluation, ``best_model.pth``, the ONNX export)
     averages the actor over the plate's four mirror images, so its rest point is exactly the
-    centre (``training.sac.Actor``); the stochastic policy that explores is unchanged."""
+    centre (``ballplate.training.sac.Actor``); the stochastic policy that explores is unchanged."""
 
     # --- speed ---
     threads: int = 1
@@ -102,7 +102,8 @@ class SACConfig:
     """Compile the whole update into one graph with ``torch.compile`` (15-25 s once per run)."""
     bf16_matmuls: bool = False
     """Hidden-layer matmuls of the update in bfloat16, output layers, weights and optimiser
-    state in float32 (``training.sac.mlp``): ~1.5× the updates per second on a CPU with AMX
+    state in float32 (``ballplate.training.sac.mlp``): ~1.5× the updates per second on a CPU with
+    AMX
     or AVX-512 BF16; slower elsewhere (docs/RESULTS.md)."""
 
     # --- evaluation, logging, checkpoints ---

@@ -1,13 +1,14 @@
 """``ballplate-export CHECKPOINT -o policy.onnx``: the deterministic actor as a self-describing ONNX
 model.
 
-The graph takes ``obs`` (float32 [batch, 8], the observation of :mod:`deploy.observation`) and
+The graph takes ``obs`` (float32 [batch, 8], the observation of
+:mod:`ballplate.deploy.observation`) and
 returns ``action`` (float32 [batch, 2], radians of tilt change per control step). Inside it: the
 fixed observation scaling, the actor MLP, ``tanh(mean) · action_bound`` and a clip to
 ±action_bound. The model's ``metadata_props`` say what the policy was trained for (observation
 names, units and order; action bound; control period; environment id, preset and randomisation
 hash; estimator settings; ballplate version and git commit), and
-:class:`deploy.policy.OnnxPolicy` checks them against what the deploy side expects.
+:class:`ballplate.deploy.policy.OnnxPolicy` checks them against what the deploy side expects.
 
 The exporter checks its own output: ``onnx.checker`` passes and onnxruntime matches the torch
 actor within ``PARITY_TOLERANCE`` on random observations, or nothing is written.
@@ -27,12 +28,11 @@ from typing import Any
 
 import numpy as np
 import torch
+from ballplate.deploy.atomic import write_bytes_atomic
+from ballplate.training.checkpoint import CheckpointError
+from ballplate.training.policy import load_checkpoint_policy
+from ballplate.training.sac import Actor
 from torch import nn
-
-from deploy.atomic import write_bytes_atomic
-from training.checkpoint import CheckpointError
-from training.policy import load_checkpoint_policy
-from training.sac import Actor
 
 __all__ = ["ACTION_NAMES", "PARITY_TOLERANCE", "export_policy", "main", "policy_metadata"]
 
@@ -89,7 +89,7 @@ def _rolling_factor_of(policy: dict[str, Any]) -> float:
     Checkpoints written before it was recorded name their preset and overrides; the factor is a
     property of that configuration (the estimator's acceleration input), so it is recomputed.
     """
-    from sim.config import make_config
+    from ballplate.sim.config import make_config
 
     kwargs = json.loads(policy.get("env_kwargs") or "{}")
     return float(make_config(policy["env_preset"], **kwargs).physics.rolling_factor)
@@ -97,7 +97,7 @@ def _rolling_factor_of(policy: dict[str, Any]) -> float:
 
 def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
     """The ``metadata_props`` of an exported policy, from a checkpoint's ``policy`` entry."""
-    from deploy.observation import OBS_NAMES, OBS_UNITS
+    from ballplate.deploy.observation import OBS_NAMES, OBS_UNITS
 
     if list(policy["obs_names"]) != list(OBS_NAMES):
         raise CheckpointError(f"checkpoint was trained on observations {policy['obs_names']}, "

@@ -2,7 +2,7 @@
 
 ``load_checkpoint_policy(path)`` is what ``ballplate-eval`` uses for a ``.pth`` file; the ONNX
 file made by ``ballplate-export`` runs the same deterministic actor through
-:class:`deploy.policy.OnnxPolicy`.
+:class:`ballplate.deploy.policy.OnnxPolicy`.
 """
 
 from __future__ import annotations
@@ -12,9 +12,8 @@ from typing import Any
 
 import numpy as np
 import torch
-
-from training.checkpoint import CheckpointMismatchError, load_checkpoint
-from training.sac import Actor
+from ballplate.training.checkpoint import CheckpointMismatchError, load_checkpoint
+from ballplate.training.sac import Actor
 
 __all__ = ["TorchPolicy", "build_actor", "load_checkpoint_policy"]
 

@@ -19,9 +19,8 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F  # noqa: N812  (the PyTorch convention)
+from ballplate.training.symmetry import mirror_group
 from torch import nn
-
-from training.symmetry import mirror_group
 
 __all__ = [
     "Actor",
@@ -56,7 +55,8 @@ class Actor(nn.Module):
     ``forward`` is the deterministic policy used at test time and in the ONNX export: the
     observation is normalised with fixed scales, the action is ``tanh(mean) · action_bound``.
     With ``mirror_symmetric`` it is that action averaged over the plate's four mirror images
-    (:func:`training.symmetry.mirror_group`: each image's observation through the network, its
+    (:func:`ballplate.training.symmetry.mirror_group`: each image's observation through the
+    network, its
     action mirrored back), so the policy is exactly mirror-symmetric: a ball at rest on the
     level plate's centre gets zero action, whatever small bias the network learned. Training's
     stochastic policy (:func:`actor_sample`) does not use it.

@@ -40,9 +40,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from deploy.atomic import save_figure_atomic, write_text_atomic
-from training.config import SACConfig, add_config_flags, config_from_args, load_config_file
+from ballplate.deploy.atomic import save_figure_atomic, write_text_atomic
+from ballplate.training.config import (
+    SACConfig,
+    add_config_flags,
+    config_from_args,
+    load_config_file,
+)
 
 __all__ = ["CURRICULUM_STAGES", "Trainer", "curriculum_at", "main"]
 
@@ -68,9 +72,8 @@ def curriculum_at(cfg: SACConfig, env_step: int) -> float:
 
 def make_env(cfg: SACConfig, curriculum: float) -> Any:
     """One training environment with the run's start distribution and curriculum scale."""
+    import ballplate.sim  # noqa: F401  (registers BallPlate-v0)
     import gymnasium as gym
-
-    import sim  # noqa: F401  (registers BallPlate-v0)
 
     kwargs: dict[str, Any] = {
         "preset": cfg.env_preset,
@@ -84,7 +87,8 @@ def make_env(cfg: SACConfig, curriculum: float) -> Any:
 
 
 def episode_success(terminated: bool, steps_within_2cm: int, period_s: float) -> bool:
-    """Training-time success, the evaluation harness's criterion (``sim.evaluate``): the ball was
+    """Training-time success, the evaluation harness's criterion (``ballplate.sim.evaluate``): the
+    ball was
     not dropped and stayed within 2 cm of the centre for the whole final second."""
     return (not terminated) and steps_within_2cm >= round(SUCCESS_WINDOW_S / period_s)
 
@@ -104,10 +108,9 @@ class Trainer:
 
     def __post_init__(self) -> None:
         import torch
-
-        from training.buffer import ReplayBuffer
-        from training.sac import Actor, Critic, SACHyper, build_state, sac_update
-        from training.symmetry import mirror_batch
+        from ballplate.training.buffer import ReplayBuffer
+        from ballplate.training.sac import Actor, Critic, SACHyper, build_state, sac_update
+        from ballplate.training.symmetry import mirror_batch
 
         cfg = self.cfg
         torch.set_num_threads(cfg.threads)
@@ -159,7 +162,7 @@ class Trainer:
         """Normalised actions in (-1, 1) for all environments: uniform before learning starts,
         then sampled from the squashed Gaussian policy."""
         torch = self.torch
-        from training.sac import actor_sample
+        from ballplate.training.sac import actor_sample
 
         n = len(obs)
         if self.env_step < self.cfg.learning_starts:
@@ -292,8 +295,8 @@ class Trainer:
     # ------------------------------------------------------------------ evaluation and logs
     def evaluate(self) -> None:
         """Deterministic policy on the held-out scenario set; keeps the best as best_model.pth."""
-        from sim.evaluate import evaluate
-        from training.policy import TorchPolicy
+        from ballplate.sim.evaluate import evaluate
+        from ballplate.training.policy import TorchPolicy
 
         cfg = self.cfg
         results = [evaluate(TorchPolicy(self.actor), name.strip(), episodes=cfg.eval_episodes,
@@ -366,7 +369,7 @@ class Trainer:
     # ------------------------------------------------------------------ checkpoints
     def policy_description(self) -> dict[str, Any]:
         """What a deployed policy must know about its training (stored in every checkpoint)."""
-        from deploy.observation import OBS_NAMES, OBS_UNITS
+        from ballplate.deploy.observation import OBS_NAMES, OBS_UNITS
 
         env_cfg = self.env_config
         return {
@@ -391,7 +394,7 @@ class Trainer:
 
     def save_policy(self, path: Path) -> None:
         """The actor alone (what ``load_checkpoint_policy`` and ``ballplate-export`` read)."""
-        from training.checkpoint import save_checkpoint
+        from ballplate.training.checkpoint import save_checkpoint
 
         save_checkpoint(path, {"actor": self.actor.state_dict(),
                                "policy": self.policy_description(),
@@ -399,7 +402,7 @@ class Trainer:
 
     def save_checkpoint(self) -> None:
         """Everything needed to continue this run, written atomically to checkpoint.pth."""
-        from training.checkpoint import save_checkpoint
+        from ballplate.training.checkpoint import save_checkpoint
 
         s = self.state
         payload: dict[str, Any] = {
@@ -431,7 +434,7 @@ class Trainer:
         Episodes that were in progress when it was written are not restored (PyBullet's state is
         not saved); every environment starts a fresh episode from its saved random state.
         """
-        from training.checkpoint import CheckpointMismatchError, load_checkpoint
+        from ballplate.training.checkpoint import CheckpointMismatchError, load_checkpoint
 
         payload = load_checkpoint(path)
         if "critics" not in payload:

@@ -8,11 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
-from calibration.errors import CalibrationError, CalibrationFileError
-from calibration.file import (
+from ballplate.calibration.errors import CalibrationError, CalibrationFileError
+from ballplate.calibration.file import (
     SCHEMA_VERSION,
     default_calibration,
     load_calibration,
@@ -20,7 +17,9 @@ from calibration.file import (
     save_calibration,
     update_calibration_file,
 )
-from calibration.servo import ServoCalibration
+from ballplate.calibration.servo import ServoCalibration
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 
 @pytest.fixture

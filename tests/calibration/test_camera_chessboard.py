@@ -8,9 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-
-from calibration.camera import CameraCalibration, calibrate_camera, parse_pattern
-from calibration.errors import CalibrationError, CalibrationQualityError
+from ballplate.calibration.camera import CameraCalibration, calibrate_camera, parse_pattern
+from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "chessboard_9x6"
 
@@ -50,7 +49,7 @@ def test_per_image_errors_are_consistent_with_the_total(report) -> None:
 
 
 def test_undistortion_straightens_a_board_row(report, photos: Path) -> None:
-    from calibration.camera import find_chessboard
+    from ballplate.calibration.camera import find_chessboard
 
     gray = cv2.imread(str(photos / "left12.jpg"), cv2.IMREAD_GRAYSCALE)
     corners = find_chessboard(gray, (9, 6)).reshape(6, 9, 2)

@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from calibration.cli import main
-from calibration.file import load_calibration
-from calibration.plate import pixel_to_plate
+from ballplate.calibration.cli import main
+from ballplate.calibration.file import load_calibration
+from ballplate.calibration.plate import pixel_to_plate
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "chessboard_9x6"
 
@@ -24,7 +23,7 @@ def test_whole_procedure_on_the_simulated_rig(tmp_path: Path, capsys) -> None:
     centre = out.split("ball centre at pixel (")[1].split(")")[0]
     # Start a real rig's file from the simulated camera, then calibrate the other sections.
     simulated = load_calibration(sim)
-    from calibration.file import update_calibration_file
+    from ballplate.calibration.file import update_calibration_file
 
     update_calibration_file(rig, camera=simulated.camera)
     assert main(["plate", "--image", str(level), "--aruco", "-c", str(rig)]) == 0
@@ -64,9 +63,8 @@ def test_printed_marker_template_is_detected_at_the_layout_positions(tmp_path: P
     """Photograph the printed template head-on (a pinhole camera) and recover the layout."""
     import cv2
     import numpy as np
-
-    from calibration.camera import CameraCalibration
-    from calibration.plate import ArucoLayout, detect_plate_pose_aruco
+    from ballplate.calibration.camera import CameraCalibration
+    from ballplate.calibration.plate import ArucoLayout, detect_plate_pose_aruco
 
     sheet = tmp_path / "plate.png"
     assert main(["markers", "-o", str(sheet), "--dpi", "100"]) == 0

@@ -6,12 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from calibration.errors import CalibrationError, CalibrationQualityError
-from calibration.file import default_calibration
-from calibration.plate import (
+from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
+from ballplate.calibration.file import default_calibration
+from ballplate.calibration.plate import (
     PlateCalibration,
     calibrate_plate_aruco,
     calibrate_plate_corners,
@@ -21,8 +18,10 @@ from calibration.plate import (
     plate_rotation,
     plate_to_pixel,
 )
-from deploy.observation import plate_rotation as observation_rotation
-from deploy.render import FrameRenderer, RenderConfig, Scene
+from ballplate.deploy.observation import plate_rotation as observation_rotation
+from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 CAL = default_calibration()
 tilts = st.floats(-0.3, 0.3)

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-
-from calibration.plate import plate_rotation
-from deploy.render import Scene
+from ballplate.calibration.plate import plate_rotation
+from ballplate.deploy.render import Scene
 
 
 def ball_on_plate(rng: np.random.Generator, reach_m: float = 0.13, tilt_rad: float = 0.2,

@@ -9,11 +9,10 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 import pytest
-
-from calibration.file import default_calibration
-from calibration.plate import plate_rotation
-from deploy.camera import CameraError, CameraNotOpenError, OpenCVCamera, SyntheticCamera
-from deploy.tracker import BallLocator
+from ballplate.calibration.file import default_calibration
+from ballplate.calibration.plate import plate_rotation
+from ballplate.deploy.camera import CameraError, CameraNotOpenError, OpenCVCamera, SyntheticCamera
+from ballplate.deploy.tracker import BallLocator
 
 CAL = default_calibration()
 
@@ -73,7 +72,7 @@ def test_synthetic_camera_rejects_a_broken_state() -> None:
 
 
 def test_synthetic_camera_reads_the_world_state_side_channel(tmp_path: Path) -> None:
-    world_state = pytest.importorskip("firmware_protocol.world_state")
+    world_state = pytest.importorskip("ballplate.firmware_protocol.world_state")
     path = tmp_path / "world.bin"
     writer = world_state.WorldStateWriter(path)
     reader = world_state.WorldStateReader(path)

@@ -5,8 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from deploy.demo import DemoConfig, demo_starts, device_episode, paired_outcomes, score_ball
+from ballplate.deploy.demo import (
+    DemoConfig,
+    demo_starts,
+    device_episode,
+    paired_outcomes,
+    score_ball,
+)
 
 
 def test_paired_outcomes_count_each_ball_once() -> None:
@@ -20,7 +25,7 @@ def test_paired_outcomes_count_each_ball_once() -> None:
 
 def test_device_gets_the_physics_the_simulator_runs_for_the_same_start() -> None:
     pytest.importorskip("pybullet")
-    from sim.env import BallPlateEnv
+    from ballplate.sim.env import BallPlateEnv
 
     starts = demo_starts(DemoConfig(episodes=2, scenarios="randomized", seed=5))
     env = BallPlateEnv(config=starts.config)

@@ -7,9 +7,8 @@ goes through ``update``/``observation``. They must not drift apart, bit for bit.
 from __future__ import annotations
 
 import numpy as np
-
-from deploy.estimator import BallStateEstimator
-from deploy.observation import ObservationBuilder
+from ballplate.deploy.estimator import BallStateEstimator
+from ballplate.deploy.observation import ObservationBuilder
 
 
 def _measurements(n: int, seed: int) -> list[tuple[float, np.ndarray | None, tuple[float, float]]]:

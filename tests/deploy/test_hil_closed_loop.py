@@ -7,9 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from deploy.demo import DemoConfig, run_demo
-from deploy.telemetry import load_telemetry
+from ballplate.deploy.demo import DemoConfig, run_demo
+from ballplate.deploy.telemetry import load_telemetry
 
 pytestmark = [pytest.mark.hil, pytest.mark.slow]
 

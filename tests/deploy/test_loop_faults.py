@@ -6,14 +6,13 @@ import json
 
 import numpy as np
 import pytest
-
-from calibration.file import default_calibration
-from deploy.camera import SyntheticCamera
-from deploy.cli import DeploySession, main
-from deploy.link import SupervisedLink
-from deploy.runtime import load_policy
-from deploy.telemetry import TELEMETRY_COLUMNS, load_telemetry
-from firmware_protocol.device_sim import start_device_sim
+from ballplate.calibration.file import default_calibration
+from ballplate.deploy.camera import SyntheticCamera
+from ballplate.deploy.cli import DeploySession, main
+from ballplate.deploy.link import SupervisedLink
+from ballplate.deploy.runtime import load_policy
+from ballplate.deploy.telemetry import TELEMETRY_COLUMNS, load_telemetry
+from ballplate.firmware_protocol.device_sim import start_device_sim
 
 pytestmark = pytest.mark.hil
 

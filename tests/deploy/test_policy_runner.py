@@ -15,16 +15,15 @@ from pathlib import Path
 import numpy as np
 import onnx
 import pytest
-from onnx import TensorProto, helper, numpy_helper
-
-from deploy.observation import OBS_NAMES, OBS_UNITS
-from deploy.policy import (
+from ballplate.deploy.observation import OBS_NAMES, OBS_UNITS
+from ballplate.deploy.policy import (
     OnnxPolicy,
     PolicyCorruptError,
     PolicyMismatchError,
     PolicyNotFoundError,
     default_policy_path,
 )
+from onnx import TensorProto, helper, numpy_helper
 
 REPO = Path(__file__).resolve().parents[2]
 BOUND = 0.1

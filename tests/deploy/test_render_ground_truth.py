@@ -5,10 +5,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-
-from calibration.file import default_calibration
-from calibration.plate import plate_rotation, plate_to_pixel
-from deploy.render import FrameRenderer, RenderConfig, Scene
+from ballplate.calibration.file import default_calibration
+from ballplate.calibration.plate import plate_rotation, plate_to_pixel
+from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
 
 from ._scenes import ball_on_plate
 

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import pytest
-
-from deploy.scheduler import DeadlineScheduler
+from ballplate.deploy.scheduler import DeadlineScheduler
 
 
 class FakeClock:

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from calibration.file import default_calibration
-from deploy.render import FrameRenderer, RenderConfig
-from deploy.tracker import BallLocator, FrameError, TrackerConfig, detect_ball
+from ballplate.calibration.file import default_calibration
+from ballplate.deploy.render import FrameRenderer, RenderConfig
+from ballplate.deploy.tracker import BallLocator, FrameError, TrackerConfig, detect_ball
 
 from ._scenes import ball_on_plate
 
@@ -66,8 +65,8 @@ def test_tilt_source_supplies_the_tilt() -> None:
 
 def test_roi_search_agrees_with_the_full_frame_and_follows_a_moving_ball() -> None:
     renderer, locator = FrameRenderer(CAL, RenderConfig(seed=5)), BallLocator(CAL)
-    from calibration.plate import plate_rotation
-    from deploy.render import Scene
+    from ballplate.calibration.plate import plate_rotation
+    from ballplate.deploy.render import Scene
 
     used_roi = []
     for k in range(60):

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+from ballplate.calibration.file import default_calibration
+from ballplate.deploy.render import FrameRenderer, RenderConfig
+from ballplate.deploy.tracker import BallLocator, FrameError, detect_ball
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import array_shapes, arrays
-
-from calibration.file import default_calibration
-from deploy.render import FrameRenderer, RenderConfig
-from deploy.tracker import BallLocator, FrameError, detect_ball
 
 from ._scenes import ball_on_plate
 

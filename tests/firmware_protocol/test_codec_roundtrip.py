@@ -6,11 +6,10 @@ import struct
 from dataclasses import fields
 
 import pytest
+from ballplate.firmware_protocol import codec, vectors
+from ballplate.firmware_protocol.errors import EncodeError, FrameError
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from firmware_protocol import codec, vectors
-from firmware_protocol.errors import EncodeError, FrameError
 
 _RANGES = {"B": (0, 255), "H": (0, 65535), "I": (0, 2**32 - 1), "h": (-32768, 32767),
            "i": (-(2**31), 2**31 - 1)}
@@ -92,7 +91,7 @@ def test_payload_sizes_match_the_spec() -> None:
 
 def test_vectors_file_is_up_to_date() -> None:
     assert vectors.VECTORS_PATH.read_text() == vectors.generate(), (
-        "firmware_protocol/vectors.txt is stale: run python -m firmware_protocol.vectors")
+        "firmware_protocol/vectors.txt is stale: run python -m ballplate.firmware_protocol.vectors")
 
 
 def test_python_codec_matches_shared_vectors() -> None:

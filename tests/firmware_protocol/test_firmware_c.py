@@ -13,10 +13,9 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
-from firmware_protocol import codec
-from firmware_protocol.device_core import DeviceCore
-from firmware_protocol.vectors import VECTORS_PATH
+from ballplate.firmware_protocol import codec
+from ballplate.firmware_protocol.device_core import DeviceCore
+from ballplate.firmware_protocol.vectors import VECTORS_PATH
 
 FIRMWARE = Path(__file__).resolve().parents[2] / "firmware_protocol" / "firmware"
 SOURCES = [FIRMWARE / "ballplate" / "src" / "bp_protocol.c",

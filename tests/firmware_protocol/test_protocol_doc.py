@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from firmware_protocol import codec
+from ballplate.firmware_protocol import codec
 
 DOC = Path(__file__).resolve().parents[2] / "firmware_protocol" / "PROTOCOL.md"
 EXAMPLE = re.compile(r"^(\w+\(.*\)), seq (\d+)\n\s+frame: ([0-9a-f ]+)\n\s+wire:\s+([0-9a-f ]+)$",

@@ -7,8 +7,7 @@ import os
 from pathlib import Path
 
 import pytest
-
-from firmware_protocol.world_state import (
+from ballplate.firmware_protocol.world_state import (
     WorldState,
     WorldStateError,
     WorldStateReader,

@@ -40,7 +40,7 @@ def test_deploy_path_never_imports_torch_pybullet_or_training() -> None:
         "    mod = importlib.import_module(pkg)\n"
         "    for info in pkgutil.walk_packages(mod.__path__, pkg + '.'):\n"
         "        importlib.import_module(info.name)\n"
-        "for name in ('firmware_protocol.codec', 'firmware_protocol.client'):\n"
+        "for name in ('ballplate.firmware_protocol.codec', 'ballplate.firmware_protocol.client'):\n"
         "    if importlib.util.find_spec(name):\n"
         "        importlib.import_module(name)\n"
         "bad = [m for m in ('torch', 'pybullet', 'training', 'gymnasium') if m in sys.modules]\n"

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import pytest
-
-from sim.env import BallPlateEnv
+from ballplate.sim.env import BallPlateEnv
 
 
 @pytest.fixture

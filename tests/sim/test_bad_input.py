@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from sim.config import RandomizationConfig, make_config
-from sim.env import BallPlateEnv
-from sim.physics import PhysicsParams
-from sim.scenarios import make_scenarios
+from ballplate.sim.config import RandomizationConfig, make_config
+from ballplate.sim.env import BallPlateEnv
+from ballplate.sim.physics import PhysicsParams
+from ballplate.sim.scenarios import make_scenarios
 
 
 def test_negative_mass() -> None:

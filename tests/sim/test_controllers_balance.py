@@ -7,9 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-
-from sim.controllers import LQRConfig, lqr_gain, lqr_model, make_controller
-from sim.evaluate import evaluate
+from ballplate.sim.controllers import LQRConfig, lqr_gain, lqr_model, make_controller
+from ballplate.sim.evaluate import evaluate
 
 
 @pytest.mark.parametrize("name", ["pid", "lqr"])
@@ -59,9 +58,8 @@ def test_controllers_import_without_pybullet() -> None:
 
 
 def test_riccati_iteration_matches_scipy() -> None:
+    from ballplate.sim.controllers import riccati_iteration
     from scipy.linalg import solve_discrete_are
-
-    from sim.controllers import riccati_iteration
 
     config = LQRConfig(delay_steps=3)
     A, B = lqr_model(config)

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-
-from sim.env import BallPlateEnv
+from ballplate.sim.env import BallPlateEnv
 
 
 def _rollout(env: BallPlateEnv, seed: int, options: dict | None = None, steps: int = 120):

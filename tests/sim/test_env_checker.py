@@ -6,7 +6,7 @@ import gymnasium as gym
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import sim
+from ballplate import sim
 
 
 @pytest.mark.parametrize("preset", ["rig", "nominal", "seed"])
@@ -31,7 +31,7 @@ def test_rgb_array_render_is_an_image() -> None:
 
 
 def _no_display() -> bool:
-    from sim.physics import display_available
+    from ballplate.sim.physics import display_available
 
     return not display_available()
 

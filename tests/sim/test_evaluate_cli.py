@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from sim.evaluate import main, settle_time
+from ballplate.sim.evaluate import main, settle_time
 
 
 def testsettle_time_definition() -> None:

@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 import pytest
-
-from deploy.observation import plate_rotation, rolling_acceleration
-from sim.physics import PhysicsParams, PlatePhysics
+from ballplate.deploy.observation import plate_rotation, rolling_acceleration
+from ballplate.sim.physics import PhysicsParams, PlatePhysics
 
 
 @pytest.fixture

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-
-from deploy.observation import ObservationBuilder, plate_rotation
-from sim.env import BallPlateEnv
+from ballplate.deploy.observation import ObservationBuilder, plate_rotation
+from ballplate.sim.env import BallPlateEnv
 
 
 class RecordingBuilder(ObservationBuilder):

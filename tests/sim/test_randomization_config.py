@@ -6,9 +6,13 @@ import subprocess
 import sys
 
 import numpy as np
-
-from sim.config import RandomizationConfig, make_config, sample_episode_params, sample_start
-from sim.env import BallPlateEnv
+from ballplate.sim.config import (
+    RandomizationConfig,
+    make_config,
+    sample_episode_params,
+    sample_start,
+)
+from ballplate.sim.env import BallPlateEnv
 
 
 def test_curriculum_zero_means_no_randomisation_and_starts_at_rest() -> None:

@@ -5,8 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-
-from sim.scenarios import SCENARIO_SETS, brake_feasible, make_scenarios
+from ballplate.sim.scenarios import SCENARIO_SETS, brake_feasible, make_scenarios
 
 
 @pytest.mark.parametrize("name", SCENARIO_SETS)

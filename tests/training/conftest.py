@@ -5,8 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from training.config import SACConfig
+from ballplate.training.config import SACConfig
 
 
 def tiny_config(runs_dir: Path, **changes) -> SACConfig:
@@ -22,7 +21,7 @@ def tiny_config(runs_dir: Path, **changes) -> SACConfig:
 @pytest.fixture(scope="session")
 def tiny_run(tmp_path_factory) -> Path:
     """Folder of a finished 400-step run (checkpoint.pth, best_model.pth, final_model.pth)."""
-    from training.train import Trainer
+    from ballplate.training.train import Trainer
 
     runs = tmp_path_factory.mktemp("runs")
     cfg = tiny_config(runs)

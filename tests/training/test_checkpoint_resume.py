@@ -9,17 +9,17 @@ import shutil
 import numpy as np
 import pytest
 import torch
-
-from tests.training.conftest import tiny_config
-from training.checkpoint import (
+from ballplate.training.checkpoint import (
     CheckpointCorruptError,
     CheckpointMismatchError,
     CheckpointNotFoundError,
     load_checkpoint,
     save_checkpoint,
 )
-from training.policy import load_checkpoint_policy
-from training.train import Trainer, main
+from ballplate.training.policy import load_checkpoint_policy
+from ballplate.training.train import Trainer, main
+
+from tests.training.conftest import tiny_config
 
 
 def _tensors(trainer: Trainer) -> list[torch.Tensor]:

@@ -5,8 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from training.config import SACConfig, load_config_file
+from ballplate.training.config import SACConfig, load_config_file
 
 
 @pytest.mark.parametrize("field", ["mirror_augmentation", "symmetric_policy", "bf16_matmuls",

@@ -9,12 +9,11 @@ import numpy as np
 import onnx
 import pytest
 import torch
-
-from deploy.observation import OBS_NAMES, OBS_UNITS
-from deploy.policy import OnnxPolicy
-from training.checkpoint import CheckpointNotFoundError, load_checkpoint, save_checkpoint
-from training.export import PARITY_TOLERANCE, export_policy, main
-from training.policy import load_checkpoint_policy
+from ballplate.deploy.observation import OBS_NAMES, OBS_UNITS
+from ballplate.deploy.policy import OnnxPolicy
+from ballplate.training.checkpoint import CheckpointNotFoundError, load_checkpoint, save_checkpoint
+from ballplate.training.export import PARITY_TOLERANCE, export_policy, main
+from ballplate.training.policy import load_checkpoint_policy
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +52,7 @@ def test_metadata_describes_observation_action_and_training(exported, tiny_run):
     assert json.loads(meta["obs_units"]) == list(OBS_UNITS)
     assert float(meta["action_bound_rad"]) == 0.1
     assert float(meta["control_period_s"]) == 0.02
-    assert meta["env_id"] == "BallPlate-v0" and meta["env_preset"] == "nominal"
+    assert meta["env_id"] == "ballplate/BallPlate-v0" and meta["env_preset"] == "nominal"
     trainer_policy = load_checkpoint(tiny_run / "best_model.pth")["policy"]
     assert meta["randomization_hash"] == trainer_policy["randomization_hash"]
     assert json.loads(meta["estimator"])["position_noise_m"] > 0
@@ -80,7 +79,7 @@ def test_parity_on_random_observations(exported, sharp_checkpoint):
 
 def test_parity_on_recorded_observations_and_identical_closed_loop_outcomes(
         exported, sharp_checkpoint):
-    from sim.evaluate import evaluate
+    from ballplate.sim.evaluate import evaluate
 
     path, _ = exported
     torch_policy = load_checkpoint_policy(sharp_checkpoint)

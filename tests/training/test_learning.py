@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ballplate.training.policy import TorchPolicy
+from ballplate.training.train import SUCCESS_RADIUS_M, Trainer, make_env
 
 from tests.training.conftest import tiny_config
-from training.policy import TorchPolicy
-from training.train import SUCCESS_RADIUS_M, Trainer, make_env
 
 EASY_ENV = {"episode_s": 3.0, "start_fraction": 0.3}
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
-from sim.controllers import make_controller
-from sim.env import BallPlateEnv
-from training.symmetry import mirror_batch, mirror_signs
+from ballplate.sim.controllers import make_controller
+from ballplate.sim.env import BallPlateEnv
+from ballplate.training.symmetry import mirror_batch, mirror_signs
 
 
 def _rollout(env: BallPlateEnv, start: tuple[float, float], velocity: tuple[float, float],
@@ -74,7 +73,7 @@ def test_mirror_batch_flips_about_a_quarter_of_rows_each_way() -> None:
 def _symmetric_checkpoint(tiny_run, tmp_path):
     """The tiny run's actor, marked mirror-symmetric, with a sharpened output layer (so that
     actions are not all near zero) and a bias that breaks the network's own symmetry."""
-    from training.checkpoint import load_checkpoint, save_checkpoint
+    from ballplate.training.checkpoint import load_checkpoint, save_checkpoint
 
     payload = load_checkpoint(tiny_run / "best_model.pth")
     last = max(k for k in payload["actor"] if k.endswith(".weight"))
@@ -85,8 +84,8 @@ def _symmetric_checkpoint(tiny_run, tmp_path):
 
 
 def test_symmetric_actor_is_exactly_mirror_equivariant(tiny_run, tmp_path) -> None:
-    from training.policy import load_checkpoint_policy
-    from training.symmetry import mirror_group
+    from ballplate.training.policy import load_checkpoint_policy
+    from ballplate.training.symmetry import mirror_group
 
     policy = load_checkpoint_policy(_symmetric_checkpoint(tiny_run, tmp_path))
     actor = policy.actor
@@ -111,10 +110,9 @@ def test_symmetric_actor_is_exactly_mirror_equivariant(tiny_run, tmp_path) -> No
 
 def test_symmetric_actor_exports_with_parity_and_says_so(tiny_run, tmp_path) -> None:
     import onnx
-
-    from deploy.policy import OnnxPolicy
-    from training.export import PARITY_TOLERANCE, export_policy
-    from training.policy import load_checkpoint_policy
+    from ballplate.deploy.policy import OnnxPolicy
+    from ballplate.training.export import PARITY_TOLERANCE, export_policy
+    from ballplate.training.policy import load_checkpoint_policy
 
     checkpoint = _symmetric_checkpoint(tiny_run, tmp_path)
     result = export_policy(checkpoint, tmp_path / "symmetric.onnx")
