@@ -1,4 +1,4 @@
-"""Camera calibration on the real chessboard photographs in ../shared/data/chessboard_9x6/."""
+"""Camera calibration on the real chessboard photographs in tests/data/chessboard_9x6/."""
 
 from __future__ import annotations
 
@@ -11,14 +11,13 @@ import pytest
 from ballplate.calibration.camera import CameraCalibration, calibrate_camera, parse_pattern
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "chessboard_9x6"
+DATA = Path(__file__).resolve().parents[1] / "data" / "chessboard_9x6"
 
 
 @pytest.fixture(scope="module")
 def photos() -> Path:
-    if not (DATA / "left01.jpg").exists():
-        pytest.skip(f"chessboard photographs not found at {DATA} (shared/ must lie beside the "
-                    f"checkout)")
+    # Part of the repository's test data: missing photographs are a failure, not a skip.
+    assert (DATA / "left01.jpg").is_file(), f"chessboard photographs missing from {DATA}"
     return DATA
 
 

@@ -9,7 +9,7 @@ from ballplate.calibration.cli import main
 from ballplate.calibration.file import load_calibration
 from ballplate.calibration.plate import pixel_to_plate
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "chessboard_9x6"
+DATA = Path(__file__).resolve().parents[1] / "data" / "chessboard_9x6"
 
 
 def test_whole_procedure_on_the_simulated_rig(tmp_path: Path, capsys) -> None:
@@ -39,8 +39,6 @@ def test_whole_procedure_on_the_simulated_rig(tmp_path: Path, capsys) -> None:
 
 
 def test_camera_step_on_the_real_photos(tmp_path: Path, capsys) -> None:
-    if not DATA.exists():
-        pytest.skip(f"chessboard photographs not found at {DATA}")
     rig = tmp_path / "rig.json"
     assert main(["camera", "--images", str(DATA), "--pattern", "9x6", "--square-mm", "25",
                  "-c", str(rig)]) == 0
