@@ -56,10 +56,10 @@ def write_json_atomic(path: str | os.PathLike[str], data: Any) -> Path:
 
 
 def save_figure_atomic(fig: Any, path: str | os.PathLike[str], dpi: int = 110) -> Path:
-    """Save a matplotlib figure to ``path`` atomically and close it."""
-    import matplotlib.pyplot as plt
+    """Save a matplotlib figure (a ``matplotlib.figure.Figure``, not one of pyplot's) to
+    ``path`` atomically.
 
-    try:
-        return write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
-    finally:
-        plt.close(fig)
+    Figures are made with ``Figure()`` rather than pyplot, so nothing here touches matplotlib's
+    global state (backend, current figure): a user's own plots and backend stay as they were.
+    """
+    return write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=dpi))

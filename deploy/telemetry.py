@@ -129,10 +129,7 @@ def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
 def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike[str],
                    plate_half_size_m: float | None = None) -> list[Path]:
     """Write trajectory, tilt and per-stage latency PNGs; return their paths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -140,7 +137,8 @@ def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike
     t = t - t[0] if t.size else t
     paths: list[Path] = []
 
-    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    fig = Figure(figsize=(5.5, 5.5))
+    ax = fig.subplots()
     u, v = np.asarray(columns["u_m"], float), np.asarray(columns["v_m"], float)
     ax.plot(u * 1000, v * 1000, ".", ms=2, label="measured (tracker)")
     tu, tv = (np.asarray(columns.get("true_u_m", []), float),
@@ -157,7 +155,8 @@ def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=8)
     paths.append(_save_tight(fig, out / "trajectory.png"))
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    fig = Figure(figsize=(8, 5))
+    axes = fig.subplots(2, 1, sharex=True)
     axes[0].plot(t, np.degrees(np.asarray(columns["tilt_x_rad"], float)), label="θx")
     axes[0].plot(t, np.degrees(np.asarray(columns["tilt_y_rad"], float)), label="θy")
     axes[0].set_ylabel("commanded tilt (°)")
@@ -170,7 +169,8 @@ def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike
     fig.suptitle("Tilt and ball position")
     paths.append(_save_tight(fig, out / "tilt.png"))
 
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig = Figure(figsize=(8, 4.5))
+    ax = fig.subplots()
     series = [(s, np.asarray(columns.get(f"{s}_ms", []), float)) for s in STAGES]
     series.append(("compute (frame→bytes)", np.asarray(columns.get("compute_ms", []), float)))
     finite = [vals[np.isfinite(vals)] for _, vals in series]

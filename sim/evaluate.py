@@ -335,16 +335,14 @@ def _aggregate(label: str, scenario_set: ScenarioSet, results: list[EpisodeResul
 # ------------------------------------------------------------------------------- output files
 def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[Path]:
     """Return histogram and trajectory figures as PNGs (written atomically)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = f"{_slug(result.controller)}_{result.scenario_set}"
     paths = []
 
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
     returns = [e.episode_return for e in result.episode_results]
     ax.hist(returns, bins=20, color="tab:blue", edgecolor="white")
     ax.axvline(result.return_mean, color="k", linestyle="--",
@@ -357,7 +355,8 @@ def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[
     fig.tight_layout()
     paths.append(save_figure_atomic(fig, out_dir / f"{stem}_returns.png"))
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    fig = Figure(figsize=(11, 4.5))
+    ax1, ax2 = fig.subplots(1, 2)
     for tr in result.trajectories:
         style = "--" if tr["dropped"] else "-"
         ax1.plot(tr["x_m"], tr["y_m"], style, linewidth=1)

@@ -482,10 +482,7 @@ class Trainer:
 def plot_curves(metrics_csv: Path, out_png: Path) -> None:
     """The training curves of the original report (average episode reward, actor, critic and
     alpha loss, alpha) plus the held-out success rate, as one PNG written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
     from matplotlib.ticker import FuncFormatter
 
     with open(metrics_csv, newline="") as f:
@@ -502,7 +499,8 @@ def plot_curves(metrics_csv: Path, out_png: Path) -> None:
     panels = [("episode_return", "average episode reward"), ("actor_loss", "actor loss"),
               ("critic_loss", "critic loss"), ("alpha_loss", "alpha loss"), ("alpha", "alpha"),
               ("eval_success_rate", "held-out success rate")]
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7))
+    fig = Figure(figsize=(13, 7))
+    axes = fig.subplots(2, 3)
     for ax, (name, title) in zip(axes.flat, panels, strict=True):
         x, y = column(name)
         ax.plot(x, y, marker="o" if name.startswith("eval") else None, ms=3)
