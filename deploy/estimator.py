@@ -19,7 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from ballplate.deploy.validation import require_positive
+from ballplate.deploy.validation import check_field_types, require_positive
 
 __all__ = ["BallStateEstimator", "EstimatorConfig", "EstimatorState"]
 
@@ -42,6 +42,7 @@ class EstimatorConfig:
     """Without an accepted measurement for this long the ball counts as lost (seconds)."""
 
     def __post_init__(self) -> None:
+        check_field_types(self)
         require_positive("EstimatorConfig", position_noise_m=self.position_noise_m,
                          accel_noise_mps2=self.accel_noise_mps2,
                          initial_velocity_std_mps=self.initial_velocity_std_mps,

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 from ballplate.deploy.estimator import EstimatorConfig
+from ballplate.deploy.validation import check_field_types
 from ballplate.sim.physics import PhysicsParams
 
 __all__ = [
@@ -115,6 +116,7 @@ class RandomizationConfig:
     """Speed range of edge starts, in any direction (outward included)."""
 
     def __post_init__(self) -> None:
+        check_field_types(self)
         owner = "RandomizationConfig"
         bounds: dict[str, tuple[float, float]] = {
             "ball_radius_scale": (0.1, 10.0), "ball_mass_scale": (1e-3, 1e3),
@@ -208,6 +210,7 @@ class RewardConfig:
     """Radius of the precision disc (metres; 2 cm, the evaluation's success radius)."""
 
     def __post_init__(self) -> None:
+        check_field_types(self)
         for f in fields(self):
             value = getattr(self, f.name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
@@ -245,6 +248,7 @@ class EnvConfig:
     """Reward weights."""
 
     def __post_init__(self) -> None:
+        check_field_types(self)
         for name in ("control_hz", "episode_s", "action_bound_rad", "tilt_limit_rad",
                      "velocity_limit_mps"):
             value = getattr(self, name)
@@ -338,6 +342,7 @@ class EpisodeParams:
     """Release height above the surface (metres)."""
 
     def __post_init__(self) -> None:
+        check_field_types(self)
         owner = "EpisodeParams"
         for name in ("ball_radius_m", "ball_mass_kg", "servo_speed_radps", "camera_hz"):
             value = getattr(self, name)
@@ -508,15 +513,20 @@ def make_config(preset: str = "rig", **overrides: Any) -> EnvConfig:
             raise ValueError(f"unknown environment option {key!r}; options are the fields of "
                              f"EnvConfig {sorted(env_fields)} and of RandomizationConfig "
                              f"{sorted(rand_fields)}")
-    if isinstance(env_changes.get("physics"), dict):
-        env_changes["physics"] = replace(base.physics, **env_changes["physics"])
-    if isinstance(env_changes.get("randomization"), dict):
-        env_changes["randomization"] = replace(base.randomization, **env_changes["randomization"])
-    if isinstance(env_changes.get("reward"), dict):
-        env_changes["reward"] = replace(base.reward, **env_changes["reward"])
-    if isinstance(env_changes.get("estimator"), dict):
-        env_changes["estimator"] = replace(base.estimator, **env_changes["estimator"])
+    for name in ("physics", "randomization", "reward", "estimator"):
+        if isinstance(env_changes.get(name), dict):
+            env_changes[name] = _replace_known(getattr(base, name), name, env_changes[name])
     config = replace(base, **env_changes)
     if rand_changes:
         config = replace(config, randomization=replace(config.randomization, **rand_changes))
     return config
+
+
+def _replace_known(section: Any, name: str, changes: dict[str, Any]) -> Any:
+    """``replace(section, **changes)`` with an unknown key named in a ValueError."""
+    known = {f.name for f in fields(section)}
+    unknown = sorted(set(changes) - known)
+    if unknown:
+        raise ValueError(f"unknown {name} option(s) {unknown}; options are the fields of "
+                         f"{type(section).__name__} {sorted(known)}")
+    return replace(section, **changes)

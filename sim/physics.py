@@ -30,6 +30,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from ballplate.deploy.observation import GRAVITY_MPS2
+from ballplate.deploy.validation import check_field_types
 
 __all__ = ["BallState", "PhysicsError", "PhysicsParams", "PlatePhysics", "display_available"]
 
@@ -78,6 +79,7 @@ class PhysicsParams:
     """Bullet constraint solver iterations per step."""
 
     def __post_init__(self) -> None:
+        check_field_types(self)
         positive = ("plate_half_size_m", "plate_thickness_m", "plate_mass_kg", "ball_radius_m",
                     "ball_mass_kg", "joint_max_speed_radps", "joint_max_torque_nm",
                     "joint_position_gain", "physics_hz", "gravity_mps2")

@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ballplate.deploy.validation import check_field_types
+
 __all__ = ["SACConfig", "add_config_flags", "config_from_args", "load_config_file"]
 
 
@@ -137,6 +139,9 @@ class SACConfig:
     """Share of the full randomisation ranges at the start of the curriculum."""
 
     def __post_init__(self) -> None:
+        # Types first (a quoted number or ``true`` as a number in a config file is refused with
+        # the field's name), then ranges.
+        check_field_types(self)
         self.hidden_sizes = tuple(int(h) for h in self.hidden_sizes)
         positive_ints = ("num_envs", "total_env_steps", "batch_size", "buffer_size", "threads",
                          "eval_episodes", "log_interval_steps")
@@ -186,11 +191,6 @@ class SACConfig:
                              f"buffer_size ({self.buffer_size})")
         if not isinstance(self.env_kwargs, dict):
             raise ValueError(f"SACConfig.env_kwargs must be a mapping, got {self.env_kwargs!r}")
-        # A switch must be a real boolean: the string "false" from a config file is truthy.
-        for f in dataclasses.fields(self):
-            if str(f.type) == "bool" and not isinstance(getattr(self, f.name), bool):
-                raise ValueError(f"SACConfig.{f.name} must be true or false, "
-                                 f"got {getattr(self, f.name)!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form (tuples as lists)."""

@@ -82,3 +82,29 @@ def test_actions_are_clipped_and_tilt_limited(nominal_env: BallPlateEnv) -> None
         obs, *_ = env.step(np.array([0.1, -0.1]))
     limit = env.config.tilt_limit_rad
     np.testing.assert_allclose(obs[6:], [limit, -limit], atol=1e-7)
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    ({"reward": {"distance_weight": True}},
+     r"RewardConfig\.distance_weight must be a number, got True \(a boolean"),
+    ({"control_hz": "50"}, r"EnvConfig\.control_hz must be a number, got '50' \(a string"),
+    ({"lateral_friction": ("0.3", 0.8)},
+     r"RandomizationConfig\.lateral_friction must be a \(min, max\) pair of numbers"),
+    ({"edge_start_probability": True},
+     r"RandomizationConfig\.edge_start_probability must be a number"),
+    ({"physics": {"ball_mass_kg": "0.0027"}}, r"PhysicsParams\.ball_mass_kg must be a number"),
+    ({"physics": {"solver_iterations": 50.5}},
+     r"PhysicsParams\.solver_iterations must be an integer"),
+    ({"physics": {"gravity": 9.81}}, r"unknown physics option.*'gravity'.*PhysicsParams"),
+    ({"reward": {"weight": 1.0}}, r"unknown reward option.*'weight'"),
+])
+def test_config_values_of_the_wrong_type_are_refused_by_name(overrides: dict,
+                                                             message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        make_config("rig", **overrides)
+
+
+def test_lists_from_a_config_file_are_accepted_as_ranges() -> None:
+    cfg = make_config("rig", lateral_friction=[0.4, 0.6], reward={"distance_weight": 2})
+    assert cfg.randomization.lateral_friction == (0.4, 0.6)
+    assert cfg.reward.distance_weight == 2

@@ -35,3 +35,36 @@ def test_bad_values_and_unknown_fields_name_themselves(tmp_path: Path) -> None:
     bad.write_text("seed = [\n")
     with pytest.raises(ValueError, match=r"not valid TOML"):
         load_config_file(bad)
+
+
+@pytest.mark.parametrize(("values", "message"), [
+    ({"batch_size": "128"}, r"SACConfig\.batch_size must be an integer, got '128' \(a string"),
+    ({"actor_lr": "3e-4"}, r"SACConfig\.actor_lr must be a number, got '3e-4' \(a string"),
+    ({"actor_lr": True}, r"SACConfig\.actor_lr must be a number, got True \(a boolean"),
+    ({"num_envs": True}, r"SACConfig\.num_envs must be an integer, got True"),
+    ({"buffer_size": 1e6}, r"SACConfig\.buffer_size must be an integer, got 1000000\.0"),
+    ({"hidden_sizes": ["256", "256"]}, r"SACConfig\.hidden_sizes must be a list of integers"),
+    ({"target_entropy": "-2"}, r"SACConfig\.target_entropy must be a number or None"),
+    ({"env_preset": 3}, r"SACConfig\.env_preset must be a string, got 3"),
+    ({"env_kwargs": [1]}, r"SACConfig\.env_kwargs must be a table"),
+])
+def test_values_of_the_wrong_type_are_refused_by_name(values: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        SACConfig.from_dict(values)
+
+
+def test_a_quoted_number_in_a_toml_file_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "run.toml"
+    path.write_text('batch_size = "128"\n')
+    with pytest.raises(ValueError, match=r"SACConfig\.batch_size must be an integer.*'128'"):
+        SACConfig.from_dict(load_config_file(path))
+    path.write_text("batch_size = 128\nactor_lr = 1e-3\nmax_wall_s = 60\n"
+                    "hidden_sizes = [64, 64]\ntarget_entropy = -2\n")
+    cfg = SACConfig.from_dict(load_config_file(path))
+    assert (cfg.batch_size, cfg.actor_lr, cfg.max_wall_s) == (128, 1e-3, 60)
+    assert cfg.hidden_sizes == (64, 64) and cfg.target_entropy == -2
+
+
+def test_the_shipped_config_files_load() -> None:
+    for path in sorted(Path(__file__).resolve().parents[2].glob("training/configs/*.toml")):
+        SACConfig.from_dict(load_config_file(path))
