@@ -469,12 +469,15 @@ def _parser() -> argparse.ArgumentParser:
     q.set_defaults(func=_cmd_color)
 
     q = sub.add_parser("servo", help="tilt <-> servo angle mapping, guided levelling")
-    q.add_argument("--mechanism", choices=("direct", "linkage"), default="direct")
+    q.add_argument("--mechanism", choices=("direct", "linkage"), default="direct",
+                   help="'direct': a gimbal on the servo shafts; 'linkage': horn and push rod")
     q.add_argument("--layout", choices=("edges", "corners"), default="edges",
                    help="linkage: rods to the edges or towards the corners")
-    q.add_argument("--plate-size-m", type=float, default=0.30)
-    q.add_argument("--horn-length-m", type=float, default=0.035)
-    q.add_argument("--rod-length-m", type=float, default=0.08)
+    q.add_argument("--plate-size-m", type=float, default=0.30, help="side of the plate (m)")
+    q.add_argument("--horn-length-m", type=float, default=0.035,
+                   help="linkage: servo shaft to the rod's lower end on the horn (m)")
+    q.add_argument("--rod-length-m", type=float, default=0.08,
+                   help="linkage: push rod length between its two ball joints (m)")
     q.add_argument("--attachment-fraction", type=float, default=0.4,
                    help="linkage: rod attachment distance as a fraction of the half size")
     q.add_argument("--zero-deg", help="levelling offsets: s1,s2 (degrees)")
@@ -486,37 +489,42 @@ def _parser() -> argparse.ArgumentParser:
                    help="interactive levelling, sign and gain procedure")
     q.add_argument("--port", default=None,
                    help="with --guided: drive the servos over this pyserial URL (the device, "
-                        "or ballplate-device-sim's pty); without it the angles are printed")
+                        "'auto' for the one board plugged in, or ballplate-device-sim's pty); "
+                        "without it the angles are printed")
     calib_arg(q)
     q.set_defaults(func=_cmd_servo)
 
     q = sub.add_parser("show", help="validate a calibration file and summarise it")
-    q.add_argument("file", type=Path)
+    q.add_argument("file", type=Path, help="calibration file (JSON) to check")
     q.set_defaults(func=_cmd_show)
 
     q = sub.add_parser("default", help="write the calibration of the simulated rig")
-    q.add_argument("-o", "--output", type=Path, required=True)
-    q.add_argument("--plate-size-m", type=float, default=0.30)
-    q.add_argument("--ball-radius-m", type=float, default=0.02)
+    q.add_argument("-o", "--output", type=Path, required=True,
+                   help="calibration file (JSON) to write")
+    q.add_argument("--plate-size-m", type=float, default=0.30, help="side of the plate (m)")
+    q.add_argument("--ball-radius-m", type=float, default=0.02, help="ball radius (m)")
     q.set_defaults(func=_cmd_default)
 
     q = sub.add_parser("markers", help="printable plate template with the ArUco corner markers")
     q.add_argument("-o", "--output", required=True, help="PNG to write")
-    q.add_argument("--plate-size-m", type=float, default=0.30)
-    q.add_argument("--marker-size-m", type=float, default=0.03)
-    q.add_argument("--marker-inset-m", type=float, default=0.01)
-    q.add_argument("--dictionary", default="DICT_4X4_50")
-    q.add_argument("--dpi", type=int, default=150)
+    q.add_argument("--plate-size-m", type=float, default=0.30, help="side of the plate (m)")
+    q.add_argument("--marker-size-m", type=float, default=0.03, help="ArUco marker side (m)")
+    q.add_argument("--marker-inset-m", type=float, default=0.01,
+                   help="gap between a marker and the plate edges (m)")
+    q.add_argument("--dictionary", default="DICT_4X4_50", help="ArUco dictionary")
+    q.add_argument("--dpi", type=int, default=150,
+                   help="print resolution: dots per inch of the PNG at true size")
     q.set_defaults(func=_cmd_markers)
 
     q = sub.add_parser("synthetic-frame", help="render a frame of the simulated rig (PNG)")
-    q.add_argument("-o", "--output", required=True)
+    q.add_argument("-o", "--output", required=True, help="PNG to write")
     q.add_argument("--calibration", "-c", default=None, help="rig (default: the simulated one)")
-    q.add_argument("--ball-x-m", type=float, default=0.0)
-    q.add_argument("--ball-y-m", type=float, default=0.0)
-    q.add_argument("--tilt-rad", default="0,0", help="θx,θy")
-    q.add_argument("--no-ball", action="store_true")
-    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--ball-x-m", type=float, default=0.0, help="ball position on the plate, x (m)")
+    q.add_argument("--ball-y-m", type=float, default=0.0, help="ball position on the plate, y (m)")
+    q.add_argument("--tilt-rad", default="0,0", help="plate tilt θx,θy (rad)")
+    q.add_argument("--no-ball", action="store_true", help="the plate alone, without the ball")
+    q.add_argument("--seed", type=int, default=0,
+                   help="seed of the renderer (noise, lighting, distractors)")
     q.set_defaults(func=_cmd_synthetic_frame)
     return p
 

@@ -368,8 +368,11 @@ def paired_outcomes(loop: list[dict[str, Any]], sim: list[dict[str, Any]]) -> di
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ballplate-demo", description=__doc__.splitlines()[0])
     d = DemoConfig()
-    p.add_argument("--controller", default=d.controller,
+    p.add_argument("--policy", default=d.controller,
                    help="'default' (shipped SAC policy), PATH.onnx, 'pid' or 'lqr'")
+    # The old spelling, kept working but not advertised: one word, --policy, across commands.
+    p.add_argument("--controller", dest="policy", default=argparse.SUPPRESS,
+                   help=argparse.SUPPRESS)
     p.add_argument("--episodes", type=int, default=d.episodes, help="balls to drop")
     p.add_argument("--episode-s", type=float, default=d.episode_s, help="seconds per ball")
     p.add_argument("--scenarios", default=d.scenarios,
@@ -402,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``ballplate-demo``."""
     args = _parser().parse_args(argv)
     try:
-        cfg = DemoConfig(controller=args.controller, episodes=args.episodes,
+        cfg = DemoConfig(controller=args.policy, episodes=args.episodes,
                          episode_s=args.episode_s, scenarios=args.scenarios, seed=args.seed,
                          out_dir=args.out, corrupt_rate=args.corrupt_rate,
                          stall_at_s=args.stall_at, stall_for_s=args.stall_for,

@@ -6,7 +6,7 @@ Library use (the trainer's periodic held-out evaluation calls this)::
     result = evaluate(controller, "edge", episodes=100, seed=0, preset="rig")
     print(result.table())
 
-Command line: ``ballplate-eval --controller pid|lqr|PATH --scenarios NAME [NAME ...]
+Command line: ``ballplate-eval --policy default|pid|lqr|PATH --scenarios NAME [NAME ...]
 --episodes N --seed S --preset P --out DIR`` prints a table, writes ``<set>.json`` and PNG figures
 (return histogram, trajectories) into DIR.
 
@@ -190,15 +190,20 @@ def settle_time(d: np.ndarray, radius: float, period_s: float) -> float | None:
 
 
 def load_controller(spec: str, preset: str = "rig") -> Any:
-    """``"pid"``, ``"lqr"``, an ``.onnx`` policy or a ``.pth``/``.pt`` training checkpoint."""
+    """``"default"`` (the shipped policy), ``"pid"``, ``"lqr"``, an ``.onnx`` policy or a
+    ``.pth``/``.pt`` training checkpoint."""
     from ballplate.sim.controllers import make_controller
 
     if spec in ("pid", "lqr"):
         return make_controller(spec, preset=preset)
+    if spec == "default":
+        from ballplate.deploy.policy import default_policy_path
+
+        spec = str(default_policy_path())
     path = Path(spec)
     suffix = path.suffix.lower()
     if suffix not in (".onnx", ".pth", ".pt"):
-        raise EvaluationError(f"controller must be 'pid', 'lqr' or a policy file "
+        raise EvaluationError(f"policy must be 'default', 'pid', 'lqr' or a policy file "
                               f"(.onnx, .pth, .pt), got {spec!r}")
     if not path.is_file():
         raise EvaluationError(f"policy file {spec!r} does not exist")
@@ -390,8 +395,12 @@ def main(argv: list[str] | None = None) -> int:
         prog="ballplate-eval",
         description="Evaluate a controller (pid, lqr) or a policy file (.onnx, .pth, .pt) on "
                     "seeded scenario sets of the ball-and-plate simulator.")
-    parser.add_argument("--controller", default="lqr",
-                        help="pid, lqr, or a path to an .onnx policy or a .pth/.pt checkpoint")
+    parser.add_argument("--policy", default="lqr",
+                        help="'default' (the shipped policy), 'pid', 'lqr', or a path to an "
+                             ".onnx policy or a .pth/.pt checkpoint (default: lqr)")
+    # The old spelling, kept working but not advertised: one word, --policy, across commands.
+    parser.add_argument("--controller", dest="policy", default=argparse.SUPPRESS,
+                        help=argparse.SUPPRESS)
     parser.add_argument("--scenarios", nargs="+", default=["nominal"],
                         help=f"scenario set(s): {', '.join(SCENARIO_SETS)} or all")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per set")
@@ -411,15 +420,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     try:
-        controller = load_controller(args.controller, args.preset)
-        out_dir = Path(args.out or Path("runs") / "eval" / _slug(args.controller))
+        controller = load_controller(args.policy, args.preset)
+        out_dir = Path(args.out or Path("runs") / "eval" / _slug(args.policy))
         results = []
         for name in sets:
             scenario_set = make_scenarios(name, args.episodes, args.seed, args.preset)
             result = evaluate(controller, scenario_set, progress=not args.no_progress,
-                              name=args.controller)
+                              name=args.policy)
             results.append(result)
-            write_json_atomic(out_dir / f"{_slug(args.controller)}_{name}.json",
+            write_json_atomic(out_dir / f"{_slug(args.policy)}_{name}.json",
                               {**result.to_dict(),
                                "config_hash": scenario_set.config.config_hash(),
                                "command": "ballplate-eval " + " ".join(

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ballplate.deploy.fielddoc import field_help
 from ballplate.deploy.validation import check_field_types
 
 __all__ = ["SACConfig", "add_config_flags", "config_from_args", "load_config_file"]
@@ -246,16 +247,17 @@ def _flag_type(f: dataclasses.Field) -> Any:
 
 
 def add_config_flags(parser: argparse.ArgumentParser) -> None:
-    """Add one ``--field-name`` flag per SACConfig field (default: not given)."""
+    """Add one ``--field-name`` flag per SACConfig field (default: not given), its help text
+    the field's docstring."""
     group = parser.add_argument_group("SAC configuration (override the config file)")
     for f in dataclasses.fields(SACConfig):
         flag = "--" + f.name.replace("_", "-")
         if str(f.type) == "bool":
             group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
-                               default=None)
+                               default=None, help=field_help(SACConfig, f.name))
         else:
             group.add_argument(flag, dest=f.name, type=_flag_type(f), default=None,
-                               metavar=f.name.upper())
+                               metavar=f.name.upper(), help=field_help(SACConfig, f.name))
 
 
 def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None) -> SACConfig:
