@@ -38,6 +38,7 @@ from ballplate.deploy.supervisor import SafetySupervisor
 from ballplate.deploy.telemetry import TelemetryLog, load_telemetry, plot_telemetry, summarize
 from ballplate.deploy.tracker import BallLocator
 from ballplate.firmware_protocol.errors import ProtocolError
+from ballplate.firmware_protocol.ports import resolve_port
 
 __all__ = ["DeploySession", "main"]
 
@@ -122,7 +123,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default="default",
                    help="'default' (the shipped policy), PATH.onnx, 'pid' or 'lqr'")
     p.add_argument("--port", required=True,
-                   help="pyserial URL of the device: /dev/ttyUSB0, a pty path, socket://, spy://")
+                   help="pyserial URL of the device: /dev/ttyUSB0, a pty path, socket://, "
+                        "spy://, or 'auto' (the one Arduino/USB-serial board plugged in; "
+                        "see ballplate-ports)")
     p.add_argument("--baud", type=int, default=250000,
                    help="serial line speed (the reference firmware uses 250000)")
     p.add_argument("--camera", default="0",
@@ -152,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         policy = load_policy(args.policy, None if args.period_ms is None
                              else args.period_ms / 1000.0)
         camera = make_camera(args.camera, calibration, args.world_state)
-        link = SupervisedLink(args.port, args.baud)
+        link = SupervisedLink(resolve_port(args.port), args.baud)
         tilt = None if args.tilt_limit_deg is None else math.radians(args.tilt_limit_deg)
         session = DeploySession(policy, calibration, camera, link, args.out,
                                 tilt_limit_rad=tilt)

@@ -46,6 +46,7 @@ from ballplate.firmware_protocol.errors import (
     ProtocolTimeoutError,
     VersionMismatchError,
 )
+from ballplate.firmware_protocol.ports import PortNotFoundError, open_serial
 
 __all__ = ["LinkConfig", "LinkStats", "ServoLink", "TelemetrySample"]
 
@@ -253,9 +254,11 @@ class ServoLink:
         if self._ser is not None:
             raise ProtocolError(f"{self.port_url}: already connected; call close() first")
         try:
-            self._ser = serial.serial_for_url(self.port_url, baudrate=self.config.baudrate,
-                                              timeout=0,
-                                              write_timeout=self.config.write_timeout_s)
+            # Exclusive open, ``auto`` resolved, FTDI latency timer lowered (ports.open_serial).
+            self._ser = open_serial(self.port_url, baudrate=self.config.baudrate, timeout=0,
+                                    write_timeout=self.config.write_timeout_s)
+        except PortNotFoundError:
+            raise
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkLostError(f"cannot open {self.port_url!r}: {exc}; is the device "
                                 "plugged in / the simulated device running?") from exc
