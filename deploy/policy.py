@@ -21,6 +21,7 @@ from ballplate.deploy.observation import OBS_DIM, OBS_NAMES
 
 __all__ = [
     "OnnxPolicy",
+    "PredictMixin",
     "PolicyCorruptError",
     "PolicyError",
     "PolicyMismatchError",
@@ -71,7 +72,34 @@ def _same(expected: Any, found: str) -> bool:
     return value == expected
 
 
-class OnnxPolicy:
+class PredictMixin:
+    """Stable-Baselines3's ``predict()`` on top of ``act`` / ``act_batch``, so evaluation scripts
+    written for SB3 (``stable_baselines3.common.evaluation.evaluate_policy``) run ballplate
+    policies. Actions are in the environment's own units (radians, ``±action_bound_rad``), the
+    action space ``ballplate/BallPlate-v0`` has by default. The class provides ``act(obs)`` for
+    one observation and ``act_batch(obs)`` for a batch."""
+
+    def predict(self, observation: np.ndarray, state: tuple[np.ndarray, ...] | None = None,
+                episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """``(action, state)`` for one observation (8,) or a batch (n, 8), as SB3's
+        ``BasePolicy.predict``: the policy has no memory, so ``state`` comes back unchanged and
+        ``episode_start`` is not needed.
+
+        Raises:
+            ValueError: ``deterministic=False`` (the exported policy is the deterministic actor
+                only) or an observation of the wrong shape.
+        """
+        if not deterministic:
+            raise ValueError("this policy is the deterministic actor only: call predict() with "
+                             "deterministic=True (SB3's evaluate_policy does by default)")
+        obs = np.asarray(observation, dtype=np.float32)
+        if obs.ndim == 1:
+            return self.act(obs), state
+        return self.act_batch(obs), state
+
+
+class OnnxPolicy(PredictMixin):
     """A ``ballplate-export`` model as a controller.
 
     ``expect`` maps metadata keys to required values, e.g. ``{"control_period_s": 0.02,

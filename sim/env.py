@@ -86,16 +86,20 @@ class BallPlateEnv(gym.Env):
     opens the
     PyBullet GUI, ``"rgb_array"`` returns a 320×240 image), and any field of ``EnvConfig`` or
     ``RandomizationConfig`` as a keyword (``control_hz=100``, ``edge_start_probability=0.3``,
-    ``curriculum=0.5``, ``episode_s=20``).
+    ``curriculum=0.5``, ``episode_s=20``); ``normalize_actions=True`` makes the action space
+    ``Box(-1, 1, (2,))`` (scaled by ``action_bound_rad`` inside ``step``), the normalised space
+    Stable-Baselines3's checker and most RL libraries expect.
 
     **Version history**: v0: first version; later added (defaults unchanged, rollouts
-    identical): the optional ``reward_precision`` term (``RewardConfig.precision_bonus``, 0).
+    identical): the optional ``reward_precision`` term (``RewardConfig.precision_bonus``, 0);
+    the optional normalised action space (``normalize_actions``, off).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
 
     def __init__(self, preset: str = "rig", config: EnvConfig | None = None,
-                 render_mode: str | None = None, **overrides: Any) -> None:
+                 render_mode: str | None = None, normalize_actions: bool = False,
+                 **overrides: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
                              f"None, got {render_mode!r}")
@@ -111,7 +115,14 @@ class BallPlateEnv(gym.Env):
         limit = config.tilt_limit_rad
         low, high = observation_bounds(1.0, config.velocity_limit_mps, limit)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        bound = np.full(2, config.action_bound_rad, dtype=np.float32)
+        if not isinstance(normalize_actions, bool):
+            raise ValueError(f"normalize_actions must be true or false, got {normalize_actions!r}")
+        # With normalize_actions the agent acts in [-1, 1] (what SB3 and most RL libraries expect)
+        # and the environment scales by action_bound_rad; the default keeps radians.
+        self.normalize_actions = normalize_actions
+        self._action_scale = config.action_bound_rad if normalize_actions else 1.0
+        bound = np.full(2, 1.0 if normalize_actions else config.action_bound_rad,
+                        dtype=np.float32)
         self.action_space = spaces.Box(-bound, bound, dtype=np.float32)
         self._obs_low, self._obs_high = low, high
         gui = render_mode == "human"
@@ -222,6 +233,8 @@ class BallPlateEnv(gym.Env):
                              f"got {action!r}") from None
         if not (math.isfinite(ax) and math.isfinite(ay)):
             raise ValueError(f"action must be finite, got action={[ax, ay]!r}")
+        if self.normalize_actions:
+            ax, ay = ax * self._action_scale, ay * self._action_scale
         cfg = self.config
         bound, limit = cfg.action_bound_rad, cfg.tilt_limit_rad
         # Clip the change to ±bound and the new target to ±limit (conditional expressions:

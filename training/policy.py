@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from ballplate.deploy.policy import PredictMixin
 from ballplate.training.checkpoint import CheckpointMismatchError, load_checkpoint
 from ballplate.training.sac import Actor
 
@@ -27,8 +28,9 @@ def build_actor(policy: dict[str, Any]) -> Actor:
                  mirror_symmetric=bool(policy.get("mirror_symmetric", False)))
 
 
-class TorchPolicy:
-    """The deterministic actor ``tanh(mean) · bound`` as a controller (stateless)."""
+class TorchPolicy(PredictMixin):
+    """The deterministic actor ``tanh(mean) · bound`` as a controller (stateless); SB3's
+    ``predict()`` comes from :class:`ballplate.deploy.policy.PredictMixin`."""
 
     def __init__(self, actor: Actor, info: dict[str, Any] | None = None) -> None:
         self.actor = actor.eval()
@@ -43,6 +45,15 @@ class TorchPolicy:
         obs = np.asarray(obs, dtype=np.float32)
         if obs.shape != (self.obs_dim,):
             raise ValueError(f"observation must have shape ({self.obs_dim},), got {obs.shape}")
+        with torch.inference_mode():
+            return self.actor(torch.from_numpy(obs)).numpy().astype(np.float32)
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Actions (float32 [n, 2]) for observations of shape (n, obs_dim)."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(f"observations must have shape (n, {self.obs_dim}), "
+                             f"got {obs.shape}")
         with torch.inference_mode():
             return self.actor(torch.from_numpy(obs)).numpy().astype(np.float32)
 

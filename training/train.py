@@ -48,7 +48,7 @@ from ballplate.training.config import (
     load_config_file,
 )
 
-__all__ = ["CURRICULUM_STAGES", "Trainer", "curriculum_at", "main"]
+__all__ = ["CURRICULUM_STAGES", "TENSORBOARD_TAGS", "Trainer", "curriculum_at", "main"]
 
 SUCCESS_RADIUS_M = 0.02
 SUCCESS_WINDOW_S = 1.0
@@ -59,6 +59,20 @@ METRIC_FIELDS = ("env_step", "updates", "episodes", "wall_s", "env_steps_per_s",
                  "updates_per_s", "episode_return", "episode_length", "success_rate",
                  "drop_rate", "critic_loss", "actor_loss", "alpha_loss", "alpha", "curriculum",
                  "eval_success_rate", "eval_return_mean", "eval_settle_s")
+
+TENSORBOARD_TAGS = {
+    "updates": "train/n_updates", "critic_loss": "train/critic_loss",
+    "actor_loss": "train/actor_loss", "alpha_loss": "train/ent_coef_loss",
+    "alpha": "train/ent_coef", "curriculum": "train/curriculum",
+    "episode_return": "rollout/ep_rew_mean", "episode_length": "rollout/ep_len_mean",
+    "success_rate": "rollout/success_rate", "drop_rate": "rollout/drop_rate",
+    "episodes": "time/episodes", "wall_s": "time/time_elapsed", "env_steps_per_s": "time/fps",
+    "updates_per_s": "time/updates_per_s", "eval_success_rate": "eval/success_rate",
+    "eval_return_mean": "eval/mean_reward", "eval_settle_s": "eval/settle_time_s",
+}
+"""TensorBoard tag of each ``metrics.csv`` column, named as Stable-Baselines3's SAC logs them
+(``train/actor_loss``, ``rollout/ep_rew_mean``, ``time/fps``, ...), so dashboards made for SB3
+runs show ballplate runs; the step axis is ``env_step``."""
 
 
 def curriculum_at(cfg: SACConfig, env_step: int) -> float:
@@ -74,6 +88,10 @@ def make_env(cfg: SACConfig, curriculum: float) -> Any:
     """One training environment with the run's start distribution and curriculum scale."""
     import ballplate.sim  # noqa: F401  (registers BallPlate-v0)
     import gymnasium as gym
+
+    if "normalize_actions" in cfg.env_kwargs:
+        raise ValueError("SACConfig.env_kwargs must not set normalize_actions: the trainer "
+                         "scales the actor's [-1, 1] actions by action_bound_rad itself")
 
     kwargs: dict[str, Any] = {
         "preset": cfg.env_preset,
@@ -347,8 +365,8 @@ class Trainer:
             writer.writerow(row)
         if self._writer is not None:
             for key, value in row.items():
-                if key != "env_step" and math.isfinite(value):
-                    self._writer.add_scalar(key, value, self.env_step)
+                if key in TENSORBOARD_TAGS and math.isfinite(value):
+                    self._writer.add_scalar(TENSORBOARD_TAGS[key], value, self.env_step)
         if had_eval:
             self.plot()
         return row
