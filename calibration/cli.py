@@ -5,6 +5,8 @@
     ballplate-calibrate color  --image frame.png --point 320,240 -c rig.json (or --region x,y,w,h)
     ballplate-calibrate servo  --mechanism direct --guided --port /dev/ttyUSB0 -c rig.json
     ballplate-calibrate show rig.json
+    ballplate-calibrate import-camera camera_info.yaml -c rig.json  (ROS or OpenCV FileStorage)
+    ballplate-calibrate export-camera -c rig.json -o camera.yaml --format ros|opencv
     ballplate-calibrate markers -o plate.png           (printable ArUco plate template)
     ballplate-calibrate default -o sim.json            (the simulated rig)
     ballplate-calibrate synthetic-frame -o frame.png   (a rendered frame of the simulated rig)
@@ -75,6 +77,30 @@ def _cmd_camera(args: argparse.Namespace) -> int:
         print("note: --square-mm not given; 1 mm assumed (intrinsics do not depend on it)")
     update_calibration_file(args.calibration, camera=report.calibration)
     print(f"camera section written to {args.calibration}")
+    return 0
+
+
+def _cmd_import_camera(args: argparse.Namespace) -> int:
+    from ballplate.calibration.camera_formats import import_camera
+    from ballplate.calibration.file import update_calibration_file
+
+    camera, fmt = import_camera(args.file)
+    K = camera.camera_matrix
+    print(f"{args.file}: {'ROS camera_info' if fmt == 'ros' else 'OpenCV FileStorage'}, "
+          f"{camera.image_size[0]}x{camera.image_size[1]}, fx={K[0, 0]:.1f} fy={K[1, 1]:.1f} "
+          f"cx={K[0, 2]:.1f} cy={K[1, 2]:.1f} px, {camera.dist_coeffs.size} distortion "
+          f"coefficients")
+    update_calibration_file(args.calibration, camera=camera)
+    print(f"camera section written to {args.calibration}")
+    return 0
+
+
+def _cmd_export_camera(args: argparse.Namespace) -> int:
+    from ballplate.calibration.camera_formats import export_camera
+
+    options = {"camera_name": args.camera_name} if args.format == "ros" else {}
+    path = export_camera(_camera_section(args.calibration), args.output, args.format, **options)
+    print(f"camera calibration written to {path} ({args.format})")
     return 0
 
 
@@ -439,6 +465,26 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--max-rms-px", type=float, default=1.0, help="refuse above this RMS error")
     calib_arg(q)
     q.set_defaults(func=_cmd_camera)
+
+    q = sub.add_parser("import-camera",
+                       help="camera section from a ROS camera_info YAML or an OpenCV "
+                            "FileStorage file (YAML, XML, JSON)")
+    q.add_argument("file", type=Path, help="the ROS or OpenCV calibration file to read")
+    calib_arg(q)
+    q.set_defaults(func=_cmd_import_camera)
+
+    q = sub.add_parser("export-camera",
+                       help="camera section as ROS camera_info YAML or OpenCV FileStorage")
+    q.add_argument("-c", "--calibration", type=Path, required=True,
+                   help="calibration file (JSON) holding the camera section")
+    q.add_argument("-o", "--output", type=Path, required=True,
+                   help="file to write (.yaml for ROS; .yml, .xml or .json for OpenCV)")
+    q.add_argument("--format", choices=("ros", "opencv"), default="ros",
+                   help="'ros': camera_info YAML (camera_calibration, camera_info_manager); "
+                        "'opencv': cv::FileStorage as OpenCV's calibration sample writes it")
+    q.add_argument("--camera-name", default="ballplate_camera",
+                   help="camera_name of the ROS file")
+    q.set_defaults(func=_cmd_export_camera)
 
     q = sub.add_parser("plate", help="camera pose relative to the level plate")
     q.add_argument("--image", required=True, help="photo of the level plate")
