@@ -1,0 +1,179 @@
+"""``ballplate-telemetry``: a deploy or demo run's telemetry in the formats robotics tools open.
+
+    ballplate-telemetry export runs/deploy --mcap                 # runs/deploy/telemetry.mcap
+    ballplate-telemetry export runs/demo --mcap -o demo.mcap
+
+MCAP (https://mcap.dev) is the log format Foxglove opens directly: drop the file on Foxglove and
+plot any column (``/ballplate/telemetry.u_m``, ``.compute_ms``, ...) against time. The file
+holds, with JSON message encoding and a JSON Schema per channel (zstd-compressed chunks, indexed):
+
+- ``/ballplate/telemetry``: one message per control cycle, every column of ``telemetry.csv``
+  (:data:`ballplate.deploy.telemetry.TELEMETRY_COLUMNS`; an empty cell is ``null``);
+- ``/ballplate/summary``: ``summary.json`` once, at the start of the run (when the folder has it);
+- a metadata record ``ballplate`` naming the source folder and the time base.
+
+Time stamps: the cycle times ``t_s`` of the CSV, placed so that the last cycle is at the
+telemetry file's modification time (the CSV is renamed into place when the run ends), so
+Foxglove shows the run at about the wall-clock time it ran.
+
+The ``mcap`` package is an optional extra (``pip install 'ballplate[mcap]'``), imported only when
+a file is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from ballplate.deploy.telemetry import load_telemetry
+
+__all__ = ["MissingExtraError", "TelemetryExportError", "export_mcap", "main"]
+
+log = logging.getLogger(__name__)
+
+TELEMETRY_TOPIC = "/ballplate/telemetry"
+SUMMARY_TOPIC = "/ballplate/summary"
+TELEMETRY_SCHEMA = "ballplate.Telemetry"
+SUMMARY_SCHEMA = "ballplate.RunSummary"
+
+
+class TelemetryExportError(Exception):
+    """A run folder cannot be exported (no telemetry, unreadable, or the target is bad)."""
+
+
+class MissingExtraError(TelemetryExportError):
+    """An optional dependency of the export is not installed; the message names the extra."""
+
+
+def _import_mcap_writer() -> Any:
+    try:
+        from mcap.writer import Writer
+    except ImportError:
+        raise MissingExtraError("MCAP export needs the 'mcap' package: pip install "
+                                "'ballplate[mcap]'") from None
+    return Writer
+
+
+def _cell(value: Any) -> Any:
+    """A CSV cell as JSON: numbers (integers where integral), strings, null for empty/NaN."""
+    if isinstance(value, str):
+        return value if value != "" else None
+    if value is None:
+        return None
+    number = float(value)
+    if not math.isfinite(number):
+        return None
+    return int(number) if number.is_integer() else number
+
+
+def _schema(columns: dict[str, np.ndarray]) -> dict[str, Any]:
+    properties = {name: {"type": ["string", "null"] if values.dtype == object
+                         else ["number", "null"]}
+                  for name, values in columns.items()}
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": TELEMETRY_SCHEMA, "type": "object", "properties": properties,
+            "description": "One control cycle of the ballplate deploy loop (telemetry.csv)"}
+
+
+def export_mcap(run_dir: str | Path, output: str | Path | None = None) -> Path:
+    """Write ``run_dir/telemetry.csv`` (and ``summary.json``) as an MCAP file; returns its path
+    (default ``run_dir/telemetry.mcap``). Written to a temporary file and moved into place.
+
+    Raises:
+        TelemetryExportError: no ``telemetry.csv`` in ``run_dir``, or it holds no cycles.
+        MissingExtraError: the ``mcap`` extra is not installed.
+    """
+    run_dir = Path(run_dir)
+    csv_path = run_dir / "telemetry.csv"
+    if not csv_path.is_file():
+        partial = csv_path.with_name(csv_path.name + ".partial")
+        hint = (f" ({partial.name} is there: the run did not finish; rename it to export it)"
+                if partial.is_file() else "")
+        raise TelemetryExportError(f"{run_dir} holds no telemetry.csv{hint}; give the --out "
+                                   f"folder of a ballplate-deploy or ballplate-demo run")
+    Writer = _import_mcap_writer()
+    columns = load_telemetry(csv_path)
+    if "t_s" not in columns or columns["t_s"].size == 0:
+        raise TelemetryExportError(f"{csv_path} holds no cycles")
+    t = np.asarray(columns["t_s"], dtype=float)
+    if not np.all(np.isfinite(t)):
+        raise TelemetryExportError(f"{csv_path}: column t_s has empty or non-numeric cells")
+    end_ns = int(csv_path.stat().st_mtime * 1e9)
+    stamps = end_ns - np.round((t[-1] - t) * 1e9).astype(np.int64)
+    summary_path = run_dir / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
+
+    out = Path(output) if output is not None else run_dir / "telemetry.mcap"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    tmp = Path(tmp_name)
+    names = list(columns)
+    try:
+        with os.fdopen(fd, "wb") as stream:
+            writer = Writer(stream)
+            writer.start(profile="", library="ballplate")
+            schema_id = writer.register_schema(TELEMETRY_SCHEMA, "jsonschema",
+                                               json.dumps(_schema(columns)).encode())
+            channel = writer.register_channel(TELEMETRY_TOPIC, "json", schema_id)
+            if summary is not None:
+                summary_schema = writer.register_schema(
+                    SUMMARY_SCHEMA, "jsonschema",
+                    json.dumps({"title": SUMMARY_SCHEMA, "type": "object"}).encode())
+                summary_channel = writer.register_channel(SUMMARY_TOPIC, "json", summary_schema)
+                writer.add_message(summary_channel, int(stamps[0]), json.dumps(summary).encode(),
+                                   int(stamps[0]))
+            for i in range(t.size):
+                row = {name: _cell(columns[name][i]) for name in names}
+                writer.add_message(channel, int(stamps[i]), json.dumps(row).encode(),
+                                   int(stamps[i]), sequence=i)
+            writer.add_metadata("ballplate", {
+                "source": str(run_dir.resolve()), "cycles": str(t.size),
+                "time_base": "t_s of telemetry.csv, last cycle at the file's modification time"})
+            writer.finish()
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(tmp, out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    log.info("%s: %d cycles -> %s", run_dir, t.size, out)
+    return out
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ballplate-telemetry",
+                                description="Export a deploy or demo run's telemetry.")
+    sub = p.add_subparsers(dest="command", required=True)
+    q = sub.add_parser("export", help="telemetry of a run folder as MCAP (for Foxglove)")
+    q.add_argument("run_dir", metavar="RUN_DIR", type=Path,
+                   help="the --out folder of a ballplate-deploy or ballplate-demo run")
+    fmt = q.add_mutually_exclusive_group(required=True)
+    fmt.add_argument("--mcap", action="store_true",
+                     help="write MCAP (needs the 'mcap' extra: pip install 'ballplate[mcap]')")
+    q.add_argument("-o", "--output", type=Path, default=None,
+                   help="file to write (default: RUN_DIR/telemetry.mcap)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``ballplate-telemetry``."""
+    args = _parser().parse_args(argv)
+    try:
+        path = export_mcap(args.run_dir, args.output)
+    except (TelemetryExportError, OSError, ValueError) as exc:
+        print(f"ballplate-telemetry: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
