@@ -29,6 +29,7 @@ import argparse
 import csv
 import functools
 import json
+import logging
 import math
 import signal
 import sys
@@ -49,6 +50,8 @@ from ballplate.training.config import (
 )
 
 __all__ = ["CURRICULUM_STAGES", "TENSORBOARD_TAGS", "Trainer", "curriculum_at", "main"]
+
+log = logging.getLogger(__name__)
 
 SUCCESS_RADIUS_M = 0.02
 SUCCESS_WINDOW_S = 1.0
@@ -290,11 +293,10 @@ class Trainer:
                     break
         except KeyboardInterrupt:
             bar.close()
-            print(f"\ninterrupted at step {self.env_step}: writing a checkpoint ...",
-                  file=sys.stderr)
+            log.warning("interrupted at step %d: writing a checkpoint ...", self.env_step)
             self.save_checkpoint()
-            print(f"saved {self.run_dir / 'checkpoint.pth'}; continue with "
-                  f"ballplate-train --resume {self.run_dir}", file=sys.stderr)
+            log.warning("saved %s; continue with ballplate-train --resume %s",
+                        self.run_dir / "checkpoint.pth", self.run_dir)
             return 130
         finally:
             signal.signal(signal.SIGTERM, previous_sigterm)
@@ -306,8 +308,8 @@ class Trainer:
         self.plot()
         for env in self.envs:
             env.close()
-        print(f"done: {self.env_step} env steps, {self.updates} updates in "
-              f"{self.wall_s:.0f} s; run folder {self.run_dir}")
+        log.info("done: %d env steps, %d updates in %.0f s; run folder %s", self.env_step,
+                 self.updates, self.wall_s, self.run_dir)
         return 0
 
     # ------------------------------------------------------------------ evaluation and logs
@@ -564,6 +566,8 @@ def main(argv: list[str] | None = None) -> int:
                         "override it)")
     add_config_flags(parser)
     args = parser.parse_args(argv)
+    # The trainer reports through logging (it is library code); the command shows it.
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
         if args.resume:
             run_dir = Path(args.resume)
