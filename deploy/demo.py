@@ -366,6 +366,11 @@ def paired_outcomes(loop: list[dict[str, Any]], sim: list[dict[str, Any]]) -> di
 
 
 def _parser() -> argparse.ArgumentParser:
+    from ballplate.deploy.fielddoc import field_help
+
+    def doc(name: str) -> str:
+        return field_help(DemoConfig, name)
+
     p = argparse.ArgumentParser(prog="ballplate-demo", description=__doc__.splitlines()[0])
     d = DemoConfig()
     p.add_argument("--policy", default=d.controller,
@@ -373,31 +378,26 @@ def _parser() -> argparse.ArgumentParser:
     # The old spelling, kept working but not advertised: one word, --policy, across commands.
     p.add_argument("--controller", dest="policy", default=argparse.SUPPRESS,
                    help=argparse.SUPPRESS)
-    p.add_argument("--episodes", type=int, default=d.episodes, help="balls to drop")
-    p.add_argument("--episode-s", type=float, default=d.episode_s, help="seconds per ball")
-    p.add_argument("--scenarios", default=d.scenarios,
-                   help="'mixed' (nominal and edge starts alternating) or a scenario set name")
-    p.add_argument("--seed", type=int, default=d.seed, help="scenario seed")
-    p.add_argument("--out", default=d.out_dir, help="folder for telemetry, summary and plots")
+    p.add_argument("--episodes", type=int, default=d.episodes, help=doc("episodes"))
+    p.add_argument("--episode-s", type=float, default=d.episode_s, help=doc("episode_s"))
+    p.add_argument("--scenarios", default=d.scenarios, help=doc("scenarios"))
+    p.add_argument("--seed", type=int, default=d.seed, help=doc("seed"))
+    p.add_argument("--out", default=d.out_dir, help=doc("out_dir"))
     p.add_argument("--json", help="also write the summary JSON here")
-    p.add_argument("--corrupt-rate", type=float, default=0.0,
-                   help="probability of a bit flip per byte on the line (e.g. 0.01)")
-    p.add_argument("--stall-at", type=float, help="device stall after this many seconds")
-    p.add_argument("--stall-for", type=float, default=0.2, help="stall length (s)")
-    p.add_argument("--reset-at", type=float, help="device reset after this many seconds")
+    p.add_argument("--corrupt-rate", type=float, default=0.0, help=doc("corrupt_rate"))
+    p.add_argument("--stall-at", type=float, help=doc("stall_at_s"))
+    p.add_argument("--stall-for", type=float, default=0.2, help=doc("stall_for_s"))
+    p.add_argument("--reset-at", type=float, help=doc("reset_at_s"))
     p.add_argument("--period-ms", type=float, help="control period for pid/lqr")
     p.add_argument("--no-compare-sim", action="store_true",
                    help="skip the pure-simulation run of the same starts")
-    p.add_argument("--start", choices=("held", "dropped"), default=d.start,
-                   help="'held': each ball waits at its release point until the loop has seen "
-                        "it (the simulator's start); 'dropped': let go at once")
+    p.add_argument("--start", choices=("held", "dropped"), default=d.start, help=doc("start"))
     g = p.add_argument_group("diagnostics (for separating the sim-to-real gap; not for use)")
     g.add_argument("--device-default-physics", action="store_true",
                    help="leave the device's own physics instead of each scenario's")
     g.add_argument("--truth-measurements", action="store_true",
-                   help="feed the loop the true ball position of each frame, not the tracker's")
-    g.add_argument("--line-latency-ms", type=float, default=0.0,
-                   help="extra one-way delay on the serial line (ms)")
+                   help=doc("truth_measurements"))
+    g.add_argument("--line-latency-ms", type=float, default=0.0, help=doc("line_latency_ms"))
     return p
 
 

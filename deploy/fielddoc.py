@@ -66,7 +66,7 @@ def field_help(cls: type, name: str, default: Any = dataclasses.MISSING) -> str:
             default = f.default
         elif f.default_factory is not dataclasses.MISSING:
             default = f.default_factory()
-    if default is not dataclasses.MISSING:
+    if default is not dataclasses.MISSING and default is not None:
         shown = ",".join(str(v) for v in default) if isinstance(default, tuple) else default
         text = f"{text} (default: {shown!s})" if shown != "" else f"{text} (default: empty)"
     return text.replace("%", "%%")

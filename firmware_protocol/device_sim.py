@@ -870,36 +870,46 @@ def _fault_args(f: FaultConfig) -> list[str]:
 
 # -------------------------------------------------------------------------------- CLI
 def _parser() -> argparse.ArgumentParser:
+    from ballplate.deploy.fielddoc import field_help
+
+    def sim_help(name: str) -> str:
+        return field_help(DeviceSimConfig, name)
+
+    def fault_help(name: str) -> str:
+        return field_help(FaultConfig, name)
+
     p = argparse.ArgumentParser(
         prog="ballplate-device-sim",
         description="Simulated ballplate device on a pseudo-terminal: the firmware's state "
                     "machine and watchdog, servo dynamics, wire time and the plate physics. "
                     "Prints a JSON line with the device path, then serves until killed.")
-    p.add_argument("--baud", type=int, default=115200, help="line speed for the wire time")
-    p.add_argument("--link", help="create a symlink to the pty device at this path")
-    p.add_argument("--world-state", help="publish the true scene to this file")
-    p.add_argument("--control", help="Unix socket for drop/status/fault commands")
-    p.add_argument("--calibration", help="calibration file (servo map); default: simulated rig")
+    p.add_argument("--baud", type=int, default=115200, help=sim_help("baudrate"))
+    p.add_argument("--link", help=sim_help("link_path"))
+    p.add_argument("--world-state", help=sim_help("world_state_path"))
+    p.add_argument("--control", help=sim_help("control_path"))
+    p.add_argument("--calibration", help=sim_help("calibration_path"))
     p.add_argument("--no-physics", action="store_true", help="protocol only, no plate or ball")
     p.add_argument("--ball", type=float, nargs=4, metavar=("X_M", "Y_M", "VX_MPS", "VY_MPS"),
-                   help="drop a ball at start")
-    p.add_argument("--servo-speed", type=float, default=400.0, help="servo top speed (deg/s)")
-    p.add_argument("--boot-time-s", type=float, default=0.05, help="device down time on reset")
-    p.add_argument("--tick-hz", type=float, default=1000.0, help="device tick rate")
+                   help=sim_help("initial_ball"))
+    p.add_argument("--servo-speed", type=float, default=400.0,
+                   help=sim_help("servo_speed_deg_per_s"))
+    p.add_argument("--boot-time-s", type=float, default=0.05, help=sim_help("boot_time_s"))
+    p.add_argument("--tick-hz", type=float, default=1000.0, help=sim_help("tick_hz"))
     p.add_argument("--uart-buffer", type=int, default=64,
-                   help="bytes the UART holds during a stall (0: unlimited)")
+                   help=sim_help("uart_rx_buffer_bytes"))
     p.add_argument("--protocol-major", type=int, default=PROTOCOL_MAJOR,
-                   help="claim another major protocol version (tests the host's version check)")
+                   help=sim_help("protocol_major"))
     g = p.add_argument_group("faults")
-    g.add_argument("--drop-rate", type=float, default=0.0, help="P(byte lost), each direction")
-    g.add_argument("--flip-rate", type=float, default=0.0, help="P(bit flip in a byte)")
-    g.add_argument("--garbage-period-s", type=float, default=0.0, help="burst every N s (0: off)")
-    g.add_argument("--garbage-bytes", type=int, default=32, help="burst length")
-    g.add_argument("--latency-ms", type=float, default=0.0, help="added one-way latency")
-    g.add_argument("--stall-at-s", type=float, help="stall the device at this time")
-    g.add_argument("--stall-for-s", type=float, default=0.2, help="stall length")
-    g.add_argument("--reset-at-s", type=float, help="reset the device at this time")
-    g.add_argument("--seed", type=int, help="fault random seed")
+    g.add_argument("--drop-rate", type=float, default=0.0, help=fault_help("drop_rate"))
+    g.add_argument("--flip-rate", type=float, default=0.0, help=fault_help("flip_rate"))
+    g.add_argument("--garbage-period-s", type=float, default=0.0,
+                   help=fault_help("garbage_period_s"))
+    g.add_argument("--garbage-bytes", type=int, default=32, help=fault_help("garbage_bytes"))
+    g.add_argument("--latency-ms", type=float, default=0.0, help=fault_help("latency_ms"))
+    g.add_argument("--stall-at-s", type=float, help=fault_help("stall_at_s"))
+    g.add_argument("--stall-for-s", type=float, default=0.2, help=fault_help("stall_for_s"))
+    g.add_argument("--reset-at-s", type=float, help=fault_help("reset_at_s"))
+    g.add_argument("--seed", type=int, help=fault_help("seed"))
     return p
 
 
