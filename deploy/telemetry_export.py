@@ -115,6 +115,9 @@ def export_mcap(run_dir: str | Path, output: str | Path | None = None) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
     tmp = Path(tmp_name)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a log is as readable as the CSV
     names = list(columns)
     try:
         with os.fdopen(fd, "wb") as stream:
