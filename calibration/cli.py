@@ -5,6 +5,8 @@
     ballplate-calibrate color  --image frame.png --point 320,240 -c rig.json (or --region x,y,w,h)
     ballplate-calibrate servo  --mechanism direct --guided --port /dev/ttyUSB0 -c rig.json
     ballplate-calibrate show rig.json
+    ballplate-calibrate import-camera camera_info.yaml -c rig.json  (ROS or OpenCV FileStorage)
+    ballplate-calibrate export-camera -c rig.json -o camera.yaml --format ros|opencv
     ballplate-calibrate markers -o plate.png           (printable ArUco plate template)
     ballplate-calibrate default -o sim.json            (the simulated rig)
     ballplate-calibrate synthetic-frame -o frame.png   (a rendered frame of the simulated rig)
@@ -75,6 +77,30 @@ def _cmd_camera(args: argparse.Namespace) -> int:
         print("note: --square-mm not given; 1 mm assumed (intrinsics do not depend on it)")
     update_calibration_file(args.calibration, camera=report.calibration)
     print(f"camera section written to {args.calibration}")
+    return 0
+
+
+def _cmd_import_camera(args: argparse.Namespace) -> int:
+    from ballplate.calibration.camera_formats import import_camera
+    from ballplate.calibration.file import update_calibration_file
+
+    camera, fmt = import_camera(args.file)
+    K = camera.camera_matrix
+    print(f"{args.file}: {'ROS camera_info' if fmt == 'ros' else 'OpenCV FileStorage'}, "
+          f"{camera.image_size[0]}x{camera.image_size[1]}, fx={K[0, 0]:.1f} fy={K[1, 1]:.1f} "
+          f"cx={K[0, 2]:.1f} cy={K[1, 2]:.1f} px, {camera.dist_coeffs.size} distortion "
+          f"coefficients")
+    update_calibration_file(args.calibration, camera=camera)
+    print(f"camera section written to {args.calibration}")
+    return 0
+
+
+def _cmd_export_camera(args: argparse.Namespace) -> int:
+    from ballplate.calibration.camera_formats import export_camera
+
+    options = {"camera_name": args.camera_name} if args.format == "ros" else {}
+    path = export_camera(_camera_section(args.calibration), args.output, args.format, **options)
+    print(f"camera calibration written to {path} ({args.format})")
     return 0
 
 
@@ -440,6 +466,26 @@ def _parser() -> argparse.ArgumentParser:
     calib_arg(q)
     q.set_defaults(func=_cmd_camera)
 
+    q = sub.add_parser("import-camera",
+                       help="camera section from a ROS camera_info YAML or an OpenCV "
+                            "FileStorage file (YAML, XML, JSON)")
+    q.add_argument("file", type=Path, help="the ROS or OpenCV calibration file to read")
+    calib_arg(q)
+    q.set_defaults(func=_cmd_import_camera)
+
+    q = sub.add_parser("export-camera",
+                       help="camera section as ROS camera_info YAML or OpenCV FileStorage")
+    q.add_argument("-c", "--calibration", type=Path, required=True,
+                   help="calibration file (JSON) holding the camera section")
+    q.add_argument("-o", "--output", type=Path, required=True,
+                   help="file to write (.yaml for ROS; .yml, .xml or .json for OpenCV)")
+    q.add_argument("--format", choices=("ros", "opencv"), default="ros",
+                   help="'ros': camera_info YAML (camera_calibration, camera_info_manager); "
+                        "'opencv': cv::FileStorage as OpenCV's calibration sample writes it")
+    q.add_argument("--camera-name", default="ballplate_camera",
+                   help="camera_name of the ROS file")
+    q.set_defaults(func=_cmd_export_camera)
+
     q = sub.add_parser("plate", help="camera pose relative to the level plate")
     q.add_argument("--image", required=True, help="photo of the level plate")
     how = q.add_mutually_exclusive_group()
@@ -469,12 +515,15 @@ def _parser() -> argparse.ArgumentParser:
     q.set_defaults(func=_cmd_color)
 
     q = sub.add_parser("servo", help="tilt <-> servo angle mapping, guided levelling")
-    q.add_argument("--mechanism", choices=("direct", "linkage"), default="direct")
+    q.add_argument("--mechanism", choices=("direct", "linkage"), default="direct",
+                   help="'direct': a gimbal on the servo shafts; 'linkage': horn and push rod")
     q.add_argument("--layout", choices=("edges", "corners"), default="edges",
                    help="linkage: rods to the edges or towards the corners")
-    q.add_argument("--plate-size-m", type=float, default=0.30)
-    q.add_argument("--horn-length-m", type=float, default=0.035)
-    q.add_argument("--rod-length-m", type=float, default=0.08)
+    q.add_argument("--plate-size-m", type=float, default=0.30, help="side of the plate (m)")
+    q.add_argument("--horn-length-m", type=float, default=0.035,
+                   help="linkage: servo shaft to the rod's lower end on the horn (m)")
+    q.add_argument("--rod-length-m", type=float, default=0.08,
+                   help="linkage: push rod length between its two ball joints (m)")
     q.add_argument("--attachment-fraction", type=float, default=0.4,
                    help="linkage: rod attachment distance as a fraction of the half size")
     q.add_argument("--zero-deg", help="levelling offsets: s1,s2 (degrees)")
@@ -486,37 +535,42 @@ def _parser() -> argparse.ArgumentParser:
                    help="interactive levelling, sign and gain procedure")
     q.add_argument("--port", default=None,
                    help="with --guided: drive the servos over this pyserial URL (the device, "
-                        "or ballplate-device-sim's pty); without it the angles are printed")
+                        "'auto' for the one board plugged in, or ballplate-device-sim's pty); "
+                        "without it the angles are printed")
     calib_arg(q)
     q.set_defaults(func=_cmd_servo)
 
     q = sub.add_parser("show", help="validate a calibration file and summarise it")
-    q.add_argument("file", type=Path)
+    q.add_argument("file", type=Path, help="calibration file (JSON) to check")
     q.set_defaults(func=_cmd_show)
 
     q = sub.add_parser("default", help="write the calibration of the simulated rig")
-    q.add_argument("-o", "--output", type=Path, required=True)
-    q.add_argument("--plate-size-m", type=float, default=0.30)
-    q.add_argument("--ball-radius-m", type=float, default=0.02)
+    q.add_argument("-o", "--output", type=Path, required=True,
+                   help="calibration file (JSON) to write")
+    q.add_argument("--plate-size-m", type=float, default=0.30, help="side of the plate (m)")
+    q.add_argument("--ball-radius-m", type=float, default=0.02, help="ball radius (m)")
     q.set_defaults(func=_cmd_default)
 
     q = sub.add_parser("markers", help="printable plate template with the ArUco corner markers")
     q.add_argument("-o", "--output", required=True, help="PNG to write")
-    q.add_argument("--plate-size-m", type=float, default=0.30)
-    q.add_argument("--marker-size-m", type=float, default=0.03)
-    q.add_argument("--marker-inset-m", type=float, default=0.01)
-    q.add_argument("--dictionary", default="DICT_4X4_50")
-    q.add_argument("--dpi", type=int, default=150)
+    q.add_argument("--plate-size-m", type=float, default=0.30, help="side of the plate (m)")
+    q.add_argument("--marker-size-m", type=float, default=0.03, help="ArUco marker side (m)")
+    q.add_argument("--marker-inset-m", type=float, default=0.01,
+                   help="gap between a marker and the plate edges (m)")
+    q.add_argument("--dictionary", default="DICT_4X4_50", help="ArUco dictionary")
+    q.add_argument("--dpi", type=int, default=150,
+                   help="print resolution: dots per inch of the PNG at true size")
     q.set_defaults(func=_cmd_markers)
 
     q = sub.add_parser("synthetic-frame", help="render a frame of the simulated rig (PNG)")
-    q.add_argument("-o", "--output", required=True)
+    q.add_argument("-o", "--output", required=True, help="PNG to write")
     q.add_argument("--calibration", "-c", default=None, help="rig (default: the simulated one)")
-    q.add_argument("--ball-x-m", type=float, default=0.0)
-    q.add_argument("--ball-y-m", type=float, default=0.0)
-    q.add_argument("--tilt-rad", default="0,0", help="θx,θy")
-    q.add_argument("--no-ball", action="store_true")
-    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--ball-x-m", type=float, default=0.0, help="ball position on the plate, x (m)")
+    q.add_argument("--ball-y-m", type=float, default=0.0, help="ball position on the plate, y (m)")
+    q.add_argument("--tilt-rad", default="0,0", help="plate tilt θx,θy (rad)")
+    q.add_argument("--no-ball", action="store_true", help="the plate alone, without the ball")
+    q.add_argument("--seed", type=int, default=0,
+                   help="seed of the renderer (noise, lighting, distractors)")
     q.set_defaults(func=_cmd_synthetic_frame)
     return p
 

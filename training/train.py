@@ -29,6 +29,7 @@ import argparse
 import csv
 import functools
 import json
+import logging
 import math
 import signal
 import sys
@@ -48,7 +49,9 @@ from ballplate.training.config import (
     load_config_file,
 )
 
-__all__ = ["CURRICULUM_STAGES", "Trainer", "curriculum_at", "main"]
+__all__ = ["CURRICULUM_STAGES", "TENSORBOARD_TAGS", "Trainer", "curriculum_at", "main"]
+
+log = logging.getLogger(__name__)
 
 SUCCESS_RADIUS_M = 0.02
 SUCCESS_WINDOW_S = 1.0
@@ -59,6 +62,20 @@ METRIC_FIELDS = ("env_step", "updates", "episodes", "wall_s", "env_steps_per_s",
                  "updates_per_s", "episode_return", "episode_length", "success_rate",
                  "drop_rate", "critic_loss", "actor_loss", "alpha_loss", "alpha", "curriculum",
                  "eval_success_rate", "eval_return_mean", "eval_settle_s")
+
+TENSORBOARD_TAGS = {
+    "updates": "train/n_updates", "critic_loss": "train/critic_loss",
+    "actor_loss": "train/actor_loss", "alpha_loss": "train/ent_coef_loss",
+    "alpha": "train/ent_coef", "curriculum": "train/curriculum",
+    "episode_return": "rollout/ep_rew_mean", "episode_length": "rollout/ep_len_mean",
+    "success_rate": "rollout/success_rate", "drop_rate": "rollout/drop_rate",
+    "episodes": "time/episodes", "wall_s": "time/time_elapsed", "env_steps_per_s": "time/fps",
+    "updates_per_s": "time/updates_per_s", "eval_success_rate": "eval/success_rate",
+    "eval_return_mean": "eval/mean_reward", "eval_settle_s": "eval/settle_time_s",
+}
+"""TensorBoard tag of each ``metrics.csv`` column, named as Stable-Baselines3's SAC logs them
+(``train/actor_loss``, ``rollout/ep_rew_mean``, ``time/fps``, ...), so dashboards made for SB3
+runs show ballplate runs; the step axis is ``env_step``."""
 
 
 def curriculum_at(cfg: SACConfig, env_step: int) -> float:
@@ -74,6 +91,10 @@ def make_env(cfg: SACConfig, curriculum: float) -> Any:
     """One training environment with the run's start distribution and curriculum scale."""
     import ballplate.sim  # noqa: F401  (registers BallPlate-v0)
     import gymnasium as gym
+
+    if "normalize_actions" in cfg.env_kwargs:
+        raise ValueError("SACConfig.env_kwargs must not set normalize_actions: the trainer "
+                         "scales the actor's [-1, 1] actions by action_bound_rad itself")
 
     kwargs: dict[str, Any] = {
         "preset": cfg.env_preset,
@@ -272,11 +293,10 @@ class Trainer:
                     break
         except KeyboardInterrupt:
             bar.close()
-            print(f"\ninterrupted at step {self.env_step}: writing a checkpoint ...",
-                  file=sys.stderr)
+            log.warning("interrupted at step %d: writing a checkpoint ...", self.env_step)
             self.save_checkpoint()
-            print(f"saved {self.run_dir / 'checkpoint.pth'}; continue with "
-                  f"ballplate-train --resume {self.run_dir}", file=sys.stderr)
+            log.warning("saved %s; continue with ballplate-train --resume %s",
+                        self.run_dir / "checkpoint.pth", self.run_dir)
             return 130
         finally:
             signal.signal(signal.SIGTERM, previous_sigterm)
@@ -288,8 +308,8 @@ class Trainer:
         self.plot()
         for env in self.envs:
             env.close()
-        print(f"done: {self.env_step} env steps, {self.updates} updates in "
-              f"{self.wall_s:.0f} s; run folder {self.run_dir}")
+        log.info("done: %d env steps, %d updates in %.0f s; run folder %s", self.env_step,
+                 self.updates, self.wall_s, self.run_dir)
         return 0
 
     # ------------------------------------------------------------------ evaluation and logs
@@ -347,8 +367,8 @@ class Trainer:
             writer.writerow(row)
         if self._writer is not None:
             for key, value in row.items():
-                if key != "env_step" and math.isfinite(value):
-                    self._writer.add_scalar(key, value, self.env_step)
+                if key in TENSORBOARD_TAGS and math.isfinite(value):
+                    self._writer.add_scalar(TENSORBOARD_TAGS[key], value, self.env_step)
         if had_eval:
             self.plot()
         return row
@@ -482,10 +502,7 @@ class Trainer:
 def plot_curves(metrics_csv: Path, out_png: Path) -> None:
     """The training curves of the original report (average episode reward, actor, critic and
     alpha loss, alpha) plus the held-out success rate, as one PNG written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
     from matplotlib.ticker import FuncFormatter
 
     with open(metrics_csv, newline="") as f:
@@ -502,7 +519,8 @@ def plot_curves(metrics_csv: Path, out_png: Path) -> None:
     panels = [("episode_return", "average episode reward"), ("actor_loss", "actor loss"),
               ("critic_loss", "critic loss"), ("alpha_loss", "alpha loss"), ("alpha", "alpha"),
               ("eval_success_rate", "held-out success rate")]
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7))
+    fig = Figure(figsize=(13, 7))
+    axes = fig.subplots(2, 3)
     for ax, (name, title) in zip(axes.flat, panels, strict=True):
         x, y = column(name)
         ax.plot(x, y, marker="o" if name.startswith("eval") else None, ms=3)
@@ -548,6 +566,8 @@ def main(argv: list[str] | None = None) -> int:
                         "override it)")
     add_config_flags(parser)
     args = parser.parse_args(argv)
+    # The trainer reports through logging (it is library code); the command shows it.
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
         if args.resume:
             run_dir = Path(args.resume)
