@@ -7,7 +7,11 @@ Example on a rig::
 
 Every cycle is logged to ``telemetry.csv`` in ``--out``; at the end come ``summary.json`` and the
 PNG plots ``trajectory.png``, ``tilt.png`` and ``latency_hist.png``. Ctrl-C stops the loop, levels
-the plate, disarms the device and still writes everything.
+the plate, disarms the device and still writes everything. The device is armed with the
+calibration's level pose (its failsafe and disarm target) and the servo box of the tilt limit.
+
+Exit codes: 0 done, 1 the device was lost and not recovered (or never answered), 2 bad input,
+130 interrupted before the loop ran.
 """
 
 from __future__ import annotations
@@ -16,15 +20,16 @@ import argparse
 import logging
 import math
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from ballplate.calibration.errors import CalibrationError
 from ballplate.calibration.file import Calibration, default_calibration, load_calibration
-from ballplate.deploy.atomic import write_json_atomic
+from ballplate.deploy.atomic import prepare_output_dir, write_json_atomic
 from ballplate.deploy.camera import Camera, CameraError, SyntheticCamera
-from ballplate.deploy.link import SupervisedLink
+from ballplate.deploy.link import SupervisedLink, link_config_for
 from ballplate.deploy.loop import ControlLoop, CycleResult, LoopConfig
 from ballplate.deploy.policy import PolicyError
 from ballplate.deploy.runtime import (
@@ -39,9 +44,36 @@ from ballplate.deploy.telemetry import TelemetryLog, load_telemetry, plot_teleme
 from ballplate.deploy.tracker import BallLocator
 from ballplate.firmware_protocol.errors import ProtocolError
 
-__all__ = ["DeploySession", "main"]
+from ballplate.command import (
+    EXIT_FAILURE,
+    UsageError,
+    bounded_float,
+    bounded_int,
+    run_command,
+)
+
+__all__ = ["DeploySession", "live_states", "main"]
 
 log = logging.getLogger("ballplate.deploy")
+
+WORLD_STALE_S = 0.5
+"""A world state older than this is a scene nobody simulates any more (the device is gone)."""
+
+
+def live_states(source: Callable[[], Any], max_age_s: float = WORLD_STALE_S,
+                clock: Callable[[], float] = time.monotonic) -> Callable[[], Any]:
+    """Wrap a world-state source so that a state older than ``max_age_s`` reads as None.
+
+    The simulated device publishes its scene about every 4 ms; when its process dies the file
+    keeps the last one, and a camera rendering it would report a ball forever.
+    """
+    def read() -> Any:
+        state = source()
+        if state is None:
+            return None
+        t = getattr(state, "t_s", None)
+        return state if isinstance(t, float) and clock() - t <= max_age_s else None
+    return read
 
 
 class DeploySession:
@@ -60,15 +92,18 @@ class DeploySession:
         self.calibration = calibration
         self.camera = camera
         self.link = link
-        self.out_dir = Path(out_dir)
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.out_dir = prepare_output_dir(out_dir)
         self.servo_map = calibration.servo_map()
+        safety = safety_config(policy, tilt_limit_rad)
+        # The device levels the plate on its own (watchdog, DISARM): it must know where level is.
+        link.configure(link_config_for(self.servo_map, safety.tilt_limit_rad,
+                                       config=link.config))
         self.telemetry = TelemetryLog(self.out_dir / "telemetry.csv")
         self.loop = ControlLoop(
             camera=camera, locator=locator if locator is not None else BallLocator(calibration),
             builder=make_builder(policy, calibration),
             controller=policy.controller,
-            supervisor=SafetySupervisor(safety_config(policy, tilt_limit_rad), policy.period_s),
+            supervisor=SafetySupervisor(safety, policy.period_s),
             tilt_to_servo=self.servo_map.tilt_to_servo, link=link,
             config=LoopConfig(period_s=policy.period_s,
                               camera_latency_s=self._camera_latency()),
@@ -81,11 +116,15 @@ class DeploySession:
         return 0.0 if isinstance(self.camera, SyntheticCamera) else self.policy.assumed_latency_s
 
     def __enter__(self) -> DeploySession:
-        self.camera.open()
         try:
-            self.link.connect()
+            self.camera.open()
+            try:
+                self.link.connect()
+            except BaseException:
+                self.camera.close()
+                raise
         except BaseException:
-            self.camera.close()
+            self.telemetry.discard()  # no header-only telemetry of a run that never started
             raise
         return self
 
@@ -109,7 +148,8 @@ class DeploySession:
         columns = load_telemetry(path)
         summary = summarize(columns, self.loop.scheduler.stats.deadline_misses,
                             {"policy": self.policy.name, "period_s": self.policy.period_s,
-                             **(self.summary or {}), **(extra or {})})
+                             **(self.summary or {}), **(extra or {})},
+                            period_s=self.policy.period_s)
         self.summary = summary
         write_json_atomic(self.out_dir / "summary.json", summary)
         if summary["cycles"]:
@@ -123,58 +163,76 @@ def _parser() -> argparse.ArgumentParser:
                    help="'default' (the shipped policy), PATH.onnx, 'pid' or 'lqr'")
     p.add_argument("--port", required=True,
                    help="pyserial URL of the device: /dev/ttyUSB0, a pty path, socket://, spy://")
-    p.add_argument("--baud", type=int, default=250000,
+    p.add_argument("--baud", type=bounded_int(50, 4_000_000), default=250000,
                    help="serial line speed (the reference firmware uses 250000)")
     p.add_argument("--camera", default="0",
                    help="camera device index, a URL/path for OpenCV, or 'sim' (synthetic)")
     p.add_argument("--world-state", help="world-state file of the simulated device (--camera sim)")
-    p.add_argument("--calibration",
-                   help="calibration JSON (ballplate-calibrate); default: the simulated rig's")
-    p.add_argument("--period-ms", type=float,
-                   help="control period for pid/lqr (a trained policy uses its own)")
-    p.add_argument("--tilt-limit-deg", type=float,
-                   help="tighter tilt limit than the policy's (degrees)")
-    p.add_argument("--duration", type=float, default=None,
-                   help="seconds to run (default: until Ctrl-C)")
+    p.add_argument("--calibration", required=True,
+                   help="calibration JSON of this rig (ballplate-calibrate), or 'sim' for the "
+                        "simulated rig's (only right for the simulated device)")
+    p.add_argument("--period-ms", type=bounded_float(1.0, 1000.0),
+                   help="control period for pid/lqr, 1..1000 ms (a trained policy uses its own)")
+    p.add_argument("--tilt-limit-deg", type=bounded_float(0.0, 45.0, lo_open=True),
+                   help="tighter tilt limit than the policy's (degrees, at most 45)")
+    p.add_argument("--duration", type=bounded_float(0.0, lo_open=True), default=None,
+                   help="seconds to run, > 0 (default: until Ctrl-C)")
     p.add_argument("--out", default="runs/deploy", help="folder for telemetry, summary, plots")
     p.add_argument("-v", "--verbose", action="store_true", help="log link events")
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``ballplate-deploy``."""
+def _camera(args: argparse.Namespace, calibration: Calibration) -> Camera:
+    if args.camera == "sim":
+        if not args.world_state:
+            raise UsageError("--camera sim needs --world-state PATH (the file the simulated "
+                             "device publishes with its --world-state)")
+        if not Path(args.world_state).is_file():
+            raise UsageError(f"--world-state {args.world_state} does not exist: start "
+                             f"ballplate-device-sim with --world-state {args.world_state} first")
+    camera = make_camera(args.camera, calibration, args.world_state)
+    if isinstance(camera, SyntheticCamera):
+        camera.state_source = live_states(camera.state_source)
+    return camera
+
+
+def _run(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
-    try:
-        calibration = (load_calibration(args.calibration) if args.calibration
-                       else default_calibration())
-        policy = load_policy(args.policy, None if args.period_ms is None
-                             else args.period_ms / 1000.0)
-        camera = make_camera(args.camera, calibration, args.world_state)
-        link = SupervisedLink(args.port, args.baud)
-        tilt = None if args.tilt_limit_deg is None else math.radians(args.tilt_limit_deg)
-        session = DeploySession(policy, calibration, camera, link, args.out,
-                                tilt_limit_rad=tilt)
-    except (CalibrationError, PolicyError, CameraError, ValueError) as exc:
-        print(f"ballplate-deploy: {exc}", file=sys.stderr)
-        return 2
-    try:
-        with session:
-            print(f"ballplate-deploy: {policy.name} at {1 / policy.period_s:.0f} Hz on "
-                  f"{args.port}; Ctrl-C to stop", file=sys.stderr)
-            try:
-                session.run(args.duration)
-            except KeyboardInterrupt:
-                print("ballplate-deploy: stopping: levelling and disarming", file=sys.stderr)
-    except (ProtocolError, CameraError) as exc:
-        print(f"ballplate-deploy: {exc}", file=sys.stderr)
-        return 1
+    calibration = (default_calibration() if args.calibration == "sim"
+                   else load_calibration(args.calibration))
+    policy = load_policy(args.policy, None if args.period_ms is None
+                         else args.period_ms / 1000.0)
+    camera = _camera(args, calibration)
+    link = SupervisedLink(args.port, args.baud)
+    tilt = None if args.tilt_limit_deg is None else math.radians(args.tilt_limit_deg)
+    session = DeploySession(policy, calibration, camera, link, args.out, tilt_limit_rad=tilt)
+    with session:
+        print(f"ballplate-deploy: {policy.name} at {1 / policy.period_s:.0f} Hz on "
+              f"{args.port}; Ctrl-C to stop", file=sys.stderr)
+        try:
+            session.run(args.duration)
+        except KeyboardInterrupt:
+            print("ballplate-deploy: stopping: levelling and disarming", file=sys.stderr)
     s = session.summary or {}
     print(f"cycles {s.get('cycles')}, deadline misses {s.get('deadline_misses')}, latency p50 "
           f"{s.get('latency_ms_p50')} ms p99 {s.get('latency_ms_p99')} ms, link errors "
-          f"{s.get('link_errors')}; outputs in {args.out}")
+          f"{s.get('link_errors')}, device losses {s.get('device_losses')}, reconnects "
+          f"{s.get('reconnects')}, levelled {s.get('levelled_s', 0.0):.2f} s; outputs in "
+          f"{args.out}")
+    if s.get("device_lost_at_end"):
+        print(f"ballplate-deploy: the device was lost ({s.get('final_device_state')}) and not "
+              f"recovered by the end of the run", file=sys.stderr)
+        return EXIT_FAILURE
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``ballplate-deploy`` (exit codes: see the module docstring)."""
+    return run_command("ballplate-deploy", lambda: _run(argv),
+                       usage_errors=(CalibrationError, PolicyError),
+                       failures=(ProtocolError, CameraError))
 
 
 if __name__ == "__main__":

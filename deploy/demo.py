@@ -28,8 +28,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ballplate.deploy.atomic import write_json_atomic
+from ballplate.deploy.atomic import prepare_output_dir, write_json_atomic
 from ballplate.deploy.observation import plate_rotation
+
+from ballplate.command import EXIT_FAILURE, bounded_float, bounded_int, run_command
 
 __all__ = ["DemoConfig", "TruthLocator", "demo_starts", "device_episode", "main",
            "paired_outcomes", "run_demo", "score_ball", "sim_episodes"]
@@ -258,16 +260,19 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     """Run the demo; returns the summary (also written to ``out_dir/summary.json``)."""
     from ballplate.calibration.file import default_calibration
     from ballplate.deploy.camera import SyntheticCamera
-    from ballplate.deploy.cli import DeploySession
+    from ballplate.deploy.cli import DeploySession, live_states
     from ballplate.deploy.link import SupervisedLink
     from ballplate.deploy.runtime import load_policy
     from ballplate.firmware_protocol.client import LinkConfig
-    from ballplate.firmware_protocol.device_sim import FaultConfig, start_device_sim
+    from ballplate.firmware_protocol.device_sim import (
+        DeviceSimError,
+        FaultConfig,
+        start_device_sim,
+    )
     from ballplate.firmware_protocol.world_state import WorldStateReader
     from tqdm import tqdm
 
-    out = Path(cfg.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_output_dir(cfg.out_dir)
     policy = load_policy(cfg.controller, cfg.period_s)
     calibration = default_calibration()
     starts = demo_starts(cfg)
@@ -280,6 +285,7 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     tmp = tempfile.TemporaryDirectory(prefix="ballplate-demo-")
     world_path = str(Path(tmp.name) / "world.bin")
     episodes: list[dict[str, Any]] = []
+    device_error: str | None = None
     t_wall = time.monotonic()
     device = start_device_sim(cfg.baudrate, world_state_path=world_path, faults=faults)
     try:
@@ -295,21 +301,26 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
 
         # A USB camera of a hobby rig: 60 fps, frames reaching the host 30 ms after exposure
         # (inside the 20-60 ms the policy was trained with).
-        camera = SyntheticCamera(calibration, read_state, fps=cfg.camera_fps,
+        camera = SyntheticCamera(calibration, live_states(read_state), fps=cfg.camera_fps,
                                  latency_s=cfg.camera_latency_s)
         link = SupervisedLink(device.device_path, cfg.baudrate,
                               LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True))
         session = DeploySession(policy, calibration, camera, link, out, truth=truth,
                                 locator=TruthLocator(camera) if cfg.truth_measurements
                                 else None)
+        device_status: dict[str, Any] = {}
         with session:
             bar = tqdm(starts.scenarios, desc="demo", unit="ball", disable=not progress)
-            for scenario in bar:
-                episodes.append(_run_ball(cfg, session, device, scenario, starts, latest,
-                                          truth))
-                bar.set_postfix(success=f"{sum(e['success'] for e in episodes)}/"
-                                        f"{len(episodes)}")
-            device_status = device.status()
+            try:
+                for scenario in bar:
+                    episodes.append(_run_ball(cfg, session, device, scenario, starts, latest,
+                                              truth))
+                    bar.set_postfix(success=f"{sum(e['success'] for e in episodes)}/"
+                                            f"{len(episodes)}")
+                device_status = device.status()
+            except DeviceSimError as exc:
+                # The device process died: the run ends here, and its summary says so.
+                device_error = str(exc)
     finally:
         device.stop()
         tmp.cleanup()
@@ -319,8 +330,10 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     summary.update({
         "controller": cfg.controller,
         "episodes": len(episodes),
-        "success_rate": sum(e["success"] for e in episodes) / len(episodes),
-        "drop_rate": sum(e["dropped"] for e in episodes) / len(episodes),
+        "episodes_planned": cfg.episodes,
+        "device_error": device_error,
+        "success_rate": sum(e["success"] for e in episodes) / max(1, len(episodes)),
+        "drop_rate": sum(e["dropped"] for e in episodes) / max(1, len(episodes)),
         "settle_time_s_median": statistics.median(settle) if settle else None,
         "wall_s": time.monotonic() - t_wall,
         "episode_results": episodes,
@@ -329,7 +342,8 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
                                                      "watchdog_trips") if k in device_status},
         **cfg.extra,
     })
-    if sim is not None:
+    if sim is not None and episodes:
+        sim = sim[:len(episodes)]  # a run cut short by a dead device pairs what it ran
         summary["sim_success_rate"] = sum(e["success"] for e in sim) / len(sim)
         summary["sim_episode_results"] = sim
         summary["paired"] = paired_outcomes(episodes, sim)
@@ -370,19 +384,26 @@ def _parser() -> argparse.ArgumentParser:
     d = DemoConfig()
     p.add_argument("--controller", default=d.controller,
                    help="'default' (shipped SAC policy), PATH.onnx, 'pid' or 'lqr'")
-    p.add_argument("--episodes", type=int, default=d.episodes, help="balls to drop")
-    p.add_argument("--episode-s", type=float, default=d.episode_s, help="seconds per ball")
+    p.add_argument("--episodes", type=bounded_int(1, 100_000), default=d.episodes,
+                   help="balls to drop (1..100000)")
+    p.add_argument("--episode-s", type=bounded_float(2.0, 3600.0), default=d.episode_s,
+                   help="seconds per ball (2..3600)")
     p.add_argument("--scenarios", default=d.scenarios,
                    help="'mixed' (nominal and edge starts alternating) or a scenario set name")
-    p.add_argument("--seed", type=int, default=d.seed, help="scenario seed")
+    p.add_argument("--seed", type=bounded_int(0, 2**32 - 1), default=d.seed,
+                   help="scenario seed")
     p.add_argument("--out", default=d.out_dir, help="folder for telemetry, summary and plots")
     p.add_argument("--json", help="also write the summary JSON here")
-    p.add_argument("--corrupt-rate", type=float, default=0.0,
+    p.add_argument("--corrupt-rate", type=bounded_float(0.0, 1.0), default=0.0,
                    help="probability of a bit flip per byte on the line (e.g. 0.01)")
-    p.add_argument("--stall-at", type=float, help="device stall after this many seconds")
-    p.add_argument("--stall-for", type=float, default=0.2, help="stall length (s)")
-    p.add_argument("--reset-at", type=float, help="device reset after this many seconds")
-    p.add_argument("--period-ms", type=float, help="control period for pid/lqr")
+    p.add_argument("--stall-at", type=bounded_float(0.0), help="device stall after this many "
+                                                              "seconds")
+    p.add_argument("--stall-for", type=bounded_float(0.0, 60.0), default=0.2,
+                   help="stall length (s)")
+    p.add_argument("--reset-at", type=bounded_float(0.0),
+                   help="device reset after this many seconds")
+    p.add_argument("--period-ms", type=bounded_float(1.0, 1000.0),
+                   help="control period for pid/lqr (1..1000 ms)")
     p.add_argument("--no-compare-sim", action="store_true",
                    help="skip the pure-simulation run of the same starts")
     p.add_argument("--start", choices=("held", "dropped"), default=d.start,
@@ -393,35 +414,52 @@ def _parser() -> argparse.ArgumentParser:
                    help="leave the device's own physics instead of each scenario's")
     g.add_argument("--truth-measurements", action="store_true",
                    help="feed the loop the true ball position of each frame, not the tracker's")
-    g.add_argument("--line-latency-ms", type=float, default=0.0,
+    g.add_argument("--line-latency-ms", type=bounded_float(0.0, 1000.0), default=0.0,
                    help="extra one-way delay on the serial line (ms)")
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``ballplate-demo``."""
+def _run(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
-    try:
-        cfg = DemoConfig(controller=args.controller, episodes=args.episodes,
-                         episode_s=args.episode_s, scenarios=args.scenarios, seed=args.seed,
-                         out_dir=args.out, corrupt_rate=args.corrupt_rate,
-                         stall_at_s=args.stall_at, stall_for_s=args.stall_for,
-                         reset_at_s=args.reset_at, compare_sim=not args.no_compare_sim,
-                         scenario_physics=not args.device_default_physics,
-                         truth_measurements=args.truth_measurements, start=args.start,
-                         line_latency_ms=args.line_latency_ms,
-                         period_s=None if args.period_ms is None else args.period_ms / 1000)
-        summary = run_demo(cfg)
-    except (ValueError, OSError) as exc:
-        print(f"ballplate-demo: {exc}", file=sys.stderr)
-        return 2
+    cfg = DemoConfig(controller=args.controller, episodes=args.episodes,
+                     episode_s=args.episode_s, scenarios=args.scenarios, seed=args.seed,
+                     out_dir=args.out, corrupt_rate=args.corrupt_rate,
+                     stall_at_s=args.stall_at, stall_for_s=args.stall_for,
+                     reset_at_s=args.reset_at, compare_sim=not args.no_compare_sim,
+                     scenario_physics=not args.device_default_physics,
+                     truth_measurements=args.truth_measurements, start=args.start,
+                     line_latency_ms=args.line_latency_ms,
+                     period_s=None if args.period_ms is None else args.period_ms / 1000)
+    if args.json:
+        prepare_output_dir(Path(args.json).parent or ".", "--json's folder")
+    summary = run_demo(cfg)
     if args.json:
         write_json_atomic(args.json, summary)
     keys = ("episodes", "success_rate", "sim_success_rate", "paired", "settle_time_s_median",
-            "latency_ms_p50", "latency_ms_p99", "deadline_misses", "link_errors", "reconnects")
+            "latency_ms_p50", "latency_ms_p99", "deadline_misses", "link_errors", "reconnects",
+            "device_losses", "levelled_s", "device_error")
     print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
     print(f"telemetry, summary.json and plots in {cfg.out_dir}")
+    if summary.get("device_error") or summary.get("device_lost_at_end"):
+        print(f"ballplate-demo: the simulated device was lost and not recovered "
+              f"({summary.get('device_error') or summary.get('final_device_state')}); "
+              f"{summary['episodes']} of {cfg.episodes} balls ran", file=sys.stderr)
+        return EXIT_FAILURE
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``ballplate-demo`` (exit codes: 0 ok, 1 the device was lost or never
+    answered, 2 bad input, 130 interrupted)."""
+    from ballplate.calibration.errors import CalibrationError
+    from ballplate.deploy.camera import CameraError
+    from ballplate.deploy.policy import PolicyError
+    from ballplate.firmware_protocol.device_sim import DeviceSimError
+    from ballplate.firmware_protocol.errors import ProtocolError
+
+    return run_command("ballplate-demo", lambda: _run(argv),
+                       usage_errors=(PolicyError, CalibrationError),
+                       failures=(ProtocolError, DeviceSimError, CameraError))
 
 
 if __name__ == "__main__":

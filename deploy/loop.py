@@ -186,6 +186,7 @@ class ControlLoop:
         row["rtt_ms"] = status.rtt_ms
         row["link_errors"] = status.errors
         row["reconnects"] = status.reconnects
+        row["device_losses"] = status.losses
         if self.truth is not None:
             truth = self.truth()
             if truth is not None:

@@ -2,8 +2,10 @@
 
 Each cycle writes one row with per-stage durations (capture, track, estimate, infer, send,
 telemetry), what was seen, what the policy asked for and what was actually sent. The log is
-written to ``<name>.partial`` while the loop runs and renamed into place when it is closed, so a
-complete file is never confused with the remains of a crash (which stay readable as ``.partial``).
+written to ``<name>.<random>.partial`` (created with ``O_EXCL``, so never through a planted
+symlink) from the first row on and renamed into place when it is closed, so a complete file is
+never confused with the remains of a crash (which stay readable as ``.partial``), and a run that
+fails before its first cycle leaves no file behind.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -31,9 +34,12 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
     "obs_x", "obs_y", "obs_vx", "obs_vy",
     "action_x", "action_y", "tilt_x_rad", "tilt_y_rad", "servo1_deg", "servo2_deg",
     "mode", "link_ok", "device_state", "rtt_ms", "link_errors", "reconnects",
-    "true_u_m", "true_v_m", "episode",
+    "true_u_m", "true_v_m", "episode", "device_losses",
 )
 """Columns of the telemetry CSV; ``compute_ms`` runs from frame in hand to set-point written."""
+
+LOST_SILENCE_S = 1.0
+"""A device silent (no telemetry) for this long at the end of a run counts as lost."""
 
 
 class TelemetryLog:
@@ -41,27 +47,51 @@ class TelemetryLog:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._partial = self.path.with_name(self.path.name + ".partial")
-        self._file = open(self._partial, "w", newline="", buffering=1 << 16)  # noqa: SIM115
+        self._file: Any = None
+        self._writer: csv.DictWriter | None = None
+        self._partial: Path | None = None
+        self._closed = False
+        self.rows = 0
+
+    def _open(self) -> csv.DictWriter:
+        fd, name = tempfile.mkstemp(dir=self.path.parent, prefix=f"{self.path.name}.",
+                                    suffix=".partial")
+        self._partial = Path(name)
+        self._file = os.fdopen(fd, "w", newline="", buffering=1 << 16)
         self._writer = csv.DictWriter(self._file, fieldnames=TELEMETRY_COLUMNS,
                                       extrasaction="raise")
         self._writer.writeheader()
-        self.rows = 0
+        return self._writer
 
     def write(self, row: Mapping[str, Any]) -> None:
         """Append one cycle; missing columns are left empty, unknown ones are an error."""
-        self._writer.writerow(row)
+        if self._closed:
+            raise ValueError(f"{self.path}: the telemetry log is closed")
+        (self._writer or self._open()).writerow(row)
         self.rows += 1
 
     def close(self) -> Path:
-        """Flush, close and move the file into place; return its path."""
-        if not self._file.closed:
+        """Flush, close and move the file into place (a header-only file when no cycle ran);
+        return its path."""
+        if not self._closed:
+            self._closed = True
+            if self._writer is None:
+                self._open()
+            assert self._file is not None and self._partial is not None
             self._file.flush()
             os.fsync(self._file.fileno())
             self._file.close()
             os.replace(self._partial, self.path)
         return self.path
+
+    def discard(self) -> None:
+        """Close and delete the partial file (a run that failed at start-up); idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._file is not None and self._partial is not None:
+            self._file.close()
+            self._partial.unlink(missing_ok=True)
 
     def __enter__(self) -> TelemetryLog:
         return self
@@ -92,8 +122,13 @@ def _percentile(values: np.ndarray, q: float) -> float | None:
 
 
 def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
-              extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Summary of a run from its telemetry columns (latency percentiles, faults, modes)."""
+              extra: Mapping[str, Any] | None = None, period_s: float = 0.0) -> dict[str, Any]:
+    """Summary of a run from its telemetry columns (latency percentiles, faults, modes).
+
+    Faults: ``link_errors``, ``reconnects`` and ``device_losses`` (the newest counters),
+    ``levelled_s`` (time the supervisor levelled the plate instead of obeying the policy),
+    ``link_down_s`` (time the link was not ok), ``final_device_state`` and
+    ``device_lost_at_end`` (the device was gone or silent at the last cycle)."""
     compute = np.asarray(columns.get("compute_ms", np.zeros(0)), dtype=float)
     cycles = int(compute.size)
     modes: dict[str, int] = {}
@@ -121,6 +156,25 @@ def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
     reconnects = np.asarray(columns.get("reconnects", np.zeros(0)), dtype=float)
     summary["reconnects"] = int(np.nanmax(reconnects)) if reconnects.size and np.isfinite(
         reconnects).any() else 0
+    losses = np.asarray(columns.get("device_losses", np.zeros(0)), dtype=float)
+    summary["device_losses"] = int(np.nanmax(losses)) if losses.size and np.isfinite(
+        losses).any() else 0
+    t = np.asarray(columns.get("t_s", np.zeros(0)), dtype=float)
+    dt = np.diff(t, append=t[-1] + period_s) if t.size else t
+    mode_names = np.asarray(columns.get("mode", np.zeros(0, dtype=object))).astype(str)
+    link_ok = np.asarray(columns.get("link_ok", np.zeros(0)), dtype=float)
+    summary["levelled_s"] = float(dt[np.char.startswith(mode_names, "level")].sum()) \
+        if dt.size else 0.0
+    summary["link_down_s"] = float(dt[link_ok == 0].sum()) if dt.size and link_ok.size else 0.0
+    states = np.asarray(columns.get("device_state", np.zeros(0, dtype=object))).astype(str)
+    summary["final_device_state"] = str(states[-1]) if states.size else ""
+    # Lost at the end: the port was gone at the last cycle, or the device had been silent (no
+    # telemetry) for the last LOST_SILENCE_S; a telemetry late by a few frames is not a loss.
+    gone = np.isin(states, ("lost", "silent"))
+    trailing = int(np.argmin(gone[::-1])) if gone.size and not gone.all() else int(gone.size)
+    silent_s = float(dt[dt.size - trailing:].sum()) if trailing else 0.0
+    summary["device_lost_at_end"] = bool(states.size and (
+        states[-1] == "lost" or silent_s >= LOST_SILENCE_S))
     if extra:
         summary.update(extra)
     return summary

@@ -52,6 +52,8 @@ __all__ = ["LinkConfig", "LinkStats", "ServoLink", "TelemetrySample"]
 log = logging.getLogger(__name__)
 _U32 = 0xFFFFFFFF
 _READ_CHUNK = 65536
+_RESET_CODES = (ErrorCode.NO_HELLO, ErrorCode.STALE_BOOT_ID)
+"""NAKs of ARM that mean the device reset since the host's HELLO."""
 
 
 def _host_us() -> int:
@@ -79,15 +81,20 @@ class LinkConfig:
     telemetry_period_ms: int | None = None
     """Period of unsolicited telemetry (5..1000 ms); None keeps the device's value (20)."""
     handshake_timeout_s: float = 3.0
-    """How long connect() waits for HELLO_REPLY (a real Arduino boots ~1.5 s after opening)."""
+    """How long connect() waits for HELLO_REPLY (a real Arduino boots ~1.5 s after opening).
+    HELLO is sent again every 0.06-0.14 s (jittered) until then, so a noisy line gets about 30
+    tries."""
     open_delay_s: float = 0.0
     """Wait this long after opening the port before the first HELLO: boards that reset when the
     port opens (Uno, Nano) run their bootloader first, and some bootloaders hang on early bytes
     (2.0 is safe for those)."""
-    request_timeout_s: float = 0.3
-    """How long a command waits for its ACK/NAK before it is sent again."""
-    request_retries: int = 3
-    """How many times a command is sent before ProtocolTimeoutError."""
+    request_timeout_s: float = 0.15
+    """How long a command waits for its ACK/NAK before it is sent again (a round trip is a few
+    ms; every command is safe to repeat)."""
+    request_retries: int = 20
+    """How many times a command is sent before ProtocolTimeoutError (with 5 % of the bytes
+    corrupted an ARM and its ACK get through about one time in six, so 20 tries fail about
+    once in 40 000)."""
     write_timeout_s: float = 0.005
     """Longest a write may block on ports other than a plain POSIX device/pty (``socket://``,
     ``spy://``); on those a write never blocks. A set-point that does not fit is dropped."""
@@ -99,6 +106,14 @@ class LinkConfig:
     """On close, how long to wait for the servos to reach level (0: do not wait)."""
 
     def __post_init__(self) -> None:
+        for name in ("baudrate", "watchdog_ms", "slew_limit_deg_per_s", "request_retries",
+                     "level_slew_deg_per_s", "telemetry_period_ms"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
+                raise ValueError(f"LinkConfig.{name} must be an integer, got {value!r}")
+        if self.baudrate <= 0:
+            raise ValueError(f"LinkConfig.baudrate must be a positive integer (e.g. 115200), "
+                             f"got {self.baudrate!r}")
         if not 10 <= self.watchdog_ms <= 5000:
             raise ValueError(f"LinkConfig.watchdog_ms must lie in 10..5000, got "
                              f"{self.watchdog_ms!r}")
@@ -179,6 +194,8 @@ class LinkStats:
     """Set-points dropped because the OS buffer stayed full for write_timeout_s."""
     nonfinite_setpoints: int = 0
     """Set-points that were NaN/inf and were replaced by the level position."""
+    clipped_setpoints: int = 0
+    """Set-points outside [servo_min_deg, servo_max_deg] that were clipped to the limits."""
     resets_detected: int = 0
     rearms: int = 0
     naks: int = 0
@@ -283,7 +300,7 @@ class ServoLink:
             if time.monotonic() >= next_send:
                 self._write_frame(codec.Hello(PROTOCOL_MAJOR, PROTOCOL_MINOR, nonce))
                 # jittered, so retries cannot stay in step with a periodic disturbance
-                next_send = time.monotonic() + random.uniform(0.15, 0.35)
+                next_send = time.monotonic() + random.uniform(0.06, 0.14)
             for frame in self._poll_frames():
                 m = frame.message
                 if isinstance(m, codec.HelloReply) and m.nonce == nonce:
@@ -344,12 +361,15 @@ class ServoLink:
                 slew_limit_deg_per_s=(cfg.slew_limit_deg_per_s if slew_limit_deg_per_s is None
                                       else slew_limit_deg_per_s))
         self._want_armed = True
-        for attempt in range(2):
+        for attempt in range(3):
             try:
                 self._request(self._arm_message(), (codec.Ack,))
                 return
             except DeviceRejectedError as exc:
-                if exc.code == ErrorCode.STALE_BOOT_ID and attempt == 0:
+                # A device that reset since our HELLO answers NO_HELLO (it forgot the HELLO)
+                # or STALE_BOOT_ID (it heard a HELLO, not ours): say HELLO again, then ARM.
+                if exc.code in _RESET_CODES and attempt < 2:
+                    self._pending_nonce = None
                     self.hello = self._handshake(self.config.handshake_timeout_s)
                     continue
                 self._want_armed = False
@@ -445,7 +465,14 @@ class ServoLink:
             if not math.isfinite(value):
                 self.stats.nonfinite_setpoints += 1
                 value = cfg.level_deg[i]
-            value = min(max(value, cfg.servo_min_deg[i]), cfg.servo_max_deg[i])
+            if not cfg.servo_min_deg[i] <= value <= cfg.servo_max_deg[i]:
+                if not self.stats.clipped_setpoints:
+                    log.warning("%s: servo %d set-point %.2f° lies outside the limits [%.2f, "
+                                "%.2f]°: clipped (counted in stats.clipped_setpoints)",
+                                self.port_url, i + 1, value, cfg.servo_min_deg[i],
+                                cfg.servo_max_deg[i])
+                self.stats.clipped_setpoints += 1
+                value = min(max(value, cfg.servo_min_deg[i]), cfg.servo_max_deg[i])
             out.append(_cdeg(value))
         self._last_setpoint_seq = self._write_frame(codec.Setpoint(out[0], out[1], _host_us()))
         self.stats.setpoints_sent += 1
@@ -568,8 +595,17 @@ class ServoLink:
               and m.acked_seq == self._pending_arm_seq):
             self._pending_arm_seq = None
             self.stats.naks += 1
-            log.warning("%s: re-arm refused: %s", self.port_url,
-                        ErrorCode.NAMES.get(m.error, m.error))
+            if m.error in _RESET_CODES and self._pending_nonce is None:
+                # The device reset and we missed both its boot announcement and a telemetry
+                # with the new boot id: it says NO_HELLO. Handshake again, then re-arm.
+                self.stats.resets_detected += 1
+                log.warning("%s: re-arm refused with %s: the device reset; saying HELLO again",
+                            self.port_url, ErrorCode.NAMES.get(m.error, m.error))
+                self._last_tel_seq = None
+                self._start_recovery()
+            else:
+                log.warning("%s: re-arm refused: %s", self.port_url,
+                            ErrorCode.NAMES.get(m.error, m.error))
 
     def _device_reset(self, new_boot_id: int) -> None:
         if self._pending_nonce is not None:

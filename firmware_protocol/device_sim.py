@@ -664,6 +664,9 @@ class DeviceSim:
             "rx_bad_frames": d.rx_bad_frames if d else 0,
             "rejected_setpoints": d.rejected_setpoints if d else 0,
             "rx_frames_ok": d.rx_frames_ok if d else 0,
+            "servo_min_cdeg": list(d.min_cdeg) if d else None,
+            "servo_max_cdeg": list(d.max_cdeg) if d else None,
+            "level_cdeg": list(d.level_cdeg) if d else None,
             "counters": dict(self.counters), "faults": asdict(self.faults),
         }
         if self.plate is not None:

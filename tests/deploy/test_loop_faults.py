@@ -65,15 +65,18 @@ def test_device_that_dies_mid_run_is_link_loss_not_a_crash(device, tmp_path) -> 
 
 
 def test_cli_reports_missing_device_and_bad_calibration(tmp_path, capsys) -> None:
+    (tmp_path / "w.bin").write_bytes(b"")
     assert main(["--policy", "pid", "--port", str(tmp_path / "no-such-tty"), "--camera", "sim",
                  "--world-state", str(tmp_path / "w.bin"), "--duration", "0.1",
-                 "--out", str(tmp_path / "o")]) == 1
+                 "--calibration", "sim", "--out", str(tmp_path / "o")]) == 1
     assert "cannot open" in capsys.readouterr().err
+    # A start-up failure leaves no header-only telemetry behind.
+    assert not list((tmp_path / "o").glob("telemetry.csv*"))
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     assert main(["--policy", "pid", "--port", "x", "--calibration", str(bad),
                  "--out", str(tmp_path / "o2")]) == 2
     assert "bad.json" in capsys.readouterr().err
-    assert main(["--policy", str(tmp_path / "missing.onnx"), "--port", "x",
+    assert main(["--policy", str(tmp_path / "missing.onnx"), "--port", "x", "--calibration", "sim",
                  "--out", str(tmp_path / "o3")]) == 2
     assert "missing.onnx" in capsys.readouterr().err
