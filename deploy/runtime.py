@@ -19,7 +19,8 @@ from ballplate.deploy.observation import ObservationBuilder
 from ballplate.deploy.policy import OnnxPolicy, PolicyMismatchError, default_policy_path
 from ballplate.deploy.supervisor import SafetyConfig
 
-__all__ = ["PolicySpec", "load_policy", "make_builder", "make_camera", "safety_config"]
+__all__ = ["PolicySpec", "check_contract", "load_policy", "make_builder", "make_camera",
+           "safety_config"]
 
 CLASSICAL = ("pid", "lqr")
 
@@ -97,11 +98,38 @@ def load_policy(spec: str, period_s: float | None = None) -> PolicySpec:
         if key not in meta:
             raise PolicyMismatchError(f"{path}: metadata lacks {key!r}; re-export the policy "
                                       f"with this version of ballplate-export")
-    return PolicySpec(
+    try:
+        numbers = [float(meta[k]) for k in ("assumed_latency_s", "velocity_limit_mps",
+                                           "rolling_factor", "tilt_limit_rad")]
+    except ValueError as exc:
+        raise PolicyMismatchError(f"{path}: metadata holds a non-number ({exc}); re-export the "
+                                  f"policy with ballplate-export") from exc
+    return check_contract(PolicySpec(
         spec, policy, policy.control_period_s, _estimator_from_json(meta["estimator"], str(path)),
-        float(meta["assumed_latency_s"]), float(meta["velocity_limit_mps"]),
-        float(meta["rolling_factor"]),
-        float(meta["tilt_limit_rad"]), policy.action_bound_rad, meta)
+        numbers[0], numbers[1], numbers[2], numbers[3], policy.action_bound_rad, meta), str(path))
+
+
+_CONTRACT_RANGES = {
+    "period_s": (1e-3, 1.0, "s"), "assumed_latency_s": (0.0, 1.0, "s"),
+    "velocity_limit_mps": (1e-3, 100.0, "m/s"), "rolling_factor": (0.1, 1.0, ""),
+    "tilt_limit_rad": (1e-3, math.radians(45), "rad"),
+    "action_bound_rad": (1e-4, math.radians(45), "rad")}
+
+
+def check_contract(spec: PolicySpec, where: str) -> PolicySpec:
+    """Refuse a policy whose observation contract no rig can run (period 0 or NaN, a NaN bound,
+    a tilt limit past 45°): the one check deploy, the demo and ``ballplate-eval`` share.
+
+    Raises:
+        PolicyMismatchError: naming the field, its value and the allowed range.
+    """
+    for name, (lo, hi, unit) in _CONTRACT_RANGES.items():
+        value = getattr(spec, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+            raise PolicyMismatchError(f"{where}: {name} is {value!r}, which no rig can run "
+                                      f"(allowed {lo:g}..{hi:g} {unit}); re-export the policy "
+                                      f"with ballplate-export")
+    return spec
 
 
 def make_builder(policy: PolicySpec, calibration: Calibration) -> ObservationBuilder:

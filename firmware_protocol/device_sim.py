@@ -67,6 +67,17 @@ __all__ = ["DeviceSim", "DeviceSimConfig", "DeviceSimError", "DeviceSimHandle", 
            "main", "start_device_sim"]
 
 _U32 = 0xFFFFFFFF
+RX_BACKLOG_BYTES = 4096
+"""Bytes on their way into the device (the host's USB-serial FIFO plus the wire); a host that
+writes faster than the baud rate overruns it, and what does not fit is dropped, as a real UART
+drops an overrun (``rx_overrun_bytes``)."""
+CONTROL_LINE_BYTES = 1 << 16
+"""Longest control command line; a client that sends more without a newline is disconnected."""
+CONTROL_OUT_BYTES = 1 << 20
+"""Replies a control client may leave unread before it is disconnected (the device never
+waits for a client)."""
+MAX_GARBAGE_BYTES = 65536
+"""Largest garbage burst (bytes each way)."""
 
 
 class DeviceSimError(RuntimeError):
@@ -105,8 +116,9 @@ class FaultConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"FaultConfig.{name} must be a finite number >= 0, got {v!r}")
-        if self.garbage_bytes < 0:
-            raise ValueError(f"FaultConfig.garbage_bytes must be >= 0, got {self.garbage_bytes!r}")
+        if not 0 <= self.garbage_bytes <= MAX_GARBAGE_BYTES:
+            raise ValueError(f"FaultConfig.garbage_bytes must lie in 0..{MAX_GARBAGE_BYTES}, "
+                             f"got {self.garbage_bytes!r}")
         for name in ("stall_at_s", "reset_at_s"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v >= 0):
@@ -126,7 +138,7 @@ class DeviceSimConfig:
     boot_time_s: float = 0.05
     """How long the device is gone during a reset before it boots again."""
     uart_rx_buffer_bytes: int = 64
-    """Bytes the UART holds while the device stalls (0: unlimited); the rest are lost."""
+    """Bytes the UART holds while the device stalls (0: RX_BACKLOG_BYTES); the rest are lost."""
     physics: bool = True
     """Simulate the plate and ball (needs pybullet); False: protocol only."""
     calibration_path: str | None = None
@@ -134,9 +146,11 @@ class DeviceSimConfig:
     world_state_path: str | None = None
     """Where to publish the world state for the synthetic camera (None: not published)."""
     control_path: str | None = None
-    """Unix socket for ball drops, status and faults (None: no control socket)."""
+    """Unix socket for ball drops, status and faults (None: no control socket); a stale socket
+    nobody listens on is replaced, anything else there is an error, never deleted."""
     link_path: str | None = None
-    """Create a symlink to the pty device here (replaced if it exists)."""
+    """Create a symlink to the pty device here; an existing symlink to a pty (a previous run's)
+    is replaced, anything else there is an error, never deleted."""
     initial_ball: tuple[float, float, float, float] | None = None
     """Drop a ball at start: (x_m, y_m, vx_mps, vy_mps), plate frame."""
     faults: FaultConfig = field(default_factory=FaultConfig)
@@ -145,8 +159,15 @@ class DeviceSimConfig:
     """Major protocol version the device claims (another value emulates a foreign firmware)."""
 
     def __post_init__(self) -> None:
-        if self.baudrate <= 0:
-            raise ValueError(f"DeviceSimConfig.baudrate must be > 0, got {self.baudrate!r}")
+        if not 50 <= self.baudrate <= 4_000_000:
+            raise ValueError(f"DeviceSimConfig.baudrate must lie in 50..4000000 (e.g. 115200), "
+                             f"got {self.baudrate!r}")
+        if not 0 <= self.protocol_major <= 255:
+            raise ValueError(f"DeviceSimConfig.protocol_major is one byte on the wire: 0..255, "
+                             f"got {self.protocol_major!r}")
+        if not 0 <= self.uart_rx_buffer_bytes <= RX_BACKLOG_BYTES:
+            raise ValueError(f"DeviceSimConfig.uart_rx_buffer_bytes must lie in "
+                             f"0..{RX_BACKLOG_BYTES}, got {self.uart_rx_buffer_bytes!r}")
         if not (math.isfinite(self.tick_hz) and 50 <= self.tick_hz <= 20000):
             raise ValueError(f"DeviceSimConfig.tick_hz must lie in 50..20000, got "
                              f"{self.tick_hz!r}")
@@ -305,12 +326,13 @@ class DeviceSim:
         tty.setraw(self.master_fd)
         os.set_blocking(self.master_fd, False)
         self.device_path = os.ttyname(self.slave_fd)
+        self._link_made = False
         if config.link_path:
-            tmp = f"{config.link_path}.{os.getpid()}.tmp"
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
+            _check_link_path(config.link_path)
+            tmp = f"{config.link_path}.{os.getpid()}.{os.urandom(4).hex()}.tmp"
             os.symlink(self.device_path, tmp)
             os.replace(tmp, config.link_path)
+            self._link_made = True
         self.t0 = time.monotonic()
         self.byte_time_s = 10.0 / config.baudrate
         self._rx: deque[tuple[float, int]] = deque()   # (arrival time, byte) host -> device
@@ -329,7 +351,8 @@ class DeviceSim:
         self._reset_pending = self.faults.reset_at_s
         self._next_garbage = self.faults.garbage_period_s or math.inf
         self.counters = {"tx_overflow_bytes": 0, "uart_overflow_bytes": 0, "dropped_bytes": 0,
-                         "flipped_bytes": 0, "garbage_bytes": 0, "resets": 0, "stalls": 0}
+                         "flipped_bytes": 0, "garbage_bytes": 0, "resets": 0, "stalls": 0,
+                         "rx_overrun_bytes": 0, "control_clients_dropped": 0}
         self._uart_buf = bytearray()
         self._running = False
         self._boot(0.0)
@@ -349,12 +372,15 @@ class DeviceSim:
 
             self.world = WorldStateWriter(config.world_state_path)
         self._listener: socket.socket | None = None
+        self._listener_inode: tuple[int, int] | None = None
         self._clients: dict[socket.socket, bytearray] = {}
+        self._outgoing: dict[socket.socket, bytearray] = {}
         if config.control_path:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(config.control_path)
+            _clear_stale_socket(config.control_path)
             self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
             self._listener.bind(config.control_path)
+            st = os.stat(config.control_path)
+            self._listener_inode = (st.st_dev, st.st_ino)
             self._listener.listen(4)
             self._listener.setblocking(False)
 
@@ -417,7 +443,9 @@ class DeviceSim:
         self.counters["resets"] += 1
 
     def garbage(self, n: int) -> None:
-        """Send ``n`` random bytes each way now."""
+        """Send ``n`` random bytes each way now (0..MAX_GARBAGE_BYTES)."""
+        if not 0 <= n <= MAX_GARBAGE_BYTES:
+            raise ValueError(f"garbage_bytes must lie in 0..{MAX_GARBAGE_BYTES}, got {n!r}")
         now = time.monotonic() - self.t0
         self._rx.extend((now, self._rng.randrange(256)) for _ in range(n))
         self._tx.append((now, bytes(self._rng.randrange(256) for _ in range(n))))
@@ -431,6 +459,10 @@ class DeviceSim:
             return
         except OSError:
             return  # no host has the slave open; nothing to read
+        room = RX_BACKLOG_BYTES - len(self._rx)
+        if len(data) > room:  # the host writes faster than the line: the UART overruns
+            self.counters["rx_overrun_bytes"] += len(data) - max(room, 0)
+            data = data[:max(room, 0)]
         data = self._corrupt(data)
         lat = self.faults.latency_ms / 1000.0
         for b in data:
@@ -526,7 +558,7 @@ class DeviceSim:
     def _hold_in_uart_buffer(self, now: float) -> None:
         """While stalled, arriving bytes wait in the UART buffer; when it is full, the newest
         are lost (an AVR's Serial buffer holds 64 bytes)."""
-        cap = self.config.uart_rx_buffer_bytes
+        cap = self.config.uart_rx_buffer_bytes or RX_BACKLOG_BYTES
         while self._rx and self._rx[0][0] <= now:
             byte = self._rx.popleft()[1]
             if cap and len(self._uart_buf) >= cap:
@@ -543,9 +575,12 @@ class DeviceSim:
             if self._listener is not None:
                 fds.append(self._listener.fileno())
                 fds.extend(s.fileno() for s in self._clients)
-            readable, _, _ = select.select(fds, [], [], timeout)
+            pending = [s.fileno() for s, out in self._outgoing.items() if out]
+            readable, writable, _ = select.select(fds, pending, [], timeout)
             if self._listener is not None and readable:
                 self._serve_control(readable)
+            if writable:
+                self._flush_control(writable)
 
     def stop(self) -> None:
         """Make run() return."""
@@ -557,11 +592,16 @@ class DeviceSim:
             s.close()
         if self._listener is not None:
             self._listener.close()
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self.config.control_path)  # type: ignore[arg-type]
-        if self.config.link_path:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self.config.link_path)
+            path = self.config.control_path
+            assert path is not None
+            with contextlib.suppress(FileNotFoundError):  # only our own socket, not a newer one
+                st = os.lstat(path)
+                if (st.st_dev, st.st_ino) == self._listener_inode:
+                    os.unlink(path)
+        if self._link_made and self.config.link_path:
+            with contextlib.suppress(OSError):  # only our own link, not a newer run's
+                if os.readlink(self.config.link_path) == self.device_path:
+                    os.unlink(self.config.link_path)
         if self.plate is not None:
             self.plate.close()
         if self.world is not None:
@@ -578,6 +618,7 @@ class DeviceSim:
                 conn, _ = self._listener.accept()
                 conn.setblocking(False)
                 self._clients[conn] = bytearray()
+                self._outgoing[conn] = bytearray()
         for conn in [s for s in self._clients if s.fileno() in readable]:
             try:
                 data = conn.recv(65536)
@@ -586,22 +627,49 @@ class DeviceSim:
             except OSError:
                 data = b""
             if not data:
-                self._clients.pop(conn).clear()
-                conn.close()
+                self._drop_client(conn)
                 continue
             buf = self._clients[conn]
             buf += data
             while b"\n" in buf:
                 line, _, rest = bytes(buf).partition(b"\n")
                 buf[:] = rest
-                reply = self.command(line)
-                conn.setblocking(True)
-                try:
-                    conn.sendall(json.dumps(reply).encode() + b"\n")
-                except OSError:
-                    pass
-                finally:
-                    conn.setblocking(False)
+                self._reply(conn, self.command(line))
+            if len(buf) > CONTROL_LINE_BYTES:
+                self._reply(conn, {"ok": False, "error": f"command line longer than "
+                                                         f"{CONTROL_LINE_BYTES} bytes"})
+                self._flush_control([conn.fileno()])
+                self._drop_client(conn)
+
+    def _reply(self, conn: socket.socket, reply: dict[str, Any]) -> None:
+        """Queue a reply; a client that leaves too much unread is dropped (never waited for)."""
+        out = self._outgoing.get(conn)
+        if out is None:
+            return
+        out += json.dumps(reply).encode() + b"\n"
+        self._flush_control([conn.fileno()])
+        if conn in self._outgoing and len(out) > CONTROL_OUT_BYTES:
+            self._drop_client(conn)
+
+    def _flush_control(self, writable: list[int]) -> None:
+        for conn, out in list(self._outgoing.items()):
+            if not out or conn.fileno() not in writable:
+                continue
+            try:
+                n = conn.send(out)
+            except BlockingIOError:
+                continue
+            except OSError:
+                self._drop_client(conn)
+                continue
+            del out[:n]
+
+    def _drop_client(self, conn: socket.socket) -> None:
+        if self._clients.pop(conn, None) is not None:
+            self.counters["control_clients_dropped"] += 1
+        self._outgoing.pop(conn, None)
+        with contextlib.suppress(OSError):
+            conn.close()
 
     def command(self, line: bytes | str | dict) -> dict[str, Any]:
         """Carry out one control command (JSON text or a dict); never raises."""
@@ -633,7 +701,10 @@ class DeviceSim:
                 return {"ok": True, **self.status()}
             if name == "fault":
                 if cmd.get("stall_s"):
-                    self.stall(float(cmd["stall_s"]))
+                    stall_s = float(cmd["stall_s"])
+                    if not (math.isfinite(stall_s) and 0 <= stall_s <= 3600):
+                        raise ValueError(f"stall_s must lie in 0..3600 s, got {stall_s!r}")
+                    self.stall(stall_s)
                 if cmd.get("reset"):
                     self.reset()
                 if cmd.get("garbage_bytes"):
@@ -677,6 +748,46 @@ class DeviceSim:
                         "servo_offset_rad": list(self.plate.servo_offset_rad),
                         "held": self.plate.held})
         return out
+
+
+def _check_link_path(path: str) -> None:
+    """Refuse a --link path holding anything but a symlink to a pty (a previous run's link)."""
+    try:
+        target = os.readlink(path)
+    except FileNotFoundError:
+        return
+    except OSError:
+        raise ValueError(f"--link {path} exists and is not a symlink; it is not deleted: "
+                         f"remove it yourself or choose another path") from None
+    if not target.startswith("/dev/pts/"):
+        raise ValueError(f"--link {path} is a symlink to {target}, not to a pseudo-terminal; "
+                         f"it is not replaced: remove it yourself or choose another path")
+
+
+def _clear_stale_socket(path: str) -> None:
+    """Remove a socket at ``path`` that nobody listens on (a previous run's); refuse anything
+    else (a file, a live socket)."""
+    import stat
+
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if not stat.S_ISSOCK(st.st_mode):
+        raise ValueError(f"--control {path} exists and is not a socket; it is not deleted: "
+                         f"remove it yourself or choose another path")
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        probe.connect(path)
+    except ConnectionRefusedError:
+        os.unlink(path)  # a dead run's socket
+        return
+    except OSError as exc:
+        raise ValueError(f"--control {path}: cannot check the socket there ({exc})") from exc
+    finally:
+        probe.close()
+    raise ValueError(f"--control {path} is the live control socket of another device sim; "
+                     f"stop it or choose another path")
 
 
 # -------------------------------------------------------------------------------- process API
@@ -906,25 +1017,20 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Console entry point of ``ballplate-device-sim``."""
+def _serve(argv: list[str] | None) -> int:
     a = _parser().parse_args(argv)
-    try:
-        faults = FaultConfig(
-            drop_rate=a.drop_rate, flip_rate=a.flip_rate, garbage_period_s=a.garbage_period_s,
-            garbage_bytes=a.garbage_bytes, latency_ms=a.latency_ms, stall_at_s=a.stall_at_s,
-            stall_for_s=a.stall_for_s, reset_at_s=a.reset_at_s, seed=a.seed)
-        config = DeviceSimConfig(
-            baudrate=a.baud, tick_hz=a.tick_hz, servo_speed_deg_per_s=a.servo_speed,
-            boot_time_s=a.boot_time_s, uart_rx_buffer_bytes=a.uart_buffer, physics=not a.no_physics,
-            calibration_path=a.calibration, world_state_path=a.world_state,
-            control_path=a.control, link_path=a.link,
-            initial_ball=tuple(a.ball) if a.ball else None, faults=faults,
-            protocol_major=a.protocol_major)
-        sim = DeviceSim(config)
-    except (ValueError, OSError) as exc:
-        print(f"ballplate-device-sim: {exc}", file=sys.stderr)
-        return 2
+    faults = FaultConfig(
+        drop_rate=a.drop_rate, flip_rate=a.flip_rate, garbage_period_s=a.garbage_period_s,
+        garbage_bytes=a.garbage_bytes, latency_ms=a.latency_ms, stall_at_s=a.stall_at_s,
+        stall_for_s=a.stall_for_s, reset_at_s=a.reset_at_s, seed=a.seed)
+    config = DeviceSimConfig(
+        baudrate=a.baud, tick_hz=a.tick_hz, servo_speed_deg_per_s=a.servo_speed,
+        boot_time_s=a.boot_time_s, uart_rx_buffer_bytes=a.uart_buffer, physics=not a.no_physics,
+        calibration_path=a.calibration, world_state_path=a.world_state,
+        control_path=a.control, link_path=a.link,
+        initial_ball=tuple(a.ball) if a.ball else None, faults=faults,
+        protocol_major=a.protocol_major)
+    sim = DeviceSim(config)
     signal.signal(signal.SIGTERM, lambda *_: sim.stop())
     signal.signal(signal.SIGINT, lambda *_: sim.stop())
     info = {"device": sim.device_path, "link": config.link_path, "control": config.control_path,
@@ -935,6 +1041,18 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         sim.close()
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point of ``ballplate-device-sim`` (exit codes: 0 stopped, 2 bad input)."""
+    from ballplate.command import run_command
+
+    usage: tuple[type[BaseException], ...] = ()
+    with contextlib.suppress(ImportError):
+        from ballplate.calibration.errors import CalibrationError
+
+        usage = (CalibrationError,)
+    return run_command("ballplate-device-sim", lambda: _serve(argv), usage_errors=usage)
 
 
 if __name__ == "__main__":

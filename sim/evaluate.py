@@ -39,8 +39,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ballplate.deploy.atomic import save_figure_atomic, write_json_atomic
+from ballplate.deploy.atomic import prepare_output_dir, save_figure_atomic, write_json_atomic
 from ballplate.sim.scenarios import SCENARIO_SETS, ScenarioSet, brake_feasible, make_scenarios
+
+from ballplate.command import bounded_int, run_command
 
 __all__ = ["EpisodeResult", "EvalResult", "EvaluationError", "evaluate", "load_controller",
            "main"]
@@ -189,8 +191,15 @@ def settle_time(d: np.ndarray, radius: float, period_s: float) -> float | None:
     return (last + 1) * period_s
 
 
-def load_controller(spec: str, preset: str = "rig") -> Any:
-    """``"pid"``, ``"lqr"``, an ``.onnx`` policy or a ``.pth``/``.pt`` training checkpoint."""
+def load_controller(spec: str, preset: str = "rig", check_preset: bool = False) -> Any:
+    """``"pid"``, ``"lqr"``, an ``.onnx`` policy or a ``.pth``/``.pt`` training checkpoint.
+
+    An ONNX policy goes through deploy's loader (its metadata checks); with ``check_preset`` its
+    ``env_preset`` must be ``preset``.
+
+    Raises:
+        EvaluationError: the controller cannot be loaded, or does not fit.
+    """
     from ballplate.sim.controllers import make_controller
 
     if spec in ("pid", "lqr"):
@@ -204,17 +213,33 @@ def load_controller(spec: str, preset: str = "rig") -> Any:
         raise EvaluationError(f"policy file {spec!r} does not exist")
     if suffix == ".onnx":
         try:
-            from ballplate.deploy.policy import OnnxPolicy
+            from ballplate.deploy.policy import PolicyError
+            from ballplate.deploy.runtime import load_policy
         except ImportError as exc:
             raise EvaluationError(f"cannot load {spec!r}: deploy.policy.OnnxPolicy is not "
                                   f"available ({exc}); is onnxruntime installed?") from exc
-        return OnnxPolicy(str(path))
+        try:
+            # The deploy loader: a policy deploy would refuse is refused here too.
+            policy = load_policy(str(path)).controller
+        except PolicyError as exc:
+            raise EvaluationError(str(exc)) from exc
+        trained_on = policy.metadata.get("env_preset")
+        if check_preset and trained_on is not None and trained_on != preset:
+            raise EvaluationError(f"{spec} was trained on preset {trained_on!r}, not "
+                                  f"{preset!r}: evaluate it with --preset {trained_on} (or pass "
+                                  f"--any-preset to cross-evaluate on purpose)")
+        return policy
     try:
         from ballplate.training.policy import load_checkpoint_policy
     except ImportError as exc:
         raise EvaluationError(f"cannot load {spec!r}: training.policy.load_checkpoint_policy "
                               f"is not available ({exc}); install the 'train' extra") from exc
-    return load_checkpoint_policy(str(path))
+    try:
+        return load_checkpoint_policy(str(path))
+    except Exception as exc:  # noqa: BLE001 - torch/pickle raise many types for a bad file
+        raise EvaluationError(f"{spec} is not a loadable training checkpoint "
+                              f"({type(exc).__name__}: {exc}); point --controller at a "
+                              f"checkpoint written by ballplate-train") from exc
 
 
 def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 100,
@@ -341,7 +366,7 @@ def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[
     import matplotlib.pyplot as plt
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = f"{_slug(result.controller)}_{result.scenario_set}"
+    stem = _stem(result)
     paths = []
 
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -380,13 +405,23 @@ def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[
     return paths
 
 
+def _stem(result: EvalResult) -> str:
+    """File stem of a result: controller, preset and set, so that no two collide."""
+    return f"{_slug(result.controller)}_{result.preset}_{result.scenario_set}"
+
+
 def _slug(text: str) -> str:
     base = Path(text).stem if ("/" in text or "." in text) else text
     return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in base)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``ballplate-eval``: evaluate a controller or policy on scenario sets."""
+    """``ballplate-eval``: evaluate a controller or policy on scenario sets (exit codes: 0 ok,
+    2 bad input, 130 interrupted)."""
+    return run_command("ballplate-eval", lambda: _run(argv), usage_errors=(EvaluationError,))
+
+
+def _run(argv: list[str] | None) -> int:
     parser = argparse.ArgumentParser(
         prog="ballplate-eval",
         description="Evaluate a controller (pid, lqr) or a policy file (.onnx, .pth, .pt) on "
@@ -395,9 +430,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="pid, lqr, or a path to an .onnx policy or a .pth/.pt checkpoint")
     parser.add_argument("--scenarios", nargs="+", default=["nominal"],
                         help=f"scenario set(s): {', '.join(SCENARIO_SETS)} or all")
-    parser.add_argument("--episodes", type=int, default=100, help="episodes per set")
-    parser.add_argument("--seed", type=int, default=0, help="scenario seed")
+    parser.add_argument("--episodes", type=bounded_int(1, 1_000_000), default=100,
+                        help="episodes per set (1..1000000)")
+    parser.add_argument("--seed", type=bounded_int(0, 2**32 - 1), default=0,
+                        help="scenario seed")
     parser.add_argument("--preset", default="rig", help="environment preset: rig, nominal, seed")
+    parser.add_argument("--any-preset", action="store_true",
+                        help="evaluate a policy on a preset other than the one it was trained on")
     parser.add_argument("--out", default=None,
                         help="output folder (default runs/eval/<controller>)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -409,27 +448,22 @@ def main(argv: list[str] | None = None) -> int:
         if name not in SCENARIO_SETS:
             parser.error(f"unknown scenario set {name!r}; choose from "
                          f"{', '.join(SCENARIO_SETS)} or all")
-    if args.episodes < 1:
-        parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    try:
-        controller = load_controller(args.controller, args.preset)
-        out_dir = Path(args.out or Path("runs") / "eval" / _slug(args.controller))
-        results = []
-        for name in sets:
-            scenario_set = make_scenarios(name, args.episodes, args.seed, args.preset)
-            result = evaluate(controller, scenario_set, progress=not args.no_progress,
-                              name=args.controller)
-            results.append(result)
-            write_json_atomic(out_dir / f"{_slug(args.controller)}_{name}.json",
-                              {**result.to_dict(),
-                               "config_hash": scenario_set.config.config_hash(),
-                               "command": "ballplate-eval " + " ".join(
-                                   sys.argv[1:] if argv is None else argv)})
-            if not args.no_figures:
-                save_figures(result, out_dir, scenario_set.config.physics.plate_half_size_m)
-    except (EvaluationError, ValueError) as exc:
-        print(f"ballplate-eval: error: {exc}", file=sys.stderr)
-        return 2
+    controller = load_controller(args.controller, args.preset,
+                                 check_preset=not args.any_preset)
+    out_dir = prepare_output_dir(args.out or Path("runs") / "eval" / _slug(args.controller))
+    results = []
+    for name in sets:
+        scenario_set = make_scenarios(name, args.episodes, args.seed, args.preset)
+        result = evaluate(controller, scenario_set, progress=not args.no_progress,
+                          name=args.controller)
+        results.append(result)
+        write_json_atomic(out_dir / f"{_stem(result)}.json",
+                          {**result.to_dict(),
+                           "config_hash": scenario_set.config.config_hash(),
+                           "command": "ballplate-eval " + " ".join(
+                               sys.argv[1:] if argv is None else argv)})
+        if not args.no_figures:
+            save_figures(result, out_dir, scenario_set.config.physics.plate_half_size_m)
     print(format_table(results))
     print(f"\nwritten to {out_dir}/")
     return 0

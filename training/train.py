@@ -40,7 +40,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ballplate.deploy.atomic import save_figure_atomic, write_text_atomic
+from ballplate.deploy.atomic import (
+    open_append,
+    prepare_output_dir,
+    save_figure_atomic,
+    write_text_atomic,
+)
 from ballplate.training.config import (
     SACConfig,
     add_config_flags,
@@ -338,11 +343,10 @@ class Trainer:
         row.update(self.eval_row)
         had_eval = bool(self.eval_row)
         self.eval_row = {}
-        path = self.run_dir / "metrics.csv"
-        new = not path.exists()
-        with path.open("a", newline="") as f:
+        # Never through a symlink or into another user's file (a shared --runs-dir).
+        with open_append(self.run_dir / "metrics.csv") as f:
             writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
-            if new:
+            if f.tell() == 0:
                 writer.writeheader()
             writer.writerow(row)
         if self._writer is not None:
@@ -572,6 +576,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
+        prepare_output_dir(run_dir, "the run folder")  # not a file, ours, writable
         trainer = Trainer(cfg, run_dir)
     except ValueError as exc:  # e.g. an unknown environment option in env_kwargs
         print(f"error: {exc}", file=sys.stderr)

@@ -22,11 +22,11 @@ def test_cli_writes_json_and_figures(tmp_path, capsys) -> None:
     assert rc == 0
     out = capsys.readouterr().out
     assert "| lqr | edge |" in out
-    data = json.loads((tmp_path / "lqr_edge.json").read_text())
+    data = json.loads((tmp_path / "lqr_rig_edge.json").read_text())
     assert data["episodes"] == 3 and len(data["episode_results"]) == 3
     assert 0.0 <= data["success_rate"] <= 1.0 and data["feasible"] is not None
-    assert (tmp_path / "lqr_edge_returns.png").stat().st_size > 1000
-    assert (tmp_path / "lqr_edge_trajectories.png").stat().st_size > 1000
+    assert (tmp_path / "lqr_rig_edge_returns.png").stat().st_size > 1000
+    assert (tmp_path / "lqr_rig_edge_trajectories.png").stat().st_size > 1000
     assert not list(tmp_path.glob(".*tmp"))
 
 

@@ -1,0 +1,78 @@
+"""Issue 16, files: no output through a symlink or into another user's folder, no header-only
+partial files after a start-up failure."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from ballplate.deploy.atomic import OutputPathError, open_append, prepare_output_dir
+from ballplate.deploy.telemetry import TelemetryLog
+
+
+def test_telemetry_never_writes_through_a_planted_symlink(tmp_path) -> None:
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "telemetry.csv.partial").symlink_to(victim)
+    log = TelemetryLog(out / "telemetry.csv")
+    log.write({"cycle": 0, "t_s": 0.0})
+    log.close()
+    assert victim.read_text() == "keep me"
+    assert (out / "telemetry.csv").read_text().startswith("cycle,")
+
+
+def test_telemetry_of_a_run_that_never_started_leaves_nothing(tmp_path) -> None:
+    log = TelemetryLog(tmp_path / "telemetry.csv")
+    log.discard()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_metrics_log_refuses_a_symlink(tmp_path) -> None:
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    (tmp_path / "metrics.csv").symlink_to(victim)
+    with pytest.raises(OutputPathError, match="symlink"):
+        open_append(tmp_path / "metrics.csv")
+    assert victim.read_text() == "keep me"
+
+
+def test_trainer_metrics_csv_is_not_written_through_a_symlink(tmp_path) -> None:
+    pytest.importorskip("torch")
+    from ballplate.training.train import Trainer
+
+    from tests.training.conftest import tiny_config
+
+    cfg = tiny_config(tmp_path)
+    run = tmp_path / cfg.run_name
+    run.mkdir()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    (run / "metrics.csv").symlink_to(victim)
+    trainer = Trainer(cfg, run)
+    with pytest.raises(OutputPathError):
+        trainer.log_row(1.0, 1.0)
+    assert victim.read_text() == "keep me"
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to make a folder of another user")
+def test_a_folder_of_another_user_is_refused(tmp_path) -> None:
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    os.chown(shared, 12345, 12345)
+    with pytest.raises(OutputPathError, match="another user"):
+        prepare_output_dir(shared)
+
+
+def test_out_onto_a_file_or_into_proc_is_refused(tmp_path) -> None:
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(OutputPathError, match="not a folder"):
+        prepare_output_dir(f)
+    with pytest.raises(OutputPathError):
+        prepare_output_dir(f / "sub")
+    with pytest.raises(OutputPathError):
+        prepare_output_dir("/proc/ballplate-out")
+    with pytest.raises(OutputPathError):
+        prepare_output_dir("/proc/self")
