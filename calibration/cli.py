@@ -27,6 +27,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from ballplate.calibration.errors import CalibrationError
 
+from ballplate.command import run_command
+
 if TYPE_CHECKING:
     from ballplate.calibration.camera import CameraCalibration
     from ballplate.calibration.servo import ServoCalibration
@@ -528,11 +530,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.square_mm_given = args.square_mm is not None
         args.square_mm = args.square_mm or 1.0
     try:
-        return int(args.func(args))
-    except CalibrationError as exc:
-        print(f"ballplate-calibrate {args.command}: {exc}", file=sys.stderr)
-        return 2
-    except (EOFError, KeyboardInterrupt):
+        return run_command(f"ballplate-calibrate {args.command}", lambda: int(args.func(args)),
+                           usage_errors=(CalibrationError,))
+    except EOFError:
         print(f"\nballplate-calibrate {args.command}: stopped; nothing written", file=sys.stderr)
         return 130
 

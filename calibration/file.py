@@ -34,6 +34,8 @@ __all__ = ["SCHEMA", "SCHEMA_VERSION", "SECTIONS", "Calibration", "default_calib
            "load_calibration", "read_sections", "save_calibration", "update_calibration_file"]
 
 SCHEMA = "ballplate-calibration"
+MAX_FILE_CHARS = 1 << 20
+"""Largest calibration file read (a real one is a few kilobytes)."""
 SCHEMA_VERSION = 1
 SECTIONS = ("camera", "plate", "color", "servo")
 _PARSERS = {"camera": CameraCalibration.from_dict, "plate": PlateCalibration.from_dict,
@@ -113,11 +115,20 @@ def _read_json(path: Path) -> Any:
     def _no_constants(name: str) -> float:
         raise CalibrationFileError(f"{path}: {name} is not a valid number in a calibration")
 
+    if len(text) > MAX_FILE_CHARS:
+        raise CalibrationFileError(f"{path} holds {len(text)} characters, far more than a "
+                                   f"calibration ({MAX_FILE_CHARS} at most): wrong file?")
     try:
         return json.loads(text, parse_constant=_no_constants)
     except json.JSONDecodeError as exc:
         raise CalibrationFileError(f"{path} is not valid JSON ({exc}): the file is damaged; "
                                    f"restore it or re-run the calibration") from exc
+    except RecursionError as exc:
+        raise CalibrationFileError(f"{path} is nested far too deeply to be a calibration "
+                                   f"file: wrong file?") from exc
+    except ValueError as exc:  # e.g. an integer literal of more than 4300 digits
+        raise CalibrationFileError(f"{path} holds a number no calibration has ({exc})") \
+            from exc
 
 
 def read_sections(path: str | Path) -> dict[str, Any]:

@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 from ballplate.calibration.camera import CameraCalibration
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
+from ballplate.calibration.values import number, numbers
 
 __all__ = ["ArucoLayout", "ArucoMarker", "PlateCalibration", "PlatePose", "calibrate_plate_aruco",
            "calibrate_plate_corners", "detect_plate_pose_aruco", "look_at_pose",
@@ -142,13 +143,21 @@ class ArucoLayout:
     def from_dict(cls, data: dict[str, Any]) -> ArucoLayout:
         """From the JSON form; raises CalibrationError on a bad entry."""
         try:
-            markers = tuple(ArucoMarker(int(m["id"]), (float(m["center_m"][0]),
-                                                       float(m["center_m"][1])),
-                                        float(m["size_m"])) for m in data["markers"])
+            markers = tuple(ArucoMarker(_marker_id(m["id"]),
+                                        numbers(m["center_m"], "plate.aruco center_m", 2),
+                                        number(m["size_m"], "plate.aruco size_m"))
+                            for m in data["markers"])
             return cls(str(data["dictionary"]), markers)
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             raise CalibrationError(f"plate.aruco must hold 'dictionary' and 'markers' "
                                    f"[{{id, center_m, size_m}}], got {data!r}") from exc
+
+
+def _marker_id(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 1000:
+        raise CalibrationError(f"plate.aruco marker id must be an integer in 0..999, found "
+                               f"{value!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -207,6 +216,12 @@ class PlateCalibration:
             raise CalibrationError(f"plate centre lies behind the camera (z = "
                                    f"{self.level_pose().translation_m[2]:.3f} m): "
                                    f"re-run `ballplate-calibrate plate`")
+        distance = float(np.linalg.norm(tvec))
+        if not distance <= MAX_CAMERA_DISTANCE_M:
+            raise CalibrationError(f"the camera is {distance:.1f} m from the plate centre, more "
+                                   f"than the plausible {MAX_CAMERA_DISTANCE_M:g} m for a rig: "
+                                   f"the pose is wrong (corners in the wrong order or "
+                                   f"degenerate?); re-run `ballplate-calibrate plate`")
 
     def level_pose(self) -> PlatePose:
         """Plate -> camera pose of the level plate."""
@@ -246,11 +261,21 @@ class PlateCalibration:
                                    f"`ballplate-calibrate plate`")
         try:
             aruco = ArucoLayout.from_dict(data["aruco"]) if data.get("aruco") else None
-            return cls(np.array(data["rvec"], dtype=float), np.array(data["tvec_m"], dtype=float),
-                       float(data["plate_half_size_m"]), float(data["ball_radius_m"]),
-                       float(data.get("pivot_height_m", 0.0)), str(data.get("method", "corners")),
-                       aruco, bool(data.get("per_frame", False)),
-                       float(data.get("reprojection_px", 0.0)), dict(data.get("extra", {})))
+            per_frame = data.get("per_frame", False)
+            if not isinstance(per_frame, bool):
+                raise CalibrationError(f"plate.per_frame must be true or false, found "
+                                       f"{per_frame!r}")
+            method = data.get("method", "corners")
+            if not isinstance(method, str):
+                raise CalibrationError(f"plate.method must be a string, found {method!r}")
+            return cls(np.array(numbers(data["rvec"], "plate.rvec", 3)),
+                       np.array(numbers(data["tvec_m"], "plate.tvec_m", 3)),
+                       number(data["plate_half_size_m"], "plate.plate_half_size_m"),
+                       number(data["ball_radius_m"], "plate.ball_radius_m"),
+                       number(data.get("pivot_height_m", 0.0), "plate.pivot_height_m"), method,
+                       aruco, per_frame,
+                       number(data.get("reprojection_px", 0.0), "plate.reprojection_px"),
+                       dict(data.get("extra", {})))
         except (TypeError, ValueError) as exc:
             raise CalibrationError(f"plate section holds a value of the wrong type: {exc}") \
                 from exc
@@ -307,6 +332,34 @@ def _solve_pose(object_m: np.ndarray, image_px: np.ndarray,
     return pose, float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
 
 
+MAX_CAMERA_DISTANCE_M = 10.0
+"""Farthest a rig's camera can plausibly be from the plate centre (a calibration past it is a
+wrong pose, e.g. from degenerate corners)."""
+
+MIN_CORNER_TRIANGLE_PX2 = 25.0
+"""Smallest area (px²) of the triangle of any three plate corners: below it they are collinear
+and no pose follows from them."""
+
+
+def _check_quadrilateral(pix: np.ndarray) -> None:
+    """Refuse four corners of which three are (nearly) collinear, or that do not form a convex
+    quadrilateral in the documented order."""
+    signs = []
+    for i in range(4):
+        a, b, c = pix[i], pix[(i + 1) % 4], pix[(i + 2) % 4]
+        cross = float((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+        if abs(cross) / 2 < MIN_CORNER_TRIANGLE_PX2:
+            raise CalibrationQualityError(
+                f"plate corners {pix.tolist()} have three (nearly) on one line: click the four "
+                f"corners of the plate, in the order top-right, top-left, bottom-left, "
+                f"bottom-right")
+        signs.append(cross > 0)
+    if len(set(signs)) != 1:
+        raise CalibrationQualityError(
+            f"plate corners {pix.tolist()} do not form a convex quadrilateral in order: click "
+            f"them as top-right, top-left, bottom-left, bottom-right")
+
+
 def calibrate_plate_corners(corners_px: Sequence[Sequence[float]], camera: CameraCalibration,
                             plate_half_size_m: float, ball_radius_m: float,
                             pivot_height_m: float = 0.0,
@@ -319,6 +372,7 @@ def calibrate_plate_corners(corners_px: Sequence[Sequence[float]], camera: Camer
     pix = np.asarray(corners_px, dtype=float)
     if pix.shape != (4, 2) or not np.all(np.isfinite(pix)):
         raise CalibrationError(f"plate corners must be 4 (x, y) pixel pairs, got {pix.tolist()!r}")
+    _check_quadrilateral(pix)
     h = plate_half_size_m
     obj = np.array([[h, h, 0], [-h, h, 0], [-h, -h, 0], [h, -h, 0]], dtype=float)
     pose, err = _solve_pose(obj, pix, camera)

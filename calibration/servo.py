@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ballplate.calibration.errors import CalibrationError, ServoRangeError
+from ballplate.calibration.values import number, numbers
 
 __all__ = ["LinkageGeometry", "ServoCalibration", "ServoMap"]
 
@@ -69,8 +70,10 @@ class LinkageGeometry:
     def from_dict(cls, data: dict[str, Any]) -> LinkageGeometry:
         """From the JSON form."""
         try:
-            return cls(tuple(data["attachment_m"]), float(data["horn_length_m"]),
-                       float(data["rod_length_m"]), float(data["horn_azimuth_rad"]))
+            return cls(numbers(data["attachment_m"], "servo.linkage attachment_m", 3),
+                       number(data["horn_length_m"], "servo.linkage horn_length_m"),
+                       number(data["rod_length_m"], "servo.linkage rod_length_m"),
+                       number(data["horn_azimuth_rad"], "servo.linkage horn_azimuth_rad"))
         except (KeyError, TypeError, ValueError) as exc:
             raise CalibrationError(f"servo.linkage entry must hold attachment_m, horn_length_m, "
                                    f"rod_length_m, horn_azimuth_rad; got {data!r}") from exc
@@ -151,10 +154,17 @@ class ServoCalibration:
             linkage = data.get("linkage")
             geometry = None if linkage is None else tuple(
                 LinkageGeometry.from_dict(g) for g in linkage)
-            return cls(str(data["mechanism"]), tuple(data["zero_offset_deg"]),
-                       tuple(data["sign"]), tuple(data["gain"]),
-                       float(data.get("limit_deg", 80.0)), float(data.get("max_tilt_rad", 0.35)),
-                       geometry, float(data.get("pivot_height_m", 0.0)))  # type: ignore[arg-type]
+            sign = data["sign"]
+            if not (isinstance(sign, list) and all(
+                    not isinstance(v, bool) and v in (-1, 1) for v in sign)):
+                raise CalibrationError(f"servo.sign must be two of +1/-1, found {sign!r}")
+            return cls(str(data["mechanism"]), numbers(data["zero_offset_deg"],
+                                                       "servo.zero_offset_deg", 2),
+                       tuple(sign), numbers(data["gain"], "servo.gain", 2),
+                       number(data.get("limit_deg", 80.0), "servo.limit_deg"),
+                       number(data.get("max_tilt_rad", 0.35), "servo.max_tilt_rad"),
+                       geometry, number(data.get("pivot_height_m", 0.0),
+                                        "servo.pivot_height_m"))  # type: ignore[arg-type]
         except (TypeError, ValueError) as exc:
             raise CalibrationError(f"servo section holds a value of the wrong type: {exc}") \
                 from exc

@@ -208,8 +208,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         result = export_policy(args.checkpoint, args.output)
-    except (CheckpointError, RuntimeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except (CheckpointError, ValueError, OSError) as exc:  # the user's file or path: bad input
+        print(f"ballplate-export: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:  # parity failure: the export itself failed
+        print(f"ballplate-export: {exc}", file=sys.stderr)
         return 1
     meta = result["metadata"]
     print(f"wrote {result['path']} ({result['bytes']} bytes); parity vs torch: max |diff| "

@@ -1,0 +1,228 @@
+"""Issue 16: a matrix of bad input across every command. Each ends in one line on stderr naming
+the problem, exit code 2, no traceback, and nothing half-written."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ballplate.calibration.file import default_calibration, save_calibration
+from ballplate.deploy.policy import default_policy_path
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory) -> dict[str, Path]:
+    """Broken and mismatched inputs, made once."""
+    d = tmp_path_factory.mktemp("bad")
+    out: dict[str, Path] = {}
+    out["garbage.onnx"] = d / "garbage.onnx"
+    out["garbage.onnx"].write_bytes(b"\x08\x01not an onnx model" * 50)
+    out["empty.onnx"] = d / "empty.onnx"
+    out["empty.onnx"].write_bytes(b"")
+    out["garbage.pth"] = d / "garbage.pth"
+    out["garbage.pth"].write_bytes(b"PK\x03\x04 not a checkpoint")
+    out["a_file"] = d / "a_file"
+    out["a_file"].write_text("x")
+    good = d / "good.json"
+    save_calibration(default_calibration(), good)
+    out["good.json"] = good
+    base = json.loads(good.read_text())
+
+    def calibration(name: str, mutate) -> None:
+        data = json.loads(json.dumps(base))
+        mutate(data)
+        out[name] = d / name
+        out[name].write_text(json.dumps(data))
+
+    calibration("bool_number.json", lambda c: c["plate"].update(plate_half_size_m=True))
+    calibration("string_number.json", lambda c: c["plate"].update(ball_radius_m="0.02"))
+    calibration("far_camera.json", lambda c: c["plate"].update(tvec_m=[0.0, 0.0, 69.0]))
+    calibration("bool_gain.json", lambda c: c["servo"].update(gain=[True, 1.0]))
+    out["deep.json"] = d / "deep.json"
+    out["deep.json"].write_text("[" * 200_000)
+    out["hugeint.json"] = d / "hugeint.json"
+    out["hugeint.json"].write_text(good.read_text().replace('"ball_radius_m": 0.02',
+                                                            '"ball_radius_m": ' + "9" * 5000))
+    out["inf.json"] = d / "inf.json"
+    out["inf.json"].write_text(good.read_text().replace('"ball_radius_m": 0.02',
+                                                        '"ball_radius_m": 1e999'))
+    onnx = pytest.importorskip("onnx")
+    for name, key, value in (("period0.onnx", "control_period_s", "0"),
+                             ("periodnan.onnx", "control_period_s", "nan"),
+                             ("boundnan.onnx", "action_bound_rad", "nan"),
+                             ("tilt3.onnx", "tilt_limit_rad", "3.0"),
+                             ("estimator.onnx", "estimator", '{"position_noise_m": -1}'),
+                             ("latency.onnx", "assumed_latency_s", "soon")):
+        model = onnx.load(str(default_policy_path()))
+        for prop in model.metadata_props:
+            if prop.key == key:
+                prop.value = value
+        out[name] = d / name
+        onnx.save(model, str(out[name]))
+    return out
+
+
+BROKEN_POLICIES = ["garbage.onnx", "empty.onnx", "period0.onnx", "periodnan.onnx",
+                   "boundnan.onnx", "tilt3.onnx", "estimator.onnx", "latency.onnx"]
+BAD_CALIBRATIONS = ["bool_number.json", "string_number.json", "far_camera.json",
+                    "bool_gain.json", "deep.json", "hugeint.json", "inf.json"]
+
+
+def _run(main, argv: list[str], capsys) -> tuple[int, str]:
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse
+        code = exc.code
+    err = capsys.readouterr().err
+    return code, err
+
+
+def _assert_clean_usage_error(code, err, what) -> None:
+    assert code == 2, (what, code, err)
+    assert "Traceback" not in err, (what, err)
+    lines = [line for line in err.strip().splitlines() if line.strip()]
+    # argparse prints its usage line first; everything else is exactly one line
+    assert lines and len([ln for ln in lines if not ln.startswith(("usage:", " "))]) == 1, err
+
+
+def _deploy_argv(tmp_path: Path, files, **changes: str) -> list[str]:
+    args = {"--policy": "pid", "--port": str(tmp_path / "no-tty"), "--calibration":
+            str(files["good.json"]), "--duration": "1", "--out": str(tmp_path / "out")}
+    args.update(changes)
+    return [x for kv in args.items() for x in kv]
+
+
+DEPLOY_CASES = (
+    [{"--policy": str_} for str_ in BROKEN_POLICIES]
+    + [{"--calibration": c} for c in BAD_CALIBRATIONS]
+    + [{"--baud": "0"}, {"--baud": "fast"}, {"--period-ms": "0"}, {"--duration": "-1"},
+       {"--duration": "nan"}, {"--tilt-limit-deg": "90"}, {"--tilt-limit-deg": "inf"},
+       {"--out": "a_file"}, {"--out": "/proc/ballplate"},
+       {"--camera": "sim", "--world-state": "missing.bin"},
+       {"--calibration": "missing.json"}])
+
+
+@pytest.mark.parametrize("case", DEPLOY_CASES, ids=[",".join(f"{k}={v}" for k, v in c.items())
+                                                    for c in DEPLOY_CASES])
+def test_deploy_bad_input(case, files, tmp_path, capsys) -> None:
+    from ballplate.deploy.cli import main
+
+    resolved = {k: str(files[v]) if v in files else
+                (str(tmp_path / v) if v.endswith((".json", ".bin")) else v)
+                for k, v in case.items()}
+    code, err = _run(main, _deploy_argv(tmp_path, files, **resolved), capsys)
+    _assert_clean_usage_error(code, err, case)
+    out = tmp_path / "out"
+    assert not out.exists() or not list(out.glob("telemetry.csv*"))
+
+
+EVAL_CASES = ([["--controller", p] for p in BROKEN_POLICIES + ["garbage.pth"]]
+              + [["--episodes", "1e12"], ["--episodes", "1000000000000"], ["--episodes", "0"],
+                 ["--out", "a_file"], ["--out", "/proc/ballplate"], ["--preset", "bogus"],
+                 ["--controller", str(default_policy_path()), "--preset", "seed"],
+                 ["--controller", "mpc"], ["--seed", "-1"]])
+
+
+@pytest.mark.parametrize("argv", EVAL_CASES, ids=[" ".join(Path(a).name for a in c)
+                                                  for c in EVAL_CASES])
+def test_eval_bad_input(argv, files, tmp_path, capsys) -> None:
+    from ballplate.sim.evaluate import main
+
+    argv = [str(files[a]) if a in files else a for a in argv]
+    if "--out" not in argv:
+        argv += ["--out", str(tmp_path / "eval")]
+    code, err = _run(main, [*argv, "--episodes", "2", "--no-progress"]
+                     if "--episodes" not in argv else [*argv, "--no-progress"], capsys)
+    _assert_clean_usage_error(code, err, argv)
+    assert not list(tmp_path.glob("eval/*.json"))
+
+
+DEMO_CASES = ([["--controller", p] for p in BROKEN_POLICIES]
+              + [["--episodes", "1e12"], ["--episodes", "1000000000000"],
+                 ["--corrupt-rate", "2"], ["--period-ms", "0"], ["--episode-s", "nan"],
+                 ["--out", "a_file"], ["--out", "/proc/ballplate"]])
+
+
+@pytest.mark.parametrize("argv", DEMO_CASES, ids=[" ".join(Path(a).name for a in c)
+                                                  for c in DEMO_CASES])
+def test_demo_bad_input(argv, files, tmp_path, capsys) -> None:
+    from ballplate.deploy.demo import main
+
+    argv = [str(files[a]) if a in files else a for a in argv]
+    if "--out" not in argv:
+        argv += ["--out", str(tmp_path / "demo")]
+    code, err = _run(main, [*argv, "--no-compare-sim"], capsys)
+    _assert_clean_usage_error(code, err, argv)
+
+
+@pytest.mark.parametrize("argv", [["--protocol-major", "300"], ["--baud", "0"],
+                                  ["--tick-hz", "0"], ["--uart-buffer", "99999999"],
+                                  ["--garbage-bytes", "-5"], ["--flip-rate", "2"]])
+def test_device_sim_bad_input(argv, capsys) -> None:
+    from ballplate.firmware_protocol.device_sim import main
+
+    code, err = _run(main, ["--no-physics", *argv], capsys)
+    _assert_clean_usage_error(code, err, argv)
+
+
+@pytest.mark.parametrize("corners", [
+    "100,100 200,200 300,300 400,400",          # collinear
+    "326,234 314,234 314,246 326,246",          # a 12 px plate: the camera would be ~15 m away
+    "400,100 100,400 100,100 400,400",          # crossed (not in order)
+])
+def test_calibrate_plate_refuses_degenerate_corners(corners, files, tmp_path, capsys) -> None:
+    import cv2
+    from ballplate.calibration.cli import main
+
+    rig = tmp_path / "rig.json"
+    rig.write_text(files["good.json"].read_text())
+    before = rig.read_text()
+    image = tmp_path / "level.png"
+    cv2.imwrite(str(image), np.zeros((480, 640, 3), np.uint8))
+    code, err = _run(main, ["plate", "--image", str(image), "--corners", corners, "-c",
+                            str(rig)], capsys)
+    _assert_clean_usage_error(code, err, corners)
+    assert rig.read_text() == before  # nothing written
+
+
+def test_calibration_bad_numbers_are_refused_on_load(files) -> None:
+    from ballplate.calibration.errors import CalibrationError
+    from ballplate.calibration.file import load_calibration
+
+    for name in BAD_CALIBRATIONS:
+        with pytest.raises(CalibrationError):
+            load_calibration(files[name])
+
+
+def test_export_of_a_broken_checkpoint_is_bad_input(files, tmp_path, capsys) -> None:
+    pytest.importorskip("torch")
+    from ballplate.training.export import main
+
+    code, err = _run(main, [str(files["garbage.pth"]), "-o", str(tmp_path / "p.onnx")], capsys)
+    _assert_clean_usage_error(code, err, "export")
+    assert not (tmp_path / "p.onnx").exists()
+
+
+def test_train_into_a_file_is_bad_input(files, tmp_path, capsys) -> None:
+    pytest.importorskip("torch")
+    from ballplate.training.train import main
+
+    code, err = _run(main, ["--runs-dir", str(files["a_file"]), "--total-env-steps", "100"],
+                     capsys)
+    _assert_clean_usage_error(code, err, "train")
+
+
+def test_numbers_refused_at_the_command_line_say_why() -> None:
+    import argparse
+
+    from ballplate.command import bounded_float, bounded_int
+
+    for parse, text in ((bounded_int(1, 10), "true"), (bounded_int(1, 10), "0"),
+                        (bounded_float(0, lo_open=True), "nan"),
+                        (bounded_float(0, lo_open=True), "0")):
+        with pytest.raises(argparse.ArgumentTypeError):
+            parse(text)
+    assert bounded_float(0, 1)("0.5") == 0.5 and not math.isnan(bounded_int(1)("3"))
