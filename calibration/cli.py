@@ -287,8 +287,10 @@ def guided_servo_over_link(calibration: ServoCalibration, port_url: str,
     from ballplate.firmware_protocol.errors import ProtocolError
 
     limit = min(calibration.limit_deg, 90.0)
+    # Re-armed after a watchdog failsafe: a host descheduled for a watchdog period (a loaded
+    # machine) would otherwise leave the plate level and every later nudge without effect.
     config = LinkConfig(servo_min_deg=(-limit, -limit), servo_max_deg=(limit, limit),
-                        level_deg=calibration.zero_offset_deg)
+                        level_deg=calibration.zero_offset_deg, rearm_after_failsafe=True)
     try:
         with ServoLink(port_url, config=config) as link:
             link.arm()
