@@ -95,6 +95,9 @@ class DemoConfig:
     line_latency_ms: float = 0.0
     """Extra one-way delay on the serial line, each direction (ms); a diagnostic knob for the
     command-to-servo delay."""
+    kill_device_at_s: float | None = None
+    """Fault injection: kill the simulated device's process this long after it started (the
+    run then ends with the device lost: exit 1, the summary says so)."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form notes copied into the summary."""
 
@@ -288,6 +291,13 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     device_error: str | None = None
     t_wall = time.monotonic()
     device = start_device_sim(cfg.baudrate, world_state_path=world_path, faults=faults)
+    killer = None
+    if cfg.kill_device_at_s is not None:
+        import threading
+
+        killer = threading.Timer(cfg.kill_device_at_s, device.process.kill)
+        killer.daemon = True
+        killer.start()
     try:
         reader = WorldStateReader(world_path)
         latest: dict[str, Any] = {"state": None}
@@ -322,6 +332,8 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
                 # The device process died: the run ends here, and its summary says so.
                 device_error = str(exc)
     finally:
+        if killer is not None:
+            killer.cancel()
         device.stop()
         tmp.cleanup()
 
@@ -414,6 +426,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="leave the device's own physics instead of each scenario's")
     g.add_argument("--truth-measurements", action="store_true",
                    help="feed the loop the true ball position of each frame, not the tracker's")
+    g.add_argument("--kill-device-at", type=bounded_float(0.0),
+                   help="kill the simulated device's process after this many seconds")
     g.add_argument("--line-latency-ms", type=bounded_float(0.0, 1000.0), default=0.0,
                    help="extra one-way delay on the serial line (ms)")
     return p
@@ -429,6 +443,7 @@ def _run(argv: list[str] | None) -> int:
                      scenario_physics=not args.device_default_physics,
                      truth_measurements=args.truth_measurements, start=args.start,
                      line_latency_ms=args.line_latency_ms,
+                     kill_device_at_s=args.kill_device_at,
                      period_s=None if args.period_ms is None else args.period_ms / 1000)
     if args.json:
         prepare_output_dir(Path(args.json).parent or ".", "--json's folder")

@@ -117,6 +117,8 @@ def test_device_lost_mid_run_is_reported_and_exits_non_zero(tmp_path, capsys) ->
     assert summary["levelled_s"] > 1.0 and summary["link_down_s"] > 1.0
     cols = load_telemetry(tmp_path / "o" / "telemetry.csv")
     assert cols["device_state"][-1] == "lost"
+    assert np.isfinite(cols["frame_index"][:20]).any()  # the camera saw the live scene ...
+    assert np.all(np.isnan(cols["frame_index"][-30:]))  # ... and not the dead device's last one
 
 
 def test_loop_keeps_its_period_while_the_device_is_gone_and_rearms_when_back(
