@@ -313,8 +313,11 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         # (inside the 20-60 ms the policy was trained with).
         camera = SyntheticCamera(calibration, live_states(read_state), fps=cfg.camera_fps,
                                  latency_s=cfg.camera_latency_s)
+        # Never reopen the pty of a dead device process: the system may have handed its path
+        # to another program (seen on a shared machine: another user's simulated device).
         link = SupervisedLink(device.device_path, cfg.baudrate,
-                              LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True))
+                              LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True),
+                              can_reopen=lambda: device.process.poll() is None)
         session = DeploySession(policy, calibration, camera, link, out, truth=truth,
                                 locator=TruthLocator(camera) if cfg.truth_measurements
                                 else None)

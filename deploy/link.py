@@ -97,7 +97,11 @@ class SupervisedLink:
 
     def __init__(self, port_url: str, baudrate: int = 115200, config: LinkConfig | None = None,
                  telemetry_timeout_s: float = 0.1, reconnect_interval_s: float = 0.5,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 can_reopen: Callable[[], bool] | None = None) -> None:
+        """``can_reopen`` (optional) is asked before every reopening attempt: a pseudo-terminal
+        whose device process died can be handed to another process under the same path, which
+        must not be armed (the demo passes "is my device process alive")."""
         if not (math.isfinite(telemetry_timeout_s) and telemetry_timeout_s > 0):
             raise ValueError(f"telemetry_timeout_s must be positive, got {telemetry_timeout_s!r}")
         if isinstance(baudrate, bool) or not isinstance(baudrate, int) or baudrate <= 0:
@@ -109,6 +113,7 @@ class SupervisedLink:
         self.telemetry_timeout_s = telemetry_timeout_s
         self.reconnect_interval_s = reconnect_interval_s
         self.clock = clock
+        self.can_reopen = can_reopen
         self.link = ServoLink(port_url, baudrate, self.config)
         self.reopened = 0
         self.losses = 0
@@ -167,6 +172,9 @@ class SupervisedLink:
 
     def _reopen_worker(self) -> None:
         while not self._stop.is_set():
+            if self.can_reopen is not None and not self.can_reopen():
+                self._stop.wait(self.reconnect_interval_s)
+                continue
             link = ServoLink(self.port_url, self.baudrate, self.config)
             try:
                 link.connect()

@@ -82,19 +82,19 @@ class LinkConfig:
     """Period of unsolicited telemetry (5..1000 ms); None keeps the device's value (20)."""
     handshake_timeout_s: float = 3.0
     """How long connect() waits for HELLO_REPLY (a real Arduino boots ~1.5 s after opening).
-    HELLO is sent again every 0.06-0.14 s (jittered) until then, so a noisy line gets about 30
-    tries."""
+    HELLO is sent again every 0.04-0.10 s (jittered) until then, so a noisy line gets about 40
+    tries (a reply to any of them counts: they share the nonce)."""
     open_delay_s: float = 0.0
     """Wait this long after opening the port before the first HELLO: boards that reset when the
     port opens (Uno, Nano) run their bootloader first, and some bootloaders hang on early bytes
     (2.0 is safe for those)."""
-    request_timeout_s: float = 0.15
-    """How long a command waits for its ACK/NAK before it is sent again (a round trip is a few
-    ms; every command is safe to repeat)."""
-    request_retries: int = 20
-    """How many times a command is sent before ProtocolTimeoutError (with 5 % of the bytes
-    corrupted an ARM and its ACK get through about one time in six, so 20 tries fail about
-    once in 40 000)."""
+    request_timeout_s: float = 0.1
+    """How long a command waits for its reply before it is sent again (a round trip is a few
+    ms; every command is safe to repeat, and a late reply to an earlier try still counts)."""
+    request_retries: int = 40
+    """How many times a command is sent before ProtocolTimeoutError: with 5 % of the bytes
+    corrupted an ARM and its ACK get through about one try in six (0.95^35), so 40 tries all
+    fail about once in 1400 commands; on a clean line the first try answers."""
     write_timeout_s: float = 0.005
     """Longest a write may block on ports other than a plain POSIX device/pty (``socket://``,
     ``spy://``); on those a write never blocks. A set-point that does not fit is dropped."""
@@ -300,7 +300,7 @@ class ServoLink:
             if time.monotonic() >= next_send:
                 self._write_frame(codec.Hello(PROTOCOL_MAJOR, PROTOCOL_MINOR, nonce))
                 # jittered, so retries cannot stay in step with a periodic disturbance
-                next_send = time.monotonic() + random.uniform(0.06, 0.14)
+                next_send = time.monotonic() + random.uniform(0.04, 0.10)
             for frame in self._poll_frames():
                 m = frame.message
                 if isinstance(m, codec.HelloReply) and m.nonce == nonce:
@@ -418,12 +418,13 @@ class ServoLink:
 
     def _request(self, message: codec.Message, expect: tuple[type, ...]) -> codec.Message:
         self._check_connected()
+        seqs: set[int] = set()  # a late reply to an earlier try answers the command too
         for _ in range(self.config.request_retries):
-            seq = self._write_frame(message)
+            seqs.add(self._write_frame(message))
             deadline = time.monotonic() + self.config.request_timeout_s
             while time.monotonic() < deadline:
                 for frame in self._poll_frames():
-                    reply = self._match(frame, message, seq, expect)
+                    reply = self._match(frame, message, seqs, expect)
                     if reply is not None:
                         return reply
                 time.sleep(0.001)
@@ -432,10 +433,10 @@ class ServoLink:
             f"{self.config.request_retries} tries of {self.config.request_timeout_s:.2f} s; "
             "the device may be stalled or the link broken")
 
-    def _match(self, frame: Frame, sent: codec.Message, seq: int,
+    def _match(self, frame: Frame, sent: codec.Message, seqs: set[int],
                expect: tuple[type, ...]) -> codec.Message | None:
         m = frame.message
-        if isinstance(m, codec.Nak) and m.acked_seq == seq and m.acked_type == sent.TYPE:
+        if isinstance(m, codec.Nak) and m.acked_seq in seqs and m.acked_type == sent.TYPE:
             self.stats.naks += 1
             raise DeviceRejectedError(
                 m.error, f"{self.port_url}: the device refused {type(sent).__name__}: "
@@ -444,7 +445,7 @@ class ServoLink:
         if not isinstance(m, expect):
             return None
         if isinstance(m, codec.Ack):
-            return m if (m.acked_seq == seq and m.acked_type == sent.TYPE) else None
+            return m if (m.acked_seq in seqs and m.acked_type == sent.TYPE) else None
         if isinstance(m, codec.Pong):
             return m if m.echo_host_time_us == sent.host_time_us else None  # type: ignore
         if isinstance(m, codec.ConfigValue):

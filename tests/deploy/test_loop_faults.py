@@ -31,7 +31,9 @@ def blind_pid_session(device, out_dir) -> DeploySession:
     calibration = default_calibration()
     camera = SyntheticCamera(calibration, lambda: None, fps=100)
     return DeploySession(load_policy("pid"), calibration, camera,
-                         SupervisedLink(device.device_path, 115200), out_dir)
+                         SupervisedLink(device.device_path, 115200,
+                                        can_reopen=lambda: device.process.poll() is None),
+                         out_dir)
 
 
 def test_camera_that_returns_nothing_keeps_the_plate_level(device, tmp_path) -> None:

@@ -4,6 +4,7 @@ tells the truth about a lost device. Against the simulated device over a real pt
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 
@@ -11,8 +12,9 @@ import numpy as np
 import pytest
 from ballplate.calibration.file import default_calibration, save_calibration
 from ballplate.calibration.servo import ServoCalibration
+from ballplate.deploy import cli
 from ballplate.deploy.camera import SyntheticCamera
-from ballplate.deploy.cli import DeploySession, main
+from ballplate.deploy.cli import DeploySession
 from ballplate.deploy.link import SupervisedLink, link_config_for
 from ballplate.deploy.runtime import load_policy
 from ballplate.deploy.telemetry import load_telemetry
@@ -45,7 +47,9 @@ def blind_session(device, out_dir, calibration, **link_kw) -> DeploySession:
 
 
 def test_failsafe_and_disarm_level_the_plate_to_the_calibrated_level(device, tmp_path) -> None:
-    session = blind_session(device, tmp_path, offset_calibration())
+    # A 400 ms watchdog: a loaded test machine deschedules the loop for up to ~110 ms.
+    session = blind_session(device, tmp_path, offset_calibration(),
+                            config=LinkConfig(watchdog_ms=400, rearm_after_failsafe=True))
     with session:
         session.run(0.5)
         st = device.status()
@@ -56,7 +60,7 @@ def test_failsafe_and_disarm_level_the_plate_to_the_calibrated_level(device, tmp
         assert lo[0] < 600 < hi[0] and lo[1] < -400 < hi[1]
         assert hi[0] - lo[0] < 2 * 1600 and hi[0] <= 600 + 14.4 * 100 + 60
         # The host stops sending: the device's own watchdog must level to the calibrated level.
-        time.sleep(0.6)
+        time.sleep(1.0)
         st = device.status()
         assert st["state"] == "failsafe"
         assert st["servo_cmd_deg"] == pytest.approx(list(LEVEL), abs=0.011)
@@ -90,20 +94,34 @@ def test_reset_that_answers_no_hello_is_recovered_by_arm(device) -> None:
         assert device.status()["state"] == "armed"
 
 
-def test_device_lost_mid_run_is_reported_and_exits_non_zero(tmp_path, capsys) -> None:
+def test_device_lost_mid_run_is_reported_and_exits_non_zero(tmp_path, capsys,
+                                                           monkeypatch) -> None:
     ws = tmp_path / "w.bin"
     handle = start_device_sim(115200, physics=False, link_path=str(tmp_path / "tty"),
                               world_state_path=ws)
     cal = tmp_path / "cal.json"
     save_calibration(default_calibration(), cal)
+    # The dead device's pty number may go to another process on a shared machine: never reopen.
+    monkeypatch.setattr(cli, "SupervisedLink", functools.partial(
+        SupervisedLink, can_reopen=lambda: handle.process.poll() is None))
+    def kill_once_running() -> None:
+        # The telemetry file appears with the first cycle: the loop is running, the device armed.
+        deadline = time.monotonic() + 60
+        while not list((tmp_path / "o").glob("telemetry.csv.*.partial")):
+            if time.monotonic() > deadline:
+                return
+            time.sleep(0.01)
+        time.sleep(0.8)
+        handle.process.kill()
+
     try:
         import threading
 
-        killer = threading.Timer(1.0, handle.process.kill)
+        killer = threading.Thread(target=kill_once_running)
         killer.start()
-        code = main(["--policy", "pid", "--port", str(tmp_path / "tty"), "--camera", "sim",
-                     "--world-state", str(ws), "--calibration", str(cal), "--duration", "2.5",
-                     "--out", str(tmp_path / "o")])
+        code = cli.main(["--policy", "pid", "--port", str(tmp_path / "tty"), "--camera", "sim",
+                         "--world-state", str(ws), "--calibration", str(cal), "--duration",
+                         "4", "--out", str(tmp_path / "o")])
         killer.join()
     finally:
         handle.stop()
@@ -125,10 +143,13 @@ def test_loop_keeps_its_period_while_the_device_is_gone_and_rearms_when_back(
         tmp_path) -> None:
     link_path = str(tmp_path / "tty")
     handle = start_device_sim(115200, physics=False, link_path=link_path)
+    holder = [handle]  # reopen only while our own device process runs (a pty path is reusable)
     calibration = default_calibration()
     session = DeploySession(load_policy("pid"), calibration,
                             SyntheticCamera(calibration, lambda: None, fps=100),
-                            SupervisedLink(link_path, 115200), tmp_path / "o")
+                            SupervisedLink(link_path, 115200,
+                                           can_reopen=lambda: holder[0].process.poll() is None),
+                            tmp_path / "o")
     try:
         with session:
             session.run(0.5)
@@ -137,6 +158,7 @@ def test_loop_keeps_its_period_while_the_device_is_gone_and_rearms_when_back(
             handle.stop()
             session.run(1.5)  # the device is gone: reopen attempts must not stall the loop
             handle = start_device_sim(115200, physics=False, link_path=link_path)
+            holder[0] = handle
             deadline = time.monotonic() + 20
             while time.monotonic() < deadline and not session.link.status().ok:
                 session.run(0.5)
@@ -166,3 +188,26 @@ def test_connect_and_arm_survive_five_percent_bit_flips() -> None:
     finally:
         handle.stop()
     assert ok == 8
+
+
+def test_a_link_told_not_to_reopen_leaves_a_new_device_at_the_path_alone(tmp_path) -> None:
+    # A dead device's pty path can be handed to another program; the demo forbids reopening it.
+    link_path = str(tmp_path / "tty")
+    handle = start_device_sim(115200, physics=False, link_path=link_path)
+    link = SupervisedLink(link_path, 115200, can_reopen=lambda: False)
+    try:
+        link.connect()
+        handle.process.kill()
+        handle.process.wait()
+        handle.stop()
+        handle = start_device_sim(115200, physics=False, link_path=link_path)
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:
+            link.send(0.0, 0.0)
+            link.read()
+            time.sleep(0.02)
+        assert link.status().device_state == "lost" and link.reopened == 0
+        assert handle.status()["state"] == "idle"  # the other device was never armed
+    finally:
+        link.close()
+        handle.stop()
