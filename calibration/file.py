@@ -153,7 +153,16 @@ def load_calibration(path: str | Path) -> Calibration:
 
 def _write_atomic(path: Path, data: dict[str, Any]) -> None:
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CalibrationFileError(f"cannot create the folder of {path} ({exc.strerror or exc}); "
+                                   f"choose a folder you can write") from exc
+    owner = path.parent.stat().st_uid
+    if hasattr(os, "geteuid") and owner != os.geteuid():
+        # Another user could swap the file for a link between our write and a rig's read.
+        raise CalibrationFileError(f"{path.parent} is a folder of another user (uid {owner}): "
+                                   f"keep the calibration in a folder of your own")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:

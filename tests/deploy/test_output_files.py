@@ -76,3 +76,16 @@ def test_out_onto_a_file_or_into_proc_is_refused(tmp_path) -> None:
         prepare_output_dir("/proc/ballplate-out")
     with pytest.raises(OutputPathError):
         prepare_output_dir("/proc/self")
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to make a folder of another user")
+def test_a_calibration_is_not_written_into_a_folder_of_another_user(tmp_path) -> None:
+    from ballplate.calibration.errors import CalibrationFileError
+    from ballplate.calibration.file import default_calibration, save_calibration
+
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    os.chown(shared, 12345, 12345)
+    with pytest.raises(CalibrationFileError, match="another user"):
+        save_calibration(default_calibration(), shared / "rig.json")
+    assert list(shared.iterdir()) == []
