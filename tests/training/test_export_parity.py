@@ -113,7 +113,7 @@ def test_parity_on_recorded_observations_and_identical_closed_loop_outcomes(
 def test_export_of_a_missing_checkpoint_fails_clearly(tmp_path, capsys):
     with pytest.raises(CheckpointNotFoundError):
         export_policy(tmp_path / "missing.pth", tmp_path / "out.onnx")
-    assert main([str(tmp_path / "missing.pth"), "-o", str(tmp_path / "out.onnx")]) == 1
+    assert main([str(tmp_path / "missing.pth"), "-o", str(tmp_path / "out.onnx")]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert not (tmp_path / "out.onnx").exists()
 
