@@ -29,6 +29,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from ballplate.calibration.errors import CalibrationError
 
+from ballplate.command import run_command
+
 if TYPE_CHECKING:
     from ballplate.calibration.camera import CameraCalibration
     from ballplate.calibration.servo import ServoCalibration
@@ -311,8 +313,10 @@ def guided_servo_over_link(calibration: ServoCalibration, port_url: str,
     from ballplate.firmware_protocol.errors import ProtocolError
 
     limit = min(calibration.limit_deg, 90.0)
+    # Re-armed after a watchdog failsafe: a host descheduled for a watchdog period (a loaded
+    # machine) would otherwise leave the plate level and every later nudge without effect.
     config = LinkConfig(servo_min_deg=(-limit, -limit), servo_max_deg=(limit, limit),
-                        level_deg=calibration.zero_offset_deg)
+                        level_deg=calibration.zero_offset_deg, rearm_after_failsafe=True)
     try:
         with ServoLink(port_url, config=config) as link:
             link.arm()
@@ -582,11 +586,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.square_mm_given = args.square_mm is not None
         args.square_mm = args.square_mm or 1.0
     try:
-        return int(args.func(args))
-    except CalibrationError as exc:
-        print(f"ballplate-calibrate {args.command}: {exc}", file=sys.stderr)
-        return 2
-    except (EOFError, KeyboardInterrupt):
+        return run_command(f"ballplate-calibrate {args.command}", lambda: int(args.func(args)),
+                           usage_errors=(CalibrationError,))
+    except EOFError:
         print(f"\nballplate-calibrate {args.command}: stopped; nothing written", file=sys.stderr)
         return 130
 

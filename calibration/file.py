@@ -34,6 +34,8 @@ __all__ = ["SCHEMA", "SCHEMA_VERSION", "SECTIONS", "Calibration", "default_calib
            "load_calibration", "read_sections", "save_calibration", "update_calibration_file"]
 
 SCHEMA = "ballplate-calibration"
+MAX_FILE_CHARS = 1 << 20
+"""Largest calibration file read (a real one is a few kilobytes)."""
 SCHEMA_VERSION = 1
 SECTIONS = ("camera", "plate", "color", "servo")
 _PARSERS = {"camera": CameraCalibration.from_dict, "plate": PlateCalibration.from_dict,
@@ -113,11 +115,20 @@ def _read_json(path: Path) -> Any:
     def _no_constants(name: str) -> float:
         raise CalibrationFileError(f"{path}: {name} is not a valid number in a calibration")
 
+    if len(text) > MAX_FILE_CHARS:
+        raise CalibrationFileError(f"{path} holds {len(text)} characters, far more than a "
+                                   f"calibration ({MAX_FILE_CHARS} at most): wrong file?")
     try:
         return json.loads(text, parse_constant=_no_constants)
     except json.JSONDecodeError as exc:
         raise CalibrationFileError(f"{path} is not valid JSON ({exc}): the file is damaged; "
                                    f"restore it or re-run the calibration") from exc
+    except RecursionError as exc:
+        raise CalibrationFileError(f"{path} is nested far too deeply to be a calibration "
+                                   f"file: wrong file?") from exc
+    except ValueError as exc:  # e.g. an integer literal of more than 4300 digits
+        raise CalibrationFileError(f"{path} holds a number no calibration has ({exc})") \
+            from exc
 
 
 def read_sections(path: str | Path) -> dict[str, Any]:
@@ -145,9 +156,22 @@ def _write_atomic(path: Path, data: dict[str, Any]) -> None:
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder + ``os.replace``."""
+    """Write ``text`` to ``path`` through a temporary file in the same folder + ``os.replace``.
+
+    Raises:
+        CalibrationFileError: the folder cannot be created, or belongs to another user.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CalibrationFileError(f"cannot create the folder of {path} ({exc.strerror or exc}); "
+                                   f"choose a folder you can write") from exc
+    owner = path.parent.stat().st_uid
+    if hasattr(os, "geteuid") and owner != os.geteuid():
+        # Another user could swap the file for a link between our write and a rig's read.
+        raise CalibrationFileError(f"{path.parent} is a folder of another user (uid {owner}): "
+                                   f"keep the calibration in a folder of your own")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:

@@ -16,6 +16,7 @@ from mcap.reader import make_reader
 
 def write_run(run: Path, cycles: int = 50) -> None:
     """A run folder as the deploy loop leaves it: telemetry.csv (the real writer) and summary."""
+    run.mkdir(parents=True, exist_ok=True)
     with TelemetryLog(run / "telemetry.csv") as log:
         for i in range(cycles):
             found = i % 7 != 3

@@ -71,7 +71,8 @@ def test_deploy_with_port_auto_and_no_board_is_bad_input(monkeypatch, capsys,
     from ballplate.deploy.cli import main
 
     monkeypatch.setattr(list_ports, "comports", lambda: [UART])
-    assert main(["--port", "auto", "--camera", "sim", "--world-state", str(tmp_path / "ws"),
+    assert main(["--port", "auto", "--calibration", "sim", "--camera", "sim",
+                 "--world-state", str(tmp_path / "ws"),
                  "--duration", "1", "--out", str(tmp_path / "out")]) == 2
     assert "--port auto: no Arduino board" in capsys.readouterr().err
 

@@ -18,14 +18,16 @@ def _library_files() -> list[Path]:
 
 
 def _prints_outside_commands(path: Path) -> list[str]:
-    """print() calls not inside a command's function (``main`` or a ``_cmd_*`` handler)."""
+    """print() calls not inside a command's function (``main``, its body ``_run``/``_serve``
+    or a ``_cmd_*`` handler)."""
     found = []
 
     def visit(node: ast.AST, in_command: bool) -> None:
         for child in ast.iter_child_nodes(node):
             inside = in_command
             if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                inside = in_command or child.name == "main" or child.name.startswith("_cmd_")
+                inside = (in_command or child.name in ("main", "_run", "_serve")
+                          or child.name.startswith("_cmd_"))
             if (isinstance(child, ast.Call) and isinstance(child.func, ast.Name)
                     and child.func.id == "print" and not in_command):
                 found.append(f"{path.relative_to(ROOT)}:{child.lineno}")

@@ -15,7 +15,7 @@ def test_eval_runs_the_shipped_policy_by_name(tmp_path: Path, capsys) -> None:
     assert main(["--policy", "default", "--scenarios", "nominal", "--episodes", "1",
                  "--out", str(tmp_path), "--no-progress", "--no-figures"]) == 0
     assert "| default | nominal |" in capsys.readouterr().out
-    assert json.loads((tmp_path / "default_nominal.json").read_text())["episodes"] == 1
+    assert json.loads((tmp_path / "default_rig_nominal.json").read_text())["episodes"] == 1
 
 
 def test_eval_keeps_the_old_spelling_as_a_hidden_alias(tmp_path: Path, capsys) -> None:
@@ -35,7 +35,7 @@ def test_deploy_commands_take_policy_default(module: str) -> None:
     import importlib
 
     parser = importlib.import_module(module)._parser()
-    extra = ["--port", "/dev/null"] if module.endswith("cli") else []
+    extra = ["--port", "/dev/null", "--calibration", "sim"] if module.endswith("cli") else []
     assert parser.parse_args(extra).policy == "default"
     assert parser.parse_args(["--policy", "lqr", *extra]).policy == "lqr"
     assert "--controller" not in parser.format_help()
