@@ -96,11 +96,27 @@ class ServoCalibration:
     """Horn and rod geometry of servo 1 and servo 2 (mechanism "linkage" only)."""
     pivot_height_m: float = 0.0
     """Height of the tilt joints' crossing above the plate's top surface (metres)."""
+    pulse_centre_us: tuple[float, float] = (1500.0, 1500.0)
+    """Servo pulse width at the horn's centre, per servo (µs); the firmware's pulse mapping."""
+    pulse_us_per_deg: tuple[float, float] = (1000.0 / 90.0, 1000.0 / 90.0)
+    """Pulse width per horn degree, per servo (µs/°): a standard servo spans 1000-2000 µs over
+    about 90°. Measure yours and rebuild the firmware (`make CALIBRATION=rig.json`)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "zero_offset_deg", tuple(float(v) for v in self.zero_offset_deg))
         object.__setattr__(self, "sign", tuple(int(v) for v in self.sign))
         object.__setattr__(self, "gain", tuple(float(v) for v in self.gain))
+        object.__setattr__(self, "pulse_centre_us", tuple(float(v) for v in self.pulse_centre_us))
+        object.__setattr__(self, "pulse_us_per_deg",
+                           tuple(float(v) for v in self.pulse_us_per_deg))
+        if len(self.pulse_centre_us) != 2 or not all(
+                math.isfinite(v) and 1000 <= v <= 2000 for v in self.pulse_centre_us):
+            raise CalibrationError(f"servo.pulse_centre_us must be 2 widths in [1000, 2000] µs, "
+                                   f"got {self.pulse_centre_us!r}")
+        if len(self.pulse_us_per_deg) != 2 or not all(
+                math.isfinite(v) and 2 <= v <= 30 for v in self.pulse_us_per_deg):
+            raise CalibrationError(f"servo.pulse_us_per_deg must be 2 numbers in [2, 30] µs/°, "
+                                   f"got {self.pulse_us_per_deg!r}")
         if self.mechanism not in MECHANISMS:
             raise CalibrationError(f"servo.mechanism must be one of {MECHANISMS}, "
                                    f"got {self.mechanism!r}")
@@ -136,6 +152,8 @@ class ServoCalibration:
         return {"mechanism": self.mechanism, "zero_offset_deg": list(self.zero_offset_deg),
                 "sign": list(self.sign), "gain": list(self.gain), "limit_deg": self.limit_deg,
                 "max_tilt_rad": self.max_tilt_rad, "pivot_height_m": self.pivot_height_m,
+                "pulse_centre_us": list(self.pulse_centre_us),
+                "pulse_us_per_deg": list(self.pulse_us_per_deg),
                 "linkage": None if self.linkage is None else [g.to_dict() for g in self.linkage]}
 
     @classmethod
@@ -154,7 +172,10 @@ class ServoCalibration:
             return cls(str(data["mechanism"]), tuple(data["zero_offset_deg"]),
                        tuple(data["sign"]), tuple(data["gain"]),
                        float(data.get("limit_deg", 80.0)), float(data.get("max_tilt_rad", 0.35)),
-                       geometry, float(data.get("pivot_height_m", 0.0)))  # type: ignore[arg-type]
+                       geometry, float(data.get("pivot_height_m", 0.0)),  # type: ignore[arg-type]
+                       pulse_centre_us=tuple(data.get("pulse_centre_us", cls.pulse_centre_us)),
+                       pulse_us_per_deg=tuple(data.get("pulse_us_per_deg",
+                                                       cls.pulse_us_per_deg)))
         except (TypeError, ValueError) as exc:
             raise CalibrationError(f"servo section holds a value of the wrong type: {exc}") \
                 from exc

@@ -22,6 +22,7 @@ __all__ = [
     "cobs_decode", "cobs_encode", "crc16", "decode_frame", "encode_frame", "DROP_REASONS",
     "MESSAGE_TYPES", "PROTOCOL_MAJOR", "PROTOCOL_MINOR", "MAX_PAYLOAD_LEN", "MAX_FRAME_LEN",
     "MAX_ENCODED_LEN", "State", "Fault", "ErrorCode", "ConfigKey", "Capability",
+    "DEFAULT_BAUDRATE",
 ]
 
 PROTOCOL_MAJOR = 1
@@ -33,6 +34,10 @@ MAX_FRAME_LEN = 2 + MAX_PAYLOAD_LEN + 2
 MAX_ENCODED_LEN = MAX_FRAME_LEN + 1
 """COBS adds one byte per started 254 bytes; the 0x00 delimiter is not counted."""
 MIN_FRAME_LEN = 4
+DEFAULT_BAUDRATE = 250000
+"""Line speed of the firmware (``BP_DEFAULT_BAUD`` in ``bp_protocol.h``) and the default of every
+tool that opens a port: 0 % clock error on a 16 MHz AVR, where 115200 baud is off by
+-3.5 %/+2.1 %. Each tool takes ``--baud`` for another firmware build."""
 
 DROP_REASONS = ("cobs", "short", "crc", "unknown_type", "length", "oversize")
 """Why a frame can be dropped: bad COBS, under 4 bytes, CRC mismatch, unknown message type,

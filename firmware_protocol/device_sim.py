@@ -42,6 +42,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
 import math
 import os
 import random
@@ -58,15 +59,21 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
-from ballplate.firmware_protocol.codec import PROTOCOL_MAJOR, Capability, State
+from ballplate.firmware_protocol.codec import (
+    DEFAULT_BAUDRATE,
+    PROTOCOL_MAJOR,
+    Capability,
+    State,
+)
 from ballplate.firmware_protocol.device_core import DeviceCore
 
-__all__ = ["DeviceSim", "DeviceSimConfig", "DeviceSimError", "DeviceSimHandle", "FaultConfig",
-           "main", "start_device_sim"]
+__all__ = ["BACKENDS", "DeviceBackend", "DeviceSim", "DeviceSimConfig", "DeviceSimError",
+           "DeviceSimHandle", "FaultConfig", "main", "start_device_sim"]
 
 _U32 = 0xFFFFFFFF
+logger = logging.getLogger(__name__)
 
 
 class DeviceSimError(RuntimeError):
@@ -117,8 +124,12 @@ class FaultConfig:
 class DeviceSimConfig:
     """The simulated device, its line and its plate."""
 
-    baudrate: int = 115200
-    """Line speed whose wire time (10 bits per byte) the simulation adds."""
+    baudrate: int = DEFAULT_BAUDRATE
+    """Line speed whose wire time (10 bits per byte) the simulation adds (the avr backend:
+    the baud rate the firmware is built for; its simulated UART paces the bytes)."""
+    backend: str = "python"
+    """The device behind the pty: "python" (DeviceCore, the port of the firmware's logic) or
+    "avr" (the firmware ELF on a simulated ATmega328P, :mod:`~ballplate.firmware_protocol.avr`)."""
     tick_hz: float = 1000.0
     """Device tick rate (the firmware ticks at least every millisecond)."""
     servo_speed_deg_per_s: float = 400.0
@@ -147,6 +158,13 @@ class DeviceSimConfig:
     def __post_init__(self) -> None:
         if self.baudrate <= 0:
             raise ValueError(f"DeviceSimConfig.baudrate must be > 0, got {self.baudrate!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"DeviceSimConfig.backend must be one of {BACKENDS}, "
+                             f"got {self.backend!r}")
+        if self.backend == "avr" and self.protocol_major != PROTOCOL_MAJOR:
+            raise ValueError("DeviceSimConfig.protocol_major: the avr backend runs the real "
+                             "firmware, which cannot claim another version; use the python "
+                             "backend to emulate a foreign firmware")
         if not (math.isfinite(self.tick_hz) and 50 <= self.tick_hz <= 20000):
             raise ValueError(f"DeviceSimConfig.tick_hz must lie in 50..20000, got "
                              f"{self.tick_hz!r}")
@@ -291,6 +309,119 @@ class _Plate:
         self.physics.close()
 
 
+BACKENDS = ("python", "avr")
+"""What can run behind the pty: the Python port of the device logic, or the firmware on simavr."""
+
+
+class DeviceBackend(Protocol):
+    """The device behind the simulated line. :class:`DeviceSim` keeps the pty, the faults, the
+    servos' own motion, the plate and the control socket, and gives the backend the bytes that
+    reached its RX pin; the backend sends bytes through ``write(data)`` and sets what it commands
+    the servos through ``servo_write(channel, deg)`` (both given at construction)."""
+
+    models_wire_time: bool
+    """True: the backend paces bytes at the baud rate itself (DeviceSim adds no wire time)."""
+    up: bool
+    """The device runs (False while a reset holds it)."""
+    boot_ids: list[int]
+    """Boot id of every boot so far."""
+
+    def boot(self, now_s: float) -> None:
+        """Power-up, or the end of a reset (``now_s``: seconds since the sim started)."""
+
+    def power_off(self, now_s: float, down_s: float) -> None:
+        """A reset starts; :meth:`boot` follows after ``down_s``."""
+
+    def receive(self, data: bytes, now_s: float) -> None:
+        """Bytes that arrived at the device's RX pin."""
+
+    def run(self, now_s: float, stalled: bool) -> None:
+        """Let the device run up to ``now_s``; ``stalled``: it neither listens nor talks."""
+
+    def status(self) -> dict[str, Any]:
+        """State, boot id and the device's own counters (keys as in DeviceSim.status)."""
+
+    def fileno(self) -> int | None:
+        """Something to wait on for the device's output, or None."""
+
+    def close(self) -> None:
+        """Release the device."""
+
+
+class _CoreBackend:
+    """DeviceCore, the line-by-line Python port of the firmware's logic, ticked by the loop."""
+
+    models_wire_time = False
+
+    def __init__(self, config: DeviceSimConfig, rng: random.Random,
+                 write: Callable[[bytes], None],
+                 servo_write: Callable[[int, float], None]) -> None:
+        self.config = config
+        self._rng = rng
+        self._write = write
+        self._servo_write = servo_write
+        self.device: DeviceCore | None = None
+        self.boot_ids: list[int] = []
+        self._boot_s = 0.0
+
+    @property
+    def up(self) -> bool:
+        return self.device is not None
+
+    def _now_us(self, now_s: float) -> int:
+        # The device clock (micros()) starts again at every boot.
+        return int((now_s - self._boot_s) * 1e6) & _U32
+
+    def boot(self, now_s: float) -> None:
+        boot_id = self._rng.getrandbits(32)
+        while boot_id in self.boot_ids or boot_id == 0:
+            boot_id = self._rng.getrandbits(32)
+        self.boot_ids.append(boot_id)
+        self._boot_s = now_s
+        self.device = DeviceCore(boot_id, self._write,
+                                 lambda ch, cdeg: self._servo_write(ch, cdeg / 100.0),
+                                 Capability.SIMULATED | Capability.TELEMETRY_ON_SETPOINT,
+                                 protocol_major=self.config.protocol_major)
+        # A leading delimiter ends whatever half frame the host saw before the reset.
+        self._write(b"\x00")
+        self.device.tick(self._now_us(now_s))
+
+    def power_off(self, now_s: float, down_s: float) -> None:
+        self.device = None
+
+    def receive(self, data: bytes, now_s: float) -> None:
+        if self.device is not None:
+            self.device.rx_bytes(data, self._now_us(now_s))
+
+    def run(self, now_s: float, stalled: bool) -> None:
+        if self.device is not None and not stalled:
+            self.device.tick(self._now_us(now_s))
+
+    def status(self) -> dict[str, Any]:
+        d = self.device
+        return {"state": State.NAMES[d.state] if d else "down",
+                "boot_id": d.boot_id if d else None,
+                "watchdog_trips": d.watchdog_trips if d else 0,
+                "rx_bad_frames": d.rx_bad_frames if d else 0,
+                "rejected_setpoints": d.rejected_setpoints if d else 0,
+                "rx_frames_ok": d.rx_frames_ok if d else 0}
+
+    def fileno(self) -> int | None:
+        return None
+
+    def close(self) -> None:
+        self.device = None
+
+
+def _make_backend(config: DeviceSimConfig, rng: random.Random, write: Callable[[bytes], None],
+                  servo_write: Callable[[int, float], None]) -> DeviceBackend:
+    if config.backend == "avr":
+        from ballplate.firmware_protocol.avr_device import AvrBackend
+
+        return AvrBackend(config, write, servo_write)
+    return _CoreBackend(config, rng, write, servo_write)
+
+
 class DeviceSim:
     """The simulated device in this process; :meth:`run` serves it until :meth:`stop`."""
 
@@ -312,7 +443,9 @@ class DeviceSim:
             os.symlink(self.device_path, tmp)
             os.replace(tmp, config.link_path)
         self.t0 = time.monotonic()
-        self.byte_time_s = 10.0 / config.baudrate
+        self.backend = _make_backend(config, self._rng, self._device_write, self._device_servo)
+        # 10 bits per byte, unless the backend's own UART paces the bytes
+        self.byte_time_s = 0.0 if self.backend.models_wire_time else 10.0 / config.baudrate
         self._rx: deque[tuple[float, int]] = deque()   # (arrival time, byte) host -> device
         self._tx: deque[tuple[float, bytes]] = deque()  # (release time, bytes) device -> host
         self._rx_clock = 0.0
@@ -320,9 +453,6 @@ class DeviceSim:
         self._servo_cmd = [0.0, 0.0]   # what the firmware writes (deg)
         self._servo_pos = [0.0, 0.0]   # where the horns are (deg)
         self._last_servo_s = 0.0
-        self.device: DeviceCore | None = None
-        self._boot_s = 0.0
-        self.boot_ids: list[int] = []
         self._down_until = 0.0          # reset in progress until then
         self._stall_until = 0.0
         self._stall_pending = self.faults.stall_at_s
@@ -359,22 +489,13 @@ class DeviceSim:
             self._listener.setblocking(False)
 
     # ---------------------------------------------------------------------------- device
-    def _boot(self, now: float) -> None:
-        boot_id = self._rng.getrandbits(32)
-        while boot_id in self.boot_ids or boot_id == 0:
-            boot_id = self._rng.getrandbits(32)
-        self.boot_ids.append(boot_id)
-        self._boot_s = now
-        self.device = DeviceCore(boot_id, self._device_write, self._device_servo,
-                                 Capability.SIMULATED | Capability.TELEMETRY_ON_SETPOINT,
-                                 protocol_major=self.config.protocol_major)
-        # A leading delimiter ends whatever half frame the host saw before the reset.
-        self._device_write(b"\x00")
-        self.device.tick(self._now_us(now))
+    @property
+    def boot_ids(self) -> list[int]:
+        """Boot id of every boot so far."""
+        return self.backend.boot_ids
 
-    def _now_us(self, now: float) -> int:
-        # The device clock (micros()) starts again at every boot.
-        return int((now - self._boot_s) * 1e6) & _U32
+    def _boot(self, now: float) -> None:
+        self.backend.boot(now)
 
     def _device_write(self, data: bytes) -> None:
         now = time.monotonic() - self.t0
@@ -382,8 +503,8 @@ class DeviceSim:
         self._tx_clock = start + len(data) * self.byte_time_s
         self._tx.append((self._tx_clock + self.faults.latency_ms / 1000.0, self._corrupt(data)))
 
-    def _device_servo(self, channel: int, cdeg: int) -> None:
-        self._servo_cmd[channel] = cdeg / 100.0
+    def _device_servo(self, channel: int, deg: float) -> None:
+        self._servo_cmd[channel] = deg
 
     def _corrupt(self, data: bytes) -> bytes:
         f = self.faults
@@ -410,7 +531,7 @@ class DeviceSim:
     def reset(self) -> None:
         """Reset the device now: gone for boot_time_s, then a new boot id."""
         now = time.monotonic() - self.t0
-        self.device = None
+        self.backend.power_off(now, self.config.boot_time_s)
         self._rx.clear()
         self._uart_buf.clear()
         self._down_until = now + self.config.boot_time_s
@@ -447,14 +568,14 @@ class DeviceSim:
                 self.counters["tx_overflow_bytes"] += len(data)
 
     def _deliver_rx(self, now: float) -> None:
-        if self.device is None:
+        if not self.backend.up:
             return
         batch = self._uart_buf
         self._uart_buf = bytearray()
         while self._rx and self._rx[0][0] <= now:
             batch.append(self._rx.popleft()[1])
         if batch:
-            self.device.rx_bytes(bytes(batch), self._now_us(now))
+            self.backend.receive(bytes(batch), now)
 
     def _move_servos(self, now: float) -> None:
         dt = now - self._last_servo_s
@@ -498,16 +619,16 @@ class DeviceSim:
         now = time.monotonic() - self.t0
         self._scheduled_faults(now)
         stalled = now < self._stall_until
-        if self.device is None and now >= self._down_until:
+        if not self.backend.up and now >= self._down_until:
             self._boot(now)
         self._read_host(now)
-        if self.device is None:
+        if not self.backend.up:
             self._rx.clear()  # nobody listens while the device boots
         elif stalled:
             self._hold_in_uart_buffer(now)
         else:
             self._deliver_rx(now)
-            self.device.tick(self._now_us(now))
+        self.backend.run(now, stalled)
         self._flush_tx(now)
         self._move_servos(now)
         if self.plate is not None:
@@ -540,12 +661,22 @@ class DeviceSim:
         while self._running:
             timeout = self.step()
             fds = [self.master_fd]
+            device_fd = self.backend.fileno()
+            if device_fd is not None:
+                fds.append(device_fd)
             if self._listener is not None:
                 fds.append(self._listener.fileno())
                 fds.extend(s.fileno() for s in self._clients)
             readable, _, _ = select.select(fds, [], [], timeout)
             if self._listener is not None and readable:
                 self._serve_control(readable)
+            if device_fd is not None and not self.backend_alive():
+                logger.error("the device backend exited; stopping")
+                self.stop()
+
+    def backend_alive(self) -> bool:
+        """False once a backend with a process of its own (avr) has lost it."""
+        return bool(getattr(self.backend, "alive", True))
 
     def stop(self) -> None:
         """Make run() return."""
@@ -566,6 +697,7 @@ class DeviceSim:
             self.plate.close()
         if self.world is not None:
             self.world.close()
+        self.backend.close()
         for fd in (self.master_fd, self.slave_fd):
             with contextlib.suppress(OSError):
                 os.close(fd)
@@ -654,16 +786,11 @@ class DeviceSim:
     def status(self) -> dict[str, Any]:
         """The device and the scene, for tests and the demo."""
         now = time.monotonic() - self.t0
-        d = self.device
         out: dict[str, Any] = {
-            "t_s": now, "device_up": d is not None, "stalled": now < self._stall_until,
-            "state": State.NAMES[d.state] if d else "down",
-            "boot_id": d.boot_id if d else None, "boot_count": len(self.boot_ids),
+            "t_s": now, "backend": self.config.backend, "device_up": self.backend.up,
+            "stalled": now < self._stall_until, "boot_count": len(self.boot_ids),
+            **self.backend.status(),
             "servo_cmd_deg": list(self._servo_cmd), "servo_pos_deg": list(self._servo_pos),
-            "watchdog_trips": d.watchdog_trips if d else 0,
-            "rx_bad_frames": d.rx_bad_frames if d else 0,
-            "rejected_setpoints": d.rejected_setpoints if d else 0,
-            "rx_frames_ok": d.rx_frames_ok if d else 0,
             "counters": dict(self.counters), "faults": asdict(self.faults),
         }
         if self.plate is not None:
@@ -799,18 +926,26 @@ class DeviceSimHandle:
         self.stop()
 
 
-def start_device_sim(baudrate: int = 115200, physics: bool = True,
+def start_device_sim(baudrate: int = DEFAULT_BAUDRATE, physics: bool = True,
                      world_state_path: str | os.PathLike | None = None,
                      faults: FaultConfig | None = None, calibration_path: str | None = None,
                      link_path: str | None = None, servo_speed_deg_per_s: float | None = None,
                      boot_time_s: float | None = None, protocol_major: int | None = None,
                      startup_timeout_s: float = 30.0,
-                     extra_args: list[str] | None = None) -> DeviceSimHandle:
-    """Start ``ballplate-device-sim`` as a child process; returns once the pty is ready."""
+                     extra_args: list[str] | None = None,
+                     backend: str = "python") -> DeviceSimHandle:
+    """Start ``ballplate-device-sim`` as a child process; returns once the pty is ready.
+
+    ``backend`` "avr" runs the firmware ELF on simavr (built on first use, see
+    :func:`ballplate.firmware_protocol.avr.build_firmware`).
+
+    Raises:
+        DeviceSimError: the process did not start (its error output is in the message).
+    """
     tmpdir = tempfile.TemporaryDirectory(prefix="ballplate-devsim-")
     control = os.path.join(tmpdir.name, "control.sock")
     args = [sys.executable, "-m", "ballplate.firmware_protocol.device_sim", "--baud", str(baudrate),
-            "--control", control]
+            "--control", control, "--backend", backend]
     if not physics:
         args.append("--no-physics")
     if world_state_path is not None:
@@ -875,7 +1010,12 @@ def _parser() -> argparse.ArgumentParser:
         description="Simulated ballplate device on a pseudo-terminal: the firmware's state "
                     "machine and watchdog, servo dynamics, wire time and the plate physics. "
                     "Prints a JSON line with the device path, then serves until killed.")
-    p.add_argument("--baud", type=int, default=115200, help="line speed for the wire time")
+    p.add_argument("--baud", type=int, default=DEFAULT_BAUDRATE,
+                   help="line speed (the firmware's default); the python backend adds its wire "
+                        "time, the avr backend builds the firmware for it")
+    p.add_argument("--backend", choices=BACKENDS, default="python",
+                   help="python: the Python port of the firmware's logic; avr: the firmware ELF "
+                        "on a simulated ATmega328P (simavr), in real time")
     p.add_argument("--link", help="create a symlink to the pty device at this path")
     p.add_argument("--world-state", help="publish the true scene to this file")
     p.add_argument("--control", help="Unix socket for drop/status/fault commands")
@@ -905,6 +1045,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point of ``ballplate-device-sim``."""
+    from ballplate.firmware_protocol.avr import AvrToolchainError
+
     a = _parser().parse_args(argv)
     try:
         faults = FaultConfig(
@@ -912,14 +1054,15 @@ def main(argv: list[str] | None = None) -> int:
             garbage_bytes=a.garbage_bytes, latency_ms=a.latency_ms, stall_at_s=a.stall_at_s,
             stall_for_s=a.stall_for_s, reset_at_s=a.reset_at_s, seed=a.seed)
         config = DeviceSimConfig(
-            baudrate=a.baud, tick_hz=a.tick_hz, servo_speed_deg_per_s=a.servo_speed,
+            baudrate=a.baud, backend=a.backend, tick_hz=a.tick_hz,
+            servo_speed_deg_per_s=a.servo_speed,
             boot_time_s=a.boot_time_s, uart_rx_buffer_bytes=a.uart_buffer, physics=not a.no_physics,
             calibration_path=a.calibration, world_state_path=a.world_state,
             control_path=a.control, link_path=a.link,
             initial_ball=tuple(a.ball) if a.ball else None, faults=faults,
             protocol_major=a.protocol_major)
         sim = DeviceSim(config)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, AvrToolchainError) as exc:
         print(f"ballplate-device-sim: {exc}", file=sys.stderr)
         return 2
     signal.signal(signal.SIGTERM, lambda *_: sim.stop())

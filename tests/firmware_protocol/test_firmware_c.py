@@ -19,7 +19,8 @@ from ballplate.firmware_protocol.vectors import VECTORS_PATH
 
 FIRMWARE = Path(__file__).resolve().parents[2] / "firmware_protocol" / "firmware"
 SOURCES = [FIRMWARE / "ballplate" / "src" / "bp_protocol.c",
-           FIRMWARE / "ballplate" / "src" / "bp_device.c"]
+           FIRMWARE / "ballplate" / "src" / "bp_device.c",
+           FIRMWARE / "ballplate" / "src" / "bp_servo_pulse.c"]
 FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-O1",
          f"-I{FIRMWARE / 'ballplate' / 'src'}"]
 

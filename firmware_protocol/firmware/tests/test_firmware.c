@@ -7,6 +7,7 @@
 #include "bp_device.h"
 #include "bp_hal.h"
 #include "bp_protocol.h"
+#include "bp_servo_pulse.h"
 
 static int failures = 0;
 #define CHECK(cond, ...)                                                 \
@@ -544,6 +545,31 @@ static void test_device(void)
     }
 }
 
+/* the servo pulse mapping: 1500 us at the centre, 1000 us per 90 degrees, 0.5 us ticks */
+static void test_servo_pulse(void)
+{
+    int16_t cdeg;
+    CHECK(bp_servo_pulse_ticks(0, 0) == 3000, "centre: %u", bp_servo_pulse_ticks(0, 0));
+    CHECK(bp_servo_pulse_ticks(1, 4500) == 4000, "+45 deg is 2000 us: %u",
+          bp_servo_pulse_ticks(1, 4500));
+    CHECK(bp_servo_pulse_ticks(0, -4500) == 2000, "-45 deg is 1000 us: %u",
+          bp_servo_pulse_ticks(0, -4500));
+    CHECK(bp_servo_pulse_ticks(0, 1000) == 3222, "10 deg: %u", bp_servo_pulse_ticks(0, 1000));
+    CHECK(bp_servo_pulse_ticks(0, -1000) == 2778, "-10 deg: %u", bp_servo_pulse_ticks(0, -1000));
+    CHECK(bp_servo_pulse_ticks(0, 32767) == BP_PULSE_MAX_TICKS, "clamped high");
+    CHECK(bp_servo_pulse_ticks(0, -32768) == BP_PULSE_MIN_TICKS, "clamped low");
+    for (cdeg = -9000; cdeg < 9000; ++cdeg) {
+        /* monotonic, symmetric and within 0.6 tick (0.3 us) of the exact mapping: half a tick
+         * of rounding plus the Q16 rounding of the slope (0.06 tick at 90 degrees) */
+        double exact = 3000.0 + cdeg * 2.0 * 1000.0 / 9000.0;
+        unsigned t = bp_servo_pulse_ticks(0, cdeg);
+        CHECK(t <= bp_servo_pulse_ticks(0, (int16_t)(cdeg + 1)), "monotonic at %d", cdeg);
+        CHECK(t + bp_servo_pulse_ticks(0, (int16_t)-cdeg) == 6000u, "symmetric at %d", cdeg);
+        CHECK(t - exact <= 0.6 && exact - t <= 0.6, "%d cdeg: %u ticks, exact %.3f", cdeg,
+              t, exact);
+    }
+}
+
 int main(int argc, char **argv)
 {
     static const uint8_t check[] = "123456789";
@@ -552,6 +578,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "usage: %s VECTORS_FILE [FUZZ_ITERATIONS]\n", argv[0]);
         return 2;
     }
+    test_servo_pulse();
     test_vectors(argv[1]);
     test_fuzz(argc > 2 ? atol(argv[2]) : 1000000L);
     test_device();

@@ -16,6 +16,9 @@ extern "C" {
 #define BP_MAX_FRAME_LEN (2 + BP_MAX_PAYLOAD_LEN + 2)
 #define BP_MAX_ENCODED_LEN (BP_MAX_FRAME_LEN + 1)
 #define BP_MIN_FRAME_LEN 4
+/* the line speed of the firmware and the default of every host tool (codec.DEFAULT_BAUDRATE):
+ * 0 % clock error on a 16 MHz AVR, where 115200 baud is off by -3.5 %/+2.1 % */
+#define BP_DEFAULT_BAUD 250000UL
 
 /* message types: host -> device 0x01..0x7F, device -> host 0x81..0xFF */
 enum {

@@ -1,0 +1,85 @@
+# ballplate firmware for an Arduino Uno/Nano (ATmega328P, 16 MHz) with the Debian AVR toolchain
+# (apt-get install gcc-avr avr-libc binutils-avr), and the simavr harness that runs the same ELF
+# on a simulated MCU (apt-get install libsimavr-dev libsimavr2).
+#
+#   make                              build/ballplate.elf and .hex, sizes checked against the budget
+#   make CALIBRATION=rig.json         servo pulse mapping from that calibration's servo section
+#   make BAUD=115200                  another line speed (default: BP_DEFAULT_BAUD, 250000)
+#   make harness                      build/bp_simavr, the simulated-MCU harness (host program)
+#   make flash PORT=/dev/ttyUSB0      avrdude through the board's bootloader (docs/hardware.md)
+#   make BUILD=/some/dir ...          build somewhere else (the Python side uses a cache folder)
+
+MCU ?= atmega328p
+F_CPU ?= 16000000UL
+BUILD ?= build
+BAUD ?=
+CALIBRATION ?=
+PYTHON ?= python3
+PORT ?= /dev/ttyUSB0
+PROGRAMMER ?= arduino
+UPLOAD_BAUD ?= 115200
+# the budget of the issue: a quarter of a 328P's flash, half of its RAM
+FLASH_BUDGET ?= 16384
+RAM_BUDGET ?= 1024
+
+AVR_CC ?= avr-gcc
+AVR_OBJCOPY ?= avr-objcopy
+AVR_SIZE ?= avr-size
+CC ?= cc
+
+SRC := ballplate/src
+FW_SOURCES := $(SRC)/bp_protocol.c $(SRC)/bp_device.c $(SRC)/bp_servo_pulse.c avr/bp_avr.c avr/main.c
+FW_HEADERS := $(wildcard $(SRC)/*.h) avr/bp_avr.h
+FW_DEFS := -DF_CPU=$(F_CPU) $(if $(BAUD),-DBP_BAUD=$(BAUD)UL) \
+           $(if $(CALIBRATION),-DBP_HAVE_SERVO_CONFIG)
+FW_CFLAGS := -mmcu=$(MCU) -std=c99 -Os -Wall -Wextra -Werror -ffunction-sections -fdata-sections \
+             -I$(SRC) -Iavr -I$(BUILD) $(FW_DEFS)
+FW_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections
+
+HARNESS_CFLAGS := -std=gnu99 -O2 -Wall -Wextra -I/usr/include/simavr -I/usr/include/simavr/avr
+HARNESS_LIBS := -lsimavr -lm
+
+.PHONY: all firmware harness size flash clean
+all: firmware
+
+firmware: $(BUILD)/ballplate.elf $(BUILD)/ballplate.hex size
+
+$(BUILD):
+	mkdir -p $(BUILD)
+
+ifneq ($(CALIBRATION),)
+$(BUILD)/bp_servo_config.h: $(CALIBRATION) | $(BUILD)
+	$(PYTHON) -m ballplate.firmware_protocol.avr servo-header $(CALIBRATION) -o $@
+CONFIG_HEADER := $(BUILD)/bp_servo_config.h
+endif
+
+# the flags are part of the build: a different BAUD or CALIBRATION rebuilds
+$(BUILD)/flags.txt: FORCE | $(BUILD)
+	@echo '$(FW_CFLAGS) $(CALIBRATION)' | cmp -s - $@ || echo '$(FW_CFLAGS) $(CALIBRATION)' > $@
+.PHONY: FORCE
+FORCE:
+
+$(BUILD)/ballplate.elf: $(FW_SOURCES) $(FW_HEADERS) $(CONFIG_HEADER) $(BUILD)/flags.txt | $(BUILD)
+	$(AVR_CC) $(FW_CFLAGS) $(FW_SOURCES) $(FW_LDFLAGS) -o $@
+
+$(BUILD)/ballplate.hex: $(BUILD)/ballplate.elf
+	$(AVR_OBJCOPY) -O ihex -R .eeprom $< $@
+
+# flash = .text + .data (the initial values of .data live in flash), RAM = .data + .bss
+size: $(BUILD)/ballplate.elf
+	@$(AVR_SIZE) $<
+	@$(AVR_SIZE) -A $< | awk -v fb=$(FLASH_BUDGET) -v rb=$(RAM_BUDGET) \
+	  '$$1==".text"{t=$$2} $$1==".data"{d=$$2} $$1==".bss"{b=$$2} \
+	   END{printf "flash %d of %d bytes, RAM %d of %d bytes (static; the stack uses the rest)\n", t+d, fb, d+b, rb; \
+	       if (t+d>fb || d+b>rb) {print "over the size budget"; exit 1}}'
+
+harness: $(BUILD)/bp_simavr
+
+$(BUILD)/bp_simavr: harness/bp_simavr.c | $(BUILD)
+	$(CC) $(HARNESS_CFLAGS) $< -o $@ $(HARNESS_LIBS)
+
+flash: $(BUILD)/ballplate.hex
+	avrdude -p $(MCU) -c $(PROGRAMMER) -P $(PORT) -b $(UPLOAD_BAUD) -D -U flash:w:$<:i
+
+clean:
+	rm -rf $(BUILD)

@@ -1,0 +1,615 @@
+/* bp_simavr: the ballplate firmware ELF on a simulated ATmega328P (simavr), in real time.
+ *
+ * The simulated device (firmware_protocol/avr.py, `ballplate-device-sim --backend avr`) starts
+ * this program with pipes on stdin and stdout and keeps the pty, the line faults and the plate
+ * itself. This program only runs the MCU:
+ *
+ *   - it executes the firmware cycle by cycle and throttles it to the wall clock (simavr runs
+ *     faster than real time), so the firmware's millisecond timer, its watchdog and its UART
+ *     run at their real speed; when it cannot keep up it says by how much (the T record);
+ *   - bytes from stdin go into the simulated USART0 receiver, which delivers them to the
+ *     firmware at the baud rate the firmware programmed (simavr's receive pump), and every
+ *     byte the firmware transmits comes out on stdout as it is written to UDR0;
+ *   - it measures the servo pulses where a servo would: the OC1A/OC1B outputs of Timer1 (pins 9
+ *     and 10), from rising to falling edge, in CPU cycles (1/16 us), and reports each width
+ *     that differs from the last one of that channel;
+ *   - it watches PB5 (pin 13), which the firmware toggles once per main-loop pass, and reports
+ *     the longest pass;
+ *   - a reset holds the MCU in reset for a while and restarts it (SRAM and I/O registers are
+ *     reset by the CPU, the EEPROM keeps its contents: the boot counter survives).
+ *
+ * Usage: bp_simavr [-m MCU] [-f HZ] [-x] [-s SECONDS] [-e EEPROM_FILE] FIRMWARE.elf
+ *   -x  measure mode: also report delimiter arrivals and OCR1A/OCR1B writes (D and O records)
+ *   -s  free-run for this many simulated seconds without throttling, print the speed, exit
+ *   -e  load the EEPROM from this file at start (if it exists) and save it there at exit
+ *
+ * Records, both ways: one type byte, one length byte, then that many payload bytes
+ * (little-endian). In (stdin): 'U' bytes for the receiver; 'R' u32 hold_us: reset; 'Q' quit.
+ * Out (stdout): 'U' bytes the firmware sent; 'P' u8 channel, u32 width_cycles, u64 cycle;
+ * 'N' u8 channel, u64 cycle (the pin stopped pulsing: no edge for 3 frames, or its pin driver is
+ * off); 'E' u32 boot counter (EEPROM bytes 0..3, when it changes); 'B' u64 cycle (reset
+ * released); 'T' u64 cycle, u64 wall_ns, u64 busy_ns, u64 slip_ns, u32 worst_loop_cycles,
+ * u32 loop_passes (every 250 ms; worst and passes since the previous T); 'D' u64 cycle (measure
+ * mode: the end of the stop bit of a received 0x00 byte); 'O' u8 channel, u16 ocr, u64 cycle
+ * (measure mode); 'X' u8 state (the CPU stopped or crashed; the program exits).
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "avr_eeprom.h"
+#include "avr_ioport.h"
+#include "avr_timer.h"
+#include "avr_uart.h"
+#include "sim_avr.h"
+#include "sim_elf.h"
+#include "sim_irq.h"
+
+/* ATmega328P data-space addresses (datasheet, register summary) */
+#define REG_DDRB 0x24
+#define REG_OCR1AL 0x88
+#define REG_OCR1BL 0x8A
+#define REG_UCSR0A 0xC0
+#define REG_UBRR0L 0xC4
+#define REG_UBRR0H 0xC5
+
+#define CHUNK_CYCLES 2000u         /* 125 us at 16 MHz between looks at the pipe and clock */
+#define MAX_LAG_NS 100000000ull    /* more than 100 ms behind the wall clock: give it up (slip) */
+#define REPORT_NS 250000000ull
+#define RX_QUEUE 8192u
+
+static avr_t *avr;
+static uint64_t freq_hz = 16000000u;
+static int measure;
+static int xoff;
+
+/* ---- output records ---- */
+static uint8_t out_buf[65536];
+static size_t out_len;
+
+static int out_fd = STDOUT_FILENO;
+
+static void flush_out(void)
+{
+    size_t done = 0;
+    while (done < out_len) {
+        ssize_t n = write(out_fd, out_buf + done, out_len - done);
+        if (n < 0) {
+            if (errno == EINTR)
+                continue;
+            if (errno == EAGAIN) {
+                struct pollfd p = {out_fd, POLLOUT, 0};
+                poll(&p, 1, 10);
+                continue;
+            }
+            exit(0); /* the reader is gone */
+        }
+        done += (size_t)n;
+    }
+    out_len = 0;
+}
+
+static void put_bytes(const void *p, size_t n)
+{
+    if (out_len + n > sizeof out_buf)
+        flush_out();
+    memcpy(out_buf + out_len, p, n);
+    out_len += n;
+}
+
+static void record(uint8_t type, const void *payload, uint8_t len)
+{
+    uint8_t head[2] = {type, len};
+    put_bytes(head, 2);
+    put_bytes(payload, len);
+}
+
+static void put_u16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); }
+static void put_u32(uint8_t *p, uint32_t v)
+{
+    for (int i = 0; i < 4; ++i)
+        p[i] = (uint8_t)(v >> (8 * i));
+}
+static void put_u64(uint8_t *p, uint64_t v)
+{
+    for (int i = 0; i < 8; ++i)
+        p[i] = (uint8_t)(v >> (8 * i));
+}
+
+/* ---- UART: firmware output, and the receive queue in front of simavr's input FIFO ---- */
+static uint8_t tx_pending[256];
+static uint8_t tx_pending_len;
+
+static void uart_out(avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq, (void)param;
+    tx_pending[tx_pending_len++] = (uint8_t)value;
+    if (tx_pending_len == 255) {
+        record('U', tx_pending, tx_pending_len);
+        tx_pending_len = 0;
+    }
+}
+
+static void uart_xoff(avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq, (void)param;
+    xoff = value != 0;
+}
+
+static void uart_xon(avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq, (void)param;
+    if (value)
+        xoff = 0;
+}
+
+static uint8_t rx_queue[RX_QUEUE];
+static size_t rx_head, rx_tail; /* bytes [rx_tail, rx_head) wait for room in the FIFO */
+static uint64_t wire_free_cycle;
+static avr_irq_t *uart_in;
+
+static uint64_t cycles_per_byte(void)
+{
+    /* what simavr's receiver uses: (UBRR + 1) * 16 (8 with U2X) per bit, 11 bits per byte
+     * (simavr counts a parity bit even in 8N1) */
+    uint32_t ubrr = avr->data[REG_UBRR0L] | ((uint32_t)(avr->data[REG_UBRR0H] & 0x0F) << 8);
+    uint32_t per_bit = (ubrr + 1u) * ((avr->data[REG_UCSR0A] & 0x02) ? 8u : 16u);
+    return (uint64_t)per_bit * 11u;
+}
+
+static void feed_uart(void)
+{
+    while (rx_tail != rx_head && !xoff) {
+        uint8_t byte = rx_queue[rx_tail % RX_QUEUE];
+        ++rx_tail;
+        if (measure) {
+            uint64_t start = avr->cycle > wire_free_cycle ? avr->cycle : wire_free_cycle;
+            wire_free_cycle = start + cycles_per_byte();
+            if (byte == 0) {
+                uint8_t p[8];
+                put_u64(p, wire_free_cycle);
+                record('D', p, 8);
+            }
+        }
+        avr_raise_irq(uart_in, byte);
+    }
+}
+
+/* ---- Timer1's double buffer ----
+ * simavr 1.6 (sim_megax8.h) files WGM mode 14 (fast PWM, TOP = ICR1) under its phase-correct
+ * kind, in which it never applies a write to OCR1A/OCR1B: the pulses would keep their boot width
+ * for ever. The hardware buffers OCR1x in this mode and loads it at BOTTOM (datasheet 16.9.3),
+ * so this harness does exactly that: at each BOTTOM (the rising edge of OC1x, raised by simavr
+ * right before it schedules the compare match of the new frame) it loads the compare time of
+ * the frame from the OCR1x register. */
+static avr_timer_t *timer1;
+
+static avr_timer_t *find_timer(char name)
+{
+    for (avr_io_t *io = avr->io_port; io; io = io->next)
+        if (io->kind && strcmp(io->kind, "timer") == 0 && ((avr_timer_t *)io)->name == name)
+            return (avr_timer_t *)io;
+    return NULL;
+}
+
+static void load_ocr_at_bottom(int channel)
+{
+    uint8_t lo = (uint8_t)(channel ? REG_OCR1BL : REG_OCR1AL);
+    uint16_t ocr = (uint16_t)(avr->data[lo] | (avr->data[lo + 1] << 8));
+    if (timer1 && timer1->mode.kind == avr_timer_wgm_pwm && timer1->cs_div_value)
+        timer1->comp[channel].comp_cycles = (uint64_t)timer1->cs_div_value * (ocr + 1u);
+}
+
+/* ---- servo pulses on OC1A / OC1B ---- */
+typedef struct {
+    uint8_t channel, ddr_bit;
+    uint8_t high;
+    uint64_t rise, last_edge;
+    uint32_t last_width;
+    int reported_none;
+} pulse_pin_t;
+
+static pulse_pin_t pins[2] = {{0, 1, 0, 0, 0, 0, 1}, {1, 2, 0, 0, 0, 0, 1}};
+
+static void pulse_edge(avr_irq_t *irq, uint32_t value, void *param)
+{
+    pulse_pin_t *p = (pulse_pin_t *)param;
+    int level = (value & 1u) != 0;
+    (void)irq;
+    if (!(avr->data[REG_DDRB] & (1u << p->ddr_bit)))
+        level = 0; /* the output driver is off: the servo sees nothing */
+    if (level == p->high)
+        return;
+    p->high = (uint8_t)level;
+    p->last_edge = avr->cycle;
+    if (level) {
+        p->rise = avr->cycle;
+        load_ocr_at_bottom(p->channel);
+        return;
+    }
+    if (p->rise == 0)
+        return;
+    {
+        uint32_t width = (uint32_t)(avr->cycle - p->rise);
+        if (width != p->last_width || p->reported_none) {
+            uint8_t rec[13];
+            rec[0] = p->channel;
+            put_u32(rec + 1, width);
+            put_u64(rec + 5, avr->cycle);
+            record('P', rec, sizeof rec);
+            p->last_width = width;
+            p->reported_none = 0;
+        }
+    }
+}
+
+static void check_pulses_alive(void)
+{
+    /* three 20 ms frames without an edge: the servo gets no pulses */
+    uint64_t quiet = freq_hz * 60u / 1000u;
+    for (int i = 0; i < 2; ++i) {
+        pulse_pin_t *p = &pins[i];
+        if (!p->reported_none && avr->cycle - p->last_edge > quiet) {
+            uint8_t rec[9];
+            rec[0] = p->channel;
+            put_u64(rec + 1, avr->cycle);
+            record('N', rec, sizeof rec);
+            p->reported_none = 1;
+            p->last_width = 0;
+        }
+    }
+}
+
+/* ---- the main-loop pin (PB5) ---- */
+static uint64_t loop_last_edge;
+static uint32_t loop_worst, loop_passes;
+static uint64_t loop_worst_at;
+static int loop_level = -1;
+
+static void loop_edge(avr_irq_t *irq, uint32_t value, void *param)
+{
+    int level = (value & 1u) != 0;
+    (void)irq, (void)param;
+    if (level == loop_level)
+        return;
+    if (loop_level < 0) { /* the pin became an output (setup): passes start with its toggles */
+        loop_level = level;
+        return;
+    }
+    loop_level = level;
+    if (loop_last_edge) {
+        uint64_t d = avr->cycle - loop_last_edge;
+        if (d > loop_worst) {
+            loop_worst = (uint32_t)d;
+            loop_worst_at = avr->cycle;
+        }
+        ++loop_passes;
+    }
+    loop_last_edge = avr->cycle;
+}
+
+/* ---- EEPROM ---- */
+static uint32_t last_counter = 0xFFFFFFFFu;
+static int counter_known;
+
+#define EEPROM_SIZE 1024u /* ATmega328P */
+
+static uint8_t *eeprom_bytes(uint32_t *size)
+{
+    avr_eeprom_desc_t d = {.ee = NULL, .offset = 0, .size = EEPROM_SIZE};
+    if (avr_ioctl(avr, AVR_IOCTL_EEPROM_GET, &d) < 0 || !d.ee)
+        return NULL;
+    *size = d.size;
+    return d.ee;
+}
+
+static void check_counter(void)
+{
+    uint32_t size = 0, v;
+    uint8_t *ee = eeprom_bytes(&size);
+    if (!ee || size < 4)
+        return;
+    v = ee[0] | ((uint32_t)ee[1] << 8) | ((uint32_t)ee[2] << 16) | ((uint32_t)ee[3] << 24);
+    if (!counter_known || v != last_counter) {
+        uint8_t p[4];
+        put_u32(p, v);
+        record('E', p, 4);
+        last_counter = v;
+        counter_known = 1;
+    }
+}
+
+static void eeprom_file(const char *path, int save)
+{
+    uint32_t size = 0;
+    uint8_t *ee = eeprom_bytes(&size);
+    FILE *f;
+    if (!ee || !path)
+        return;
+    if (save) {
+        char tmp[4096];
+        snprintf(tmp, sizeof tmp, "%s.%d.tmp", path, (int)getpid());
+        f = fopen(tmp, "wb");
+        if (!f)
+            return;
+        if (fwrite(ee, 1, size, f) == size && fclose(f) == 0)
+            rename(tmp, path);
+        else
+            unlink(tmp);
+        return;
+    }
+    f = fopen(path, "rb");
+    if (!f)
+        return;
+    if (fread(ee, 1, size, f) != size)
+        memset(ee, 0xFF, size);
+    fclose(f);
+}
+
+/* ---- OCR writes (measure mode) ---- */
+static uint16_t ocr_seen[2];
+
+static void check_ocr(void)
+{
+    for (int ch = 0; ch < 2; ++ch) {
+        uint8_t lo = (uint8_t)(ch ? REG_OCR1BL : REG_OCR1AL);
+        uint16_t v = (uint16_t)(avr->data[lo] | (avr->data[lo + 1] << 8));
+        if (v != ocr_seen[ch]) {
+            uint8_t rec[11];
+            rec[0] = (uint8_t)ch;
+            put_u16(rec + 1, v);
+            put_u64(rec + 3, avr->cycle);
+            record('O', rec, sizeof rec);
+            ocr_seen[ch] = v;
+        }
+    }
+}
+
+/* ---- clock ---- */
+static uint64_t now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+/* ---- input records ---- */
+static uint8_t in_buf[65536];
+static size_t in_len;
+static int quit;
+static uint64_t reset_until_ns;
+
+static void handle_input(void)
+{
+    ssize_t n = read(STDIN_FILENO, in_buf + in_len, sizeof in_buf - in_len);
+    size_t pos = 0;
+    if (n == 0) {
+        quit = 1; /* the simulated device is gone */
+        return;
+    }
+    if (n < 0)
+        return;
+    in_len += (size_t)n;
+    while (in_len - pos >= 2 && in_len - pos >= 2u + in_buf[pos + 1]) {
+        uint8_t type = in_buf[pos], len = in_buf[pos + 1];
+        const uint8_t *p = in_buf + pos + 2;
+        if (type == 'U') {
+            for (uint8_t i = 0; i < len; ++i) {
+                if (rx_head - rx_tail < RX_QUEUE) /* else: lost, as on an overrun line */
+                    rx_queue[rx_head++ % RX_QUEUE] = p[i];
+            }
+        } else if (type == 'R' && len == 4) {
+            uint32_t hold_us = p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) |
+                               ((uint32_t)p[3] << 24);
+            reset_until_ns = now_ns() + (uint64_t)hold_us * 1000u;
+            if (reset_until_ns == 0)
+                reset_until_ns = 1;
+        } else if (type == 'Q') {
+            quit = 1;
+        }
+        pos += 2u + len;
+    }
+    memmove(in_buf, in_buf + pos, in_len - pos);
+    in_len -= pos;
+}
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    quit = 1;
+}
+
+static void usage(void)
+{
+    fprintf(stderr, "usage: bp_simavr [-m MCU] [-f HZ] [-x] [-s SECONDS] [-e EEPROM_FILE] "
+                    "FIRMWARE.elf\n");
+    exit(2);
+}
+
+int main(int argc, char **argv)
+{
+    const char *mcu = "atmega328p", *eeprom_path = NULL;
+    double free_run_s = 0.0;
+    elf_firmware_t fw;
+    int opt;
+    while ((opt = getopt(argc, argv, "m:f:xs:e:")) != -1) {
+        switch (opt) {
+        case 'm': mcu = optarg; break;
+        case 'f': freq_hz = strtoull(optarg, NULL, 10); break;
+        case 'x': measure = 1; break;
+        case 's': free_run_s = atof(optarg); break;
+        case 'e': eeprom_path = optarg; break;
+        default: usage();
+        }
+    }
+    if (optind != argc - 1 || freq_hz == 0)
+        usage();
+    /* simavr prints its messages on stdout: the records get a descriptor of their own */
+    out_fd = dup(STDOUT_FILENO);
+    dup2(STDERR_FILENO, STDOUT_FILENO);
+    memset(&fw, 0, sizeof fw);
+    if (elf_read_firmware(argv[optind], &fw) != 0) {
+        fprintf(stderr, "bp_simavr: cannot read the firmware ELF %s\n", argv[optind]);
+        return 2;
+    }
+    snprintf(fw.mmcu, sizeof fw.mmcu, "%s", mcu);
+    fw.frequency = (uint32_t)freq_hz;
+    avr = avr_make_mcu_by_name(fw.mmcu);
+    if (!avr) {
+        fprintf(stderr, "bp_simavr: simavr does not know the MCU %s\n", mcu);
+        return 2;
+    }
+    avr_init(avr);
+    avr->log = LOG_ERROR;
+    avr_load_firmware(avr, &fw);
+    {
+        uint32_t flags = 0; /* no usleep while polling, no console echo of the output */
+        avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+    }
+    uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
+                            uart_out, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
+                            uart_xoff, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON),
+                            uart_xon, NULL);
+    /* the compare-output units themselves: simavr also drives the port pins from PORTB on every
+     * PORTB write, which would cut pulses short that a real OC1x pin keeps */
+    for (int ch = 0; ch < 2; ++ch)
+        avr_irq_register_notify(
+            avr_io_getirq(avr, AVR_IOCTL_TIMER_GETIRQ('1'), TIMER_IRQ_OUT_COMP + ch),
+            pulse_edge, &pins[ch]);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 5), loop_edge,
+                            NULL);
+    timer1 = find_timer('1');
+    if (!timer1)
+        fprintf(stderr, "bp_simavr: no Timer1 in this simavr core; pulse widths will not follow "
+                        "OCR1A/OCR1B\n");
+    eeprom_file(eeprom_path, 0);
+    signal(SIGTERM, on_signal);
+    signal(SIGINT, on_signal);
+    signal(SIGPIPE, SIG_IGN);
+    fcntl(STDIN_FILENO, F_SETFL, fcntl(STDIN_FILENO, F_GETFL) | O_NONBLOCK);
+
+    if (free_run_s > 0) {
+        /* speed measurement: as fast as it goes, nothing throttled */
+        uint64_t end = (uint64_t)(free_run_s * (double)freq_hz), t0 = now_ns(), t;
+        while (avr->cycle < end && avr->state != cpu_Done && avr->state != cpu_Crashed)
+            avr_run(avr);
+        t = now_ns() - t0;
+        dprintf(out_fd, "{\"sim_s\": %.3f, \"wall_s\": %.3f, \"speed_x_real_time\": %.2f, "
+               "\"worst_loop_us\": %.2f, \"worst_loop_end_s\": %.6f, \"loop_passes\": %u}\n",
+               (double)avr->cycle / (double)freq_hz, (double)t / 1e9,
+               ((double)avr->cycle / (double)freq_hz) / ((double)t / 1e9),
+               (double)loop_worst * 1e6 / (double)freq_hz,
+               (double)loop_worst_at / (double)freq_hz, loop_passes);
+        return 0;
+    }
+
+    uint64_t t_start = now_ns(), base_ns = t_start, base_cycle = avr->cycle;
+    uint64_t busy_ns = 0, slip_ns = 0, next_report = t_start + REPORT_NS;
+    while (!quit) {
+        uint64_t t = now_ns();
+        if (reset_until_ns) {
+            /* held in reset: nothing runs, nothing is received */
+            rx_tail = rx_head;
+            if (t >= reset_until_ns) {
+                reset_until_ns = 0;
+                avr_reset(avr);
+                for (int ch = 0; ch < 2; ++ch) {
+                    pins[ch].high = 0;
+                    pins[ch].rise = 0;
+                }
+                loop_last_edge = 0;
+                loop_level = -1;
+                xoff = 0;
+                base_ns = t;
+                base_cycle = avr->cycle;
+                {
+                    uint8_t p[8];
+                    put_u64(p, avr->cycle);
+                    record('B', p, 8);
+                }
+            }
+        } else {
+            uint64_t target = base_cycle + (t - base_ns) * freq_hz / 1000000000ull;
+            if (t - base_ns > MAX_LAG_NS &&
+                target - avr->cycle > MAX_LAG_NS * freq_hz / 1000000000ull) {
+                /* too far behind: let the simulated time slip instead of racing to catch up */
+                uint64_t behind = (target - avr->cycle) * 1000000000ull / freq_hz;
+                slip_ns += behind;
+                base_ns = t;
+                base_cycle = avr->cycle;
+                target = avr->cycle;
+            }
+            if (avr->cycle < target) {
+                uint64_t stop = avr->cycle + CHUNK_CYCLES;
+                uint64_t t_run = now_ns();
+                if (stop > target)
+                    stop = target;
+                feed_uart();
+                while (avr->cycle < stop) {
+                    avr_run(avr);
+                    if (measure)
+                        check_ocr();
+                }
+                if (avr->state == cpu_Done || avr->state == cpu_Crashed) {
+                    uint8_t s = (uint8_t)avr->state;
+                    record('X', &s, 1);
+                    break;
+                }
+                busy_ns += now_ns() - t_run;
+                check_pulses_alive();
+                check_counter();
+            }
+        }
+        if (tx_pending_len) {
+            record('U', tx_pending, tx_pending_len);
+            tx_pending_len = 0;
+        }
+        t = now_ns();
+        if (t >= next_report) {
+            uint8_t p[40];
+            put_u64(p, avr->cycle);
+            put_u64(p + 8, t - t_start);
+            put_u64(p + 16, busy_ns);
+            put_u64(p + 24, slip_ns);
+            put_u32(p + 32, loop_worst);
+            put_u32(p + 36, loop_passes);
+            record('T', p, sizeof p);
+            loop_worst = 0;
+            loop_passes = 0;
+            next_report = t + REPORT_NS;
+        }
+        flush_out();
+        {
+            /* sleep until the simulated clock is due again, or input arrives */
+            struct pollfd pfd = {STDIN_FILENO, POLLIN, 0};
+            struct timespec wait = {0, 0};
+            if (!reset_until_ns) {
+                uint64_t due = base_ns + (avr->cycle - base_cycle) * 1000000000ull / freq_hz;
+                if (due > t)
+                    wait.tv_nsec = (long)(due - t < 1000000u ? due - t : 1000000u);
+            } else {
+                wait.tv_nsec = 1000000;
+            }
+            if (ppoll(&pfd, 1, &wait, NULL) > 0) {
+                if (pfd.revents & POLLIN)
+                    handle_input();
+                else if (pfd.revents & (POLLHUP | POLLERR))
+                    quit = 1;
+            }
+        }
+    }
+    eeprom_file(eeprom_path, 1);
+    flush_out();
+    return 0;
+}
