@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from ballplate.deploy.atomic import write_json_atomic
 from ballplate.deploy.observation import plate_rotation
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 
 __all__ = ["DemoConfig", "TruthLocator", "demo_starts", "device_episode", "main",
            "paired_outcomes", "run_demo", "score_ball", "sim_episodes"]
@@ -51,8 +52,11 @@ class DemoConfig:
     """Seed of the scenario set."""
     out_dir: str = "runs/demo"
     """Telemetry, summary and plots go here."""
-    baudrate: int = 115200
-    """Line speed of the simulated device."""
+    baudrate: int = DEFAULT_BAUDRATE
+    """Line speed of the simulated device (the firmware's default)."""
+    device: str = "python"
+    """The simulated device: "python" (the Python port of the firmware's logic) or "avr" (the
+    firmware ELF on a simulated ATmega328P, needs the AVR toolchain and simavr)."""
     corrupt_rate: float = 0.0
     """Probability that a byte on the line is corrupted (bit flip), each direction."""
     stall_at_s: float | None = None
@@ -105,6 +109,10 @@ class DemoConfig:
         if not 0.0 <= self.corrupt_rate <= 1.0:
             raise ValueError(f"DemoConfig.corrupt_rate must lie in [0, 1], "
                              f"got {self.corrupt_rate!r}")
+        if self.device not in ("python", "avr"):
+            raise ValueError(f"DemoConfig.device must be 'python' or 'avr', got {self.device!r}")
+        if self.baudrate <= 0:
+            raise ValueError(f"DemoConfig.baudrate must be > 0, got {self.baudrate!r}")
         if self.start not in ("held", "dropped"):
             raise ValueError(f"DemoConfig.start must be 'held' or 'dropped', got {self.start!r}")
         if not (math.isfinite(self.hold_timeout_s) and self.hold_timeout_s > 0):
@@ -266,6 +274,12 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     from ballplate.firmware_protocol.world_state import WorldStateReader
     from tqdm import tqdm
 
+    if cfg.device == "avr":
+        from ballplate.firmware_protocol.avr import missing_tools
+
+        reason = missing_tools()
+        if reason:
+            raise ValueError(f"--device avr: {reason}")
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     policy = load_policy(cfg.controller, cfg.period_s)
@@ -281,7 +295,8 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     world_path = str(Path(tmp.name) / "world.bin")
     episodes: list[dict[str, Any]] = []
     t_wall = time.monotonic()
-    device = start_device_sim(cfg.baudrate, world_state_path=world_path, faults=faults)
+    device = start_device_sim(cfg.baudrate, world_state_path=world_path, faults=faults,
+                              backend=cfg.device)
     try:
         reader = WorldStateReader(world_path)
         latest: dict[str, Any] = {"state": None}
@@ -325,8 +340,10 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         "wall_s": time.monotonic() - t_wall,
         "episode_results": episodes,
         "config": {k: v for k, v in asdict(cfg).items() if k != "extra"},
-        "device": {k: device_status.get(k) for k in ("counters", "state", "boot_id",
-                                                     "watchdog_trips") if k in device_status},
+        "device": {k: device_status.get(k) for k in ("backend", "counters", "state", "boot_id",
+                                                     "watchdog_trips", "mcu",
+                                                     "eeprom_boot_counter")
+                   if k in device_status},
         **cfg.extra,
     })
     if sim is not None:
@@ -377,6 +394,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=d.seed, help="scenario seed")
     p.add_argument("--out", default=d.out_dir, help="folder for telemetry, summary and plots")
     p.add_argument("--json", help="also write the summary JSON here")
+    p.add_argument("--device", choices=("python", "avr"), default=d.device,
+                   help="simulated device: the Python port of the firmware's logic, or the "
+                        "firmware ELF on a simulated ATmega328P (simavr)")
+    p.add_argument("--baud", type=int, default=d.baudrate,
+                   help=f"line speed (default {d.baudrate}, the firmware's)")
     p.add_argument("--corrupt-rate", type=float, default=0.0,
                    help="probability of a bit flip per byte on the line (e.g. 0.01)")
     p.add_argument("--stall-at", type=float, help="device stall after this many seconds")
@@ -405,6 +427,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = DemoConfig(controller=args.controller, episodes=args.episodes,
                          episode_s=args.episode_s, scenarios=args.scenarios, seed=args.seed,
                          out_dir=args.out, corrupt_rate=args.corrupt_rate,
+                         device=args.device, baudrate=args.baud,
                          stall_at_s=args.stall_at, stall_for_s=args.stall_for,
                          reset_at_s=args.reset_at, compare_sim=not args.no_compare_sim,
                          scenario_physics=not args.device_default_physics,

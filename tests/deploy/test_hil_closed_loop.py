@@ -9,17 +9,27 @@ import numpy as np
 import pytest
 from ballplate.deploy.demo import DemoConfig, run_demo
 from ballplate.deploy.telemetry import load_telemetry
+from ballplate.firmware_protocol.avr import missing_tools
 
 pytestmark = [pytest.mark.hil, pytest.mark.slow]
 
+_MISSING = missing_tools()
+# Both simulated devices: the Python port of the firmware's logic, and the firmware ELF on a
+# simulated ATmega328P (skipped, naming the packages, without the AVR toolchain and simavr).
+DEVICES = pytest.mark.parametrize("device", [
+    "python", pytest.param("avr", marks=pytest.mark.skipif(_MISSING is not None,
+                                                           reason=_MISSING or ""))])
 
-def test_default_policy_keeps_ball_on_plate_for_20_s_in_9_of_10_trials(tmp_path) -> None:
+
+@DEVICES
+def test_default_policy_keeps_ball_on_plate_for_20_s_in_9_of_10_trials(tmp_path,
+                                                                      device: str) -> None:
     # Randomised trials: balls dropped at random places across the plate with random speeds
     # (the `nominal` set's starts). Edge starts, of which the oracle says 17 % cannot be saved
     # at all, are measured in the evaluation and the demo, not asserted here.
     summary = run_demo(DemoConfig(controller="default", episodes=10, episode_s=20.0,
                                   scenarios="nominal", seed=7, out_dir=str(tmp_path),
-                                  compare_sim=False), progress=False)
+                                  compare_sim=False, device=device), progress=False)
     kept = [not e["dropped"] for e in summary["episode_results"]]
     assert len(kept) == 10
     assert sum(kept) >= 9, summary["episode_results"]
@@ -27,11 +37,13 @@ def test_default_policy_keeps_ball_on_plate_for_20_s_in_9_of_10_trials(tmp_path)
     assert summary["ball_detected_fraction"] > 0.9
 
 
-def test_loop_recovers_from_corruption_stall_and_reset(tmp_path) -> None:
+@DEVICES
+def test_loop_recovers_from_corruption_stall_and_reset(tmp_path, device: str) -> None:
     summary = run_demo(DemoConfig(controller="default", episodes=2, episode_s=10.0,
                                   scenarios="nominal", seed=3, out_dir=str(tmp_path),
                                   corrupt_rate=0.01, stall_at_s=5.0, stall_for_s=0.2,
-                                  reset_at_s=16.0, compare_sim=False), progress=False)
+                                  reset_at_s=16.0, compare_sim=False, device=device),
+                       progress=False)
     cols = load_telemetry(tmp_path / "telemetry.csv")
     modes = cols["mode"].astype(str)
     counters = summary["device"]["counters"]
@@ -54,13 +66,14 @@ def test_loop_recovers_from_corruption_stall_and_reset(tmp_path) -> None:
     assert not any(e["dropped"] for e in summary["episode_results"]), summary["episode_results"]
 
 
+@DEVICES
 def test_demo_starts_each_ball_like_the_simulator_and_pairs_it_with_its_sim_run(
-        tmp_path) -> None:
+        tmp_path, device: str) -> None:
     # Held start: the ball waits at its release point until the loop has seen it, and is let
     # go right after the cycle that acted on that frame (the simulator's episode start).
     summary = run_demo(DemoConfig(controller="default", episodes=2, episode_s=3.0,
-                                  scenarios="mixed", seed=0, out_dir=str(tmp_path)),
-                       progress=False)
+                                  scenarios="mixed", seed=0, out_dir=str(tmp_path),
+                                  device=device), progress=False)
     for ball in summary["episode_results"]:
         assert ball["first_seen_s"] is not None
         assert ball["released_after_s"] >= ball["first_seen_s"]

@@ -1,4 +1,9 @@
-"""ServoLink against the simulated device in a separate process, over a real pseudo-terminal."""
+"""ServoLink against the simulated device in a separate process, over a real pseudo-terminal.
+
+Every test that talks to the device runs against both backends (the ``backend`` fixture of
+conftest.py): the Python port of the firmware's logic, and the firmware ELF on a simulated
+ATmega328P.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink, TelemetrySample
-from ballplate.firmware_protocol.codec import Capability, Fault, State
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE, Capability, Fault, State
 from ballplate.firmware_protocol.device_sim import (
     DeviceSimError,
     DeviceSimHandle,
@@ -23,11 +28,14 @@ pytestmark = pytest.mark.hil
 # Where tripping the watchdog is not the point, a generous one: this 2-core machine is shared,
 # and a descheduled test process must not look like a stalled host.
 CALM = 500
+# The avr backend's servo command is the pulse width measured on the pin: one Timer1 tick
+# (0.5 µs = 0.045° on a standard servo) plus the simulator's sub-tick timing jitter.
+PULSE_DEG = {"python": 0.0, "avr": 0.06}
 
 
 @pytest.fixture
-def device() -> Iterator[DeviceSimHandle]:
-    handle = start_device_sim(physics=False)
+def device(backend: str) -> Iterator[DeviceSimHandle]:
+    handle = start_device_sim(physics=False, backend=backend)
     yield handle
     handle.stop()
 
@@ -59,10 +67,12 @@ def _read_for(link: ServoLink, seconds: float) -> list[TelemetrySample]:
     return samples
 
 
-def test_handshake_arm_send_read(device: DeviceSimHandle) -> None:
+def test_handshake_arm_send_read(device: DeviceSimHandle, backend: str) -> None:
     with ServoLink(device.device_path, config=LinkConfig(watchdog_ms=CALM)) as link:
         assert link.hello is not None and link.hello.proto_major == 1
-        assert link.hello.capabilities & Capability.SIMULATED
+        # the Python model says it is simulated; the real firmware cannot know it
+        assert bool(link.hello.capabilities & Capability.SIMULATED) == (backend == "python")
+        assert link.hello.capabilities & Capability.TELEMETRY_ON_SETPOINT
         assert link.ping() > 0
         link.arm()
         assert link.send(60.0, -60.0) == (45.0, -45.0)  # clipped to the armed limits
@@ -71,9 +81,9 @@ def test_handshake_arm_send_read(device: DeviceSimHandle) -> None:
         last = samples[-1]
         assert last.state == State.ARMED and last.servo_deg == (10.0, -5.0)
         assert last.telemetry.boot_id == link.boot_id
-        # round trip includes the wire time of 14 + 34 bytes at 115200 baud (4.2 ms)
+        # round trip includes the wire time of 14 + 34 bytes (10 bits each) at the baud rate
         assert len(link.stats.rtt_s) > 20
-        assert min(link.stats.rtt_s) >= 0.004
+        assert min(link.stats.rtt_s) >= 48 * 10 / DEFAULT_BAUDRATE
         assert link.drops == {}
     status = device.status()
     assert status["state"] == "idle"  # the context manager disarmed it
@@ -102,21 +112,26 @@ def test_host_silence_trips_the_watchdog_and_levels(device: DeviceSimHandle) -> 
         assert _stream(link, 0.3, servo_deg=(20.0, 20.0))[-1].servo_deg == (20.0, 20.0)
 
 
-def test_device_reset_is_noticed_and_recovered(device: DeviceSimHandle) -> None:
+def test_device_reset_is_noticed_and_recovered(device: DeviceSimHandle, backend: str) -> None:
     with ServoLink(device.device_path, config=LinkConfig(watchdog_ms=CALM)) as link:
         link.arm()
         _stream(link, 0.2)
         old_boot = link.boot_id
+        counter = device.status().get("eeprom_boot_counter")
         device.reset_device()
         samples = _stream(link, 1.0)
         assert link.stats.resets_detected == 1
-        assert link.boot_id != old_boot and link.boot_id == device.status()["boot_id"]
+        status = device.status()
+        assert link.boot_id != old_boot and link.boot_id == status["boot_id"]
+        if backend == "avr":  # the boot counter in the MCU's EEPROM survived the reset
+            assert counter is not None and status["eeprom_boot_counter"] == counter + 1
         assert link.stats.rearms == 1
         assert samples[-1].state == State.ARMED and samples[-1].servo_deg == (10.0, -5.0)
         assert samples[-1].telemetry.boot_id == link.boot_id
 
 
 def test_version_mismatch_is_a_clear_error() -> None:
+    # python backend only: the real firmware cannot pretend to be another version
     handle = start_device_sim(physics=False, protocol_major=2)
     try:
         with pytest.raises(VersionMismatchError, match=r"v2\.0.*v1\.0.*major versions must match"):
@@ -125,8 +140,8 @@ def test_version_mismatch_is_a_clear_error() -> None:
         handle.stop()
 
 
-def test_link_loss_is_detected() -> None:
-    handle = start_device_sim(physics=False)
+def test_link_loss_is_detected(backend: str) -> None:
+    handle = start_device_sim(physics=False, backend=backend)
     link = ServoLink(handle.device_path)
     link.connect()
     link.arm()
@@ -142,7 +157,8 @@ def test_link_loss_is_detected() -> None:
     handle.stop()
 
 
-def test_context_manager_disarms_and_levels_on_error(device: DeviceSimHandle) -> None:
+def test_context_manager_disarms_and_levels_on_error(device: DeviceSimHandle,
+                                                    backend: str) -> None:
     level = (4.0, -3.0)
     cfg = LinkConfig(watchdog_ms=CALM, level_deg=level)
     with pytest.raises(RuntimeError, match="controller crashed"), \
@@ -152,13 +168,13 @@ def test_context_manager_disarms_and_levels_on_error(device: DeviceSimHandle) ->
         raise RuntimeError("controller crashed")
     status = device.status()
     assert status["state"] == "idle"
-    assert status["servo_cmd_deg"] == list(level)
+    assert status["servo_cmd_deg"] == pytest.approx(list(level), abs=PULSE_DEG[backend])
 
 
-def test_noisy_line_keeps_working() -> None:
+def test_noisy_line_keeps_working(backend: str) -> None:
     faults = FaultConfig(drop_rate=0.01, flip_rate=0.01, garbage_period_s=0.25,
                          garbage_bytes=40, seed=3)
-    handle = start_device_sim(physics=False, faults=faults)
+    handle = start_device_sim(physics=False, faults=faults, backend=backend)
     try:
         with ServoLink(handle.device_path, config=LinkConfig(watchdog_ms=CALM,
                                                               request_retries=10)) as link:
@@ -177,8 +193,9 @@ def test_noisy_line_keeps_working() -> None:
 
 
 @pytest.mark.parametrize(("watchdog_ms", "trips"), [(CALM, 0), (100, 1)])
-def test_device_stall(watchdog_ms: int, trips: int) -> None:
-    handle = start_device_sim(physics=False)
+def test_device_stall(watchdog_ms: int, trips: int, backend: str) -> None:
+    # (avr backend: the line stalls while the firmware's clock and watchdog run on)
+    handle = start_device_sim(physics=False, backend=backend)
     cfg = LinkConfig(watchdog_ms=watchdog_ms, rearm_after_failsafe=True)
     try:
         with ServoLink(handle.device_path, config=cfg) as link:
@@ -208,12 +225,12 @@ def test_spy_url_takes_the_same_path(device: DeviceSimHandle, tmp_path: Path) ->
     assert "TX" in log.read_text() or "RX" in log.read_text()
 
 
-def test_ball_drop_world_state_and_fall_off(tmp_path: Path) -> None:
+def test_ball_drop_world_state_and_fall_off(tmp_path: Path, backend: str) -> None:
     pytest.importorskip("pybullet")
     from ballplate.firmware_protocol.world_state import WorldStateReader
 
     world = tmp_path / "world"
-    handle = start_device_sim(physics=True, world_state_path=world)
+    handle = start_device_sim(physics=True, world_state_path=world, backend=backend)
     try:
         reader = WorldStateReader(world)
         with ServoLink(handle.device_path, config=LinkConfig(watchdog_ms=CALM)) as link:
@@ -300,7 +317,8 @@ def test_link_symlink_and_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFi
     assert "drop_rate must lie in [0, 1], got 2.0" in capsys.readouterr().err
 
 
-def test_drop_replays_a_simulator_episode_physics_and_linkage_error(tmp_path: Path) -> None:
+def test_drop_replays_a_simulator_episode_physics_and_linkage_error(tmp_path: Path,
+                                                                   backend: str) -> None:
     """A drop can carry an episode's parameters, so the device runs what the simulator runs."""
     pytest.importorskip("pybullet")
     from ballplate.sim.env import BallPlateEnv
@@ -314,7 +332,7 @@ def test_drop_replays_a_simulator_episode_physics_and_linkage_error(tmp_path: Pa
     finally:
         env.close()
     params = scenario.options["params"]
-    handle = start_device_sim(physics=True)
+    handle = start_device_sim(physics=True, backend=backend)
     try:
         with ServoLink(handle.device_path, config=LinkConfig(watchdog_ms=CALM)) as link:
             link.arm()

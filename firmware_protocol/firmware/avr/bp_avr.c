@@ -10,6 +10,7 @@
 #include <avr/eeprom.h>
 #include <avr/interrupt.h>
 #include <avr/io.h>
+#include <avr/sleep.h>
 #include <util/atomic.h>
 
 #include "bp_device.h"
@@ -85,18 +86,25 @@ static int uart_read(uint8_t *byte)
     return 1;
 }
 
-/* Queue bytes; waits only while the ring is full, i.e. for at most the bytes' wire time. */
+/* Queue a frame, or drop it whole when the ring lacks room: never wait. A host that asks for
+ * more than the line carries (say, set-points at the full line rate with telemetry on each) loses
+ * answers, which it retries or does not need (telemetry is latest-wins), instead of the device
+ * blocking here while its receive ring overflows and set-points are lost. */
+static volatile uint16_t tx_dropped_frames;
+
 void bp_hal_uart_write(const uint8_t *data, uint16_t len)
 {
     uint16_t i;
-    for (i = 0; i < len; ++i) {
-        uint8_t next = (uint8_t)((tx_head + 1u) & (TX_SIZE - 1u));
-        while (next == tx_tail) {
-        }
-        tx_buf[tx_head] = data[i];
-        tx_head = next;
-        UCSR0B |= _BV(UDRIE0);
+    uint8_t free_bytes = (uint8_t)((tx_tail - tx_head - 1u) & (TX_SIZE - 1u));
+    if (len > free_bytes) {
+        ++tx_dropped_frames;
+        return;
     }
+    for (i = 0; i < len; ++i) {
+        tx_buf[tx_head] = data[i];
+        tx_head = (uint8_t)((tx_head + 1u) & (TX_SIZE - 1u));
+    }
+    UCSR0B |= _BV(UDRIE0);
 }
 
 /* ---- the millisecond clock: Timer2, CTC, 16 MHz / 64 / 250 = 1 kHz, 4 us per count ---- */
@@ -211,6 +219,7 @@ void bp_avr_setup(void)
     clock_init();
     pwm_init();
     DDRB |= _BV(DDB5); /* the loop-time pin */
+    set_sleep_mode(SLEEP_MODE_IDLE); /* timers and the USART run on while the CPU sleeps */
     sei();
     bp_device_init(&device, make_boot_id(), BP_CAP_TELEMETRY_ON_SETPOINT);
     {
@@ -226,7 +235,7 @@ void bp_avr_poll(void)
 {
     uint8_t byte;
     uint32_t ms;
-    PINB = _BV(PINB5); /* writing 1 to PINx toggles the pin: one edge per pass */
+    PORTB |= _BV(PORTB5); /* pin 13 high while the loop works: a scope shows the loop time */
     /* every received byte first (the newest set-point feeds the watchdog), then a tick once
      * per millisecond: the slew limiter integrates whole milliseconds as device_core.py does */
     while (uart_read(&byte))
@@ -236,4 +245,16 @@ void bp_avr_poll(void)
         last_tick_ms = ms;
         bp_device_tick(&device, bp_hal_micros());
     }
+    PORTB &= (uint8_t)~_BV(PORTB5);
+    /* Sleep until the next interrupt (a received byte, the next millisecond, a byte sent)
+     * unless one came meanwhile; sei takes effect after the next instruction, so no interrupt
+     * slips in between (avr-libc <avr/sleep.h>). */
+    cli();
+    if (rx_head == rx_tail && ms_count == last_tick_ms) {
+        sleep_enable();
+        sei();
+        sleep_cpu();
+        sleep_disable();
+    }
+    sei();
 }

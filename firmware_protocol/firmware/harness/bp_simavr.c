@@ -125,17 +125,37 @@ static void put_u64(uint8_t *p, uint64_t v)
 }
 
 /* ---- UART: firmware output, and the receive queue in front of simavr's input FIFO ---- */
-static uint8_t tx_pending[256];
-static uint8_t tx_pending_len;
+/* simavr hands over a transmitted byte when the firmware writes it to UDR0, i.e. when its
+ * start bit begins; the host has it one byte time (10 bits) later, when its stop bit ends */
+#define TX_QUEUE 1024u
+static uint8_t tx_queue[TX_QUEUE];
+static uint64_t tx_due[TX_QUEUE];
+static size_t tx_head, tx_tail;
+static uint64_t cycles_per_byte(void);
 
 static void uart_out(avr_irq_t *irq, uint32_t value, void *param)
 {
     (void)irq, (void)param;
-    tx_pending[tx_pending_len++] = (uint8_t)value;
-    if (tx_pending_len == 255) {
-        record('U', tx_pending, tx_pending_len);
-        tx_pending_len = 0;
+    if (tx_head - tx_tail == TX_QUEUE)
+        return; /* cannot happen at any baud rate the firmware can run: 1024 bytes in flight */
+    tx_queue[tx_head % TX_QUEUE] = (uint8_t)value;
+    tx_due[tx_head % TX_QUEUE] = avr->cycle + cycles_per_byte();
+    ++tx_head;
+}
+
+static void release_tx(void)
+{
+    uint8_t chunk[255];
+    uint8_t n = 0;
+    while (tx_tail != tx_head && tx_due[tx_tail % TX_QUEUE] <= avr->cycle) {
+        chunk[n++] = tx_queue[tx_tail++ % TX_QUEUE];
+        if (n == sizeof chunk) {
+            record('U', chunk, n);
+            n = 0;
+        }
     }
+    if (n)
+        record('U', chunk, n);
 }
 
 static void uart_xoff(avr_irq_t *irq, uint32_t value, void *param)
@@ -151,36 +171,66 @@ static void uart_xon(avr_irq_t *irq, uint32_t value, void *param)
         xoff = 0;
 }
 
+/* The receive line: bytes [rx_tail, rx_head) are still to come, one per byte time (10 bits at
+ * the baud rate the firmware programmed). simavr's receiver raises RXC 11 bit times after a
+ * byte enters it (it counts a parity bit even in 8N1) and then lets the firmware read two bytes
+ * per byte time, so the harness paces the bytes itself: each one goes in at its start bit. */
 static uint8_t rx_queue[RX_QUEUE];
-static size_t rx_head, rx_tail; /* bytes [rx_tail, rx_head) wait for room in the FIFO */
-static uint64_t wire_free_cycle;
+static size_t rx_head, rx_tail;
+static uint64_t next_rx_cycle;
 static avr_irq_t *uart_in;
 
-static uint64_t cycles_per_byte(void)
+static uint64_t cycles_per_bit(void)
 {
-    /* what simavr's receiver uses: (UBRR + 1) * 16 (8 with U2X) per bit, 11 bits per byte
-     * (simavr counts a parity bit even in 8N1) */
     uint32_t ubrr = avr->data[REG_UBRR0L] | ((uint32_t)(avr->data[REG_UBRR0H] & 0x0F) << 8);
-    uint32_t per_bit = (ubrr + 1u) * ((avr->data[REG_UCSR0A] & 0x02) ? 8u : 16u);
-    return (uint64_t)per_bit * 11u;
+    return (uint64_t)(ubrr + 1u) * ((avr->data[REG_UCSR0A] & 0x02) ? 8u : 16u);
 }
 
-static void feed_uart(void)
+static uint64_t cycles_per_byte(void) { return cycles_per_bit() * 10u; }
+
+static int feed_armed;
+
+/* a cycle timer, so that bytes arrive on time while the CPU sleeps */
+static avr_cycle_count_t feed_uart(avr_t *a, avr_cycle_count_t when, void *param)
 {
-    while (rx_tail != rx_head && !xoff) {
-        uint8_t byte = rx_queue[rx_tail % RX_QUEUE];
-        ++rx_tail;
-        if (measure) {
-            uint64_t start = avr->cycle > wire_free_cycle ? avr->cycle : wire_free_cycle;
-            wire_free_cycle = start + cycles_per_byte();
-            if (byte == 0) {
-                uint8_t p[8];
-                put_u64(p, wire_free_cycle);
-                record('D', p, 8);
-            }
-        }
-        avr_raise_irq(uart_in, byte);
+    uint8_t byte;
+    (void)a, (void)param;
+    if (rx_tail == rx_head) {
+        feed_armed = 0;
+        return 0;
     }
+    if (xoff)
+        return when + cycles_per_bit();
+    byte = rx_queue[rx_tail % RX_QUEUE];
+    ++rx_tail;
+    next_rx_cycle = when + cycles_per_byte();
+    if (measure && byte == 0) {
+        uint8_t p[8];
+        put_u64(p, when + cycles_per_bit() * 11u); /* RXC: the firmware can read it */
+        record('D', p, 8);
+    }
+    avr_raise_irq(uart_in, byte);
+    if (rx_tail == rx_head) {
+        feed_armed = 0;
+        return 0;
+    }
+    return next_rx_cycle;
+}
+
+static void arm_feed(void)
+{
+    if (feed_armed || rx_tail == rx_head)
+        return;
+    avr_cycle_timer_register(avr, next_rx_cycle > avr->cycle ? next_rx_cycle - avr->cycle : 1,
+                             feed_uart, NULL);
+    feed_armed = 1;
+}
+
+/* the firmware sleeps between interrupts; simavr would then sleep in real time on its own
+ * clock, but this harness keeps the time itself, so a sleep only skips to the next event */
+static void sleep_skip(avr_t *a, avr_cycle_count_t how_long)
+{
+    (void)a, (void)how_long;
 }
 
 /* ---- Timer1's double buffer ----
@@ -268,7 +318,7 @@ static void check_pulses_alive(void)
     }
 }
 
-/* ---- the main-loop pin (PB5) ---- */
+/* ---- the main-loop pin (PB5): high while a pass of the main loop works, low asleep ---- */
 static uint64_t loop_last_edge;
 static uint32_t loop_worst, loop_passes;
 static uint64_t loop_worst_at;
@@ -280,11 +330,11 @@ static void loop_edge(avr_irq_t *irq, uint32_t value, void *param)
     (void)irq, (void)param;
     if (level == loop_level)
         return;
-    if (loop_level < 0) { /* the pin became an output (setup): passes start with its toggles */
-        loop_level = level;
+    loop_level = level;
+    if (level) {
+        loop_last_edge = avr->cycle;
         return;
     }
-    loop_level = level;
     if (loop_last_edge) {
         uint64_t d = avr->cycle - loop_last_edge;
         if (d > loop_worst) {
@@ -293,7 +343,6 @@ static void loop_edge(avr_irq_t *irq, uint32_t value, void *param)
         }
         ++loop_passes;
     }
-    loop_last_edge = avr->cycle;
 }
 
 /* ---- EEPROM ---- */
@@ -305,7 +354,8 @@ static int counter_known;
 static uint8_t *eeprom_bytes(uint32_t *size)
 {
     avr_eeprom_desc_t d = {.ee = NULL, .offset = 0, .size = EEPROM_SIZE};
-    if (avr_ioctl(avr, AVR_IOCTL_EEPROM_GET, &d) < 0 || !d.ee)
+    avr_ioctl(avr, AVR_IOCTL_EEPROM_GET, &d); /* simavr 1.6 returns -1 even when it worked */
+    if (!d.ee)
         return NULL;
     *size = d.size;
     return d.ee;
@@ -469,6 +519,7 @@ int main(int argc, char **argv)
     }
     avr_init(avr);
     avr->log = LOG_ERROR;
+    avr->sleep = sleep_skip;
     avr_load_firmware(avr, &fw);
     {
         uint32_t flags = 0; /* no usleep while polling, no console echo of the output */
@@ -531,6 +582,8 @@ int main(int argc, char **argv)
                 loop_last_edge = 0;
                 loop_level = -1;
                 xoff = 0;
+                tx_tail = tx_head; /* what was on the wire when the reset came is cut off */
+                feed_armed = 0;    /* avr_reset cancelled the cycle timers */
                 base_ns = t;
                 base_cycle = avr->cycle;
                 {
@@ -555,12 +608,13 @@ int main(int argc, char **argv)
                 uint64_t t_run = now_ns();
                 if (stop > target)
                     stop = target;
-                feed_uart();
+                arm_feed();
                 while (avr->cycle < stop) {
                     avr_run(avr);
                     if (measure)
                         check_ocr();
                 }
+                release_tx();
                 if (avr->state == cpu_Done || avr->state == cpu_Crashed) {
                     uint8_t s = (uint8_t)avr->state;
                     record('X', &s, 1);
@@ -570,10 +624,6 @@ int main(int argc, char **argv)
                 check_pulses_alive();
                 check_counter();
             }
-        }
-        if (tx_pending_len) {
-            record('U', tx_pending, tx_pending_len);
-            tx_pending_len = 0;
         }
         t = now_ns();
         if (t >= next_report) {
