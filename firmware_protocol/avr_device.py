@@ -68,7 +68,8 @@ class AvrBackend:
         self.boot_counter: int | None = None
         self.lost_tx_bytes = 0
         self.timing: dict[str, float] = {"sim_s": 0.0, "wall_s": 0.0, "busy_s": 0.0,
-                                         "slip_s": 0.0, "worst_loop_us": 0.0}
+                                         "slip_s": 0.0, "worst_loop_us": 0.0,
+                                         "worst_loop_end_s": 0.0}
 
     @property
     def up(self) -> bool:
@@ -111,7 +112,9 @@ class AvrBackend:
                 t = self.timing
                 t["sim_s"] = e.t_s
                 t["wall_s"], t["busy_s"], t["slip_s"] = e.wall_s, e.busy_s, e.slip_s
-                t["worst_loop_us"] = max(t["worst_loop_us"], e.worst_loop_us)
+                if e.worst_loop_us > t["worst_loop_us"]:
+                    t["worst_loop_us"] = e.worst_loop_us
+                    t["worst_loop_end_s"] = e.worst_loop_end_s
             elif e.kind == "X":
                 logger.error("the simulated MCU stopped (simavr state %s)", e.data.hex())
 

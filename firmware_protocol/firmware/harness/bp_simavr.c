@@ -29,7 +29,8 @@
  * 'N' u8 channel, u64 cycle (the pin stopped pulsing: no edge for 3 frames, or its pin driver is
  * off); 'E' u32 boot counter (EEPROM bytes 0..3, when it changes); 'B' u64 cycle (reset
  * released); 'T' u64 cycle, u64 wall_ns, u64 busy_ns, u64 slip_ns, u32 worst_loop_cycles,
- * u32 loop_passes (every 250 ms; worst and passes since the previous T); 'D' u64 cycle (measure
+ * u32 loop_passes, u64 worst_loop_end_cycle (every 250 ms; worst and passes since the previous
+ * T); 'D' u64 cycle (measure
  * mode: the end of the stop bit of a received 0x00 byte); 'O' u8 channel, u16 ocr, u64 cycle
  * (measure mode); 'X' u8 state (the CPU stopped or crashed; the program exits).
  */
@@ -594,7 +595,7 @@ int main(int argc, char **argv)
             }
         } else {
             uint64_t target = base_cycle + (t - base_ns) * freq_hz / 1000000000ull;
-            if (t - base_ns > MAX_LAG_NS &&
+            if (target > avr->cycle &&
                 target - avr->cycle > MAX_LAG_NS * freq_hz / 1000000000ull) {
                 /* too far behind: let the simulated time slip instead of racing to catch up */
                 uint64_t behind = (target - avr->cycle) * 1000000000ull / freq_hz;
@@ -627,13 +628,14 @@ int main(int argc, char **argv)
         }
         t = now_ns();
         if (t >= next_report) {
-            uint8_t p[40];
+            uint8_t p[48];
             put_u64(p, avr->cycle);
             put_u64(p + 8, t - t_start);
             put_u64(p + 16, busy_ns);
             put_u64(p + 24, slip_ns);
             put_u32(p + 32, loop_worst);
             put_u32(p + 36, loop_passes);
+            put_u64(p + 40, loop_worst_at);
             record('T', p, sizeof p);
             loop_worst = 0;
             loop_passes = 0;

@@ -5,16 +5,16 @@
 
 uint16_t bp_crc16(const uint8_t *data, size_t len)
 {
-    uint32_t crc = 0xFFFFu; /* 32 bits: no integer promotion surprises on 16-bit int targets */
+    /* byte-wise CCITT update without a table (the shifts of the bit-serial loop folded
+     * together): 16-bit operations only, about 30 cycles per byte on an AVR instead of ~200 */
+    uint16_t crc = 0xFFFFu;
     size_t i;
-    int b;
     for (i = 0; i < len; ++i) {
-        crc ^= (uint32_t)data[i] << 8;
-        for (b = 0; b < 8; ++b)
-            crc = (crc & 0x8000u) ? ((crc << 1) ^ 0x1021u) : (crc << 1);
-        crc &= 0xFFFFu;
+        uint16_t x = (uint16_t)(((crc >> 8) ^ data[i]) & 0xFFu);
+        x = (uint16_t)(x ^ (x >> 4));
+        crc = (uint16_t)((uint16_t)(crc << 8) ^ (uint16_t)(x << 12) ^ (uint16_t)(x << 5) ^ x);
     }
-    return (uint16_t)crc;
+    return crc;
 }
 
 size_t bp_cobs_encode(const uint8_t *in, size_t len, uint8_t *out, size_t cap)
