@@ -274,8 +274,8 @@ class _HeldSetpoint:
 
 
 def guided_servo_over_link(calibration: ServoCalibration, port_url: str,
-                           ask: Callable[[str], str], say: Callable[[str], None] = print
-                           ) -> ServoCalibration:
+                           ask: Callable[[str], str], say: Callable[[str], None] = print,
+                           baudrate: int | None = None) -> ServoCalibration:
     """Run :func:`guided_servo_procedure` driving the servos of a device over ``port_url``.
 
     The device (real, or ``ballplate-device-sim``) is armed with the servo limits and levelled
@@ -288,7 +288,7 @@ def guided_servo_over_link(calibration: ServoCalibration, port_url: str,
     config = LinkConfig(servo_min_deg=(-limit, -limit), servo_max_deg=(limit, limit),
                         level_deg=calibration.zero_offset_deg)
     try:
-        with ServoLink(port_url, config=config) as link:
+        with ServoLink(port_url, baudrate, config=config) as link:
             link.arm()
             with _HeldSetpoint(link) as send:
                 return guided_servo_procedure(calibration, send, ask, say)
@@ -320,7 +320,7 @@ def _cmd_servo(args: argparse.Namespace) -> int:
             args.plate_size_m / 2, args.layout, args.horn_length_m, args.rod_length_m,
             args.attachment_fraction, **common)
     if args.guided and args.port:
-        cal = guided_servo_over_link(cal, args.port, input)
+        cal = guided_servo_over_link(cal, args.port, input, baudrate=args.baud)
     elif args.guided:
         def send(s1: float, s2: float) -> None:
             print(f"  -> set servo 1 to {s1:+.2f}°, servo 2 to {s2:+.2f}° "
@@ -487,6 +487,8 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--port", default=None,
                    help="with --guided: drive the servos over this pyserial URL (the device, "
                         "or ballplate-device-sim's pty); without it the angles are printed")
+    q.add_argument("--baud", type=int, default=None,
+                   help="with --port: serial line speed (default: the firmware's, 250000)")
     calib_arg(q)
     q.set_defaults(func=_cmd_servo)
 

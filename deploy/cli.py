@@ -37,6 +37,7 @@ from ballplate.deploy.runtime import (
 from ballplate.deploy.supervisor import SafetySupervisor
 from ballplate.deploy.telemetry import TelemetryLog, load_telemetry, plot_telemetry, summarize
 from ballplate.deploy.tracker import BallLocator
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.errors import ProtocolError
 
 __all__ = ["DeploySession", "main"]
@@ -123,8 +124,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="'default' (the shipped policy), PATH.onnx, 'pid' or 'lqr'")
     p.add_argument("--port", required=True,
                    help="pyserial URL of the device: /dev/ttyUSB0, a pty path, socket://, spy://")
-    p.add_argument("--baud", type=int, default=250000,
-                   help="serial line speed (the reference firmware uses 250000)")
+    p.add_argument("--baud", type=int, default=DEFAULT_BAUDRATE,
+                   help=f"serial line speed (default {DEFAULT_BAUDRATE}, the firmware's)")
     p.add_argument("--camera", default="0",
                    help="camera device index, a URL/path for OpenCV, or 'sim' (synthetic)")
     p.add_argument("--world-state", help="world-state file of the simulated device (--camera sim)")

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink, TelemetrySample
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.errors import ProtocolError
 
 __all__ = ["LinkStatus", "SupervisedLink"]
@@ -44,8 +45,9 @@ class LinkStatus:
 class SupervisedLink:
     """A :class:`ServoLink` that degrades to "not ok" instead of raising, and reconnects."""
 
-    def __init__(self, port_url: str, baudrate: int = 115200, config: LinkConfig | None = None,
-                 telemetry_timeout_s: float = 0.1, reconnect_interval_s: float = 0.5,
+    def __init__(self, port_url: str, baudrate: int = DEFAULT_BAUDRATE,
+                 config: LinkConfig | None = None, telemetry_timeout_s: float = 0.1,
+                 reconnect_interval_s: float = 0.5,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if not (math.isfinite(telemetry_timeout_s) and telemetry_timeout_s > 0):
             raise ValueError(f"telemetry_timeout_s must be positive, got {telemetry_timeout_s!r}")

@@ -62,8 +62,8 @@ def _host_us() -> int:
 class LinkConfig:
     """How the host talks to the device and what it arms it with."""
 
-    baudrate: int = 115200
-    """Serial baud rate (ignored by ptys and sockets)."""
+    baudrate: int = codec.DEFAULT_BAUDRATE
+    """Serial baud rate (ignored by ptys and sockets); the firmware's default."""
     watchdog_ms: int = 100
     """Device watchdog: longest gap between set-points before it levels the plate (10..5000)."""
     slew_limit_deg_per_s: int = 600

@@ -28,12 +28,12 @@ AVR_SIZE ?= avr-size
 CC ?= cc
 
 SRC := ballplate/src
-FW_SOURCES := $(SRC)/bp_protocol.c $(SRC)/bp_device.c $(SRC)/bp_servo_pulse.c avr/bp_avr.c avr/main.c
-FW_HEADERS := $(wildcard $(SRC)/*.h) avr/bp_avr.h
+FW_SOURCES := $(SRC)/bp_protocol.c $(SRC)/bp_device.c $(SRC)/bp_servo_pulse.c $(SRC)/bp_avr.c avr/main.c
+FW_HEADERS := $(wildcard $(SRC)/*.h)
 FW_DEFS := -DF_CPU=$(F_CPU) $(if $(BAUD),-DBP_BAUD=$(BAUD)UL) \
            $(if $(CALIBRATION),-DBP_HAVE_SERVO_CONFIG)
 FW_CFLAGS := -mmcu=$(MCU) -std=c99 -Os -Wall -Wextra -Werror -ffunction-sections -fdata-sections \
-             -I$(SRC) -Iavr -I$(BUILD) $(FW_DEFS)
+             -I$(SRC) -I$(BUILD) $(FW_DEFS)
 FW_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections
 
 HARNESS_CFLAGS := -std=gnu99 -O2 -Wall -Wextra -I/usr/include/simavr -I/usr/include/simavr/avr

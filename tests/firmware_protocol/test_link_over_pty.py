@@ -67,6 +67,20 @@ def _read_for(link: ServoLink, seconds: float) -> list[TelemetrySample]:
     return samples
 
 
+def _settled(device: DeviceSimHandle, servo_deg: tuple[float, float],
+             timeout_s: float = 0.5) -> dict:
+    """The device's status once its servo command is ``servo_deg`` (or after ``timeout_s``):
+    on the avr backend the command is the pulse width on the pin, which follows the firmware's
+    output one PWM frame (20 ms) later."""
+    end = time.monotonic() + timeout_s
+    while True:
+        status = device.status()
+        if status["servo_cmd_deg"] == pytest.approx(list(servo_deg), abs=0.06) or \
+                time.monotonic() > end:
+            return status
+        time.sleep(0.01)
+
+
 def test_handshake_arm_send_read(device: DeviceSimHandle, backend: str) -> None:
     with ServoLink(device.device_path, config=LinkConfig(watchdog_ms=CALM)) as link:
         assert link.hello is not None and link.hello.proto_major == 1
@@ -84,7 +98,9 @@ def test_handshake_arm_send_read(device: DeviceSimHandle, backend: str) -> None:
         # round trip includes the wire time of 14 + 34 bytes (10 bits each) at the baud rate
         assert len(link.stats.rtt_s) > 20
         assert min(link.stats.rtt_s) >= 48 * 10 / DEFAULT_BAUDRATE
-        assert link.drops == {}
+        # The real firmware's UART streams bytes, and opening the port flushes the host's input
+        # (pyserial does): the frame on the wire at that moment can be cut in half, once.
+        assert sum(link.drops.values()) <= (0 if backend == "python" else 1), link.drops
     status = device.status()
     assert status["state"] == "idle"  # the context manager disarmed it
     assert status["rejected_setpoints"] == 0
@@ -166,7 +182,7 @@ def test_context_manager_disarms_and_levels_on_error(device: DeviceSimHandle,
         link.arm()
         _stream(link, 0.2, servo_deg=(-15.0, 15.0))
         raise RuntimeError("controller crashed")
-    status = device.status()
+    status = _settled(device, level)
     assert status["state"] == "idle"
     assert status["servo_cmd_deg"] == pytest.approx(list(level), abs=PULSE_DEG[backend])
 

@@ -290,7 +290,7 @@ static void pulse_edge(avr_irq_t *irq, uint32_t value, void *param)
         return;
     {
         uint32_t width = (uint32_t)(avr->cycle - p->rise);
-        if (width != p->last_width || p->reported_none) {
+        if (width != p->last_width || p->reported_none || measure) {
             uint8_t rec[13];
             rec[0] = p->channel;
             put_u32(rec + 1, width);

@@ -236,10 +236,14 @@ void bp_avr_poll(void)
     uint8_t byte;
     uint32_t ms;
     PORTB |= _BV(PORTB5); /* pin 13 high while the loop works: a scope shows the loop time */
-    /* every received byte first (the newest set-point feeds the watchdog), then a tick once
-     * per millisecond: the slew limiter integrates whole milliseconds as device_core.py does */
-    while (uart_read(&byte))
+    /* received bytes first (the newest set-point feeds the watchdog), then a tick once per
+     * millisecond: the slew limiter integrates whole milliseconds as device_core.py does. A
+     * burst of frames is drained a millisecond at a time, so ticks are never starved. */
+    while (uart_read(&byte)) {
         bp_device_rx_byte(&device, byte, bp_hal_micros());
+        if (byte == 0 && millis_now() != last_tick_ms)
+            break;
+    }
     ms = millis_now();
     if (ms != last_tick_ms) {
         last_tick_ms = ms;

@@ -1,0 +1,141 @@
+"""The firmware built for an ATmega328P with the Debian AVR toolchain, and run on simavr.
+
+The tests that need avr-gcc or simavr skip, naming the packages, where they are missing; the
+device behaviour over the pty (handshake, watchdog, stall, reset, noisy line, ball drops) is in
+test_link_over_pty.py, run against both backends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from ballplate.firmware_protocol import codec
+from ballplate.firmware_protocol.avr import (
+    FIRMWARE_DIR,
+    AvrMcu,
+    PulseMap,
+    build_firmware,
+    main,
+    missing_tools,
+    servo_header,
+)
+from ballplate.firmware_protocol.client import LinkConfig
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
+
+_MISSING = missing_tools()
+needs_avr = pytest.mark.skipif(_MISSING is not None, reason=_MISSING or "")
+
+
+def test_one_baud_rate_default_for_the_firmware_and_every_tool() -> None:
+    from ballplate.deploy import cli as deploy_cli
+    from ballplate.deploy import demo
+    from ballplate.firmware_protocol import device_sim
+
+    header = (FIRMWARE_DIR / "ballplate" / "src" / "bp_protocol.h").read_text()
+    firmware = int(re.search(r"#define BP_DEFAULT_BAUD (\d+)UL", header).group(1))
+    assert firmware == DEFAULT_BAUDRATE == 250000
+    assert LinkConfig().baudrate == DEFAULT_BAUDRATE
+    assert device_sim._parser().parse_args([]).baud == DEFAULT_BAUDRATE
+    assert demo._parser().parse_args([]).baud == DEFAULT_BAUDRATE
+    assert deploy_cli._parser().parse_args(["--port", "x"]).baud == DEFAULT_BAUDRATE
+    assert device_sim.DeviceSimConfig().baudrate == DEFAULT_BAUDRATE
+
+
+@needs_avr
+def test_make_builds_the_elf_and_hex_within_the_size_budget(tmp_path: Path) -> None:
+    result = subprocess.run(["make", "-C", str(FIRMWARE_DIR), f"BUILD={tmp_path}"],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
+    m = re.search(r"flash (\d+) of 16384 bytes, RAM (\d+) of 1024 bytes", result.stdout)
+    assert m, result.stdout
+    flash, ram = int(m.group(1)), int(m.group(2))
+    assert 2000 < flash <= 16384 and 100 < ram <= 1024
+    assert (tmp_path / "ballplate.elf").stat().st_size > 0
+    hex_lines = (tmp_path / "ballplate.hex").read_text().splitlines()
+    assert hex_lines[0].startswith(":") and hex_lines[-1] == ":00000001FF"
+    # the hex holds exactly the flash image avr-size counted
+    data = sum(int(line[1:3], 16) for line in hex_lines if line[7:9] == "00")
+    assert data == flash
+
+
+def _handshake_and_arm(mcu: AvrMcu) -> codec.StreamDecoder:
+    dec = codec.StreamDecoder()
+    frames: list[codec.Message] = []
+    time.sleep(0.2)
+    mcu.send(b"\x00" + codec.encode_frame(codec.Hello(1, 0, 3), 1))
+    end = time.monotonic() + 2.0
+    reply = None
+    while reply is None and time.monotonic() < end:
+        for e in mcu.events():
+            if e.kind == "U":
+                frames += [f.message for f in dec.feed(e.data)]
+        reply = next((m for m in frames if isinstance(m, codec.HelloReply) and m.nonce == 3),
+                     None)
+        time.sleep(0.01)
+    assert reply is not None, "the firmware did not answer HELLO"
+    mcu.send(b"\x00" + codec.encode_frame(
+        codec.Arm(5000, 65535, -4500, 4500, -4500, 4500, 0, 0, reply.boot_id), 2))
+    return dec
+
+
+def _pulses_after(mcu: AvrMcu, seconds: float) -> dict[int, float]:
+    widths: dict[int, float] = {}
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        for e in mcu.events():
+            if e.kind == "P":
+                widths[e.channel] = e.width_us
+        time.sleep(0.01)
+    return widths
+
+
+@needs_avr
+def test_the_calibrations_pulse_mapping_reaches_the_pins(tmp_path: Path) -> None:
+    from ballplate.calibration.file import default_calibration, save_calibration
+
+    base = default_calibration()
+    servo = dataclasses.replace(base.servo, pulse_centre_us=(1520.0, 1480.0),
+                                pulse_us_per_deg=(10.0, 12.5))
+    path = tmp_path / "rig.json"
+    save_calibration(dataclasses.replace(base, servo=servo), path)
+    assert "BP_SERVO2_CENTRE_TICKS 2960" in servo_header(servo)
+    build = build_firmware(calibration_path=str(path), build_dir=tmp_path / "build")
+    pulses = PulseMap.from_calibration(servo)
+    with AvrMcu(build) as mcu:
+        _handshake_and_arm(mcu)
+        mcu.send(codec.encode_frame(codec.Setpoint(1000, -500, 0), 3))
+        widths = _pulses_after(mcu, 0.3)
+    # measured on OC1A/OC1B: centre + angle x µs per degree, to the timer tick (0.5 µs)
+    assert widths[0] == pytest.approx(1520.0 + 10.0 * 10.0, abs=0.3)
+    assert widths[1] == pytest.approx(1480.0 - 5.0 * 12.5, abs=0.3)
+    assert pulses.deg(0, widths[0]) == pytest.approx(10.0, abs=pulses.resolution_deg(0))
+    assert pulses.deg(1, widths[1]) == pytest.approx(-5.0, abs=pulses.resolution_deg(1))
+
+
+@needs_avr
+def test_pulses_run_at_50_hz_from_boot(tmp_path: Path) -> None:
+    build = build_firmware()
+    with AvrMcu(build, measure=True) as mcu:  # measure mode reports every pulse
+        time.sleep(0.5)
+        events = mcu.events()
+    falls = [e.cycle for e in events if e.kind == "P" and e.channel == 0]
+    assert len(falls) > 10
+    # one pulse every 20 ms (320000 cycles at 16 MHz), to the cycle
+    assert {b - a for a, b in zip(falls, falls[1:], strict=False)} == {320000}
+    assert all(abs(e.width_us - 1500.0) < 0.3 for e in events if e.kind == "P")
+    assert not [e for e in events if e.kind == "N"]
+
+
+def test_bad_input_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from ballplate.firmware_protocol import device_sim
+
+    assert main(["servo-header", str(tmp_path / "missing.json")]) == 2
+    assert "missing.json" in capsys.readouterr().err
+    assert device_sim.main(["--backend", "avr", "--protocol-major", "2", "--no-physics"]) == 2
+    err = capsys.readouterr().err
+    assert "avr backend runs the real firmware" in err and "Traceback" not in err
