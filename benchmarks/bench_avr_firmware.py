@@ -156,9 +156,12 @@ def throughput(b: Bench, seconds: float = 2.0) -> dict[str, float]:
     bad = (after.rx_bad_frames - before.rx_bad_frames) & 0xFFFF
     d = [e.cycle for e in b.events[start:] if e.kind == "D"]
     span_s = (d[-1] - d[0]) / MCU_HZ if len(d) > 1 else float("nan")
+    t = [e for e in b.events[start:] if e.kind == "T" and d[0] <= e.cycle <= d[-1]]
+    work = (t[-1].loop_busy_s - t[0].loop_busy_s) / (t[-1].t_s - t[0].t_s) if len(t) > 1 \
+        else float("nan")
     return {"sent": n, "accepted": ok - 1, "bad": bad, "bytes": n * frame_len,
             "bytes_per_s": (len(d) - 1) * frame_len / span_s if len(d) > 1 else float("nan"),
-            "worst_loop_us": b.worst_loop_us(start)}
+            "worst_loop_us": b.worst_loop_us(start), "cpu_fraction": work}
 
 
 def stream_100hz(b: Bench, seconds: float = 3.0) -> dict[str, float]:
@@ -227,6 +230,9 @@ def main() -> int:
         print(f"{t['sent']} set-points back to back: {t['accepted']} accepted, {t['bad']} bad; "
               f"{t['bytes_per_s']:.0f} B/s taken (line capacity {cap:.0f} B/s: ratio "
               f"{t['bytes_per_s'] / cap:.2f}); worst main-loop pass {t['worst_loop_us']:.0f} us")
+        print(f"the main loop worked {t['cpu_fraction']:.2f} of the MCU's time meanwhile: it "
+              f"would keep up with {t['bytes_per_s'] / t['cpu_fraction']:.0f} B/s of set-points "
+              f"({t['bytes_per_s'] / t['cpu_fraction'] / cap:.1f}x the line)")
     finally:
         b.close()
     return 0

@@ -197,7 +197,8 @@ class AvrEvent:
     ``kind``: 'U' UART bytes (``data``); 'P' a pulse of ``width_us`` on ``channel``; 'N' no
     pulses on ``channel``; 'E' the EEPROM boot ``counter``; 'B' the reset was released; 'T'
     timing (``wall_s``, ``busy_s``, ``slip_s``, and ``worst_loop_us``, ``worst_loop_end_s``,
-    ``loop_passes`` since the previous T); 'D' a
+    ``loop_passes`` since the previous T, ``loop_busy_s``: MCU time the main loop worked, in
+    all, the rest it slept); 'D' a
     delimiter's stop bit ended; 'O' Timer1's ``ocr`` of ``channel`` changed; 'X' the CPU
     stopped. ``cycle`` is the MCU cycle count where the record has one.
     """
@@ -215,6 +216,7 @@ class AvrEvent:
     worst_loop_us: float = 0.0
     loop_passes: int = 0
     worst_loop_end_s: float = 0.0
+    loop_busy_s: float = 0.0
 
     @property
     def t_s(self) -> float:
@@ -239,10 +241,11 @@ def _parse(kind: str, p: bytes) -> AvrEvent:
         ch, ocr, cycle = struct.unpack("<BHQ", p)
         return AvrEvent("O", cycle, ch, ocr=ocr)
     if kind == "T":
-        cycle, wall, busy, slip, worst, passes, worst_at = struct.unpack("<QQQQIIQ", p)
+        cycle, wall, busy, slip, worst, passes, worst_at, loop_busy = struct.unpack(
+            "<QQQQIIQQ", p)
         return AvrEvent("T", cycle, wall_s=wall / 1e9, busy_s=busy / 1e9, slip_s=slip / 1e9,
                         worst_loop_us=worst * 1e6 / MCU_HZ, loop_passes=passes,
-                        worst_loop_end_s=worst_at / MCU_HZ)
+                        worst_loop_end_s=worst_at / MCU_HZ, loop_busy_s=loop_busy / MCU_HZ)
     return AvrEvent(kind, data=p)
 
 

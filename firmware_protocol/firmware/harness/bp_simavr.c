@@ -30,7 +30,7 @@
  * off); 'E' u32 boot counter (EEPROM bytes 0..3, when it changes); 'B' u64 cycle (reset
  * released); 'T' u64 cycle, u64 wall_ns, u64 busy_ns, u64 slip_ns, u32 worst_loop_cycles,
  * u32 loop_passes, u64 worst_loop_end_cycle (every 250 ms; worst and passes since the previous
- * T); 'D' u64 cycle (measure
+ * T), u64 loop_busy_cycles (all main-loop passes together since the start); 'D' u64 cycle (measure
  * mode: the end of the stop bit of a received 0x00 byte); 'O' u8 channel, u16 ocr, u64 cycle
  * (measure mode); 'X' u8 state (the CPU stopped or crashed; the program exits).
  */
@@ -322,7 +322,7 @@ static void check_pulses_alive(void)
 /* ---- the main-loop pin (PB5): high while a pass of the main loop works, low asleep ---- */
 static uint64_t loop_last_edge;
 static uint32_t loop_worst, loop_passes;
-static uint64_t loop_worst_at;
+static uint64_t loop_worst_at, loop_busy;
 static int loop_level = -1;
 
 static void loop_edge(avr_irq_t *irq, uint32_t value, void *param)
@@ -338,6 +338,7 @@ static void loop_edge(avr_irq_t *irq, uint32_t value, void *param)
     }
     if (loop_last_edge) {
         uint64_t d = avr->cycle - loop_last_edge;
+        loop_busy += d;
         if (d > loop_worst) {
             loop_worst = (uint32_t)d;
             loop_worst_at = avr->cycle;
@@ -628,7 +629,7 @@ int main(int argc, char **argv)
         }
         t = now_ns();
         if (t >= next_report) {
-            uint8_t p[48];
+            uint8_t p[56];
             put_u64(p, avr->cycle);
             put_u64(p + 8, t - t_start);
             put_u64(p + 16, busy_ns);
@@ -636,6 +637,7 @@ int main(int argc, char **argv)
             put_u32(p + 32, loop_worst);
             put_u32(p + 36, loop_passes);
             put_u64(p + 40, loop_worst_at);
+            put_u64(p + 48, loop_busy);
             record('T', p, sizeof p);
             loop_worst = 0;
             loop_passes = 0;
