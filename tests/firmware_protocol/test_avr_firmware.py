@@ -139,3 +139,14 @@ def test_bad_input_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFix
     assert device_sim.main(["--backend", "avr", "--protocol-major", "2", "--no-physics"]) == 2
     err = capsys.readouterr().err
     assert "avr backend runs the real firmware" in err and "Traceback" not in err
+
+
+def test_a_missing_toolchain_is_named_in_one_line(monkeypatch: pytest.MonkeyPatch,
+                                                  capsys: pytest.CaptureFixture) -> None:
+    from ballplate.firmware_protocol import avr, device_sim
+
+    reason = "the avr backend needs avr-gcc: apt-get install " + " ".join(avr.APT_PACKAGES)
+    monkeypatch.setattr(avr, "missing_tools", lambda: reason)
+    assert device_sim.main(["--backend", "avr", "--no-physics"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == f"ballplate-device-sim: {reason}"

@@ -63,7 +63,11 @@
 #define REG_UBRR0H 0xC5
 
 #define CHUNK_CYCLES 2000u         /* 125 us at 16 MHz between looks at the pipe and clock */
-#define MAX_LAG_NS 100000000ull    /* more than 100 ms behind the wall clock: give it up (slip) */
+/* More than this behind the wall clock (the harness was not scheduled): let the simulated time
+ * slip instead of racing to catch up. A real MCU never lags; while the simulation catches up,
+ * every answer and every pulse would come that much late, which a control loop feels, whereas
+ * a slip only makes the firmware's clock miss a few milliseconds (counted in slip_ns). */
+#define MAX_LAG_NS 20000000ull
 #define REPORT_NS 250000000ull
 #define RX_QUEUE 8192u
 
