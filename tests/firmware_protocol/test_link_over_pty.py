@@ -8,6 +8,7 @@ ATmega328P.
 from __future__ import annotations
 
 import math
+import statistics
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -96,8 +97,10 @@ def test_handshake_arm_send_read(device: DeviceSimHandle, backend: str) -> None:
         assert last.state == State.ARMED and last.servo_deg == (10.0, -5.0)
         assert last.telemetry.boot_id == link.boot_id
         # round trip includes the wire time of 14 + 34 bytes (10 bits each) at the baud rate
+        # (the median: while the avr backend catches up after the harness was descheduled, its
+        # simulated time, and with it the wire, runs faster than the wall clock)
         assert len(link.stats.rtt_s) > 20
-        assert min(link.stats.rtt_s) >= 48 * 10 / DEFAULT_BAUDRATE
+        assert statistics.median(link.stats.rtt_s) >= 48 * 10 / DEFAULT_BAUDRATE
         # The real firmware's UART streams bytes, and opening the port flushes the host's input
         # (pyserial does): the frame on the wire at that moment can be cut in half, once.
         assert sum(link.drops.values()) <= (0 if backend == "python" else 1), link.drops
