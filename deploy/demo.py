@@ -95,6 +95,9 @@ class DemoConfig:
     hold_timeout_s: float = 1.0
     """A held ball is let go after this long even if the loop has not seen it."""
     line_latency_ms: float = 0.0
+    servo_frame_ms: float = 0.0
+    """Diagnostic: the python device passes servo commands on only every this many ms (20: the
+    50 Hz pulse frame the avr device has); 0: at once."""
     """Extra one-way delay on the serial line, each direction (ms); a diagnostic knob for the
     command-to-servo delay."""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -296,7 +299,9 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     episodes: list[dict[str, Any]] = []
     t_wall = time.monotonic()
     device = start_device_sim(cfg.baudrate, world_state_path=world_path, faults=faults,
-                              backend=cfg.device)
+                              backend=cfg.device,
+                              extra_args=["--servo-frame-ms", str(cfg.servo_frame_ms)]
+                              if cfg.servo_frame_ms else None)
     try:
         reader = WorldStateReader(world_path)
         latest: dict[str, Any] = {"state": None}
@@ -417,6 +422,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="feed the loop the true ball position of each frame, not the tracker's")
     g.add_argument("--line-latency-ms", type=float, default=0.0,
                    help="extra one-way delay on the serial line (ms)")
+    g.add_argument("--servo-frame-ms", type=float, default=0.0,
+                   help="python device: servo commands take effect once per frame this long "
+                        "(20: the avr device's 50 Hz pulse)")
     return p
 
 
@@ -433,6 +441,7 @@ def main(argv: list[str] | None = None) -> int:
                          scenario_physics=not args.device_default_physics,
                          truth_measurements=args.truth_measurements, start=args.start,
                          line_latency_ms=args.line_latency_ms,
+                         servo_frame_ms=args.servo_frame_ms,
                          period_s=None if args.period_ms is None else args.period_ms / 1000)
         summary = run_demo(cfg)
     except (ValueError, OSError) as exc:

@@ -153,6 +153,9 @@ class DeviceSimConfig:
     faults: FaultConfig = field(default_factory=FaultConfig)
     """Injected faults."""
     protocol_major: int = PROTOCOL_MAJOR
+    servo_frame_ms: float = 0.0
+    """python backend: pass the servo command on only at the start of each frame this long
+    (20: a hobby servo's 50 Hz pulse, as the avr backend's Timer1 does); 0: at once."""
     """Major protocol version the device claims (another value emulates a foreign firmware)."""
 
     def __post_init__(self) -> None:
@@ -451,6 +454,8 @@ class DeviceSim:
         self._rx_clock = 0.0
         self._tx_clock = 0.0
         self._servo_cmd = [0.0, 0.0]   # what the firmware writes (deg)
+        self._servo_written = [0.0, 0.0]  # ... before a pulse frame passes it on
+        self._servo_frame = -1
         self._servo_pos = [0.0, 0.0]   # where the horns are (deg)
         self._last_servo_s = 0.0
         self._down_until = 0.0          # reset in progress until then
@@ -504,7 +509,15 @@ class DeviceSim:
         self._tx.append((self._tx_clock + self.faults.latency_ms / 1000.0, self._corrupt(data)))
 
     def _device_servo(self, channel: int, deg: float) -> None:
-        self._servo_cmd[channel] = deg
+        self._servo_written[channel] = deg
+        if not self.config.servo_frame_ms or self.backend.models_wire_time:
+            self._servo_cmd[channel] = deg
+
+    def _pulse_frame(self, now: float) -> None:
+        frame = int(now * 1000.0 / self.config.servo_frame_ms)
+        if frame != self._servo_frame:
+            self._servo_frame = frame
+            self._servo_cmd = list(self._servo_written)
 
     def _corrupt(self, data: bytes) -> bytes:
         f = self.faults
@@ -630,6 +643,8 @@ class DeviceSim:
             self._deliver_rx(now)
         self.backend.run(now, stalled)
         self._flush_tx(now)
+        if self.config.servo_frame_ms and not self.backend.models_wire_time:
+            self._pulse_frame(now)
         self._move_servos(now)
         if self.plate is not None:
             self.plate.set_servos((self._servo_pos[0], self._servo_pos[1]))
@@ -1028,6 +1043,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--tick-hz", type=float, default=1000.0, help="device tick rate")
     p.add_argument("--uart-buffer", type=int, default=64,
                    help="bytes the UART holds during a stall (0: unlimited)")
+    p.add_argument("--servo-frame-ms", type=float, default=0.0,
+                   help="python backend: servo commands take effect only at the start of each "
+                        "frame this long (20: a 50 Hz servo pulse); 0: at once")
     p.add_argument("--protocol-major", type=int, default=PROTOCOL_MAJOR,
                    help="claim another major protocol version (tests the host's version check)")
     g = p.add_argument_group("faults")
@@ -1060,7 +1078,7 @@ def main(argv: list[str] | None = None) -> int:
             calibration_path=a.calibration, world_state_path=a.world_state,
             control_path=a.control, link_path=a.link,
             initial_ball=tuple(a.ball) if a.ball else None, faults=faults,
-            protocol_major=a.protocol_major)
+            protocol_major=a.protocol_major, servo_frame_ms=a.servo_frame_ms)
         sim = DeviceSim(config)
     except (ValueError, OSError, AvrToolchainError) as exc:
         print(f"ballplate-device-sim: {exc}", file=sys.stderr)

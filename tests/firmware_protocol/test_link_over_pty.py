@@ -399,3 +399,23 @@ def test_a_held_ball_waits_at_its_release_point_until_let_go(tmp_path: Path) -> 
         assert moved.ball_position_world_m[0] > 0.08 + 0.03  # rolling at 0.3 m/s
     finally:
         handle.stop()
+
+
+def test_python_device_can_pass_servo_commands_on_once_per_pulse_frame() -> None:
+    # the avr backend's servos see a new command with the next 20 ms PWM frame; the python
+    # backend models that frame on request (here 2 s long, so the test sees it)
+    handle = start_device_sim(physics=False, extra_args=["--servo-frame-ms", "2000"])
+    try:
+        with ServoLink(handle.device_path, config=LinkConfig(watchdog_ms=5000)) as link:
+            link.arm()
+            link.send(10.0, -5.0)
+            time.sleep(0.1)
+            status = handle.status()
+            if status["t_s"] < 1.9:  # still in the first frame: held at the boot position
+                assert status["servo_cmd_deg"] == [0.0, 0.0]
+            while handle.status()["t_s"] < 2.1:
+                link.send(10.0, -5.0)
+                time.sleep(0.05)
+            assert handle.status()["servo_cmd_deg"] == [10.0, -5.0]
+    finally:
+        handle.stop()
