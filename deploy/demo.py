@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from ballplate.deploy.atomic import prepare_output_dir, write_json_atomic
 from ballplate.deploy.observation import plate_rotation
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 
 from ballplate.command import EXIT_FAILURE, bounded_float, bounded_int, run_command
 
@@ -53,8 +54,11 @@ class DemoConfig:
     """Seed of the scenario set."""
     out_dir: str = "runs/demo"
     """Telemetry, summary and plots go here."""
-    baudrate: int = 115200
-    """Line speed of the simulated device."""
+    baudrate: int = DEFAULT_BAUDRATE
+    """Line speed of the simulated device (the firmware's default)."""
+    device: str = "python"
+    """The simulated device: "python" (the Python port of the firmware's logic) or "avr" (the
+    firmware ELF on a simulated ATmega328P, needs the AVR toolchain and simavr)."""
     corrupt_rate: float = 0.0
     """Probability that a byte on the line is corrupted (bit flip), each direction."""
     stall_at_s: float | None = None
@@ -95,6 +99,9 @@ class DemoConfig:
     line_latency_ms: float = 0.0
     """Extra one-way delay on the serial line, each direction (ms); a diagnostic knob for the
     command-to-servo delay."""
+    servo_frame_ms: float = 0.0
+    """Diagnostic: the python device passes servo commands on only every this many ms (20: the
+    50 Hz pulse frame the avr device has); 0: at once."""
     kill_device_at_s: float | None = None
     """Fault injection: kill the simulated device's process this long after it started (the
     run then ends with the device lost: exit 1, the summary says so)."""
@@ -110,6 +117,10 @@ class DemoConfig:
         if not 0.0 <= self.corrupt_rate <= 1.0:
             raise ValueError(f"DemoConfig.corrupt_rate must lie in [0, 1], "
                              f"got {self.corrupt_rate!r}")
+        if self.device not in ("python", "avr"):
+            raise ValueError(f"DemoConfig.device must be 'python' or 'avr', got {self.device!r}")
+        if self.baudrate <= 0:
+            raise ValueError(f"DemoConfig.baudrate must be > 0, got {self.baudrate!r}")
         if self.start not in ("held", "dropped"):
             raise ValueError(f"DemoConfig.start must be 'held' or 'dropped', got {self.start!r}")
         if not (math.isfinite(self.hold_timeout_s) and self.hold_timeout_s > 0):
@@ -275,6 +286,12 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     from ballplate.firmware_protocol.world_state import WorldStateReader
     from tqdm import tqdm
 
+    if cfg.device == "avr":
+        from ballplate.firmware_protocol.avr import missing_tools
+
+        reason = missing_tools()
+        if reason:
+            raise ValueError(f"--device avr: {reason}")
     out = prepare_output_dir(cfg.out_dir)
     policy = load_policy(cfg.controller, cfg.period_s)
     calibration = default_calibration()
@@ -290,7 +307,10 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     episodes: list[dict[str, Any]] = []
     device_error: str | None = None
     t_wall = time.monotonic()
-    device = start_device_sim(cfg.baudrate, world_state_path=world_path, faults=faults)
+    device = start_device_sim(cfg.baudrate, world_state_path=world_path, faults=faults,
+                              backend=cfg.device,
+                              extra_args=["--servo-frame-ms", str(cfg.servo_frame_ms)]
+                              if cfg.servo_frame_ms else None)
     killer = None
     if cfg.kill_device_at_s is not None:
         import threading
@@ -353,8 +373,10 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         "wall_s": time.monotonic() - t_wall,
         "episode_results": episodes,
         "config": {k: v for k, v in asdict(cfg).items() if k != "extra"},
-        "device": {k: device_status.get(k) for k in ("counters", "state", "boot_id",
-                                                     "watchdog_trips") if k in device_status},
+        "device": {k: device_status.get(k) for k in ("backend", "counters", "state", "boot_id",
+                                                     "watchdog_trips", "mcu",
+                                                     "eeprom_boot_counter")
+                   if k in device_status},
         **cfg.extra,
     })
     if sim is not None and episodes:
@@ -415,6 +437,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=bounded_int(0, 2**32 - 1), default=d.seed, help=doc("seed"))
     p.add_argument("--out", default=d.out_dir, help=doc("out_dir"))
     p.add_argument("--json", help="also write the summary JSON here")
+    p.add_argument("--device", choices=("python", "avr"), default=d.device,
+                   help=doc("device"))
+    p.add_argument("--baud", type=bounded_int(50, 4_000_000), default=d.baudrate,
+                   help=doc("baudrate"))
     p.add_argument("--corrupt-rate", type=bounded_float(0.0, 1.0), default=0.0,
                    help=doc("corrupt_rate"))
     p.add_argument("--stall-at", type=bounded_float(0.0), help=doc("stall_at_s"))
@@ -435,6 +461,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="kill the simulated device's process after this many seconds")
     g.add_argument("--line-latency-ms", type=bounded_float(0.0, 1000.0), default=0.0,
                    help=doc("line_latency_ms"))
+    g.add_argument("--servo-frame-ms", type=bounded_float(0.0, 1000.0), default=0.0,
+                   help=doc("servo_frame_ms"))
     return p
 
 
@@ -448,6 +476,8 @@ def _run(argv: list[str] | None) -> int:
                      scenario_physics=not args.device_default_physics,
                      truth_measurements=args.truth_measurements, start=args.start,
                      line_latency_ms=args.line_latency_ms,
+                     device=args.device, baudrate=args.baud,
+                     servo_frame_ms=args.servo_frame_ms,
                      kill_device_at_s=args.kill_device_at,
                      period_s=None if args.period_ms is None else args.period_ms / 1000)
     if args.json:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink, TelemetrySample
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.errors import ProtocolError
 
 __all__ = ["LinkStatus", "SupervisedLink", "link_config_for"]
@@ -95,7 +96,8 @@ class SupervisedLink:
     """A :class:`ServoLink` that degrades to "not ok" instead of raising, and reconnects in a
     background thread."""
 
-    def __init__(self, port_url: str, baudrate: int = 115200, config: LinkConfig | None = None,
+    def __init__(self, port_url: str, baudrate: int = DEFAULT_BAUDRATE,
+                 config: LinkConfig | None = None,
                  telemetry_timeout_s: float = 0.1, reconnect_interval_s: float = 0.5,
                  clock: Callable[[], float] = time.monotonic,
                  can_reopen: Callable[[], bool] | None = None) -> None:

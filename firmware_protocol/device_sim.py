@@ -42,6 +42,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
 import math
 import os
 import random
@@ -58,15 +59,22 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
-from ballplate.firmware_protocol.codec import PROTOCOL_MAJOR, Capability, State
+from ballplate.firmware_protocol.codec import (
+    DEFAULT_BAUDRATE,
+    PROTOCOL_MAJOR,
+    Capability,
+    State,
+)
 from ballplate.firmware_protocol.device_core import DeviceCore
 
-__all__ = ["DeviceSim", "DeviceSimConfig", "DeviceSimError", "DeviceSimHandle", "FaultConfig",
-           "main", "start_device_sim"]
+__all__ = ["BACKENDS", "DeviceBackend", "DeviceSim", "DeviceSimConfig", "DeviceSimError",
+           "DeviceSimHandle", "FaultConfig", "main", "start_device_sim"]
 
 _U32 = 0xFFFFFFFF
+logger = logging.getLogger(__name__)
+
 RX_BACKLOG_BYTES = 4096
 """Bytes on their way into the device (the host's USB-serial FIFO plus the wire); a host that
 writes faster than the baud rate overruns it, and what does not fit is dropped, as a real UART
@@ -129,8 +137,12 @@ class FaultConfig:
 class DeviceSimConfig:
     """The simulated device, its line and its plate."""
 
-    baudrate: int = 115200
-    """Line speed whose wire time (10 bits per byte) the simulation adds."""
+    baudrate: int = DEFAULT_BAUDRATE
+    """Line speed whose wire time (10 bits per byte) the simulation adds (the avr backend:
+    the baud rate the firmware is built for; its simulated UART paces the bytes)."""
+    backend: str = "python"
+    """The device behind the pty: "python" (DeviceCore, the port of the firmware's logic) or
+    "avr" (the firmware ELF on a simulated ATmega328P, :mod:`~ballplate.firmware_protocol.avr`)."""
     tick_hz: float = 1000.0
     """Device tick rate (the firmware ticks at least every millisecond)."""
     servo_speed_deg_per_s: float = 400.0
@@ -157,6 +169,9 @@ class DeviceSimConfig:
     """Injected faults."""
     protocol_major: int = PROTOCOL_MAJOR
     """Major protocol version the device claims (another value emulates a foreign firmware)."""
+    servo_frame_ms: float = 0.0
+    """python backend: pass the servo command on only at the start of each frame this long
+    (20: a hobby servo's 50 Hz pulse, as the avr backend's Timer1 does); 0: at once."""
 
     def __post_init__(self) -> None:
         if not 50 <= self.baudrate <= 4_000_000:
@@ -168,6 +183,13 @@ class DeviceSimConfig:
         if not 0 <= self.uart_rx_buffer_bytes <= RX_BACKLOG_BYTES:
             raise ValueError(f"DeviceSimConfig.uart_rx_buffer_bytes must lie in "
                              f"0..{RX_BACKLOG_BYTES}, got {self.uart_rx_buffer_bytes!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"DeviceSimConfig.backend must be one of {BACKENDS}, "
+                             f"got {self.backend!r}")
+        if self.backend == "avr" and self.protocol_major != PROTOCOL_MAJOR:
+            raise ValueError("DeviceSimConfig.protocol_major: the avr backend runs the real "
+                             "firmware, which cannot claim another version; use the python "
+                             "backend to emulate a foreign firmware")
         if not (math.isfinite(self.tick_hz) and 50 <= self.tick_hz <= 20000):
             raise ValueError(f"DeviceSimConfig.tick_hz must lie in 50..20000, got "
                              f"{self.tick_hz!r}")
@@ -312,6 +334,122 @@ class _Plate:
         self.physics.close()
 
 
+BACKENDS = ("python", "avr")
+"""What can run behind the pty: the Python port of the device logic, or the firmware on simavr."""
+
+
+class DeviceBackend(Protocol):
+    """The device behind the simulated line. :class:`DeviceSim` keeps the pty, the faults, the
+    servos' own motion, the plate and the control socket, and gives the backend the bytes that
+    reached its RX pin; the backend sends bytes through ``write(data)`` and sets what it commands
+    the servos through ``servo_write(channel, deg)`` (both given at construction)."""
+
+    models_wire_time: bool
+    """True: the backend paces bytes at the baud rate itself (DeviceSim adds no wire time)."""
+    up: bool
+    """The device runs (False while a reset holds it)."""
+    boot_ids: list[int]
+    """Boot id of every boot so far."""
+
+    def boot(self, now_s: float) -> None:
+        """Power-up, or the end of a reset (``now_s``: seconds since the sim started)."""
+
+    def power_off(self, now_s: float, down_s: float) -> None:
+        """A reset starts; :meth:`boot` follows after ``down_s``."""
+
+    def receive(self, data: bytes, now_s: float) -> None:
+        """Bytes that arrived at the device's RX pin."""
+
+    def run(self, now_s: float, stalled: bool) -> None:
+        """Let the device run up to ``now_s``; ``stalled``: it neither listens nor talks."""
+
+    def status(self) -> dict[str, Any]:
+        """State, boot id and the device's own counters (keys as in DeviceSim.status)."""
+
+    def fileno(self) -> int | None:
+        """Something to wait on for the device's output, or None."""
+
+    def close(self) -> None:
+        """Release the device."""
+
+
+class _CoreBackend:
+    """DeviceCore, the line-by-line Python port of the firmware's logic, ticked by the loop."""
+
+    models_wire_time = False
+
+    def __init__(self, config: DeviceSimConfig, rng: random.Random,
+                 write: Callable[[bytes], None],
+                 servo_write: Callable[[int, float], None]) -> None:
+        self.config = config
+        self._rng = rng
+        self._write = write
+        self._servo_write = servo_write
+        self.device: DeviceCore | None = None
+        self.boot_ids: list[int] = []
+        self._boot_s = 0.0
+
+    @property
+    def up(self) -> bool:
+        return self.device is not None
+
+    def _now_us(self, now_s: float) -> int:
+        # The device clock (micros()) starts again at every boot.
+        return int((now_s - self._boot_s) * 1e6) & _U32
+
+    def boot(self, now_s: float) -> None:
+        boot_id = self._rng.getrandbits(32)
+        while boot_id in self.boot_ids or boot_id == 0:
+            boot_id = self._rng.getrandbits(32)
+        self.boot_ids.append(boot_id)
+        self._boot_s = now_s
+        self.device = DeviceCore(boot_id, self._write,
+                                 lambda ch, cdeg: self._servo_write(ch, cdeg / 100.0),
+                                 Capability.SIMULATED | Capability.TELEMETRY_ON_SETPOINT,
+                                 protocol_major=self.config.protocol_major)
+        # A leading delimiter ends whatever half frame the host saw before the reset.
+        self._write(b"\x00")
+        self.device.tick(self._now_us(now_s))
+
+    def power_off(self, now_s: float, down_s: float) -> None:
+        self.device = None
+
+    def receive(self, data: bytes, now_s: float) -> None:
+        if self.device is not None:
+            self.device.rx_bytes(data, self._now_us(now_s))
+
+    def run(self, now_s: float, stalled: bool) -> None:
+        if self.device is not None and not stalled:
+            self.device.tick(self._now_us(now_s))
+
+    def status(self) -> dict[str, Any]:
+        d = self.device
+        return {"state": State.NAMES[d.state] if d else "down",
+                "boot_id": d.boot_id if d else None,
+                "watchdog_trips": d.watchdog_trips if d else 0,
+                "rx_bad_frames": d.rx_bad_frames if d else 0,
+                "rejected_setpoints": d.rejected_setpoints if d else 0,
+                "rx_frames_ok": d.rx_frames_ok if d else 0,
+                "servo_min_cdeg": list(d.min_cdeg) if d else None,
+                "servo_max_cdeg": list(d.max_cdeg) if d else None,
+                "level_cdeg": list(d.level_cdeg) if d else None}
+
+    def fileno(self) -> int | None:
+        return None
+
+    def close(self) -> None:
+        self.device = None
+
+
+def _make_backend(config: DeviceSimConfig, rng: random.Random, write: Callable[[bytes], None],
+                  servo_write: Callable[[int, float], None]) -> DeviceBackend:
+    if config.backend == "avr":
+        from ballplate.firmware_protocol.avr_device import AvrBackend
+
+        return AvrBackend(config, write, servo_write)
+    return _CoreBackend(config, rng, write, servo_write)
+
+
 class DeviceSim:
     """The simulated device in this process; :meth:`run` serves it until :meth:`stop`."""
 
@@ -334,17 +472,18 @@ class DeviceSim:
             os.replace(tmp, config.link_path)
             self._link_made = True
         self.t0 = time.monotonic()
-        self.byte_time_s = 10.0 / config.baudrate
+        self.backend = _make_backend(config, self._rng, self._device_write, self._device_servo)
+        # 10 bits per byte, unless the backend's own UART paces the bytes
+        self.byte_time_s = 0.0 if self.backend.models_wire_time else 10.0 / config.baudrate
         self._rx: deque[tuple[float, int]] = deque()   # (arrival time, byte) host -> device
         self._tx: deque[tuple[float, bytes]] = deque()  # (release time, bytes) device -> host
         self._rx_clock = 0.0
         self._tx_clock = 0.0
         self._servo_cmd = [0.0, 0.0]   # what the firmware writes (deg)
+        self._servo_written = [0.0, 0.0]  # ... before a pulse frame passes it on
+        self._servo_frame = -1
         self._servo_pos = [0.0, 0.0]   # where the horns are (deg)
         self._last_servo_s = 0.0
-        self.device: DeviceCore | None = None
-        self._boot_s = 0.0
-        self.boot_ids: list[int] = []
         self._down_until = 0.0          # reset in progress until then
         self._stall_until = 0.0
         self._stall_pending = self.faults.stall_at_s
@@ -385,22 +524,13 @@ class DeviceSim:
             self._listener.setblocking(False)
 
     # ---------------------------------------------------------------------------- device
-    def _boot(self, now: float) -> None:
-        boot_id = self._rng.getrandbits(32)
-        while boot_id in self.boot_ids or boot_id == 0:
-            boot_id = self._rng.getrandbits(32)
-        self.boot_ids.append(boot_id)
-        self._boot_s = now
-        self.device = DeviceCore(boot_id, self._device_write, self._device_servo,
-                                 Capability.SIMULATED | Capability.TELEMETRY_ON_SETPOINT,
-                                 protocol_major=self.config.protocol_major)
-        # A leading delimiter ends whatever half frame the host saw before the reset.
-        self._device_write(b"\x00")
-        self.device.tick(self._now_us(now))
+    @property
+    def boot_ids(self) -> list[int]:
+        """Boot id of every boot so far."""
+        return self.backend.boot_ids
 
-    def _now_us(self, now: float) -> int:
-        # The device clock (micros()) starts again at every boot.
-        return int((now - self._boot_s) * 1e6) & _U32
+    def _boot(self, now: float) -> None:
+        self.backend.boot(now)
 
     def _device_write(self, data: bytes) -> None:
         now = time.monotonic() - self.t0
@@ -408,8 +538,16 @@ class DeviceSim:
         self._tx_clock = start + len(data) * self.byte_time_s
         self._tx.append((self._tx_clock + self.faults.latency_ms / 1000.0, self._corrupt(data)))
 
-    def _device_servo(self, channel: int, cdeg: int) -> None:
-        self._servo_cmd[channel] = cdeg / 100.0
+    def _device_servo(self, channel: int, deg: float) -> None:
+        self._servo_written[channel] = deg
+        if not self.config.servo_frame_ms or self.backend.models_wire_time:
+            self._servo_cmd[channel] = deg
+
+    def _pulse_frame(self, now: float) -> None:
+        frame = int(now * 1000.0 / self.config.servo_frame_ms)
+        if frame != self._servo_frame:
+            self._servo_frame = frame
+            self._servo_cmd = list(self._servo_written)
 
     def _corrupt(self, data: bytes) -> bytes:
         f = self.faults
@@ -436,7 +574,7 @@ class DeviceSim:
     def reset(self) -> None:
         """Reset the device now: gone for boot_time_s, then a new boot id."""
         now = time.monotonic() - self.t0
-        self.device = None
+        self.backend.power_off(now, self.config.boot_time_s)
         self._rx.clear()
         self._uart_buf.clear()
         self._down_until = now + self.config.boot_time_s
@@ -479,14 +617,14 @@ class DeviceSim:
                 self.counters["tx_overflow_bytes"] += len(data)
 
     def _deliver_rx(self, now: float) -> None:
-        if self.device is None:
+        if not self.backend.up:
             return
         batch = self._uart_buf
         self._uart_buf = bytearray()
         while self._rx and self._rx[0][0] <= now:
             batch.append(self._rx.popleft()[1])
         if batch:
-            self.device.rx_bytes(bytes(batch), self._now_us(now))
+            self.backend.receive(bytes(batch), now)
 
     def _move_servos(self, now: float) -> None:
         dt = now - self._last_servo_s
@@ -530,17 +668,19 @@ class DeviceSim:
         now = time.monotonic() - self.t0
         self._scheduled_faults(now)
         stalled = now < self._stall_until
-        if self.device is None and now >= self._down_until:
+        if not self.backend.up and now >= self._down_until:
             self._boot(now)
         self._read_host(now)
-        if self.device is None:
+        if not self.backend.up:
             self._rx.clear()  # nobody listens while the device boots
         elif stalled:
             self._hold_in_uart_buffer(now)
         else:
             self._deliver_rx(now)
-            self.device.tick(self._now_us(now))
+        self.backend.run(now, stalled)
         self._flush_tx(now)
+        if self.config.servo_frame_ms and not self.backend.models_wire_time:
+            self._pulse_frame(now)
         self._move_servos(now)
         if self.plate is not None:
             self.plate.set_servos((self._servo_pos[0], self._servo_pos[1]))
@@ -572,6 +712,9 @@ class DeviceSim:
         while self._running:
             timeout = self.step()
             fds = [self.master_fd]
+            device_fd = self.backend.fileno()
+            if device_fd is not None:
+                fds.append(device_fd)
             if self._listener is not None:
                 fds.append(self._listener.fileno())
                 fds.extend(s.fileno() for s in self._clients)
@@ -581,6 +724,13 @@ class DeviceSim:
                 self._serve_control(readable)
             if writable:
                 self._flush_control(writable)
+            if device_fd is not None and not self.backend_alive():
+                logger.error("the device backend exited; stopping")
+                self.stop()
+
+    def backend_alive(self) -> bool:
+        """False once a backend with a process of its own (avr) has lost it."""
+        return bool(getattr(self.backend, "alive", True))
 
     def stop(self) -> None:
         """Make run() return."""
@@ -606,6 +756,7 @@ class DeviceSim:
             self.plate.close()
         if self.world is not None:
             self.world.close()
+        self.backend.close()
         for fd in (self.master_fd, self.slave_fd):
             with contextlib.suppress(OSError):
                 os.close(fd)
@@ -725,19 +876,11 @@ class DeviceSim:
     def status(self) -> dict[str, Any]:
         """The device and the scene, for tests and the demo."""
         now = time.monotonic() - self.t0
-        d = self.device
         out: dict[str, Any] = {
-            "t_s": now, "device_up": d is not None, "stalled": now < self._stall_until,
-            "state": State.NAMES[d.state] if d else "down",
-            "boot_id": d.boot_id if d else None, "boot_count": len(self.boot_ids),
+            "t_s": now, "backend": self.config.backend, "device_up": self.backend.up,
+            "stalled": now < self._stall_until, "boot_count": len(self.boot_ids),
+            **self.backend.status(),
             "servo_cmd_deg": list(self._servo_cmd), "servo_pos_deg": list(self._servo_pos),
-            "watchdog_trips": d.watchdog_trips if d else 0,
-            "rx_bad_frames": d.rx_bad_frames if d else 0,
-            "rejected_setpoints": d.rejected_setpoints if d else 0,
-            "rx_frames_ok": d.rx_frames_ok if d else 0,
-            "servo_min_cdeg": list(d.min_cdeg) if d else None,
-            "servo_max_cdeg": list(d.max_cdeg) if d else None,
-            "level_cdeg": list(d.level_cdeg) if d else None,
             "counters": dict(self.counters), "faults": asdict(self.faults),
         }
         if self.plate is not None:
@@ -913,18 +1056,26 @@ class DeviceSimHandle:
         self.stop()
 
 
-def start_device_sim(baudrate: int = 115200, physics: bool = True,
+def start_device_sim(baudrate: int = DEFAULT_BAUDRATE, physics: bool = True,
                      world_state_path: str | os.PathLike | None = None,
                      faults: FaultConfig | None = None, calibration_path: str | None = None,
                      link_path: str | None = None, servo_speed_deg_per_s: float | None = None,
                      boot_time_s: float | None = None, protocol_major: int | None = None,
                      startup_timeout_s: float = 30.0,
-                     extra_args: list[str] | None = None) -> DeviceSimHandle:
-    """Start ``ballplate-device-sim`` as a child process; returns once the pty is ready."""
+                     extra_args: list[str] | None = None,
+                     backend: str = "python") -> DeviceSimHandle:
+    """Start ``ballplate-device-sim`` as a child process; returns once the pty is ready.
+
+    ``backend`` "avr" runs the firmware ELF on simavr (built on first use, see
+    :func:`ballplate.firmware_protocol.avr.build_firmware`).
+
+    Raises:
+        DeviceSimError: the process did not start (its error output is in the message).
+    """
     tmpdir = tempfile.TemporaryDirectory(prefix="ballplate-devsim-")
     control = os.path.join(tmpdir.name, "control.sock")
     args = [sys.executable, "-m", "ballplate.firmware_protocol.device_sim", "--baud", str(baudrate),
-            "--control", control]
+            "--control", control, "--backend", backend]
     if not physics:
         args.append("--no-physics")
     if world_state_path is not None:
@@ -997,7 +1148,8 @@ def _parser() -> argparse.ArgumentParser:
         description="Simulated ballplate device on a pseudo-terminal: the firmware's state "
                     "machine and watchdog, servo dynamics, wire time and the plate physics. "
                     "Prints a JSON line with the device path, then serves until killed.")
-    p.add_argument("--baud", type=int, default=115200, help=sim_help("baudrate"))
+    p.add_argument("--baud", type=int, default=DEFAULT_BAUDRATE, help=sim_help("baudrate"))
+    p.add_argument("--backend", choices=BACKENDS, default="python", help=sim_help("backend"))
     p.add_argument("--link", help=sim_help("link_path"))
     p.add_argument("--world-state", help=sim_help("world_state_path"))
     p.add_argument("--control", help=sim_help("control_path"))
@@ -1011,6 +1163,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--tick-hz", type=float, default=1000.0, help=sim_help("tick_hz"))
     p.add_argument("--uart-buffer", type=int, default=64,
                    help=sim_help("uart_rx_buffer_bytes"))
+    p.add_argument("--servo-frame-ms", type=float, default=0.0, help=sim_help("servo_frame_ms"))
     p.add_argument("--protocol-major", type=int, default=PROTOCOL_MAJOR,
                    help=sim_help("protocol_major"))
     g = p.add_argument_group("faults")
@@ -1034,12 +1187,13 @@ def _serve(argv: list[str] | None) -> int:
         garbage_bytes=a.garbage_bytes, latency_ms=a.latency_ms, stall_at_s=a.stall_at_s,
         stall_for_s=a.stall_for_s, reset_at_s=a.reset_at_s, seed=a.seed)
     config = DeviceSimConfig(
-        baudrate=a.baud, tick_hz=a.tick_hz, servo_speed_deg_per_s=a.servo_speed,
-        boot_time_s=a.boot_time_s, uart_rx_buffer_bytes=a.uart_buffer, physics=not a.no_physics,
+        baudrate=a.baud, backend=a.backend, tick_hz=a.tick_hz,
+        servo_speed_deg_per_s=a.servo_speed, boot_time_s=a.boot_time_s,
+        uart_rx_buffer_bytes=a.uart_buffer, physics=not a.no_physics,
         calibration_path=a.calibration, world_state_path=a.world_state,
         control_path=a.control, link_path=a.link,
         initial_ball=tuple(a.ball) if a.ball else None, faults=faults,
-        protocol_major=a.protocol_major)
+        protocol_major=a.protocol_major, servo_frame_ms=a.servo_frame_ms)
     sim = DeviceSim(config)
     signal.signal(signal.SIGTERM, lambda *_: sim.stop())
     signal.signal(signal.SIGINT, lambda *_: sim.stop())
@@ -1055,13 +1209,15 @@ def _serve(argv: list[str] | None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point of ``ballplate-device-sim`` (exit codes: 0 stopped, 2 bad input)."""
+    from ballplate.firmware_protocol.avr import AvrToolchainError
+
     from ballplate.command import run_command
 
-    usage: tuple[type[BaseException], ...] = ()
+    usage: tuple[type[BaseException], ...] = (AvrToolchainError,)
     with contextlib.suppress(ImportError):
         from ballplate.calibration.errors import CalibrationError
 
-        usage = (CalibrationError,)
+        usage = (*usage, CalibrationError)
     return run_command("ballplate-device-sim", lambda: _serve(argv), usage_errors=usage)
 
 
