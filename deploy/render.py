@@ -111,6 +111,37 @@ class RenderConfig:
     """Share of the ball's diameter covered by an occluder, drawn uniformly per frame."""
     seed: int | None = 0
     """Seed of the renderer's random generator (noise, lighting, distractors, occluder)."""
+    physical_shading: bool = False
+    """Shade the ball per pixel (Lambert diffuse + Blinn-Phong specular highlight from
+    ``light_direction``) instead of the two-tone disc of ``shading``."""
+    light_direction: tuple[float, float, float] = (-0.35, 0.45, 1.0)
+    """Direction towards the main light in the world frame (x, y, z up); normalised."""
+    ambient: float = 0.35
+    """Share of the ball's colour lit by ambient light (physical shading)."""
+    specular: float = 0.6
+    """Strength of the specular highlight, 0..1 of white (physical shading)."""
+    shininess: float = 40.0
+    """Blinn-Phong exponent of the highlight (larger: smaller, sharper highlight)."""
+    shadow_strength: float = 0.0
+    """Darkening at the centre of the ball's soft shadow on the plate, 0..1; 0 for none."""
+    shadow_softness: float = 0.35
+    """Blur of the shadow's edge (Gaussian sigma as a share of the ball's apparent radius)."""
+    rolling_shutter_s: float = 0.0
+    """Read-out time of a rolling shutter, top row to bottom row (seconds); 0: global shutter."""
+    vignetting: float = 0.0
+    """Share of brightness lost in the image corners (radial cos^4-like fall-off); 0 for none."""
+    uneven_light: float = 0.0
+    """Strength of a broad uneven illumination (a spotlight whose centre varies per frame):
+    brightness varies by about ± this share across the image; 0 for none."""
+    jpeg_quality: int = 0
+    """Compress each frame as JPEG at this quality (1-100, as an MJPEG camera does, with 4:2:0
+    chroma subsampling); 0 for none."""
+    hand_probability: float = 0.0
+    """Probability per frame that a hand (palm, arm, one to four fingers) reaches into the view
+    towards the ball; its fingers cover part of the ball in about half of those frames."""
+    hand_bgr: tuple[int, int, int] = (95, 140, 215)
+    """Skin colour of the hand (BGR) under unit lighting. The default, a tanned skin tone, lies
+    inside the ball's HSV range of the simulated rig: it is a ball-coloured occluder."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.noise_std) and 0 <= self.noise_std <= 50):
@@ -132,6 +163,43 @@ class RenderConfig:
         if not (0 <= olo <= ohi < 1):
             raise ValueError(f"RenderConfig.occlusion_fraction must satisfy 0 <= low <= high < 1, "
                              f"got {self.occlusion_fraction!r}")
+        light = np.asarray(self.light_direction, dtype=float)
+        if light.shape != (3,) or not np.all(np.isfinite(light)) or light[2] <= 0.05 * \
+                np.linalg.norm(light):
+            raise ValueError(f"RenderConfig.light_direction must be 3 finite numbers pointing "
+                             f"up (z > 0), got {self.light_direction!r}")
+        for name in ("ambient", "specular", "shadow_strength", "vignetting", "uneven_light",
+                     "hand_probability"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0 <= value <= 1):
+                raise ValueError(f"RenderConfig.{name} must be in [0, 1], got {value!r}")
+        if not (math.isfinite(self.shininess) and 1 <= self.shininess <= 1000):
+            raise ValueError(f"RenderConfig.shininess must be in [1, 1000], "
+                             f"got {self.shininess!r}")
+        if not (math.isfinite(self.shadow_softness) and 0 <= self.shadow_softness <= 2):
+            raise ValueError(f"RenderConfig.shadow_softness must be in [0, 2], "
+                             f"got {self.shadow_softness!r}")
+        if not (0 <= self.rolling_shutter_s <= 0.1):
+            raise ValueError(f"RenderConfig.rolling_shutter_s must be in [0, 0.1] s, "
+                             f"got {self.rolling_shutter_s!r}")
+        if not (isinstance(self.jpeg_quality, int) and 0 <= self.jpeg_quality <= 100):
+            raise ValueError(f"RenderConfig.jpeg_quality must be an integer in [0, 100], "
+                             f"got {self.jpeg_quality!r}")
+
+    @classmethod
+    def realistic(cls, **overrides: Any) -> RenderConfig:
+        """What a hobby USB camera over a real plate delivers: a shaded ball with a specular
+        highlight and a soft shadow, motion blur over an 8 ms exposure, sensor noise, lighting
+        that changes from frame to frame, uneven light and vignetting, MJPEG compression, and
+        a skin-coloured hand reaching into the view in 10 % of the frames. ``overrides`` replace
+        any field (e.g. ``hand_probability=0`` or ``rolling_shutter_s=0.02``)."""
+        settings: dict[str, Any] = {
+            "physical_shading": True, "specular": 0.6, "shadow_strength": 0.45,
+            "exposure_s": 0.008, "noise_std": 3.0, "gain_range": (0.8, 1.15),
+            "vignetting": 0.25, "uneven_light": 0.15, "jpeg_quality": 80,
+            "hand_probability": 0.1}
+        settings.update(overrides)
+        return cls(**settings)
 
 
 @dataclass(frozen=True)
@@ -154,6 +222,13 @@ class GroundTruth:
     """Plate -> camera pose of this frame."""
     gain: float
     """Lighting gain of this frame."""
+    covered_fraction: float = 0.0
+    """Share of the ball's silhouette area hidden by the occluder or a hand."""
+    hand_in_view: bool = False
+    """Whether a hand reaches into this frame."""
+    row_time_s: float = 0.0
+    """With a rolling shutter: when the row of the ball's centre was exposed, relative to the
+    frame's time (the ball is seen where it was then)."""
 
 
 class FrameRenderer:
@@ -187,8 +262,32 @@ class FrameRenderer:
                 ramp = np.repeat(ramp[:, :, None], 3, axis=2)
                 self._gradients.append((np.clip(ramp, 0, 255).astype(np.uint8),
                                         np.clip(-ramp, 0, 255).astype(np.uint8)))
+        self._light_maps = self._make_light_maps()
+        light = np.asarray(self.config.light_direction, dtype=float)
+        self._light_world = light / np.linalg.norm(light)
         self._marker_cells = self._marker_layout()
         self._distractors = self._make_distractors(self.config.distractors)
+
+    def _make_light_maps(self, count: int = 6) -> list[np.ndarray]:
+        """Multiplicative illumination maps (vignetting x uneven light), 3-channel uint8 in units
+        of 1/128, one per spotlight position."""
+        cfg = self.config
+        if cfg.vignetting == 0 and cfg.uneven_light == 0:
+            return []
+        ys, xs = np.mgrid[0:self.height, 0:self.width].astype(np.float32)
+        cx, cy = self._K[0, 2], self._K[1, 2]
+        r2 = ((xs - cx) ** 2 + (ys - cy) ** 2) / float(cx**2 + cy**2)
+        vignette = 1.0 - cfg.vignetting * r2 * (1.2 - 0.2 * r2)
+        rng = np.random.default_rng(None if cfg.seed is None else cfg.seed + 2)
+        sigma2 = 2 * (0.45 * self.width) ** 2
+        maps = []
+        for _ in range(count if cfg.uneven_light > 0 else 1):
+            sx, sy = rng.uniform(0, self.width), rng.uniform(0, self.height)
+            spot = np.exp(-((xs - sx) ** 2 + (ys - sy) ** 2) / sigma2)
+            light = vignette * (1.0 + cfg.uneven_light * (2.0 * spot - 1.0))
+            m = np.clip(np.round(light * 128), 0, 255).astype(np.uint8)
+            maps.append(cv2.merge([m, m, m]))
+        return maps
 
     # ---- geometry -------------------------------------------------------------------------------
 
@@ -320,19 +419,38 @@ class FrameRenderer:
             self._world.translation_m
         truth_center = np.full(2, np.nan)
         radius_px = float("nan")
-        visible_fraction = 1.0
+        visible_fraction, covered, row_time = 1.0, 0.0, 0.0
         silhouette = self.ball_silhouette(center_cam, scene.ball_radius_m) \
             if scene.ball_visible else None
+        hand = bool(cfg.hand_probability > 0 and rng.uniform() < cfg.hand_probability)
         if silhouette is not None:
             outline_px, truth_center = silhouette[:-1], silhouette[-1]
             radius_px = float(np.mean(np.linalg.norm(outline_px - truth_center, axis=1)))
-            self._draw_ball(img, outline_px, truth_center, radius_px, lit)
-            if cfg.exposure_s > 0 and scene.ball_velocity_world_mps is not None:
-                self._blur_ball(img, scene, center_cam, truth_center, radius_px)
+            if cfg.shadow_strength > 0:
+                self._draw_shadow(img, pose, ball_plate, scene.ball_radius_m, radius_px)
+            self._draw_ball(img, outline_px, truth_center, radius_px, lit, gain, center_cam)
+            velocity_px = self._image_velocity(scene, center_cam)
+            if cfg.exposure_s > 0 and velocity_px is not None:
+                self._blur_ball(img, velocity_px * cfg.exposure_s, truth_center, radius_px)
+            if cfg.rolling_shutter_s > 0 and velocity_px is not None:
+                row_time = self._rolling_shutter(img, velocity_px, truth_center, radius_px)
             lo, hi = cfg.occlusion_fraction
+            cover = _Cover(outline_px, truth_center, radius_px) if hi > 0 or hand else None
             if hi > 0:
                 visible_fraction = 1.0 - float(rng.uniform(lo, hi))
-                self._draw_occluder(img, truth_center, radius_px, 1.0 - visible_fraction, lit)
+                self._draw_occluder(img, truth_center, radius_px, 1.0 - visible_fraction, lit,
+                                    cover)
+            if hand:
+                self._draw_hand(img, truth_center, radius_px, lit, cover)
+            if cover is not None:
+                covered = cover.fraction()
+        elif hand:
+            centre = np.array([rng.uniform(0.2, 0.8) * self.width,
+                               rng.uniform(0.2, 0.8) * self.height])
+            self._draw_hand(img, centre, 14.0, lit, None)
+        if self._light_maps:
+            light_map = self._light_maps[int(rng.integers(len(self._light_maps)))]
+            cv2.multiply(img, light_map, dst=img, scale=1 / 128)
         if self._gradients:
             pos, neg = self._gradients[int(rng.integers(len(self._gradients)))]
             cv2.add(img, pos, dst=img)
@@ -342,8 +460,13 @@ class FrameRenderer:
             pos_n, neg_n = self._noise
             cv2.add(img, pos_n[dy:dy + self.height, dx:dx + self.width], dst=img)
             cv2.subtract(img, neg_n[dy:dy + self.height, dx:dx + self.width], dst=img)
+        if cfg.jpeg_quality > 0:
+            ok, data = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
+            if ok:
+                img = cv2.imdecode(data, cv2.IMREAD_COLOR)
         truth = GroundTruth(silhouette is not None, truth_center, ball_plate[:2].copy(),
-                            float(ball_plate[2]), radius_px, visible_fraction, pose, gain)
+                            float(ball_plate[2]), radius_px, visible_fraction, pose, gain,
+                            covered, hand, row_time)
         return img, truth
 
     def _draw_markers(self, img: np.ndarray, pose: PlatePose, lit: Any) -> None:
@@ -364,8 +487,11 @@ class FrameRenderer:
             cv2.fillPoly(img, white, lit(self.config.plate_bgr), cv2.LINE_AA, _SHIFT)
 
     def _draw_ball(self, img: np.ndarray, outline: np.ndarray, center: np.ndarray,
-                   radius_px: float, lit: Any) -> None:
+                   radius_px: float, lit: Any, gain: float, center_cam: np.ndarray) -> None:
         color = np.asarray(self.config.ball_bgr, dtype=float)
+        if self.config.physical_shading:
+            self._draw_ball_lit(img, outline, center, radius_px, color * gain, gain, center_cam)
+            return
         if not self.config.shading:
             cv2.fillPoly(img, [np.round(outline * _SCALE).astype(np.int32)], lit(color),
                          cv2.LINE_AA, _SHIFT)
@@ -380,13 +506,88 @@ class FrameRenderer:
                    int(round(0.22 * radius_px * _SCALE)), lit(color * 0.65 + 255 * 0.35),
                    -1, cv2.LINE_AA, _SHIFT)
 
-    def _blur_ball(self, img: np.ndarray, scene: Scene, center_cam: np.ndarray,
-                   center_px: np.ndarray, radius_px: float) -> None:
-        assert scene.ball_velocity_world_mps is not None
-        half = 0.5 * self.config.exposure_s * np.asarray(scene.ball_velocity_world_mps, float)
-        ends = self._project_camera_frame(np.stack([
-            center_cam - self._world.rotation @ half, center_cam + self._world.rotation @ half]))
-        delta = ends[1] - ends[0]
+    def _box(self, center: np.ndarray, half: float) -> tuple[int, int, int, int] | None:
+        x0, y0 = max(int(center[0] - half), 0), max(int(center[1] - half), 0)
+        x1 = min(int(math.ceil(center[0] + half)) + 1, self.width)
+        y1 = min(int(math.ceil(center[1] + half)) + 1, self.height)
+        return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+    def _draw_ball_lit(self, img: np.ndarray, outline: np.ndarray, center: np.ndarray,
+                       radius_px: float, albedo: np.ndarray, gain: float,
+                       center_cam: np.ndarray) -> None:
+        """Per-pixel Lambert + Blinn-Phong shading of the sphere, blended at its anti-aliased
+        silhouette."""
+        cfg = self.config
+        box = self._box(center, radius_px + 3)
+        if box is None:
+            return
+        x0, y0, x1, y1 = box
+        alpha = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.fillPoly(alpha, [np.round((outline - (x0, y0)) * _SCALE).astype(np.int32)], 255,
+                     cv2.LINE_AA, _SHIFT)
+        ys, xs = np.mgrid[y0:y1, x0:x1].astype(np.float32)
+        dx, dy = (xs - center[0]) / radius_px, (ys - center[1]) / radius_px
+        rho = np.sqrt(dx * dx + dy * dy)
+        scale = np.maximum(rho, 1.0)
+        dx, dy = dx / scale, dy / scale
+        nz = np.sqrt(np.maximum(0.0, 1.0 - dx * dx - dy * dy))
+        light = self._world.rotation @ self._light_world
+        view = -center_cam / np.linalg.norm(center_cam)
+        half = light + view
+        half /= np.linalg.norm(half)
+        # Camera frame: x right, y down, z forward; the visible hemisphere faces -z.
+        diffuse = np.clip(dx * light[0] + dy * light[1] - nz * light[2], 0.0, 1.0)
+        spec = np.clip(dx * half[0] + dy * half[1] - nz * half[2], 0.0, 1.0) ** cfg.shininess
+        shade = cfg.ambient + (1.0 - cfg.ambient) * diffuse
+        color = shade[..., None] * albedo + (255.0 * gain * cfg.specular * spec)[..., None]
+        a = (alpha.astype(np.float32) / 255.0)[..., None]
+        roi = img[y0:y1, x0:x1]
+        roi[:] = np.clip(roi * (1.0 - a) + color * a, 0, 255).astype(np.uint8)
+
+    def _draw_shadow(self, img: np.ndarray, pose: PlatePose, ball_plate: np.ndarray,
+                     ball_radius_m: float, radius_px: float) -> None:
+        """The ball's soft shadow on the plate, cast along the light direction."""
+        cfg = self.config
+        light = pose.rotation.T @ (self._world.rotation @ self._light_world)
+        if light[2] <= 0.05:
+            return
+        centre = ball_plate - light * (ball_plate[2] / light[2])
+        e1 = light[:2] / max(float(np.hypot(*light[:2])), 1e-9)
+        e2 = np.array([-e1[1], e1[0]])
+        a = np.linspace(0, 2 * math.pi, 24, endpoint=False)
+        flat = centre[:2] + ball_radius_m * (np.outer(np.cos(a) / light[2], e1)
+                                             + np.outer(np.sin(a), e2))
+        pts = np.column_stack([flat, np.zeros(len(flat))]) @ pose.rotation.T + pose.translation_m
+        pix = self._project_camera_frame(pts)
+        sigma = max(cfg.shadow_softness * radius_px, 0.5)
+        lo, hi = pix.min(axis=0) - 3 * sigma, pix.max(axis=0) + 3 * sigma
+        box = self._box((lo + hi) / 2, float(np.max(hi - lo)) / 2)
+        if box is None:
+            return
+        x0, y0, x1, y1 = box
+        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.fillPoly(mask, [np.round((pix - (x0, y0)) * _SCALE).astype(np.int32)], 255,
+                     cv2.LINE_AA, _SHIFT)
+        # Two box filters approximate the Gaussian at a fraction of its cost (sigma² = 2(w²-1)/12).
+        w = max(1, int(round(math.sqrt(6 * sigma * sigma + 1))))
+        soft = cv2.blur(cv2.blur(mask, (w, w)), (w, w)).astype(np.float32)
+        factor = 1.0 - (cfg.shadow_strength / 255.0) * soft
+        roi = img[y0:y1, x0:x1]
+        roi[:] = (roi * factor[..., None]).astype(np.uint8)
+
+    def _image_velocity(self, scene: Scene, center_cam: np.ndarray) -> np.ndarray | None:
+        """The ball centre's image velocity (px/s), or None without a scene velocity."""
+        if scene.ball_velocity_world_mps is None:
+            return None
+        dt = 1e-3
+        step = self._world.rotation @ np.asarray(scene.ball_velocity_world_mps, float) * dt
+        ends = self._project_camera_frame(np.stack([center_cam - step / 2,
+                                                    center_cam + step / 2]))
+        return (ends[1] - ends[0]) / dt
+
+    def _blur_ball(self, img: np.ndarray, delta: np.ndarray, center_px: np.ndarray,
+                   radius_px: float) -> None:
+        """Motion blur: the ball's window averaged along its image path during the exposure."""
         length = float(np.hypot(*delta))
         if length < 1.0:
             return
@@ -397,17 +598,38 @@ class FrameRenderer:
         cv2.line(kernel, tuple(int(v) for v in np.round(p0)), tuple(int(v) for v in np.round(p1)),
                  1.0, 1, cv2.LINE_AA, _SHIFT)
         kernel /= kernel.sum()
-        r = int(math.ceil(radius_px)) + 2 * k + 2
-        x0, y0 = max(int(center_px[0]) - r, 0), max(int(center_px[1]) - r, 0)
-        x1, y1 = min(int(center_px[0]) + r + 1, self.width), min(int(center_px[1]) + r + 1,
-                                                                  self.height)
-        if x1 <= x0 or y1 <= y0:
+        box = self._box(center_px, math.ceil(radius_px) + 2 * k + 2)
+        if box is None:
             return
+        x0, y0, x1, y1 = box
         roi = img[y0:y1, x0:x1]
         roi[:] = cv2.filter2D(roi, -1, kernel, borderType=cv2.BORDER_REPLICATE)
 
+    def _rolling_shutter(self, img: np.ndarray, velocity_px: np.ndarray, center_px: np.ndarray,
+                         radius_px: float) -> float:
+        """Shift each row of the ball's window to where the ball was when that row was exposed;
+        returns the exposure time of the centre's row relative to the frame time."""
+        readout = self.config.rolling_shutter_s
+
+        def row_time(y: np.ndarray | float) -> np.ndarray | float:
+            return (np.asarray(y, np.float32) / self.height - 0.5) * readout
+
+        shift = float(np.hypot(*velocity_px)) * readout
+        box = self._box(center_px, radius_px + 4 + shift)
+        if box is None:
+            return float(row_time(center_px[1]))
+        x0, y0, x1, y1 = box
+        ys, xs = np.mgrid[y0:y1, x0:x1].astype(np.float32)
+        t = row_time(ys)
+        map_x = xs - x0 - velocity_px[0] * t
+        map_y = ys - y0 - velocity_px[1] * t
+        roi = img[y0:y1, x0:x1]
+        roi[:] = cv2.remap(roi.copy(), map_x.astype(np.float32), map_y.astype(np.float32),
+                           cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return float(row_time(center_px[1]))
+
     def _draw_occluder(self, img: np.ndarray, center: np.ndarray, radius_px: float,
-                       fraction: float, lit: Any) -> None:
+                       fraction: float, lit: Any, cover: _Cover | None = None) -> None:
         """A dark bar covering ``fraction`` of the ball's diameter from a random side."""
         angle = float(self._rng.uniform(0, 2 * math.pi))
         n = np.array([math.cos(angle), math.sin(angle)])
@@ -416,8 +638,43 @@ class FrameRenderer:
         far = edge + n * 1.5 * radius_px
         poly = np.array([edge + t * 1.5 * radius_px, far + t * 1.5 * radius_px,
                          far - t * 1.5 * radius_px, edge - t * 1.5 * radius_px])
-        cv2.fillPoly(img, [np.round(poly * _SCALE).astype(np.int32)], lit((45, 45, 50)),
-                     cv2.LINE_AA, _SHIFT)
+        shape = [("poly", poly)]
+        _draw_shapes(img, shape, lit((45, 45, 50)))
+        if cover is not None:
+            cover.add(shape)
+
+    def _draw_hand(self, img: np.ndarray, center: np.ndarray, radius_px: float, lit: Any,
+                   cover: _Cover | None) -> None:
+        """A skin-coloured hand reaching towards the ball: an arm, a palm and one to four
+        fingers; in half of the frames the fingertips lie over the ball."""
+        rng, r = self._rng, radius_px
+        phi = float(rng.uniform(0, 2 * math.pi))
+        u = np.array([math.cos(phi), math.sin(phi)])  # from the ball towards the palm
+        v = np.array([-u[1], u[0]])
+        over = rng.uniform() < 0.5
+        tip = float(rng.uniform(-0.9, 0.7) if over else rng.uniform(1.1, 4.0))
+        fingers = int(rng.integers(1, 5))
+        width = float(rng.uniform(0.75, 1.0)) * r
+        length = float(rng.uniform(2.5, 3.5)) * r
+        lateral = float(rng.uniform(-0.8, 0.8)) * r
+        offsets = lateral + (np.arange(fingers) - (fingers - 1) / 2) * width * 1.1
+        base = np.asarray(self.config.hand_bgr, dtype=float)
+        shapes: list[tuple[Any, ...]] = []
+        colors = []
+        for off in offsets:
+            t0 = center + u * (tip + float(rng.uniform(-0.3, 0.3))) * r + v * off
+            shapes.append(("line", t0, t0 + u * length, width))
+            colors.append(lit(base * float(rng.uniform(0.9, 1.05))))
+        # An adult palm is about 100 x 85 mm, a ping-pong ball 40 mm across.
+        palm = center + u * (tip * r + length + 2.2 * r) + v * lateral
+        shapes.append(("ellipse", palm, (2.5 * r, 2.1 * r), math.degrees(phi)))
+        colors.append(lit(base * 0.95))
+        shapes.append(("line", palm, palm + u * 14 * r, 2.6 * r))
+        colors.append(lit(base * 0.9))
+        for shape, color in zip(shapes, colors, strict=True):
+            _draw_shapes(img, [shape], color)
+        if cover is not None:
+            cover.add(shapes)
 
     @staticmethod
     def _draw_distractor(img: np.ndarray, kind: str, spec: Any, lit: Any) -> None:
@@ -435,3 +692,41 @@ class FrameRenderer:
             (x, y, r), color = spec
             cv2.circle(img, (int(x * _SCALE), int(y * _SCALE)), int(r * _SCALE), lit(color), -1,
                        cv2.LINE_AA, _SHIFT)
+
+
+def _draw_shapes(target: np.ndarray, shapes: list[tuple[Any, ...]], color: Any,
+                 offset: np.ndarray | None = None, line_type: int = cv2.LINE_AA) -> None:
+    """Draw polygons ("poly", points), round-capped thick lines ("line", p0, p1, width) and
+    filled ellipses ("ellipse", centre, half-axes, angle_deg) in pixel coordinates, shifted by
+    ``-offset``."""
+    o = np.zeros(2) if offset is None else offset
+    for shape in shapes:
+        kind = shape[0]
+        if kind == "poly":
+            cv2.fillPoly(target, [np.round((shape[1] - o) * _SCALE).astype(np.int32)], color,
+                         line_type, _SHIFT)
+        elif kind == "line":
+            p0, p1 = (tuple(int(v) for v in np.round((p - o) * _SCALE)) for p in shape[1:3])
+            cv2.line(target, p0, p1, color, max(1, int(round(shape[3]))), line_type, _SHIFT)
+        else:
+            c = tuple(int(v) for v in np.round((shape[1] - o) * _SCALE))
+            axes = tuple(int(round(a * _SCALE)) for a in shape[2])
+            cv2.ellipse(target, c, axes, shape[3], 0, 360, color, -1, line_type, _SHIFT)
+
+
+class _Cover:
+    """How much of the ball's silhouette the occluders drawn over it hide (a window mask)."""
+
+    def __init__(self, outline: np.ndarray, center: np.ndarray, radius_px: float) -> None:
+        self.origin = np.floor(center - radius_px - 2)
+        size = int(math.ceil(2 * radius_px + 5))
+        self.ball = np.zeros((size, size), np.uint8)
+        _draw_shapes(self.ball, [("poly", outline)], 1, self.origin, cv2.LINE_8)
+        self.hidden = np.zeros_like(self.ball)
+
+    def add(self, shapes: list[tuple[Any, ...]]) -> None:
+        _draw_shapes(self.hidden, shapes, 1, self.origin, cv2.LINE_8)
+
+    def fraction(self) -> float:
+        area = int(self.ball.sum())
+        return float((self.ball & self.hidden).sum()) / area if area else 0.0

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -32,8 +33,8 @@ from ballplate.calibration.color import ColorCalibration, hsv_mask
 from ballplate.calibration.file import Calibration
 from ballplate.calibration.plate import detect_plate_pose_aruco, pixel_to_plate, plate_to_pixel
 
-__all__ = ["BallLocator", "BallMeasurement", "Detection", "FrameError", "TrackerConfig",
-           "detect_ball", "validate_frame"]
+__all__ = ["BallLocator", "BallMeasurement", "Detection", "FrameError", "RadiusModel",
+           "TrackerConfig", "detect_ball", "validate_frame"]
 
 
 class FrameError(ValueError):
@@ -54,8 +55,20 @@ class TrackerConfig:
     """Typical apparent radius (pixels), used to score candidates; None to not score size."""
     min_circularity: float = 0.55
     """Smallest ``4π·area/perimeter²`` of a blob (1 for a disc, ~0.2 for a 1:10 strip)."""
-    min_visible_fraction: float = 0.45
-    """Smallest blob area relative to the disc of its enclosing circle (occlusion limit)."""
+    min_visible_fraction: float = 0.3
+    """Smallest share of the ball's outline that must be seen as its own edge, on one circle of
+    the expected radius (occlusion limit); a blob with less is reported not found."""
+    radius_model: RadiusModel | None = None
+    """The ball's apparent radius at each pixel (from the calibration's geometry); None to use
+    ``expected_radius_px`` everywhere (or only the radius gates when that is None too)."""
+    max_rival_support: float = 1.0
+    """A blob whose outline another, distinct circle explains nearly as well (this share of
+    the best circle's edge points or more) is ambiguous and reported not found."""
+    radius_tolerance: float = 0.15
+    """Relative deviation from the expected radius a fitted circle may have."""
+    edge_tolerance_px: float = 1.2
+    """Largest distance of an outline point from the fitted circle for it to count as the
+    ball's edge (pixels)."""
     roi_half_size_px: int = 48
     """Half side of the search window around a predicted position (pixels)."""
     coarse_scale: int = 2
@@ -91,6 +104,15 @@ class TrackerConfig:
         if self.morph_kernel_px < 1 or self.morph_kernel_px % 2 == 0:
             raise ValueError(f"TrackerConfig.morph_kernel_px must be odd and >= 1, "
                              f"got {self.morph_kernel_px!r}")
+        if self.radius_model is not None and not isinstance(self.radius_model, RadiusModel):
+            raise ValueError(f"TrackerConfig.radius_model must be a RadiusModel or None, "
+                             f"got {type(self.radius_model).__name__}")
+        if not (0 < self.radius_tolerance < 1):
+            raise ValueError(f"TrackerConfig.radius_tolerance must be in (0, 1), "
+                             f"got {self.radius_tolerance!r}")
+        if not (0.2 <= self.edge_tolerance_px <= 5):
+            raise ValueError(f"TrackerConfig.edge_tolerance_px must be in [0.2, 5], "
+                             f"got {self.edge_tolerance_px!r}")
         if not (0 <= self.min_confidence < 1):
             raise ValueError(f"TrackerConfig.min_confidence must be in [0, 1), "
                              f"got {self.min_confidence!r}")
@@ -146,13 +168,189 @@ def _kernel(size: int) -> np.ndarray:
     return k
 
 
-_Blob = tuple[float, np.ndarray, float, float, float]
+@dataclass(frozen=True)
+class RadiusModel:
+    """The ball's apparent radius at each pixel, from the camera and the plate's pose.
+
+    A ball resting on the plate has its centre on the plane one ball radius above the plate; the
+    pixel's viewing ray meets that plane at depth ``z``, and the ball appears with radius
+    ``f·R/z`` (pinhole; the lens distortion changes it by under 2 % on the simulated rig).
+    """
+
+    focal_px: float
+    """Mean focal length (pixels)."""
+    principal_px: tuple[float, float]
+    """Principal point (cx, cy), pixels."""
+    normal_cam: tuple[float, float, float]
+    """Unit normal of the plane of ball centres, camera frame."""
+    offset_m: float
+    """``normal · X`` of the points X of that plane (metres)."""
+    ball_radius_m: float
+    """Ball radius (metres)."""
+
+    @classmethod
+    def of(cls, calibration: Calibration, tilt_rad: Sequence[float] | None = None
+           ) -> RadiusModel:
+        """The model of a calibrated rig at a plate tilt (level when None)."""
+        K = calibration.camera.camera_matrix
+        pose = calibration.plate.pose(tilt_rad)
+        n = pose.rotation[:, 2]
+        r = calibration.plate.ball_radius_m
+        offset = float(n @ pose.translation_m) + r
+        return cls(float((K[0, 0] + K[1, 1]) / 2), (float(K[0, 2]), float(K[1, 2])),
+                   (float(n[0]), float(n[1]), float(n[2])), offset, r)
+
+    def radius_px(self, u: float, v: float) -> float:
+        """Apparent radius (pixels) of the ball whose centre images at pixel (u, v)."""
+        f, (cx, cy) = self.focal_px, self.principal_px
+        nx, ny, nz = self.normal_cam
+        dot = nx * (u - cx) / f + ny * (v - cy) / f + nz
+        if abs(dot) < 1e-6:
+            return float("nan")
+        z = self.offset_m / dot
+        return f * self.ball_radius_m / z if z > 0 else float("nan")
 
 
-def _best_blob(bgr: np.ndarray, cfg: TrackerConfig, scale: float,
-               prefer_px: np.ndarray | None) -> _Blob | None:
-    """Best ball candidate in a BGR window: (score, centre, radius, circularity, visible), in
-    window pixels of this ``scale`` (1 = full resolution)."""
+class _Circle(NamedTuple):
+    """A ball candidate in window pixels of one scale."""
+
+    confidence: float
+    centre: np.ndarray
+    radius: float
+    circularity: float
+    arc_fraction: float
+
+
+def _circumcircles(a: np.ndarray, b: np.ndarray, c: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (m, 2) and radii (m,) of the circles through point triples (NaN if collinear)."""
+    ax, ay, bx, by, cx, cy = a[:, 0], a[:, 1], b[:, 0], b[:, 1], c[:, 0], c[:, 1]
+    d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+        ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+        uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+    centres = np.column_stack([ux, uy])
+    return centres, np.hypot(ax - ux, ay - uy)
+
+
+def _arc_fraction(points: np.ndarray, centre: np.ndarray, bins: int = 36) -> float:
+    """Share of the circle's angular sectors that hold at least one of ``points``."""
+    if len(points) == 0:
+        return 0.0
+    angles = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0])
+    occupied = np.unique(((angles + math.pi) * (bins / (2 * math.pi))).astype(int) % bins)
+    return len(occupied) / bins
+
+
+def _curved_like_ball(pts: np.ndarray, r_lo: float, r_hi: float, orientation: float
+                      ) -> np.ndarray:
+    """Which outline points bend like the ball's edge: convex, with a local radius (of the
+    circle through the points half a ball radius before and after) near the ball's. Straight
+    edges (a finger's side, the frame border), tight tips and concave joints are left out."""
+    n = len(pts)
+    k = max(3, int(round(0.25 * (r_lo + r_hi))))
+    if 2 * k >= n:
+        return np.zeros(n, bool)
+    a, c = np.roll(pts, k, axis=0), np.roll(pts, -k, axis=0)
+    ab, bc, ca = pts - a, c - pts, a - c
+    cross = ab[:, 0] * bc[:, 1] - ab[:, 1] * bc[:, 0]
+    lengths = np.hypot(*ab.T) * np.hypot(*bc.T) * np.hypot(*ca.T)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        local = lengths / (2 * np.abs(cross))
+    return (cross * orientation > 0) & (local >= 0.65 * r_lo) & (local <= 1.5 * r_hi)
+
+
+def _runs(flags: np.ndarray, curved: np.ndarray, min_run: int, max_gap: int = 2
+          ) -> np.ndarray:
+    """The flags that belong to cyclic runs (gaps of up to ``max_gap`` unset flags bridged)
+    holding at least ``min_run`` ``curved`` points: a straight edge that happens to touch the
+    circle is no run of the ball's edge, the ends of a real run (near an occluder's corner,
+    where the local curvature is not the ball's) still are."""
+    n = len(flags)
+    if flags.all():
+        return flags.copy() if (flags & curved).sum() >= min_run else np.zeros(n, bool)
+    if not flags.any():
+        return flags.copy()
+    # Start the scan at an unset flag so that no run wraps around the end.
+    first = int(np.argmin(flags))
+    f = np.roll(flags, -first)
+    c = np.cumsum(np.roll(curved, -first) & f)
+    idx = np.flatnonzero(f)
+    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks, [len(idx) - 1]])
+    keep = np.zeros(n, bool)
+    for a, b in zip(starts, ends, strict=True):
+        lo, hi = idx[a], idx[b]
+        if c[hi] - (c[lo - 1] if lo > 0 else 0) >= min_run:
+            keep[idx[a:b + 1]] = True
+    return np.roll(keep, first)
+
+
+def _ransac_circle(pts: np.ndarray, curved: np.ndarray, r_lo: float, r_hi: float, tol: float
+                   ) -> tuple[np.ndarray, float, np.ndarray, float] | None:
+    """The circle of radius in [r_lo, r_hi] that the longest runs of the outline lie on.
+
+    Hypotheses are circles through triples of ball-like curved points spaced along the outline
+    (the ball's own edge is one contiguous run of it, or two when a finger lies across it);
+    deterministic, so the tracker stays a pure function. A circle is scored by its inliers
+    (within ``tol``) that form runs of at least a sixth of a radian of arc, so a circle through
+    pieces of different things (part of the ball's edge and a finger's tip) loses to the circle
+    of one whole edge. Returns centre, radius and the run inliers after least-squares refits.
+    """
+    n = len(pts)
+    mean_r = 0.5 * (r_lo + r_hi)
+    starts = np.flatnonzero(curved)
+    starts = starts[::max(1, len(starts) // 40)]
+    hyps = []
+    for span in (0.6, 1.0):
+        k = max(2, int(round(span * mean_r)))  # outline points are ~1 px apart
+        if 2 * k >= n:
+            continue
+        t = np.column_stack([starts, (starts + k) % n, (starts + 2 * k) % n])
+        hyps.append(t[curved[t[:, 1]] & curved[t[:, 2]]])
+    if not hyps:
+        return None
+    idx = np.concatenate(hyps)
+    if len(idx) == 0:
+        return None
+    centres, radii = _circumcircles(pts[idx[:, 0]], pts[idx[:, 1]], pts[idx[:, 2]])
+    ok = np.isfinite(radii) & (radii >= r_lo) & (radii <= r_hi)
+    if not ok.any():
+        return None
+    centres, radii = centres[ok], radii[ok]
+    dist = np.hypot(pts[None, :, 0] - centres[:, 0:1], pts[None, :, 1] - centres[:, 1:2])
+    inliers = np.abs(dist - radii[:, None]) < tol
+    min_run = max(6, int(round(mean_r / 6)))
+    scored = []
+    for h in np.argsort(-inliers.sum(axis=1))[:8]:
+        run = _runs(inliers[h], curved, min_run)
+        scored.append((int(run.sum()), h, run))
+    scored.sort(key=lambda item: -item[0])
+    best_count, h, mask = scored[0]
+    if best_count == 0:
+        return None
+    centre, radius = centres[h], float(radii[h])
+    # Support of the best circle elsewhere: another explanation of the outline as good as
+    # this one makes the blob ambiguous.
+    rival = max((c for c, g, _ in scored[1:]
+                 if np.hypot(*(centres[g] - centre)) > 0.15 * mean_r), default=0)
+    for _ in range(2):
+        if mask.sum() < 6:
+            break
+        fit = _kasa(pts[mask])
+        if fit is None or not (r_lo <= fit[1] <= r_hi):
+            break
+        centre, radius = fit
+        mask = _runs(np.abs(np.hypot(*(pts - centre).T) - radius) < tol, curved, min_run)
+    return centre, radius, mask, rival / best_count
+
+
+def _best_blob(bgr: np.ndarray, cfg: TrackerConfig, scale: float, origin: np.ndarray,
+               radius_model: RadiusModel | None, prefer_px: np.ndarray | None) -> _Circle | None:
+    """Best ball candidate in a BGR window at ``scale`` (1 = full resolution) whose top-left
+    corner is full-resolution pixel ``origin``; positions in window pixels of this scale."""
     hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
     mask = hsv_mask(hsv, cfg.color)
     if cfg.morph_kernel_px > 1 and scale >= 1:
@@ -161,56 +359,92 @@ def _best_blob(bgr: np.ndarray, cfg: TrackerConfig, scale: float,
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     r_min, r_max = cfg.min_radius_px * scale, cfg.max_radius_px * scale
-    area_min = cfg.min_visible_fraction * math.pi * r_min**2
-    area_max = math.pi * r_max**2 * 1.1
-    best = None
+    # The smallest visible arc of the smallest ball still spans a chord of ~r·1.2.
+    area_min = 0.2 * math.pi * r_min**2
+    best: _Circle | None = None
+    best_score = -math.inf
+    tol = cfg.edge_tolerance_px * max(scale, 0.5)
     for contour in contours:
-        m = cv2.moments(contour)
-        area = m["m00"]
-        if not (area_min <= area <= area_max):
+        area = cv2.contourArea(contour)
+        if area < area_min or len(contour) < 10:
             continue
-        (ex, ey), r_enc = cv2.minEnclosingCircle(contour)
-        if not (r_min <= r_enc <= r_max * 1.1):
+        x, y, w, h = cv2.boundingRect(contour)
+        if max(w, h) < 1.2 * r_min:
+            continue
+        r_lo, r_hi = r_min, r_max
+        expected = None
+        if radius_model is not None or cfg.expected_radius_px is not None:
+            bx, by = origin + (np.array([x + w / 2, y + h / 2]) / scale)
+            expected = (radius_model.radius_px(float(bx), float(by)) if radius_model is not None
+                        else cfg.expected_radius_px)
+            if expected is None or not math.isfinite(expected):
+                continue
+            expected *= scale
+            r_lo = max(r_lo, expected * (1 - cfg.radius_tolerance))
+            r_hi = min(r_hi, expected * (1 + cfg.radius_tolerance))
+            if r_lo > r_hi:
+                continue
+        if max(w, h) < 1.2 * r_lo:
+            continue
+        # Pixel-centre contours run half a pixel inside the blob's edge.
+        pts = contour.reshape(-1, 2).astype(np.float64)
+        curved = _curved_like_ball(pts, r_lo, r_hi, cv2.contourArea(contour, True))
+        if curved.sum() < 8:
+            continue
+        fit = _ransac_circle(pts, curved, r_lo - 0.5 * min(scale, 1), r_hi, tol)
+        if fit is None:
+            continue
+        centre, radius, inliers, rival = fit
+        if rival > cfg.max_rival_support:
+            continue
+        radius += 0.5 * min(scale, 1)
+        arc = _arc_fraction(pts[inliers], centre)
+        if arc < cfg.min_visible_fraction:
             continue
         perimeter = cv2.arcLength(contour, True)
-        circularity = 4 * math.pi * area / (perimeter * perimeter) if perimeter > 0 else 0.0
-        # Pixel-centre contours shrink a disc by about half a pixel all round.
-        visible = min(1.0, area / (math.pi * max(r_enc - 0.5, 0.5) ** 2))
-        if visible < cfg.min_visible_fraction:
-            continue
-        if circularity < cfg.min_circularity and visible > 0.9:
-            continue  # a full blob that is not round (a strip, a blot)
-        centre, radius = _centre(contour, mask, np.array([ex, ey]), r_enc, visible, scale)
-        circ_score = min(1.0, circularity / 0.85)
-        size_score = 1.0
-        if cfg.expected_radius_px is not None:
-            ratio = radius / (cfg.expected_radius_px * scale)
-            size_score = min(ratio, 1 / ratio) ** 0.5
-        confidence = circ_score * min(1.0, visible / 0.9) * size_score
+        circularity = min(1.0, 4 * math.pi * area / (perimeter * perimeter)) \
+            if perimeter > 0 else 0.0
+        residual = np.hypot(*(pts - centre).T) - (radius - 0.5 * min(scale, 1))
+        cut = float(np.mean(residual < -2 * tol))
+        hull = cv2.contourArea(cv2.convexHull(contour))
+        solidity = area / hull if hull > 0 else 0.0
+        if scale >= 1 and cut < 0.03 and solidity > 0.95 and \
+                circularity >= cfg.min_circularity:
+            whole = _whole_ball_centre(mask[y:y + h, x:x + w], pts - (x, y), radius)
+            if whole is not None:
+                # A whole (possibly motion-blurred) ball: the centroid of its pixels is the most
+                # precise centre, and the middle of the blur streak.
+                centre = whole + (x, y)
+        confidence = min(1.0, arc / 0.9)
+        if expected is not None:
+            ratio = radius / expected
+            confidence *= min(ratio, 1 / ratio) ** 0.5
         score = confidence
         if prefer_px is not None:
             score -= 0.2 * float(np.hypot(*(centre - prefer_px))) / (cfg.roi_half_size_px * scale)
-        if best is None or score > best[0]:
-            best = (score, centre, radius, min(circularity, 1.0), visible, confidence)
-    if best is None:
+        if score > best_score:
+            best_score = score
+            best = _Circle(confidence, centre, radius, circularity, arc)
+    return best
+
+
+def _whole_ball_centre(mask: np.ndarray, outline: np.ndarray, radius: float
+                       ) -> np.ndarray | None:
+    """The centroid of a blob if it is the whole ball, possibly smeared by motion blur into a
+    stadium (a disc swept along a streak): its area gives the streak's length, and every outline
+    point must lie between the ball's radius and the radius plus half the streak from the
+    centroid. None for anything else (a ball merged with a finger, a cut disc)."""
+    m = cv2.moments(mask, binaryImage=True)
+    if m["m00"] <= 0:
         return None
-    return best[5], best[1], best[2], best[3], best[4]
-
-
-def _centre(contour: np.ndarray, mask: np.ndarray, enclosing_centre: np.ndarray, r_enc: float,
-            visible: float, scale: float) -> tuple[np.ndarray, float]:
-    """Sub-pixel centre and radius of one candidate blob (window pixels)."""
-    if scale < 1:
-        return enclosing_centre, r_enc  # coarse pass: only where to look
-    fit_centre, fit_radius, cut = _fit_outline(contour, enclosing_centre, r_enc, visible)
-    if visible > 0.9 and cut < 0.03:
-        # Whole disc: the centroid of its pixels is the most precise centre.
-        x, y, w, h = cv2.boundingRect(contour)
-        m = cv2.moments(mask[y:y + h, x:x + w], binaryImage=True)
-        if m["m00"] > 0:
-            return (np.array([x + m["m10"] / m["m00"], y + m["m01"] / m["m00"]]),
-                    math.sqrt(m["m00"] / math.pi))
-    return fit_centre, fit_radius
+    centroid = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+    streak = max(0.0, (m["m00"] - math.pi * radius**2) / (2 * radius))
+    if streak > radius:
+        return None
+    d = np.hypot(*(outline - centroid).T) + 0.5
+    if d.max() > radius + streak / 2 + 1.5 or d.min() < radius - 1.5:
+        return None
+    return centroid
 
 
 def _kasa(points: np.ndarray) -> tuple[np.ndarray, float] | None:
@@ -229,39 +463,6 @@ def _kasa(points: np.ndarray) -> tuple[np.ndarray, float] | None:
     return (centre + mean, float(np.sqrt(r2))) if r2 > 0 else None
 
 
-def _fit_outline(contour: np.ndarray, enclosing_centre: np.ndarray, r_enc: float,
-                 visible: float) -> tuple[np.ndarray, float, float]:
-    """Circle through the part of a blob's outline that is the ball's own edge.
-
-    Whatever hides part of the ball (a rim, a hand) cuts into the disc, so its edge lies inside
-    the ball's circle. Starting from the points near the enclosing circle (or all points for a
-    nearly whole blob), the fit is repeated without the points more than a pixel inside it.
-    Returns the centre, the radius and the share of outline points found cut away.
-    """
-    pts = contour.reshape(-1, 2).astype(np.float64)
-    keep = pts[np.hypot(*(pts - enclosing_centre).T) > r_enc - 2.0] if visible < 0.9 else pts
-    fit = _kasa(keep) if len(keep) >= 8 else None
-    if fit is None:
-        return enclosing_centre, r_enc + 0.5, 1.0
-    for _ in range(4):
-        residual = np.hypot(*(pts - fit[0]).T) - fit[1]
-        inside = residual < -1.0
-        if not inside.any() or (~inside).sum() < 8:
-            break
-        refit = _kasa(pts[~inside])
-        if refit is None:
-            break
-        moved = np.hypot(*(refit[0] - fit[0])) > 1e-3
-        fit = refit
-        if not moved:
-            break
-    residual = np.hypot(*(pts - fit[0]).T) - fit[1]
-    if np.hypot(*(fit[0] - enclosing_centre)) > 0.5 * r_enc:
-        return enclosing_centre, r_enc + 0.5, 1.0
-    # Pixel-centre contours run half a pixel inside the blob's edge.
-    return fit[0], fit[1] + 0.5, float(np.mean(residual < -1.0))
-
-
 def _window(center: Sequence[float], half: int, width: int, height: int
             ) -> tuple[int, int, int, int]:
     x0 = max(int(round(center[0])) - half, 0)
@@ -272,45 +473,48 @@ def _window(center: Sequence[float], half: int, width: int, height: int
 
 
 def _detect_window(image: np.ndarray, cfg: TrackerConfig, center: Sequence[float], half: int,
-                   used_roi: bool) -> Detection | None:
+                   used_roi: bool, radius_model: RadiusModel | None) -> Detection | None:
     h, w = image.shape[:2]
     x0, y0, x1, y1 = _window(center, half, w, h)
     if x1 - x0 < 4 or y1 - y0 < 4:
         return None
     prefer = np.array([center[0] - x0, center[1] - y0], dtype=float)
-    found = _best_blob(image[y0:y1, x0:x1], cfg, 1.0, prefer)
-    if found is None or found[0] < cfg.min_confidence:
+    found = _best_blob(image[y0:y1, x0:x1], cfg, 1.0, np.array([x0, y0], float), radius_model,
+                       prefer)
+    if found is None or found.confidence < cfg.min_confidence:
         return None
-    confidence, centre, radius, circularity, visible = found
-    return Detection(True, centre + np.array([x0, y0]), radius, confidence, circularity, visible,
-                     used_roi)
+    return Detection(True, found.centre + np.array([x0, y0]), found.radius, found.confidence,
+                     found.circularity, found.arc_fraction, used_roi)
 
 
 def detect_ball(image: np.ndarray, config: TrackerConfig,
-                predicted_px: Sequence[float] | None = None) -> Detection:
+                predicted_px: Sequence[float] | None = None,
+                radius_model: RadiusModel | None = None) -> Detection:
     """Find the ball in a BGR frame (pure function of its arguments).
 
     With ``predicted_px`` the window of ``roi_half_size_px`` around it is searched first; the whole
-    frame is searched when there is no prediction or the window holds no ball.
+    frame is searched when there is no prediction or the window holds no ball. ``radius_model``
+    (default: the config's) gives the ball's apparent radius at each pixel.
     """
     image = validate_frame(image)
     h, w = image.shape[:2]
     cfg = config
+    model = radius_model if radius_model is not None else cfg.radius_model
     margin = cfg.roi_half_size_px
     if predicted_px is not None and np.all(np.isfinite(predicted_px)) and \
             -margin <= predicted_px[0] < w + margin and -margin <= predicted_px[1] < h + margin:
-        det = _detect_window(image, cfg, predicted_px, cfg.roi_half_size_px, True)
+        det = _detect_window(image, cfg, predicted_px, cfg.roi_half_size_px, True, model)
         if det is not None:
             return det
     s = cfg.coarse_scale
     small = image if s == 1 else cv2.resize(image, (w // s, h // s),
                                             interpolation=cv2.INTER_AREA)
-    coarse = _best_blob(small, cfg, 1.0 / s, None)
+    coarse = _best_blob(small, cfg, 1.0 / s, np.zeros(2), model, None)
     if coarse is None:
         return Detection.not_found()
-    centre = coarse[1] * s + (s - 1) / 2
-    half = int(math.ceil(coarse[2] * s * 1.5)) + 6
-    det = _detect_window(image, cfg, centre, half, False)
+    centre = coarse.centre * s + (s - 1) / 2
+    half = int(math.ceil(coarse.radius * s * 1.6)) + 6
+    det = _detect_window(image, cfg, centre, half, False, model)
     return det if det is not None else Detection.not_found()
 
 
@@ -366,6 +570,7 @@ class BallLocator:
         settings: dict[str, object] = {
             "color": calibration.color, "min_radius_px": max(2.0, 0.6 * min(radii)),
             "max_radius_px": 1.5 * max(radii), "expected_radius_px": expected,
+            "radius_model": RadiusModel.of(calibration),
             "roi_half_size_px": int(max(24, math.ceil(2.2 * max(radii))))}
         settings.update(overrides)
         return TrackerConfig(**settings)  # type: ignore[arg-type]
@@ -384,7 +589,12 @@ class BallLocator:
     def locate(self, image: np.ndarray, tilt_rad: Sequence[float] | None = None
                ) -> BallMeasurement:
         """The ball's plate-frame position in this frame (``found=False`` when not seen)."""
-        det = detect_ball(image, self.config, self.predicted_px())
+        if tilt_rad is None and self.tilt_source is not None:
+            tilt_rad = self.tilt_source()
+        model = None
+        if self.config.radius_model is not None:
+            model = RadiusModel.of(self.calibration, tilt_rad)
+        det = detect_ball(image, self.config, self.predicted_px(), model)
         if not det.found:
             self.reset()
             return BallMeasurement(False, np.full(2, np.nan), 0.0, det)
@@ -400,8 +610,6 @@ class BallLocator:
             if found is not None:
                 pose, measured = found[0], True
         if pose is None:
-            if tilt_rad is None and self.tilt_source is not None:
-                tilt_rad = self.tilt_source()
             pose = plate.pose(tilt_rad)
         position = pixel_to_plate(det.center_px, self.calibration.camera, pose,
                                   plate.ball_radius_m)
