@@ -6,14 +6,24 @@ rendering time, position error against ground truth, detection rate on the robus
 The baseline, timed on the same frames in the same run, is the plain pipeline of
 shared/notes/MEASURED.md: BGR->HSV, inRange, moments of the full frame (no morphology, no gates,
 no sub-pixel refinement, no plate mapping). Times are medians and 99th percentiles per frame.
+
+The realistic part (issue 14) renders ``RenderConfig.realistic()`` frames (shading, specular
+highlight, soft shadow, motion blur, noise, lighting changes, vignetting, MJPEG), calibrates the
+colour on the first frame as a user would (``calibrate_color`` at the ball's centre), and compares
+the tracker with the issue-5 tracker (``benchmarks/_tracker_issue5.py``, the code as it was) on
+the same frames: clear frames, a dark arm over 60 % of the ball, ball-coloured hands in every
+frame (their fingers over the ball in half), a 20 ms rolling shutter, and frames without a ball.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -21,10 +31,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from ballplate.calibration.color import calibrate_color  # noqa: E402
 from ballplate.calibration.file import default_calibration  # noqa: E402
 from ballplate.calibration.plate import plate_rotation  # noqa: E402
 from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene  # noqa: E402
-from ballplate.deploy.tracker import BallLocator, detect_ball  # noqa: E402
+from ballplate.deploy.tracker import BallLocator, RadiusModel, detect_ball  # noqa: E402
 
 ROBUST = RenderConfig(noise_std=4.0, gain_range=(0.6, 1.3), gradient_levels=35.0,
                       exposure_s=0.008, distractors=5, occlusion_fraction=(0.0, 0.35), seed=7)
@@ -64,14 +75,133 @@ def baseline(image: np.ndarray, lower, upper) -> tuple[float, float] | None:
     return m["m10"] / m["m00"], m["m01"] / m["m00"]
 
 
+def _issue5_tracker():
+    """The tracker as issue 5 left it (the baseline of the realistic comparison)."""
+    path = Path(__file__).with_name("_tracker_issue5.py")
+    spec = importlib.util.spec_from_file_location("_tracker_issue5", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+REALISTIC_SETS = {
+    "clear": RenderConfig.realistic(hand_probability=0.0, seed=21),
+    "60 % under a dark arm": RenderConfig.realistic(hand_probability=0.0,
+                                                    occlusion_fraction=(0.6, 0.6), seed=22),
+    "ball-coloured hand in view": RenderConfig.realistic(hand_probability=1.0, seed=23),
+    "rolling shutter 20 ms": RenderConfig.realistic(hand_probability=0.0, rolling_shutter_s=0.02,
+                                                    seed=24),
+}
+
+
+def realistic(n: int) -> dict:
+    """Detection and accuracy of both trackers on realistic frames, and the timings."""
+    cal0 = default_calibration()
+    first, truth = FrameRenderer(cal0, RenderConfig.realistic(hand_probability=0.0,
+                                                              seed=20)).render(scenes(1, 20)[0])
+    color = calibrate_color(first, truth.ball_center_px, 6)
+    cal = replace(cal0, color=color)
+    old = _issue5_tracker()
+    old_cfg = old.BallLocator(cal).config
+    new_cfg = BallLocator(cal).config
+    out: dict = {"color": [list(color.hsv_lower), list(color.hsv_upper)], "sets": {}}
+    for name, rc in REALISTIC_SETS.items():
+        renderer = FrameRenderer(cal, rc)
+        frames = [(s, *renderer.render(s)) for s in scenes(n, 30 + len(name), speed=0.4)]
+        row = {}
+        for label, fn in (("issue 5", lambda im, s: old.detect_ball(im, old_cfg)),
+                          ("this", lambda im, s: detect_ball(
+                              im, new_cfg, None, RadiusModel.of(cal, s.tilt_rad)))):
+            errors, found = [], 0
+            for s, image, t in frames:
+                d = fn(image, s)
+                if d.found:
+                    found += 1
+                    errors.append(float(np.hypot(*(d.center_px - t.ball_center_seen_px))))
+            e = np.array(errors) if errors else np.array([np.nan])
+            row[label] = {"found": found / n, "p95_px": float(np.percentile(e, 95)),
+                          "within_3px": float(np.sum(e <= 3.0)) / n,
+                          "off_3px_while_found": int(np.sum(e > 3.0)),
+                          "max_px": float(np.nanmax(e))}
+        covered = [t.covered_fraction for _, _, t in frames]
+        row["covered_mean"] = float(np.mean(covered))
+        out["sets"][name] = row
+    renderer = FrameRenderer(cal, RenderConfig.realistic(hand_probability=0.3, seed=25))
+    empty = [renderer.render(s)[0] for s in scenes(n, 26, visible=False)]
+    out["false_detections"] = {
+        "issue 5": sum(old.detect_ball(im, old_cfg).found for im in empty),
+        "this": sum(detect_ball(im, new_cfg).found for im in empty)}
+    clear_renderer = FrameRenderer(cal, REALISTIC_SETS["clear"])
+    clear_scenes = scenes(n, 27, speed=0.4)
+    frames = [clear_renderer.render(s) for s in clear_scenes]
+    images = [f[0] for f in frames]
+    predicted = [t.ball_center_px + np.array([3.0, -2.0]) for _, t in frames]
+    lo, hi = color.hsv_lower, color.hsv_upper
+    idx = list(range(n))
+    t_base = timed(lambda im: baseline(im, lo, hi), images)
+    t_old_full = timed(lambda im: old.detect_ball(im, old_cfg), images)
+    t_old_roi = timed(lambda i: old.detect_ball(images[i], old_cfg, predicted[i]), idx)
+    t_full = timed(lambda im: detect_ball(im, new_cfg), images)
+    t_roi = timed(lambda i: detect_ball(images[i], new_cfg, predicted[i]), idx)
+    hand_renderer = FrameRenderer(cal, REALISTIC_SETS["ball-coloured hand in view"])
+    hand_images = [hand_renderer.render(s)[0] for s in clear_scenes]
+    t_old_hand = timed(lambda im: old.detect_ball(im, old_cfg), hand_images)
+    t_hand = timed(lambda im: detect_ball(im, new_cfg), hand_images)
+    t_render = timed(clear_renderer.render, clear_scenes)
+    t_render_hand = timed(FrameRenderer(cal, RenderConfig.realistic(
+        hand_probability=1.0, rolling_shutter_s=0.02, seed=28)).render, clear_scenes)
+    out["times_ms"] = {k: {"median": float(np.median(v)), "p99": float(np.percentile(v, 99))}
+                       for k, v in (("baseline", t_base), ("issue 5 full", t_old_full),
+                                    ("issue 5 roi", t_old_roi), ("full", t_full),
+                                    ("roi", t_roi), ("issue 5 full, hands", t_old_hand),
+                                    ("full, hands", t_hand), ("render realistic", t_render),
+                                    ("render realistic + hand + rolling shutter",
+                                     t_render_hand))}
+    return out
+
+
+def print_realistic(r: dict) -> None:
+    print(f"\nrealistic frames (issue 14), colour calibrated on the first frame: HSV "
+          f"{tuple(r['color'][0])} .. {tuple(r['color'][1])}")
+    t = r["times_ms"]
+    for k, v in t.items():
+        ratio = ""
+        if k in ("full", "roi", "full, hands"):
+            ref = {"full": "issue 5 full", "roi": "issue 5 roi",
+                   "full, hands": "issue 5 full, hands"}[k]
+            ratio = f"  = {v['median'] / t[ref]['median']:.2f}x issue-5 tracker"
+        print(f"  {k:44s} median {v['median']:.3f} ms, p99 {v['p99']:.3f} ms{ratio}")
+    print(f"  {'set':28s} {'tracker':8s} {'found':>7s} {'p95 px':>7s} {'<=3 px':>7s} "
+          f"{'>3 px':>6s} {'max px':>7s}")
+    for name, row in r["sets"].items():
+        for label in ("issue 5", "this"):
+            m = row[label]
+            print(f"  {name:28s} {label:8s} {m['found']:7.1%} {m['p95_px']:7.2f} "
+                  f"{m['within_3px']:7.1%} {m['off_3px_while_found']:6d} {m['max_px']:7.1f}")
+    f = r["false_detections"]
+    print(f"  frames without a ball (hands in 30 %): false detections issue 5 {f['issue 5']}, "
+          f"this {f['this']}")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=300)
     p.add_argument("--threads", type=int, default=1,
                    help="cv2.setNumThreads (-1 = OpenCV default, 0 = no threading)")
     p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--realistic-only", action="store_true",
+                   help="only the realistic-frame comparison (issue 14)")
     args = p.parse_args(argv)
     cv2.setNumThreads(args.threads)
+    print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} "
+          f"{os.getloadavg()[2]:.2f}")
+    if args.realistic_only:
+        r = realistic(args.frames)
+        print_realistic(r)
+        if args.json:
+            args.json.write_text(json.dumps(r, indent=2))
+        return 0
     cal = default_calibration()
     n = args.frames
     locator = BallLocator(cal)
@@ -145,8 +275,11 @@ def main(argv: list[str] | None = None) -> int:
           f"{np.percentile(robust_errors, 95) * 1e3:.2f} mm")
     print(f"frames without a ball (robustness set): tracker false detections {false_hits}/{n}; "
           f"baseline 'found' something in {base_false}/{n}")
+    r = realistic(args.frames)
+    print_realistic(r)
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
     if args.json:
-        args.json.write_text(json.dumps({
+        args.json.write_text(json.dumps({"realistic": r,
             "baseline_ms": b, "tracker_full_ms": float(np.median(t_full)),
             "tracker_roi_ms": float(np.median(t_roi)),
             "locator_ms": float(np.median(t_locate)), "render_ms": float(np.median(t_render)),

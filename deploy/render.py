@@ -229,6 +229,9 @@ class GroundTruth:
     row_time_s: float = 0.0
     """With a rolling shutter: when the row of the ball's centre was exposed, relative to the
     frame's time (the ball is seen where it was then)."""
+    ball_center_seen_px: np.ndarray | None = None
+    """Where the image shows the ball's centre: ``ball_center_px`` with a global shutter, the
+    centre at ``row_time_s`` with a rolling one."""
 
 
 class FrameRenderer:
@@ -420,6 +423,7 @@ class FrameRenderer:
         truth_center = np.full(2, np.nan)
         radius_px = float("nan")
         visible_fraction, covered, row_time = 1.0, 0.0, 0.0
+        seen_center: np.ndarray | None = None
         silhouette = self.ball_silhouette(center_cam, scene.ball_radius_m) \
             if scene.ball_visible else None
         hand = bool(cfg.hand_probability > 0 and rng.uniform() < cfg.hand_probability)
@@ -434,6 +438,7 @@ class FrameRenderer:
                 self._blur_ball(img, velocity_px * cfg.exposure_s, truth_center, radius_px)
             if cfg.rolling_shutter_s > 0 and velocity_px is not None:
                 row_time = self._rolling_shutter(img, velocity_px, truth_center, radius_px)
+                seen_center = truth_center + velocity_px * row_time
             lo, hi = cfg.occlusion_fraction
             cover = _Cover(outline_px, truth_center, radius_px) if hi > 0 or hand else None
             if hi > 0:
@@ -447,7 +452,9 @@ class FrameRenderer:
         elif hand:
             centre = np.array([rng.uniform(0.2, 0.8) * self.width,
                                rng.uniform(0.2, 0.8) * self.height])
-            self._draw_hand(img, centre, 14.0, lit, None)
+            # Sized as it would be next to a ball at that place on the plate.
+            size = self._K[0, 0] * scene.ball_radius_m / float(self._world.translation_m[2])
+            self._draw_hand(img, centre, size, lit, None)
         if self._light_maps:
             light_map = self._light_maps[int(rng.integers(len(self._light_maps)))]
             cv2.multiply(img, light_map, dst=img, scale=1 / 128)
@@ -466,7 +473,8 @@ class FrameRenderer:
                 img = cv2.imdecode(data, cv2.IMREAD_COLOR)
         truth = GroundTruth(silhouette is not None, truth_center, ball_plate[:2].copy(),
                             float(ball_plate[2]), radius_px, visible_fraction, pose, gain,
-                            covered, hand, row_time)
+                            covered, hand, row_time,
+                            truth_center.copy() if seen_center is None else seen_center)
         return img, truth
 
     def _draw_markers(self, img: np.ndarray, pose: PlatePose, lit: Any) -> None:

@@ -1,13 +1,18 @@
 """Finding the ball in a camera frame, and turning its pixel position into plate metres.
 
 :func:`detect_ball` is a pure function of one frame: colour threshold in HSV, morphological
-opening (specks) and closing (the highlight's hole), external contours gated by area and
-circularity, and a sub-pixel centre. The centre is the centroid (image moments) of the blob when
-the blob is a full disc; when something covers part of the ball (the plate rim, a hand, a servo
-arm) the blob is a disc with a chord cut off and its centroid moves away from the cut, so then the
-centre comes from a circle fitted to the outline without the points that lie inside the circle
-(the occluder's edge); it stays within about a pixel of the true centre with 40 % of the diameter
-hidden.
+opening (specks) and closing (the highlight's hole), external contours, and for each blob the
+circle of the ball's expected apparent radius (:class:`RadiusModel`, from the calibration's camera
+and plate geometry and the ball size) that the longest runs of its outline lie on: hypotheses
+from triples of outline points that bend like the ball's edge, scored by their inliers in runs
+that hold enough such points, refitted by least squares. A straight edge that touches the circle
+(a finger's side, the frame border), a fingertip or a palm do not count, so a ball merged with a
+ball-coloured hand is resolved into the ball's own arc. A blob whose arc covers too little of the
+circle (30 %, or 50 % when the blob reaches well beyond it: merged with something of the ball's
+colour) is no ball: the tracker would rather report "not found" than a position it cannot
+vouch for. A whole ball (possibly a motion-blur streak) is located by the centroid of its pixels;
+a partly hidden one by its arc, moved to the sub-pixel edge of the ball's chroma and fitted with
+the known radius, within about a pixel with 60 % of the ball hidden.
 
 Search: with a predicted position, only a window around it is examined (region-of-interest mode);
 without one, or when the window holds no ball, the whole frame is searched at half resolution and
@@ -61,9 +66,9 @@ class TrackerConfig:
     radius_model: RadiusModel | None = None
     """The ball's apparent radius at each pixel (from the calibration's geometry); None to use
     ``expected_radius_px`` everywhere (or only the radius gates when that is None too)."""
-    max_rival_support: float = 1.0
-    """A blob whose outline another, distinct circle explains nearly as well (this share of
-    the best circle's edge points or more) is ambiguous and reported not found."""
+    min_merged_fraction: float = 0.5
+    """The same limit when the blob reaches well beyond the ball's circle (the ball merged with
+    something of its colour, such as a hand, whose outline could complete a short arc)."""
     radius_tolerance: float = 0.15
     """Relative deviation from the expected radius a fitted circle may have."""
     edge_tolerance_px: float = 1.2
@@ -268,28 +273,21 @@ def _runs(flags: np.ndarray, curved: np.ndarray, min_run: int, max_gap: int = 2
     circle is no run of the ball's edge, the ends of a real run (near an occluder's corner,
     where the local curvature is not the ball's) still are."""
     n = len(flags)
-    if flags.all():
-        return flags.copy() if (flags & curved).sum() >= min_run else np.zeros(n, bool)
-    if not flags.any():
+    idx = np.flatnonzero(flags)
+    if len(idx) == 0:
         return flags.copy()
-    # Start the scan at an unset flag so that no run wraps around the end.
-    first = int(np.argmin(flags))
-    f = np.roll(flags, -first)
-    c = np.cumsum(np.roll(curved, -first) & f)
-    idx = np.flatnonzero(f)
-    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1)
-    starts = np.concatenate([[0], breaks + 1])
-    ends = np.concatenate([breaks, [len(idx) - 1]])
+    run_id = np.concatenate([[0], np.cumsum(np.diff(idx) > max_gap + 1)])
+    runs = int(run_id[-1]) + 1
+    if runs > 1 and idx[0] + n - idx[-1] <= max_gap + 1:
+        run_id[run_id == runs - 1] = 0  # the run through the outline's start
+    support = np.bincount(run_id, weights=curved[idx], minlength=runs)
     keep = np.zeros(n, bool)
-    for a, b in zip(starts, ends, strict=True):
-        lo, hi = idx[a], idx[b]
-        if c[hi] - (c[lo - 1] if lo > 0 else 0) >= min_run:
-            keep[idx[a:b + 1]] = True
-    return np.roll(keep, first)
+    keep[idx[support[run_id] >= min_run]] = True
+    return keep
 
 
 def _ransac_circle(pts: np.ndarray, curved: np.ndarray, r_lo: float, r_hi: float, tol: float
-                   ) -> tuple[np.ndarray, float, np.ndarray, float] | None:
+                   ) -> tuple[np.ndarray, float, np.ndarray] | None:
     """The circle of radius in [r_lo, r_hi] that the longest runs of the outline lie on.
 
     Hypotheses are circles through triples of ball-like curved points spaced along the outline
@@ -302,7 +300,7 @@ def _ransac_circle(pts: np.ndarray, curved: np.ndarray, r_lo: float, r_hi: float
     n = len(pts)
     mean_r = 0.5 * (r_lo + r_hi)
     starts = np.flatnonzero(curved)
-    starts = starts[::max(1, len(starts) // 40)]
+    starts = starts[::max(1, len(starts) // 28)]
     hyps = []
     for span in (0.6, 1.0):
         k = max(2, int(round(span * mean_r)))  # outline points are ~1 px apart
@@ -324,18 +322,13 @@ def _ransac_circle(pts: np.ndarray, curved: np.ndarray, r_lo: float, r_hi: float
     inliers = np.abs(dist - radii[:, None]) < tol
     min_run = max(6, int(round(mean_r / 6)))
     scored = []
-    for h in np.argsort(-inliers.sum(axis=1))[:8]:
+    for h in np.argsort(-inliers.sum(axis=1))[:4]:
         run = _runs(inliers[h], curved, min_run)
         scored.append((int(run.sum()), h, run))
-    scored.sort(key=lambda item: -item[0])
-    best_count, h, mask = scored[0]
+    best_count, h, mask = max(scored, key=lambda item: item[0])
     if best_count == 0:
         return None
     centre, radius = centres[h], float(radii[h])
-    # Support of the best circle elsewhere: another explanation of the outline as good as
-    # this one makes the blob ambiguous.
-    rival = max((c for c, g, _ in scored[1:]
-                 if np.hypot(*(centres[g] - centre)) > 0.15 * mean_r), default=0)
     for _ in range(2):
         if mask.sum() < 6:
             break
@@ -344,7 +337,7 @@ def _ransac_circle(pts: np.ndarray, curved: np.ndarray, r_lo: float, r_hi: float
             break
         centre, radius = fit
         mask = _runs(np.abs(np.hypot(*(pts - centre).T) - radius) < tol, curved, min_run)
-    return centre, radius, mask, rival / best_count
+    return centre, radius, mask
 
 
 def _best_blob(bgr: np.ndarray, cfg: TrackerConfig, scale: float, origin: np.ndarray,
@@ -386,21 +379,51 @@ def _best_blob(bgr: np.ndarray, cfg: TrackerConfig, scale: float, origin: np.nda
                 continue
         if max(w, h) < 1.2 * r_lo:
             continue
-        # Pixel-centre contours run half a pixel inside the blob's edge.
         pts = contour.reshape(-1, 2).astype(np.float64)
+        if expected is not None and max(w, h) <= 3.2 * expected:
+            hull = cv2.contourArea(cv2.convexHull(contour))
+            whole = _whole_ball_centre(mask[y:y + h, x:x + w], pts - (x, y), expected) \
+                if hull > 0 and area / hull > 0.95 else None
+            if whole is not None:
+                # Fast path: a whole ball of the expected size (the common case) needs no fit.
+                centre = whole + (x, y)
+                perimeter = cv2.arcLength(contour, True)
+                circularity = min(1.0, 4 * math.pi * area / (perimeter * perimeter))
+                score = 1.0 if prefer_px is None else 1.0 - 0.2 * float(
+                    np.hypot(*(centre - prefer_px))) / (cfg.roi_half_size_px * scale)
+                if score > best_score:
+                    best_score = score
+                    best = _Circle(1.0, centre, expected, circularity, 1.0)
+                continue
+        # Pixel-centre contours run half a pixel inside the blob's edge.
         curved = _curved_like_ball(pts, r_lo, r_hi, cv2.contourArea(contour, True))
         if curved.sum() < 8:
             continue
         fit = _ransac_circle(pts, curved, r_lo - 0.5 * min(scale, 1), r_hi, tol)
         if fit is None:
             continue
-        centre, radius, inliers, rival = fit
-        if rival > cfg.max_rival_support:
+        centre, radius, inliers = fit
+        arc = _arc_fraction(pts[inliers], centre)
+        # An outline reaching well beyond the circle is the ball merged with something of its
+        # colour (a hand): there a short arc may be part of that thing's own outline, so more
+        # of the ball's edge must be seen.
+        merged = bool(np.any(np.hypot(*(pts - centre).T) > 1.5 * radius))
+        if arc < (cfg.min_merged_fraction if merged else cfg.min_visible_fraction):
             continue
         radius += 0.5 * min(scale, 1)
-        arc = _arc_fraction(pts[inliers], centre)
-        if arc < cfg.min_visible_fraction:
-            continue
+        if scale >= 1 and arc < 0.75:
+            # A short arc trades radius against centre, so its points are moved onto the
+            # ball's true edge (the threshold's edge sits up to 2 px off it where JPEG's
+            # half-resolution colour bleeds into a white plate, or a dark table darkens it)...
+            edge = _subpixel_edge(bgr, cfg.color, pts[inliers], centre)
+            if len(edge) >= 8:
+                if expected is not None:
+                    # ... and with the radius known from the geometry only the centre is fitted.
+                    centre, radius = _fixed_radius_centre(edge, centre, expected), expected
+                else:
+                    refit = _kasa(edge)
+                    if refit is not None and r_lo <= refit[1] <= r_hi:
+                        centre, radius = refit
         perimeter = cv2.arcLength(contour, True)
         circularity = min(1.0, 4 * math.pi * area / (perimeter * perimeter)) \
             if perimeter > 0 else 0.0
@@ -445,6 +468,65 @@ def _whole_ball_centre(mask: np.ndarray, outline: np.ndarray, radius: float
     if d.max() > radius + streak / 2 + 1.5 or d.min() < radius - 1.5:
         return None
     return centroid
+
+
+def _chroma_weights(color: ColorCalibration) -> np.ndarray:
+    """BGR weights (3,) summing to zero that project a pixel onto the ball's hue: grey, white
+    and black give 0, the ball its saturation times brightness; linear in the pixel, so a pixel
+    mixing ball and background gives the mix."""
+    lo, hi = color.hsv_lower[0], color.hsv_upper[0]
+    mid = ((lo + ((hi - lo) % 180) / 2) % 180)
+    hsv = np.uint8([[[int(round(mid)) % 180, 255, 255]]])
+    bgr = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0, 0].astype(np.float32)
+    w = bgr - bgr.mean()
+    return w / float(np.linalg.norm(w))
+
+
+def _subpixel_edge(bgr: np.ndarray, color: ColorCalibration, points: np.ndarray,
+                   centre: np.ndarray) -> np.ndarray:
+    """Outline points moved radially to where the ball's chroma falls halfway between the
+    ball just inside and the background just outside (points without a clear step dropped)."""
+    chroma = cv2.transform(bgr.astype(np.float32), _chroma_weights(color)[None, :])
+    d = points - centre
+    n = d / np.maximum(np.hypot(*d.T), 1e-9)[:, None]
+    steps = np.arange(-4.0, 4.01, 0.5, dtype=np.float32)
+    sx = (points[:, 0:1] + n[:, 0:1] * steps[None, :]).astype(np.float32)
+    sy = (points[:, 1:2] + n[:, 1:2] * steps[None, :]).astype(np.float32)
+    profile = cv2.remap(chroma, sx, sy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    inside = profile[:, :5].max(axis=1)
+    outside = profile[:, -3:].mean(axis=1)
+    half = 0.5 * (inside + outside)
+    below = profile < half[:, None]
+    below[:, :2] = False
+    first = np.argmax(below, axis=1)
+    ok = below[np.arange(len(points)), first] & (inside - outside > 20)
+    i = first[ok]
+    p = np.arange(len(points))[ok]
+    a, b = profile[p, i - 1], profile[p, i]
+    frac = (a - half[ok]) / np.maximum(a - b, 1e-6)
+    t = steps[i - 1] + 0.5 * np.clip(frac, 0, 1)
+    return points[ok] + n[ok] * t[:, None]
+
+
+def _fixed_radius_centre(points: np.ndarray, centre: np.ndarray, radius: float,
+                         iterations: int = 5) -> np.ndarray:
+    """Centre of the circle of a given radius closest (least squares) to points (Gauss-Newton
+    from ``centre``)."""
+    c = centre.astype(float).copy()
+    for _ in range(iterations):
+        d = points - c
+        dist = np.hypot(*d.T)
+        dist[dist < 1e-9] = 1e-9
+        J = -d / dist[:, None]  # d(dist)/dc
+        r = dist - radius
+        try:
+            step = np.linalg.solve(J.T @ J, -J.T @ r)
+        except np.linalg.LinAlgError:
+            break
+        c += step
+        if np.hypot(*step) < 1e-3:
+            break
+    return c
 
 
 def _kasa(points: np.ndarray) -> tuple[np.ndarray, float] | None:
