@@ -37,6 +37,7 @@ from ballplate.deploy.runtime import (
 from ballplate.deploy.supervisor import SafetySupervisor
 from ballplate.deploy.telemetry import TelemetryLog, load_telemetry, plot_telemetry, summarize
 from ballplate.deploy.tracker import BallLocator
+from ballplate.deploy.view import LiveView, ViewError, ViewLocator
 from ballplate.firmware_protocol.errors import ProtocolError
 
 __all__ = ["DeploySession", "main"]
@@ -55,7 +56,8 @@ class DeploySession:
     def __init__(self, policy: PolicySpec, calibration: Calibration, camera: Camera,
                  link: SupervisedLink, out_dir: str | Path,
                  truth: Callable[[], tuple[float, float] | None] | None = None,
-                 tilt_limit_rad: float | None = None, locator: Any = None) -> None:
+                 tilt_limit_rad: float | None = None, locator: Any = None,
+                 view: Any = None) -> None:
         self.policy = policy
         self.calibration = calibration
         self.camera = camera
@@ -63,9 +65,15 @@ class DeploySession:
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.servo_map = calibration.servo_map()
+        self.view = view
+        """A :class:`ballplate.deploy.view.LiveView` fed by the loop, closed with the session."""
+        if locator is None:
+            locator = BallLocator(calibration)
+        if view is not None:
+            locator = ViewLocator(locator, view)
         self.telemetry = TelemetryLog(self.out_dir / "telemetry.csv")
         self.loop = ControlLoop(
-            camera=camera, locator=locator if locator is not None else BallLocator(calibration),
+            camera=camera, locator=locator,
             builder=make_builder(policy, calibration),
             controller=policy.controller,
             supervisor=SafetySupervisor(safety_config(policy, tilt_limit_rad), policy.period_s),
@@ -93,6 +101,8 @@ class DeploySession:
             should_stop: Callable[[], bool] | None = None,
             on_cycle: Callable[[CycleResult], None] | None = None) -> None:
         """Run the loop (levels the plate at the end, also on Ctrl-C)."""
+        if self.view is not None:
+            on_cycle = self.view.wrap(on_cycle)
         self.loop.run(duration_s, should_stop, on_cycle)
 
     def __exit__(self, *exc: object) -> None:
@@ -101,6 +111,8 @@ class DeploySession:
         finally:
             self.link.close()
             self.camera.close()
+            if self.view is not None:
+                self.view.close()
             self.finish()
 
     def finish(self, extra: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -137,6 +149,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None,
                    help="seconds to run (default: until Ctrl-C)")
     p.add_argument("--out", default="runs/deploy", help="folder for telemetry, summary, plots")
+    p.add_argument("--view", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                   help="serve a live view at http://127.0.0.1:PORT/ (default port 8765)")
     p.add_argument("-v", "--verbose", action="store_true", help="log link events")
     return p
 
@@ -146,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    view = None
     try:
         calibration = (load_calibration(args.calibration) if args.calibration
                        else default_calibration())
@@ -154,9 +169,14 @@ def main(argv: list[str] | None = None) -> int:
         camera = make_camera(args.camera, calibration, args.world_state)
         link = SupervisedLink(args.port, args.baud)
         tilt = None if args.tilt_limit_deg is None else math.radians(args.tilt_limit_deg)
+        if args.view is not None:
+            view = LiveView(args.view, plate_half_size_m=calibration.plate.plate_half_size_m)
+            print(f"ballplate-deploy: live view at {view.url}", file=sys.stderr)
         session = DeploySession(policy, calibration, camera, link, args.out,
-                                tilt_limit_rad=tilt)
-    except (CalibrationError, PolicyError, CameraError, ValueError) as exc:
+                                tilt_limit_rad=tilt, view=view)
+    except (CalibrationError, PolicyError, CameraError, ValueError, ViewError) as exc:
+        if view is not None:
+            view.close()
         print(f"ballplate-deploy: {exc}", file=sys.stderr)
         return 2
     try:

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from ballplate.deploy.atomic import write_json_atomic
 from ballplate.deploy.observation import plate_rotation
+from ballplate.deploy.view import ViewError
 
 __all__ = ["DemoConfig", "TruthLocator", "demo_starts", "device_episode", "main",
            "paired_outcomes", "run_demo", "score_ball", "sim_episodes"]
@@ -93,6 +94,12 @@ class DemoConfig:
     line_latency_ms: float = 0.0
     """Extra one-way delay on the serial line, each direction (ms); a diagnostic knob for the
     command-to-servo delay."""
+    frames: str = "realistic"
+    """Camera frames: 'realistic' (``RenderConfig.realistic()``: shading, highlight, shadow,
+    blur, noise, uneven light, MJPEG, a ball-coloured hand in 10 % of the frames) or 'plain'
+    (the flat frames the demo rendered before issue 14)."""
+    view_port: int | None = None
+    """Serve the live view (``ballplate.deploy.view``) on this loopback port; None for none."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form notes copied into the summary."""
 
@@ -110,6 +117,9 @@ class DemoConfig:
         if not (math.isfinite(self.hold_timeout_s) and self.hold_timeout_s > 0):
             raise ValueError(f"DemoConfig.hold_timeout_s must be positive, "
                              f"got {self.hold_timeout_s!r}")
+        if self.frames not in ("realistic", "plain"):
+            raise ValueError(f"DemoConfig.frames must be 'realistic' or 'plain', "
+                             f"got {self.frames!r}")
         if not (math.isfinite(self.line_latency_ms) and self.line_latency_ms >= 0):
             raise ValueError(f"DemoConfig.line_latency_ms must be >= 0, "
                              f"got {self.line_latency_ms!r}")
@@ -295,13 +305,23 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
 
         # A USB camera of a hobby rig: 60 fps, frames reaching the host 30 ms after exposure
         # (inside the 20-60 ms the policy was trained with).
+        from ballplate.deploy.render import RenderConfig
+
         camera = SyntheticCamera(calibration, read_state, fps=cfg.camera_fps,
-                                 latency_s=cfg.camera_latency_s)
+                                 latency_s=cfg.camera_latency_s,
+                                 render_config=RenderConfig.realistic(seed=cfg.seed)
+                                 if cfg.frames == "realistic" else None)
         link = SupervisedLink(device.device_path, cfg.baudrate,
                               LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True))
+        view = None
+        if cfg.view_port is not None:
+            from ballplate.deploy.view import LiveView
+
+            view = LiveView(cfg.view_port, plate_half_size_m=calibration.plate.plate_half_size_m)
+            print(f"ballplate-demo: live view at {view.url}", file=sys.stderr)
         session = DeploySession(policy, calibration, camera, link, out, truth=truth,
                                 locator=TruthLocator(camera) if cfg.truth_measurements
-                                else None)
+                                else None, view=view)
         with session:
             bar = tqdm(starts.scenarios, desc="demo", unit="ball", disable=not progress)
             for scenario in bar:
@@ -388,6 +408,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--start", choices=("held", "dropped"), default=d.start,
                    help="'held': each ball waits at its release point until the loop has seen "
                         "it (the simulator's start); 'dropped': let go at once")
+    p.add_argument("--frames", choices=("realistic", "plain"), default=d.frames,
+                   help="camera frames: 'realistic' (shading, blur, noise, MJPEG, hands) or "
+                        "'plain' (flat colours)")
+    p.add_argument("--view", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                   help="serve a live view at http://127.0.0.1:PORT/ (default port 8765)")
     g = p.add_argument_group("diagnostics (for separating the sim-to-real gap; not for use)")
     g.add_argument("--device-default-physics", action="store_true",
                    help="leave the device's own physics instead of each scenario's")
@@ -409,10 +434,11 @@ def main(argv: list[str] | None = None) -> int:
                          reset_at_s=args.reset_at, compare_sim=not args.no_compare_sim,
                          scenario_physics=not args.device_default_physics,
                          truth_measurements=args.truth_measurements, start=args.start,
-                         line_latency_ms=args.line_latency_ms,
+                         line_latency_ms=args.line_latency_ms, view_port=args.view,
+                         frames=args.frames,
                          period_s=None if args.period_ms is None else args.period_ms / 1000)
         summary = run_demo(cfg)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, ViewError) as exc:
         print(f"ballplate-demo: {exc}", file=sys.stderr)
         return 2
     if args.json:
