@@ -2,7 +2,8 @@
 
     ballplate-calibrate camera --images DIR --pattern 9x6 --square-mm 25 -c rig.json
     ballplate-calibrate plate  --image level.png --aruco -c rig.json        (or --corners / --click)
-    ballplate-calibrate color  --image frame.png --point 320,240 -c rig.json (or --region x,y,w,h)
+    ballplate-calibrate color  --image frame.png --point 320,240 -c rig.json (or --region x,y,w,h;
+                               --image/--point again for more frames, --check DIR to test)
     ballplate-calibrate servo  --mechanism direct --guided --port /dev/ttyUSB0 -c rig.json
     ballplate-calibrate show rig.json
     ballplate-calibrate markers -o plate.png           (printable ArUco plate template)
@@ -147,19 +148,99 @@ def _cmd_plate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_color(args: argparse.Namespace) -> int:
-    from ballplate.calibration.color import calibrate_color
-    from ballplate.calibration.file import update_calibration_file
+def _check_frames(patterns: Sequence[str]) -> list[str]:
+    """Image paths from files, folders and glob patterns (sorted, each once)."""
+    import glob
 
-    image = _read_image(args.image)
-    point = _floats(args.point, 2) if args.point else None
-    region = [int(v) for v in _floats(args.region, 4)] if args.region else None
-    color = calibrate_color(image, point, args.radius_px, region)
-    print(f"ball colour HSV {color.hsv_lower} .. {color.hsv_upper}"
-          + (" (hue wraps through 0)" if color.wraps else ""))
-    update_calibration_file(args.calibration, color=color)
-    print(f"color section written to {args.calibration}")
+    paths: list[str] = []
+    for pattern in patterns:
+        p = Path(pattern)
+        if p.is_dir():
+            found = sorted(str(f) for f in p.iterdir()
+                           if f.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp"))
+        else:
+            found = sorted(glob.glob(pattern))
+        if not found:
+            raise CalibrationError(f"--check {pattern}: no such image, folder or pattern")
+        paths.extend(f for f in found if f not in paths)
+    return paths
+
+
+def _cmd_color(args: argparse.Namespace) -> int:
+    from ballplate.calibration.color import color_range, sample_ball_pixels
+    from ballplate.calibration.file import read_sections, update_calibration_file
+
+    images = args.image or []
+    where = args.point if args.point else args.region
+    if not images and not args.check:
+        raise CalibrationError("give the sample frames (--image, with --point or --region "
+                               "on the ball) or frames to check (--check)")
+    if images and not where:
+        raise CalibrationError("give a point on the ball (--point x,y) or a box around it "
+                               "(--region x,y,w,h) for the sample frames")
+    if images and len(where) not in (1, len(images)):
+        raise CalibrationError(f"{len(images)} frames but {len(where)} "
+                               f"{'points' if args.point else 'regions'}: give one for all "
+                               f"frames or one per frame, in the same order")
+    check = _check_frames(args.check) if args.check else []
+    color = None
+    if images:
+        samples = []
+        for k, path in enumerate(images):
+            spot = where[0] if len(where) == 1 else where[k]
+            point = _floats(spot, 2) if args.point else None
+            region = None if args.point else [int(v) for v in _floats(spot, 4)]
+            try:
+                samples.append(sample_ball_pixels(_read_image(path), point, args.radius_px,
+                                                  region))
+            except CalibrationError as exc:
+                raise CalibrationError(f"{path}: {exc}") from exc
+        color = color_range(np.concatenate(samples))
+        print(f"ball colour HSV {color.hsv_lower} .. {color.hsv_upper}"
+              + (" (hue wraps through 0)" if color.wraps else "")
+              + f", from {sum(len(s) for s in samples)} pixels of {len(images)} frame(s)")
+    sections = read_sections(args.calibration)
+    if color is None:
+        if "color" not in sections:
+            raise CalibrationError(f"{args.calibration} has no color section to check: give "
+                                   f"sample frames with --image")
+        color = sections["color"]
+    if check:
+        found, paths, misses = _detect_in(check, color, sections)
+        print(f"the tracker with this colour finds the ball in {found} of {len(paths)} "
+              f"check frames ({found / len(paths):.0%})")
+        for path in misses[:10]:
+            print(f"  not found: {path}")
+        if len(misses) > 10:
+            print(f"  ... and {len(misses) - 10} more")
+    if images:
+        update_calibration_file(args.calibration, color=color)
+        print(f"color section written to {args.calibration}")
     return 0
+
+
+def _detect_in(paths: list[str], color: Any, sections: dict[str, Any]
+               ) -> tuple[int, list[str], list[str]]:
+    """How many frames the tracker finds the ball in with this colour; and the misses.
+
+    With the file's camera and plate sections the tracker knows the ball's apparent size (as it
+    does when deploying); without them it gates on size only."""
+    from dataclasses import replace
+
+    from ballplate.calibration.file import default_calibration
+    from ballplate.deploy.tracker import BallLocator, TrackerConfig, detect_ball
+
+    if "camera" in sections and "plate" in sections:
+        cal = replace(default_calibration(), camera=sections["camera"], plate=sections["plate"],
+                      color=color)
+        config = BallLocator.default_config(cal)
+    else:
+        config = TrackerConfig(color)
+    misses = []
+    for path in paths:
+        if not detect_ball(_read_image(path), config).found:
+            misses.append(path)
+    return len(paths) - len(misses), paths, misses
 
 
 def guided_servo_procedure(calibration: ServoCalibration,
@@ -412,7 +493,14 @@ def _cmd_synthetic_frame(args: argparse.Namespace) -> int:
     position = plate_rotation(*tilt) @ np.array([args.ball_x_m, args.ball_y_m, r])
     scene = Scene(position, r, (tilt[0], tilt[1]), cal.plate.plate_half_size_m,
                   not args.no_ball)
-    image, truth = FrameRenderer(cal, RenderConfig(seed=args.seed)).render(scene)
+    config = (RenderConfig.realistic(seed=args.seed, hand_probability=0.0)
+              if args.realistic else RenderConfig(seed=args.seed))
+    if args.gain is not None:
+        try:
+            config = replace(config, gain_range=(args.gain, args.gain))
+        except ValueError as exc:
+            raise CalibrationError(f"--gain {args.gain}: {exc}") from exc
+    image, truth = FrameRenderer(cal, config).render(scene)
     if not cv2.imwrite(args.output, image):
         raise CalibrationError(f"cannot write {args.output}")
     if truth.ball_visible:
@@ -459,12 +547,22 @@ def _parser() -> argparse.ArgumentParser:
     calib_arg(q)
     q.set_defaults(func=_cmd_plate)
 
-    q = sub.add_parser("color", help="the ball's HSV range from a sample frame")
-    q.add_argument("--image", required=True, help="a frame with the ball in view")
-    where = q.add_mutually_exclusive_group(required=True)
-    where.add_argument("--point", help="a pixel on the ball: x,y")
-    where.add_argument("--region", help="a box on the ball: x,y,width,height")
+    q = sub.add_parser("color", help="the ball's HSV range from one or several sample frames, "
+                                     "checked on other frames")
+    q.add_argument("--image", action="append",
+                   help="a frame with the ball in view; repeat for several (other lighting, "
+                        "other places on the plate)")
+    where = q.add_mutually_exclusive_group()
+    where.add_argument("--point", action="append",
+                       help="a pixel on the ball: x,y (one for all frames, or one per --image)")
+    where.add_argument("--region", action="append",
+                       help="a box on the ball: x,y,width,height (one for all, or one per "
+                            "--image)")
     q.add_argument("--radius-px", type=float, default=6.0, help="sample radius around --point")
+    q.add_argument("--check", nargs="+", metavar="FRAMES",
+                   help="images, folders or glob patterns of frames (e.g. under other light) "
+                        "to report how many the tracker finds the ball in; alone, checks the "
+                        "file's colour")
     calib_arg(q)
     q.set_defaults(func=_cmd_color)
 
@@ -517,6 +615,11 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--tilt-rad", default="0,0", help="θx,θy")
     q.add_argument("--no-ball", action="store_true")
     q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--realistic", action="store_true",
+                   help="shading, highlight, shadow, noise, uneven light, JPEG (RenderConfig."
+                        "realistic)")
+    q.add_argument("--gain", type=float, default=None,
+                   help="lighting gain (e.g. 0.6 for a dimmer room)")
     q.set_defaults(func=_cmd_synthetic_frame)
     return p
 
