@@ -223,7 +223,8 @@ class SyntheticCamera(Camera):
 
     def __init__(self, calibration: Calibration, state_source: Callable[[], Any | None],
                  fps: float = 100.0, render_config: RenderConfig | None = None,
-                 clock: Callable[[], float] = time.monotonic, latency_s: float = 0.0) -> None:
+                 clock: Callable[[], float] = time.monotonic, latency_s: float = 0.0,
+                 threaded: bool = False) -> None:
         if not (math.isfinite(fps) and 0 < fps <= 1000):
             raise ValueError(f"SyntheticCamera fps must be in (0, 1000], got {fps!r}")
         if not (math.isfinite(latency_s) and 0 <= latency_s <= 1):
@@ -241,17 +242,55 @@ class SyntheticCamera(Camera):
         self._previous: tuple[float, np.ndarray] | None = None
         self.last_truth: GroundTruth | None = None
         """Ground truth of the last frame returned (for tests and benchmarks)."""
+        self.threaded = threaded
+        """Render on a thread of the camera's own at ``fps`` (as a real camera exposes on its
+        own clock) instead of in the caller's thread when it asks."""
+        self._thread: threading.Thread | None = None
+        self._cond = threading.Condition()
+        self._latest: tuple[Frame, GroundTruth] | None = None
+        self._returned = -1
+        self._error: BaseException | None = None
 
     @property
     def is_open(self) -> bool:
         return self._open
 
     def open(self) -> None:
+        if self._open:
+            return
         self._open = True
         self._next_due = -math.inf
+        if self.threaded:
+            self._error = None
+            self._thread = threading.Thread(target=self._run, name="synthetic-camera",
+                                            daemon=True)
+            self._thread.start()
 
     def close(self) -> None:
         self._open = False
+        if self._thread is not None:
+            with self._cond:
+                self._cond.notify_all()
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def _run(self) -> None:
+        """The camera's own clock: one frame per period, the newest kept for the reader."""
+        try:
+            while self._open:
+                now = self.clock()
+                if now < self._next_due:
+                    time.sleep(min(self._next_due - now, 0.05))
+                    continue
+                got = self._capture(now, now + self.period_s)
+                if got is not None:
+                    with self._cond:
+                        self._latest = got
+                        self._cond.notify_all()
+        except BaseException as exc:  # surfaced to the caller by read_latest
+            with self._cond:
+                self._error = exc
+                self._cond.notify_all()
 
     def _sample(self, now: float) -> Any | None:
         """The state to show now: the newest one, or the newest at least ``latency_s`` old."""
@@ -273,6 +312,22 @@ class SyntheticCamera(Camera):
         if not self._open:
             raise CameraNotOpenError("synthetic camera is not open: call open() or use it in a "
                                      "with-block")
+        if self.threaded:
+            deadline = time.monotonic() + max(0.0, timeout_s)
+            with self._cond:
+                while True:
+                    if self._error is not None:
+                        raise CameraError(f"synthetic camera thread failed: "
+                                          f"{self._error!r}") from self._error
+                    got = self._latest
+                    if got is not None and got[0].index > self._returned:
+                        self._returned = got[0].index
+                        self.last_truth = got[1]
+                        return got[0]
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        return None
+                    self._cond.wait(left)
         now = self.clock()
         if now < self._next_due:
             wait = self._next_due - now
@@ -280,7 +335,14 @@ class SyntheticCamera(Camera):
                 return None
             time.sleep(wait)
             now = self.clock()
-        deadline = now + max(0.0, timeout_s)
+        got = self._capture(now, now + max(0.0, timeout_s))
+        if got is None:
+            return None
+        self.last_truth = got[1]
+        return got[0]
+
+    def _capture(self, now: float, deadline: float) -> tuple[Frame, GroundTruth] | None:
+        """Sample the state to show now (waiting until ``deadline`` for one) and render it."""
         state = self._sample(now)
         while state is None and self.clock() < deadline:
             time.sleep(min(0.001, self.period_s))
@@ -303,7 +365,6 @@ class SyntheticCamera(Camera):
         except (AttributeError, TypeError, ValueError) as exc:
             raise CameraError(f"the world state cannot be rendered: {exc}") from exc
         image, truth = self.renderer.render(scene)
-        self.last_truth = truth
         frame = Frame(image, t_s if math.isfinite(t_s) else now, self._index)
         self._index += 1
-        return frame
+        return frame, truth

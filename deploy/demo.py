@@ -310,7 +310,10 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         camera = SyntheticCamera(calibration, read_state, fps=cfg.camera_fps,
                                  latency_s=cfg.camera_latency_s,
                                  render_config=RenderConfig.realistic(seed=cfg.seed)
-                                 if cfg.frames == "realistic" else None)
+                                 if cfg.frames == "realistic" else None,
+                                 # A realistic frame takes ~4 ms to draw: drawn in the loop's
+                                 # thread it would delay the cycle as no real camera does.
+                                 threaded=cfg.frames == "realistic")
         link = SupervisedLink(device.device_path, cfg.baudrate,
                               LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True))
         view = None

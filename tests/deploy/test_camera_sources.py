@@ -145,3 +145,26 @@ def test_synthetic_camera_latency_shows_an_older_state() -> None:
     assert shown[3:] == [round(0.01 * (k - 3), 3) for k in range(3, 10)]
     with pytest.raises(ValueError, match="latency_s"):
         SyntheticCamera(CAL, newest, latency_s=-0.1)
+
+
+def test_threaded_synthetic_camera_exposes_on_its_own_clock() -> None:
+    """With ``threaded`` the frames are drawn on the camera's thread at its rate, whether or not
+    anybody reads, and each is returned once, with its own ground truth."""
+    from ballplate.deploy.render import RenderConfig
+
+    t0 = time.monotonic()
+    state = lambda: _state(time.monotonic(), xy=(0.1 * (time.monotonic() - t0), 0.0))  # noqa: E731
+    cam = SyntheticCamera(CAL, state, fps=50, threaded=True,
+                          render_config=RenderConfig.realistic(hand_probability=0.0))
+    with cam:
+        first = cam.read_latest(timeout_s=2.0)
+        assert first is not None and cam.last_truth is not None
+        time.sleep(0.5)  # nobody reads: the camera keeps exposing and keeps only the newest
+        newest = cam.read_latest(timeout_s=1.0)
+        assert newest is not None and newest.index >= first.index + 10
+        assert cam.last_truth.ball_plate_m[0] > 0.03
+        again = cam.read_latest()
+        assert again is None or again.index > newest.index  # never the same frame twice
+    assert cam._thread is None
+    with pytest.raises(CameraNotOpenError):
+        cam.read_latest()
