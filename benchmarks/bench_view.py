@@ -46,7 +46,7 @@ def _watch(url: str, stop: threading.Event, screenshot: Path | None, result: dic
             break
         except OSError:
             time.sleep(0.2)
-    with _browser.Browser() as browser:
+    with _browser.Browser(niceness=19) as browser:
         browser.get(url)
         result["opened"] = True
         shot_at = time.monotonic() + 8
@@ -59,13 +59,14 @@ def _watch(url: str, stop: threading.Event, screenshot: Path | None, result: dic
         result["stats"] = browser.run("return window.viewStats")
 
 
-def one_run(episodes: int, view: bool, screenshot: Path | None, seed: int) -> dict:
+def one_run(episodes: int, view: bool, screenshot: Path | None, seed: int,
+            browser: bool = True) -> dict:
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="bench-view-") as out:
         port = _free_port() if view else None
         stop, watched = threading.Event(), {}
         watcher = None
-        if view:
+        if view and browser:
             watcher = threading.Thread(target=_watch, daemon=True, args=(
                 f"http://127.0.0.1:{port}/", stop, screenshot, watched))
             watcher.start()
@@ -76,7 +77,8 @@ def one_run(episodes: int, view: bool, screenshot: Path | None, seed: int) -> di
             stop.set()
             if watcher is not None:
                 watcher.join(30)
-    return {"view": view, "load": load, "p50_ms": s["latency_ms_p50"],
+    return {"view": view, "browser_open": view and browser, "load": load,
+            "p50_ms": s["latency_ms_p50"],
             "p99_ms": s["latency_ms_p99"], "deadline_misses": s["deadline_misses"],
             "cycles": s["cycles"], "success_rate": s["success_rate"], "browser": watched}
 
@@ -94,20 +96,26 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_view: {_browser.missing()}", file=sys.stderr)
         return 2
     runs = []
+    labels = {(False, False): "without view          ", (True, False): "view, no browser      ",
+              (True, True): "view + Chromium (nice)"}
     for k in range(args.pairs):
-        for view in (False, True):
-            r = one_run(args.episodes, view, args.screenshot if k == 0 else None, args.seed)
+        for view, browser in ((False, False), (True, False), (True, True)):
+            r = one_run(args.episodes, view, args.screenshot if k == 0 else None, args.seed,
+                        browser)
             runs.append(r)
-            print(f"{'with view   ' if view else 'without view'}  load {r['load']:.2f}  "
-                  f"compute p50 {r['p50_ms']:.3f} ms  p99 {r['p99_ms']:.3f} ms  deadline "
-                  f"misses {r['deadline_misses']} of {r['cycles']}"
+            print(f"{labels[(view, browser)]}  load {r['load']:.2f}  compute p50 "
+                  f"{r['p50_ms']:.3f} ms  p99 {r['p99_ms']:.3f} ms  deadline misses "
+                  f"{r['deadline_misses']} of {r['cycles']}"
                   + (f"  page redraws {r['browser'].get('stats', {}).get('redraws')}"
-                     if view else ""), flush=True)
+                     if browser else ""), flush=True)
     base = [r["p99_ms"] for r in runs if not r["view"]]
-    with_view = [r["p99_ms"] for r in runs if r["view"]]
-    mb, mv = sum(base) / len(base), sum(with_view) / len(with_view)
-    print(f"mean p99 without the view {mb:.3f} ms, with it {mv:.3f} ms: difference "
-          f"{mv - mb:+.3f} ms (ratio {mv / mb:.2f}x); target within 0.5 ms")
+    mb = sum(base) / len(base)
+    for browser in (False, True):
+        v = [r["p99_ms"] for r in runs if r["view"] and r["browser_open"] == browser]
+        mv = sum(v) / len(v)
+        print(f"mean p99 without the view {mb:.3f} ms, {labels[(True, browser)].strip()} "
+              f"{mv:.3f} ms: difference {mv - mb:+.3f} ms (ratio {mv / mb:.2f}x); target "
+              f"within 0.5 ms")
     if args.json:
         args.json.write_text(json.dumps(runs, indent=2))
     return 0

@@ -431,7 +431,7 @@ function series(ctx, w, h, t, ys, colors, lo, hi, span) {
   ys.forEach(function(y, k) {
     ctx.strokeStyle = colors[k]; ctx.beginPath(); var pen = false;
     for (var i = 0; i < t.length; i++) {
-      if (y[i] === null || t[i] === null) { pen = false; continue; }
+      if (y[i] === null || t[i] === null) continue;  // a cycle without a new frame
       var px = w + t[i] / span * w, py = h - (y[i] - lo) / (hi - lo) * h;
       if (pen) ctx.lineTo(px, py); else ctx.moveTo(px, py); pen = true;
     }
@@ -447,7 +447,7 @@ function draw(s) {
     var xs = S[k[0]] || [], ys = S[k[1]] || []; c.strokeStyle = k[2]; c.beginPath();
     var pen = false;
     for (var i = 0; i < xs.length; i++) {
-      if (xs[i] === null || ys[i] === null) { pen = false; continue; }
+      if (xs[i] === null || ys[i] === null) continue;
       var p = pp(xs[i], ys[i]); if (pen) c.lineTo(p[0], p[1]); else c.moveTo(p[0], p[1]);
       pen = true;
     }

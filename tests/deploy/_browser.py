@@ -17,7 +17,7 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMEDRIVER = "/usr/bin/chromedriver"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-        "--window-size=1000,1100"]
+        "--window-size=1120,1000"]
 
 
 def missing() -> str | None:
@@ -37,10 +37,11 @@ def _free_port() -> int:
 class Browser:
     """One headless Chromium session with a fresh profile; a context manager."""
 
-    def __init__(self, timeout_s: float = 60.0) -> None:
+    def __init__(self, timeout_s: float = 60.0, niceness: int = 0) -> None:
         self.port = _free_port()
         self.profile = tempfile.TemporaryDirectory(prefix="ballplate-chromium-")
-        self.driver = subprocess.Popen([CHROMEDRIVER, f"--port={self.port}"],
+        prefix = ["nice", "-n", str(niceness)] if niceness else []
+        self.driver = subprocess.Popen(prefix + [CHROMEDRIVER, f"--port={self.port}"],
                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self.base = f"http://127.0.0.1:{self.port}"
         deadline = time.monotonic() + timeout_s
