@@ -83,6 +83,30 @@ def one_run(episodes: int, view: bool, screenshot: Path | None, seed: int,
             "cycles": s["cycles"], "success_rate": s["success_rate"], "browser": watched}
 
 
+def loop_side_cost(n: int = 2000) -> tuple[float, float]:
+    """What the loop itself spends on the view: one row per cycle, one 640x480 frame copy per
+    frame period (median microseconds per call)."""
+    import numpy as np
+    from ballplate.deploy.view import LiveView
+
+    image = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    row = {"t_s": 1.0, "u_m": 0.01, "v_m": -0.02, "ball_found": 1, "tilt_x_rad": 0.01,
+           "tilt_y_rad": 0.0, "compute_ms": 1.2, "link_ok": 1, "rtt_ms": 3.0, "mode": "active",
+           "device_state": "armed", "cycle": 5}
+    with LiveView(0) as view:
+        rows, frames = [], []
+        for i in range(n):
+            t0 = time.perf_counter()
+            view.publish_cycle(row)
+            t1 = time.perf_counter()
+            view._last_frame_t = -1e9  # force the copy (it is rate-limited to 15/s)
+            view.publish_frame(image, (320.0, 240.0), 20.0, True, i)
+            t2 = time.perf_counter()
+            rows.append(t1 - t0)
+            frames.append(t2 - t1)
+    return float(np.median(rows)) * 1e6, float(np.median(frames)) * 1e6
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=2)
@@ -95,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     if _browser.missing():
         print(f"bench_view: {_browser.missing()}", file=sys.stderr)
         return 2
+    row_us, frame_us = loop_side_cost()
+    print(f"load {os.getloadavg()[0]:.2f}: the loop's own cost of the view: {row_us:.1f} us per "
+          f"cycle (one row), {frame_us:.0f} us per frame copied (640x480, at most 15/s)")
     runs = []
     labels = {(False, False): "without view          ", (True, False): "view, no browser      ",
               (True, True): "view + Chromium (nice)"}
