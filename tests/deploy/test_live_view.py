@@ -133,3 +133,14 @@ def test_page_loads_the_image_updates_and_the_plots_move_in_headless_chromium(tm
         png = browser.screenshot_png()
         assert png.startswith(b"\x89PNG")
         (tmp_path / "view.png").write_bytes(png)
+
+
+def test_deploy_and_demo_refuse_a_bad_view_port_with_one_line(capsys) -> None:
+    from ballplate.deploy.cli import main as deploy
+    from ballplate.deploy.demo import main as demo
+
+    assert deploy(["--port", "/dev/null-nothing", "--view", "70000", "--duration", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "port must be in 0..65535" in err and "Traceback" not in err
+    assert demo(["--view", "-1", "--episodes", "1"]) == 2
+    assert "port must be in 0..65535" in capsys.readouterr().err
