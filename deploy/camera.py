@@ -5,7 +5,9 @@
   stale frames; the loop gets the newest one, stamped with ``time.monotonic()`` on arrival.
 - :class:`SyntheticCamera`: renders the newest simulated world state (any object with the
   ``WorldState`` fields, from a callable) at a fixed frame rate through the calibration's camera
-  model (:mod:`ballplate.deploy.render`); the frame's time is the state's physics time.
+  model (:mod:`ballplate.deploy.render`); the frame's time is the state's physics time. It draws
+  when the caller asks, or with ``threaded=True`` on a thread of its own at its frame rate (for
+  the realistic frames, which take ~4 ms to draw).
 
 Both are context managers (``with OpenCVCamera(0) as cam: ...``). ``read_latest`` never returns the
 same frame twice: ``None`` means "nothing new yet" (or nothing at all); a camera that fails to open

@@ -13,6 +13,15 @@ the plate (a ball-coloured strip, specks, discs of other hues, a large ball-colo
 occluder covering part of the ball (a rim, a hand, a servo arm). Drawing costs about 1 ms at
 640×480 (``benchmarks/bench_vision.py``); PyBullet's renderer takes 68 ms for the same frame.
 
+:meth:`RenderConfig.realistic` adds what a real camera shows: the ball shaded per pixel (Lambert
+diffuse and a Blinn-Phong specular highlight from the light's direction), its soft shadow on the
+plate cast along that direction, an optional rolling shutter (each row where the ball was when
+the row was exposed), uneven light and vignetting, JPEG (MJPEG) compression of the whole frame,
+and a hand of the ball's colour (arm, palm, one to four fingers) reaching into the view, its
+fingers over the ball in half of those frames; the ground truth says how much of the ball it
+covers and where the image shows the ball's centre. About 4 ms at 640×480, half of it the JPEG
+encode and decode.
+
 The scene comes from any object with the fields of
 ``ballplate.firmware_protocol.world_state.WorldState``
 (``ball_position_world_m``, ``ball_radius_m``, ``tilt_rad``, ``plate_half_size_m``,

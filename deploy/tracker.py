@@ -134,11 +134,12 @@ class Detection:
     radius_px: float
     """Apparent radius (pixels); NaN when not found."""
     confidence: float
-    """0..1: how ball-like the blob is (circularity, completeness, size); 0 when not found."""
+    """0..1: how much of the ball's edge was seen, times how well the radius matches the
+    expected one; 0 when not found."""
     circularity: float
     """``4π·area/perimeter²`` of the blob."""
     visible_fraction: float
-    """Blob area over the area of its enclosing circle (1 for an unoccluded disc)."""
+    """Share of the ball's circle seen as its own edge (1 for a whole ball)."""
     used_roi: bool
     """True when found in the window around the prediction (no full-frame search)."""
 
