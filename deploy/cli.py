@@ -42,6 +42,7 @@ from ballplate.deploy.runtime import (
 from ballplate.deploy.supervisor import SafetySupervisor
 from ballplate.deploy.telemetry import TelemetryLog, load_telemetry, plot_telemetry, summarize
 from ballplate.deploy.tracker import BallLocator
+from ballplate.deploy.view import LiveView, ViewError, ViewLocator
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.errors import ProtocolError
 from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
@@ -89,20 +90,27 @@ class DeploySession:
     def __init__(self, policy: PolicySpec, calibration: Calibration, camera: Camera,
                  link: SupervisedLink, out_dir: str | Path,
                  truth: Callable[[], tuple[float, float] | None] | None = None,
-                 tilt_limit_rad: float | None = None, locator: Any = None) -> None:
+                 tilt_limit_rad: float | None = None, locator: Any = None,
+                 view: Any = None) -> None:
         self.policy = policy
         self.calibration = calibration
         self.camera = camera
         self.link = link
         self.out_dir = prepare_output_dir(out_dir)
         self.servo_map = calibration.servo_map()
+        self.view = view
+        """A :class:`ballplate.deploy.view.LiveView` fed by the loop, closed with the session."""
+        if locator is None:
+            locator = BallLocator(calibration)
+        if view is not None:
+            locator = ViewLocator(locator, view)
         safety = safety_config(policy, tilt_limit_rad)
         # The device levels the plate on its own (watchdog, DISARM): it must know where level is.
         link.configure(link_config_for(self.servo_map, safety.tilt_limit_rad,
                                        config=link.config))
         self.telemetry = TelemetryLog(self.out_dir / "telemetry.csv")
         self.loop = ControlLoop(
-            camera=camera, locator=locator if locator is not None else BallLocator(calibration),
+            camera=camera, locator=locator,
             builder=make_builder(policy, calibration),
             controller=policy.controller,
             supervisor=SafetySupervisor(safety, policy.period_s),
@@ -134,6 +142,8 @@ class DeploySession:
             should_stop: Callable[[], bool] | None = None,
             on_cycle: Callable[[CycleResult], None] | None = None) -> None:
         """Run the loop (levels the plate at the end, also on Ctrl-C)."""
+        if self.view is not None:
+            on_cycle = self.view.wrap(on_cycle)
         self.loop.run(duration_s, should_stop, on_cycle)
 
     def __exit__(self, *exc: object) -> None:
@@ -142,6 +152,8 @@ class DeploySession:
         finally:
             self.link.close()
             self.camera.close()
+            if self.view is not None:
+                self.view.close()
             self.finish()
 
     def finish(self, extra: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -182,6 +194,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=bounded_float(0.0, lo_open=True), default=None,
                    help="seconds to run, > 0 (default: until Ctrl-C)")
     p.add_argument("--out", default="runs/deploy", help="folder for telemetry, summary, plots")
+    p.add_argument("--view", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                   help="serve a live view at http://127.0.0.1:PORT/ (default port 8765)")
     p.add_argument("-v", "--verbose", action="store_true", help="log link events")
     return p
 
@@ -215,7 +229,17 @@ def _run(argv: list[str] | None) -> int:
     camera = _camera(args, calibration)
     link = SupervisedLink(port, args.baud)
     tilt = None if args.tilt_limit_deg is None else math.radians(args.tilt_limit_deg)
-    session = DeploySession(policy, calibration, camera, link, args.out, tilt_limit_rad=tilt)
+    view = None
+    try:
+        if args.view is not None:
+            view = LiveView(args.view, plate_half_size_m=calibration.plate.plate_half_size_m)
+            print(f"ballplate-deploy: live view at {view.url}", file=sys.stderr)
+        session = DeploySession(policy, calibration, camera, link, args.out,
+                                tilt_limit_rad=tilt, view=view)
+    except BaseException:
+        if view is not None:
+            view.close()
+        raise
     with session:
         print(f"ballplate-deploy: {policy.name} at {1 / policy.period_s:.0f} Hz on "
               f"{args.port}; Ctrl-C to stop", file=sys.stderr)
@@ -239,7 +263,7 @@ def _run(argv: list[str] | None) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``ballplate-deploy`` (exit codes: see the module docstring)."""
     return run_command("ballplate-deploy", lambda: _run(argv),
-                       usage_errors=(CalibrationError, PolicyError),
+                       usage_errors=(CalibrationError, PolicyError, ViewError),
                        failures=(ProtocolError, CameraError))
 
 

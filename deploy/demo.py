@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import statistics
 import sys
@@ -30,9 +31,12 @@ from typing import Any
 import numpy as np
 from ballplate.deploy.atomic import prepare_output_dir, write_json_atomic
 from ballplate.deploy.observation import plate_rotation
+from ballplate.deploy.view import ViewError
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 
 from ballplate.command import EXIT_FAILURE, bounded_float, bounded_int, run_command
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["DemoConfig", "TruthLocator", "demo_starts", "device_episode", "main",
            "paired_outcomes", "run_demo", "score_ball", "sim_episodes"]
@@ -105,6 +109,12 @@ class DemoConfig:
     kill_device_at_s: float | None = None
     """Fault injection: kill the simulated device's process this long after it started (the
     run then ends with the device lost: exit 1, the summary says so)."""
+    frames: str = "realistic"
+    """Camera frames: 'realistic' (``RenderConfig.realistic()``: shading, highlight, shadow,
+    blur, noise, uneven light, MJPEG, a ball-coloured hand in 10 % of the frames) or 'plain'
+    (the flat frames the demo rendered before issue 14)."""
+    view_port: int | None = None
+    """Serve the live view (``ballplate.deploy.view``) on this loopback port; None for none."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form notes copied into the summary."""
 
@@ -126,6 +136,9 @@ class DemoConfig:
         if not (math.isfinite(self.hold_timeout_s) and self.hold_timeout_s > 0):
             raise ValueError(f"DemoConfig.hold_timeout_s must be positive, "
                              f"got {self.hold_timeout_s!r}")
+        if self.frames not in ("realistic", "plain"):
+            raise ValueError(f"DemoConfig.frames must be 'realistic' or 'plain', "
+                             f"got {self.frames!r}")
         if not (math.isfinite(self.line_latency_ms) and self.line_latency_ms >= 0):
             raise ValueError(f"DemoConfig.line_latency_ms must be >= 0, "
                              f"got {self.line_latency_ms!r}")
@@ -331,16 +344,31 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
 
         # A USB camera of a hobby rig: 60 fps, frames reaching the host 30 ms after exposure
         # (inside the 20-60 ms the policy was trained with).
+        from ballplate.deploy.render import RenderConfig
+
         camera = SyntheticCamera(calibration, live_states(read_state), fps=cfg.camera_fps,
-                                 latency_s=cfg.camera_latency_s)
+                                 latency_s=cfg.camera_latency_s,
+                                 render_config=RenderConfig.realistic(seed=cfg.seed)
+                                 if cfg.frames == "realistic" else None,
+                                 # A realistic frame takes ~4 ms to draw: drawn in the loop's
+                                 # thread it would delay the cycle as no real camera does.
+                                 threaded=cfg.frames == "realistic")
         # Never reopen the pty of a dead device process: the system may have handed its path
         # to another program (seen on a shared machine: another user's simulated device).
         link = SupervisedLink(device.device_path, cfg.baudrate,
                               LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True),
                               can_reopen=lambda: device.process.poll() is None)
+        view = None
+        if cfg.view_port is not None:
+            from ballplate.deploy.view import LiveView
+
+            view = LiveView(cfg.view_port, plate_half_size_m=calibration.plate.plate_half_size_m)
+            # Logged at warning level so that it shows without any logging set-up: the user must
+            # see where to point the browser.
+            logger.warning("ballplate-demo: live view at %s", view.url)
         session = DeploySession(policy, calibration, camera, link, out, truth=truth,
                                 locator=TruthLocator(camera) if cfg.truth_measurements
-                                else None)
+                                else None, view=view)
         device_status: dict[str, Any] = {}
         with session:
             bar = tqdm(starts.scenarios, desc="demo", unit="ball", disable=not progress)
@@ -452,6 +480,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-compare-sim", action="store_true",
                    help="skip the pure-simulation run of the same starts")
     p.add_argument("--start", choices=("held", "dropped"), default=d.start, help=doc("start"))
+    p.add_argument("--frames", choices=("realistic", "plain"), default=d.frames,
+                   help=doc("frames"))
+    p.add_argument("--view", nargs="?", type=int, const=8765, default=None,
+                   metavar="PORT", help=doc("view_port") + " (default port 8765)")
     g = p.add_argument_group("diagnostics (for separating the sim-to-real gap; not for use)")
     g.add_argument("--device-default-physics", action="store_true",
                    help="leave the device's own physics instead of each scenario's")
@@ -479,6 +511,7 @@ def _run(argv: list[str] | None) -> int:
                      device=args.device, baudrate=args.baud,
                      servo_frame_ms=args.servo_frame_ms,
                      kill_device_at_s=args.kill_device_at,
+                     view_port=args.view, frames=args.frames,
                      period_s=None if args.period_ms is None else args.period_ms / 1000)
     if args.json:
         prepare_output_dir(Path(args.json).parent or ".", "--json's folder")
@@ -508,7 +541,7 @@ def main(argv: list[str] | None = None) -> int:
     from ballplate.firmware_protocol.errors import ProtocolError
 
     return run_command("ballplate-demo", lambda: _run(argv),
-                       usage_errors=(PolicyError, CalibrationError),
+                       usage_errors=(PolicyError, CalibrationError, ViewError),
                        failures=(ProtocolError, DeviceSimError, CameraError))
 
 
