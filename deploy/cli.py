@@ -137,6 +137,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None,
                    help="seconds to run (default: until Ctrl-C)")
     p.add_argument("--out", default="runs/deploy", help="folder for telemetry, summary, plots")
+    p.add_argument("--excite", action="store_true",
+                   help="run the identification excitation (LQR with tilt steps and chirps, "
+                        "ball on the plate) instead of a policy; then ballplate-identify --out")
     p.add_argument("-v", "--verbose", action="store_true", help="log link events")
     return p
 
@@ -146,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    if args.excite:
+        from ballplate.deploy.excite import deploy_excitation
+
+        return deploy_excitation(args)
     try:
         calibration = (load_calibration(args.calibration) if args.calibration
                        else default_calibration())

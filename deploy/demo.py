@@ -388,6 +388,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--start", choices=("held", "dropped"), default=d.start,
                    help="'held': each ball waits at its release point until the loop has seen "
                         "it (the simulator's start); 'dropped': let go at once")
+    x = p.add_argument_group("identification (docs/identify.md)")
+    x.add_argument("--excite", action="store_true",
+                   help="run the identification excitation on the simulated device instead of "
+                        "dropping balls; then ballplate-identify OUT -o fitted.json")
+    x.add_argument("--device-physics", metavar="JSON",
+                   help="with --excite: the device's physics (any keys of an episode's "
+                        "info['params']; the rest from the rig preset's centre)")
+    x.add_argument("--excite-quick", action="store_true",
+                   help="with --excite: the short schedule (about 35 s instead of 70 s)")
     g = p.add_argument_group("diagnostics (for separating the sim-to-real gap; not for use)")
     g.add_argument("--device-default-physics", action="store_true",
                    help="leave the device's own physics instead of each scenario's")
@@ -401,6 +410,10 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``ballplate-demo``."""
     args = _parser().parse_args(argv)
+    if args.excite or args.device_physics:
+        from ballplate.deploy.excite import demo_main
+
+        return demo_main(args)
     try:
         cfg = DemoConfig(controller=args.controller, episodes=args.episodes,
                          episode_s=args.episode_s, scenarios=args.scenarios, seed=args.seed,

@@ -398,6 +398,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=100, help="episodes per set")
     parser.add_argument("--seed", type=int, default=0, help="scenario seed")
     parser.add_argument("--preset", default="rig", help="environment preset: rig, nominal, seed")
+    parser.add_argument("--env-params", metavar="FITTED.json",
+                        help="an identified plate (ballplate-identify): its ranges for the "
+                             "randomised sets, its values for nominal and edge")
     parser.add_argument("--out", default=None,
                         help="output folder (default runs/eval/<controller>)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -415,8 +418,14 @@ def main(argv: list[str] | None = None) -> int:
         controller = load_controller(args.controller, args.preset)
         out_dir = Path(args.out or Path("runs") / "eval" / _slug(args.controller))
         results = []
+        fitted: dict[str, Any] = {}
+        if args.env_params:
+            from ballplate.sim.fitted import fitted_config, fitted_physics
+
+            fitted = {"config": fitted_config(args.env_params, args.preset),
+                      "nominal_params": fitted_physics(args.env_params)}
         for name in sets:
-            scenario_set = make_scenarios(name, args.episodes, args.seed, args.preset)
+            scenario_set = make_scenarios(name, args.episodes, args.seed, args.preset, **fitted)
             result = evaluate(controller, scenario_set, progress=not args.no_progress,
                               name=args.controller)
             results.append(result)

@@ -76,17 +76,21 @@ class ScenarioSet:
         return iter(self.scenarios)
 
 
-def make_scenarios(name: str, episodes: int = 100, seed: int = 0, preset: str = "rig"
-                   ) -> ScenarioSet:
+def make_scenarios(name: str, episodes: int = 100, seed: int = 0, preset: str = "rig",
+                   config: EnvConfig | None = None,
+                   nominal_params: dict[str, Any] | None = None) -> ScenarioSet:
     """Draw ``episodes`` scenarios of set ``name`` from ``seed`` for ``preset``.
 
-    The same arguments give the same set on any machine (numpy's PCG64 stream).
+    The same arguments give the same set on any machine (numpy's PCG64 stream). ``config``
+    replaces the preset's configuration (e.g. an identified plate's ranges,
+    :mod:`ballplate.sim.fitted`); ``nominal_params`` (episode parameters) replace the ranges'
+    centre in the ``nominal`` and ``edge`` sets.
     """
     if name not in SCENARIO_SETS:
         raise ValueError(f"unknown scenario set {name!r}; choose one of {list(SCENARIO_SETS)}")
     if not (isinstance(episodes, int) and episodes >= 1):
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    config = make_config(preset)
+    config = config or make_config(preset)
     ranges = config.randomization
     if name in ("nominal", "edge"):
         ranges = ranges.fixed()
@@ -103,6 +107,8 @@ def make_scenarios(name: str, episodes: int = 100, seed: int = 0, preset: str = 
     for i in range(episodes):
         rng = np.random.default_rng([seed, SCENARIO_SETS.index(name), i])
         params = sample_episode_params(rng, ranges, config.physics)
+        if nominal_params and name in ("nominal", "edge"):
+            params = params.with_overrides(nominal_params)
         xy, velocity, is_edge = sample_start(rng, ranges, half, edge=edge)
         options = {"ball_xy_m": list(xy), "ball_velocity_mps": list(velocity),
                    "params": params.to_dict()}

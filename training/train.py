@@ -546,6 +546,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--resume", metavar="RUN", help="run folder to continue "
                         "(its config.json is the base; flags such as --total-env-steps "
                         "override it)")
+    parser.add_argument("--env-params", metavar="FITTED.json",
+                        help="train on an identified plate (ballplate-identify): its "
+                             "randomisation ranges replace the preset's")
     add_config_flags(parser)
     args = parser.parse_args(argv)
     try:
@@ -561,6 +564,13 @@ def main(argv: list[str] | None = None) -> int:
             cfg = config_from_args(args, base)
         else:
             cfg = config_from_args(args, load_config_file(args.config) if args.config else {})
+            if args.env_params:
+                from dataclasses import replace
+
+                from ballplate.sim.fitted import fitted_env_kwargs
+
+                cfg = replace(cfg, env_kwargs={**fitted_env_kwargs(args.env_params),
+                                               **cfg.env_kwargs})
             name = cfg.run_name or (f"{cfg.env_preset}_s{cfg.seed}_"
                                     f"{datetime.now(timezone.utc):%Y%m%d-%H%M%S}")
             run_dir = Path(cfg.runs_dir) / name
