@@ -50,6 +50,9 @@ log = logging.getLogger(__name__)
 EXCITATION_SCHEMA = "ballplate-excitation"
 EXCITATION_VERSION = 1
 
+DEVICE_SERVO_DEG_PER_S = 400.0
+"""The simulated device's servo speed (``DeviceSimConfig.servo_speed_deg_per_s``)."""
+
 EXCITATION_COLUMNS: tuple[str, ...] = (
     "cycle", "phase", "probe", "probe_x_rad", "probe_y_rad", "base_x_rad", "base_y_rad",
     "device_servo1_deg", "device_servo2_deg", "device_received_s", "marker_tilt_x_rad",
@@ -483,6 +486,7 @@ def run_excitation(session: Any, config: ExcitationConfig, controller: Excitatio
 
     # A synthetic frame carries its exposure time; a real camera's the time it arrived.
     stamps = "exposure" if isinstance(session.camera, SyntheticCamera) else "arrival"
+    extra = dict(extra or {})
     meta = {
         "schema": EXCITATION_SCHEMA, "schema_version": EXCITATION_VERSION,
         "completed": state["failure"] is None and controller.finished,
@@ -496,12 +500,14 @@ def run_excitation(session: Any, config: ExcitationConfig, controller: Excitatio
         "rolling_factor": session.policy.rolling_factor,
         "frame_stamps": stamps,
         "markers": isinstance(locator, MarkerTiltLocator),
+        "command_slew_deg_per_s": getattr(getattr(session.link, "config", None),
+                                          "slew_limit_deg_per_s", None),
         "level_offset_rad": (list(controller.level_offset_rad)
                              if controller.level_offset_rad is not None else None),
         "probes_done": controller.probes_done,
         "probes_cut": controller.probes_cut,
         "cycles": state["cycles"],
-        **(extra or {}),
+        **extra,
     }
     write_json_atomic(out / "excitation.json", meta)
     if state["failure"] is not None:
@@ -689,8 +695,10 @@ def demo_excitation(out_dir: str | Path, truth: dict[str, Any] | None = None,
                              physics=params.physics(nominal).to_dict(),
                              servo_gain=params.servo_gain,
                              servo_offset_rad=params.servo_offset_rad)
+            # The device's own servos (400 deg/s) slew behind the firmware's limit.
+            slew = min(link.config.slew_limit_deg_per_s, DEVICE_SERVO_DEG_PER_S)
             return run_excitation(session, config, controller, on_start=device.release_ball,
-                                  extra={"device": "simulated"})
+                                  extra={"device": "simulated", "command_slew_deg_per_s": slew})
     finally:
         for close in closers:
             close()

@@ -105,9 +105,25 @@ class RunData:
     rtt_s: np.ndarray
     """Round-trip times of the link (s)."""
     tilt_limit_rad: float
+    """The tilt limit of the run (rad)."""
     sent_deg: np.ndarray
     device_deg: np.ndarray
     meta: dict[str, Any] = field(default_factory=dict)
+
+    def command_slew_radps(self, axis: int) -> float:
+        """The known slew limit in front of the plate (firmware, device servos), in tilt units.
+
+        The limit is in servo degrees per second; the servo map's slope (sent degrees per
+        radian of command, fitted) turns it into tilt.
+        """
+        slew = self.meta.get("command_slew_deg_per_s")
+        ok = np.all(np.isfinite(self.sent_deg), axis=1)
+        if not slew or ok.sum() < 10:
+            return math.inf
+        A = np.column_stack([self.cmd[ok], np.ones(ok.sum())])
+        coef, *_ = np.linalg.lstsq(A, self.sent_deg[ok], rcond=None)
+        slope = float(np.max(np.abs(coef[axis, :])))
+        return float(slew) / slope if slope > 0 else math.inf
 
 
 def _csv_columns(path: Path, required: tuple[str, ...], what: str) -> dict[str, np.ndarray]:
@@ -233,13 +249,15 @@ def load_run(run_dir: str | Path) -> RunData:
 # ----------------------------------------------------------------------------- the model
 def servo_response(grid_t: np.ndarray, cmd_t: np.ndarray, cmd: np.ndarray, gain: float,
                    offset: float, delay_s: float, speed_radps: float,
-                   theta0: float | None = None, kappa: float = JOINT_GAIN) -> np.ndarray:
+                   theta0: float | None = None, kappa: float = JOINT_GAIN,
+                   command_slew_radps: float = math.inf) -> np.ndarray:
     """The plate's tilt on ``grid_t`` (uniform, one physics step apart) for one axis.
 
-    The joint target is ``gain · c(t − delay) + offset`` (``c`` the command written at
-    ``cmd_t``, held; a change is spread over one physics step so the result is continuous in
-    the delay) and the joint moves by ``clip(kappa · error, ±speed · step)`` per step, as
-    PyBullet's position-controlled joint with a velocity limit does.
+    The command ``c`` written at ``cmd_t`` is held (a change spread over one physics step, so
+    the result is continuous in the delay), delayed by ``delay_s`` and slewed at
+    ``command_slew_radps`` (the firmware's slew limit, known); the joint target is
+    ``gain · c + offset`` and the joint moves by ``clip(kappa · error, ±speed · step)`` per
+    step, as PyBullet's position-controlled joint with a velocity limit does.
     """
     h = float(grid_t[1] - grid_t[0])
     shifted = grid_t - delay_s
@@ -249,12 +267,16 @@ def servo_response(grid_t: np.ndarray, cmd_t: np.ndarray, cmd: np.ndarray, gain:
     since = shifted - cmd_t[np.clip(idx - 1, 0, cmd.size - 1)]
     frac = np.clip(since / h, 0.0, 1.0)
     c = np.where(idx >= 2, prev + (cur - prev) * frac, cur)
-    target = (gain * c + offset).tolist()
+    commands = c.tolist()
     step = speed_radps * h
-    theta = target[0] if theta0 is None else float(theta0)
-    out = [0.0] * len(target)
-    for i, j in enumerate(target):
-        e = kappa * (j - theta)
+    pre = command_slew_radps * h if math.isfinite(command_slew_radps) else math.inf
+    held = commands[0]
+    theta = gain * held + offset if theta0 is None else float(theta0)
+    out = [0.0] * len(commands)
+    for i, ci in enumerate(commands):
+        dc = ci - held
+        held += pre if dc > pre else (-pre if dc < -pre else dc)
+        e = kappa * (gain * held + offset - theta)
         theta += step if e > step else (-step if e < -step else e)
         out[i] = theta
     return np.asarray(out)
@@ -461,29 +483,113 @@ def _setup(data: RunData) -> _Setup:
 
 
 def _tilt_fit(data: RunData, grid_t: np.ndarray, axis: int, keep: np.ndarray,
-              x0: np.ndarray) -> tuple[np.ndarray, float, int]:
-    """Fit (G, o, D, S) of one axis to the markers' tilt on the frames ``keep``."""
+              x0: np.ndarray, shift: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Fit (G, o, D, S) of one axis to the markers' tilt on the frames ``keep``.
+
+    The command-to-plate delay of a real loop varies from probe to probe (a descheduled
+    process, a USB frame, the servo's PWM period), and a single delay would make the ramps look
+    steeper than they are; so each probe gets its own delay shift (``shift``, one per command,
+    searched when not given) and the speed comes from the ramps' shape.
+    """
     meas = data.marker_tilt[:, axis]
     use = keep & np.isfinite(meas)
     ft, y = data.frame_t[use], meas[use]
     cmd = data.cmd[:, axis]
-
-    def residual(x: np.ndarray) -> np.ndarray:
-        theta = servo_response(grid_t, data.cmd_t, cmd, x[0], x[1], x[2], x[3])
-        r = np.interp(ft, grid_t, theta) - y
-        s = 1.4826 * np.median(np.abs(r)) + 1e-6  # Huber-like: detector misreads
-        return np.where(np.abs(r) > 3 * s, np.sign(r) * (3 * s + 0.1 * (np.abs(r) - 3 * s)), r)
-
+    pre = data.command_slew_radps(axis)
     lo = np.array([0.3, -0.2, 0.0, 0.5])
     hi = np.array([3.0, 0.2, 0.3, 30.0])
-    x, cost = _lm(residual, x0, lo, hi, np.array([1e-3, 1e-4, 5e-4, 0.05]))
-    return x, cost, int(use.sum())
+    steps = np.array([1e-3, 1e-4, 5e-4, 0.05])
+
+    def fit(x_start: np.ndarray, cmd_t: np.ndarray) -> np.ndarray:
+        def residual(x: np.ndarray) -> np.ndarray:
+            theta = servo_response(grid_t, cmd_t, cmd, x[0], x[1], x[2], x[3],
+                                   command_slew_radps=pre)
+            r = np.interp(ft, grid_t, theta) - y
+            s = 1.4826 * np.median(np.abs(r)) + 1e-6  # Huber-like: detector misreads
+            return np.where(np.abs(r) > 3 * s,
+                            np.sign(r) * (3 * s + 0.1 * (np.abs(r) - 3 * s)), r)
+
+        return _lm(residual, x_start, lo, hi, steps)[0]
+
+    if shift is None:
+        x = fit(x0, data.cmd_t)
+        shift = _probe_shifts(data, grid_t, axis, x, pre, keep)
+    x = fit(x0, data.cmd_t + shift)
+    slopes = _ramp_slopes(data, grid_t, axis, x, pre, keep, shift)
+    if slopes.size >= 5:
+        # The speed from the ramps themselves: frame pairs the model puts wholly inside a
+        # speed-limited ramp. Less sensitive to how the ramps' ends are modelled than the fit.
+        x[3] = float(np.median(slopes))
+        x = fit(x, data.cmd_t + shift)
+        x[3] = float(np.median(_ramp_slopes(data, grid_t, axis, x, pre, keep, shift)
+                               if slopes.size >= 5 else slopes))
+    return x, shift
 
 
-def _theta_grid(setup: _Setup, servo: np.ndarray) -> np.ndarray:
+def _ramp_slopes(data: RunData, grid_t: np.ndarray, axis: int, x: np.ndarray, pre: float,
+                 keep: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """|Δθ/Δt| of consecutive marker frames during which the model's joint is at full speed."""
+    theta = servo_response(grid_t, data.cmd_t + shift, data.cmd[:, axis], *x,
+                           command_slew_radps=pre)
+    rate = np.abs(np.gradient(theta, grid_t[1] - grid_t[0]))
+    fast = rate >= 0.9 * x[3]
+    meas = data.marker_tilt[:, axis]
+    idx = np.flatnonzero(keep & np.isfinite(meas))
+    t = data.frame_t[idx]
+    out = []
+    for i in range(idx.size - 1):
+        dt = t[i + 1] - t[i]
+        if not 0.005 < dt < 0.06:
+            continue
+        a, b = np.searchsorted(grid_t, [t[i], t[i + 1]])
+        if b > a and np.all(fast[a:b + 1]):
+            out.append(abs(meas[idx[i + 1]] - meas[idx[i]]) / dt)
+    return np.asarray(out)
+
+
+def _probe_shifts(data: RunData, grid_t: np.ndarray, axis: int, x: np.ndarray, pre: float,
+                  keep: np.ndarray, search_s: float = 0.03) -> np.ndarray:
+    """Per-probe delay shifts: each burst of large command changes is re-timed on its own."""
+    cmd_t, cmd = data.cmd_t, data.cmd[:, axis]
+    shift = np.zeros(cmd_t.size)
+    jumps = np.flatnonzero(np.abs(np.diff(cmd)) >= 0.04) + 1
+    if jumps.size == 0:
+        return shift
+    groups = np.split(jumps, np.flatnonzero(np.diff(cmd_t[jumps]) > 0.4) + 1)
+    theta = servo_response(grid_t, cmd_t, cmd, *x, command_slew_radps=pre)
+    meas = data.marker_tilt[:, axis]
+    h = grid_t[1] - grid_t[0]
+    for group in groups:
+        t_a, t_b = cmd_t[group[0]] - 0.025, cmd_t[group[-1]] + 0.2
+        inside = (cmd_t >= t_a) & (cmd_t < t_b)
+        frames = keep & np.isfinite(meas) & (data.frame_t >= t_a + x[2]) & (
+            data.frame_t < t_b + x[2])
+        if frames.sum() < 4:
+            continue
+        sub = grid_t[(grid_t >= t_a) & (grid_t < t_b + x[2] + 0.05)]
+        if sub.size < 10:
+            continue
+        theta0 = float(np.interp(sub[0], grid_t, theta))
+        best = (math.inf, 0.0)
+        for delta in np.arange(-search_s, search_s + 1e-9, 0.002):
+            shifted = np.where(inside, cmd_t + delta, cmd_t)
+            shifted = np.maximum.accumulate(shifted)
+            local = servo_response(sub, shifted, cmd, *x, theta0=theta0,
+                                   command_slew_radps=pre)
+            r = np.interp(data.frame_t[frames], sub, local) - meas[frames]
+            cost = float(np.sum(np.minimum(r**2, (5 * h * x[3]) ** 2)))
+            best = min(best, (cost, float(delta)))
+        shift[inside] = best[1]
+    return shift
+
+
+def _theta_grid(setup: _Setup, servo: np.ndarray,
+                shifts: np.ndarray | None = None) -> np.ndarray:
     d = setup.data
-    return np.column_stack([servo_response(setup.grid_t, d.cmd_t, d.cmd[:, a], *servo[a])
-                            for a in (0, 1)])
+    return np.column_stack([servo_response(
+        setup.grid_t, d.cmd_t + (shifts[a] if shifts is not None else 0.0), d.cmd[:, a],
+        *servo[a], command_slew_radps=d.command_slew_radps(a)) for a in (0, 1)])
 
 
 def _ball_axis(setup: _Setup, theta: np.ndarray, axis: _Axis, segments: list[np.ndarray],
@@ -526,6 +632,7 @@ class _Estimate:
     servo: np.ndarray            # (2, 4): G, o, D, S per tilt axis
     ball: list[_BallFit]         # per AXES entry
     ball_only: bool
+    shifts: np.ndarray | None = None  # (2, n commands): per-probe delay shifts
 
     def values(self, k_nominal: float) -> dict[str, Any]:
         """The derived quantities, per tilt axis where they are per axis."""
@@ -552,16 +659,19 @@ class _Estimate:
 
 
 def _estimate(setup: _Setup, keep_frames: np.ndarray, segments: list[np.ndarray],
-              markers: bool, x0: np.ndarray | None = None) -> _Estimate:
+              markers: bool, x0: np.ndarray | None = None,
+              shifts: np.ndarray | None = None) -> _Estimate:
     d = setup.data
     if markers:
         servo = np.zeros((2, 4))
+        found = np.zeros((2, d.cmd_t.size))
         for a in (0, 1):
             start = x0[a] if x0 is not None else np.array([1.0, 0.0, 0.02, 4.0])
-            servo[a], _, _ = _tilt_fit(d, setup.grid_t, a, keep_frames, start)
-        theta = _theta_grid(setup, servo)
+            servo[a], found[a] = _tilt_fit(d, setup.grid_t, a, keep_frames, start,
+                                           None if shifts is None else shifts[a])
+        theta = _theta_grid(setup, servo, found)
         return _Estimate(servo, [_ball_axis(setup, theta, ax, segments, False) for ax in AXES],
-                         False)
+                         False, found)
     servo = x0 if x0 is not None else _ball_only_servo(setup, segments)
     theta = _theta_grid(setup, servo)
     return _Estimate(servo, [_ball_axis(setup, theta, ax, segments, True) for ax in AXES],
@@ -600,7 +710,7 @@ def fit_run(data: RunData, blocks: int = 10, progress: bool = False) -> dict[str
         lo, hi = edges[b], edges[b + 1]
         keep = (data.frame_t < lo) | (data.frame_t > hi)
         segs = [s for s in setup.train if not (lo <= data.frame_t[s[0]] <= hi)]
-        est = _estimate(setup, keep, segs, markers, full.servo)
+        est = _estimate(setup, keep, segs, markers, full.servo, full.shifts)
         jk.append(est.values(k_nominal))
     errors = _jackknife(jk)
     score = _score(setup, full, k_nominal)

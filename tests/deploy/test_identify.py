@@ -1,0 +1,235 @@
+"""System identification: the excitation, the fitting model, bad telemetry, and the fit
+against hidden truths on the simulated device (``-m hil``, real time)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ballplate.deploy.excite import (
+    EXCITATION_COLUMNS,
+    ExcitationConfig,
+    ExcitationController,
+    load_truth_file,
+)
+from ballplate.deploy.identify import fit_run, fitted_document, load_run, main, servo_response
+from ballplate.deploy.telemetry import TELEMETRY_COLUMNS
+
+
+def test_servo_model_is_the_simulators_joint() -> None:
+    pytest.importorskip("pybullet")
+    from ballplate.sim.physics import PhysicsParams, PlatePhysics
+
+    dt = 1 / 240
+    grid = np.arange(0.0, 0.4, dt)
+    cmd_t = np.array([-1.0, 0.05, 0.15, 0.22])
+    cmd = np.array([0.0, 0.2, -0.15, 0.05])
+    gain, offset, delay, speed = 0.95, 0.01, 0.0125, 3.5
+    physics = PlatePhysics(PhysicsParams(joint_max_speed_radps=speed))
+    try:
+        physics.reset((0.0, 0.0), 0.0, tilt_rad=(0.0, offset))
+        true = []
+        for t in grid:
+            c = cmd[np.searchsorted(cmd_t, t - delay, side="right") - 1]
+            physics.set_tilt(0.0, gain * c + offset)
+            physics.step(1)
+            true.append(physics.tilt()[1])
+    finally:
+        physics.close()
+    # The model steps after each physics step's target; its change is spread over one step.
+    model = servo_response(grid + dt, cmd_t, cmd, gain, offset, delay + dt / 2, speed)
+    assert np.max(np.abs(model - np.array(true))) < 0.004  # within one step's slew
+    assert np.sqrt(np.mean((model - np.array(true)) ** 2)) < 0.0015
+
+
+def test_excitation_keeps_the_ball_on_the_plate_and_plays_every_probe() -> None:
+    pytest.importorskip("pybullet")
+    from ballplate.deploy.excite import excitation_policy
+    from ballplate.sim.env import BallPlateEnv
+
+    policy = excitation_policy(0.02)
+    clock = {"t": 0.0}
+    controller = ExcitationController(policy.controller, ExcitationConfig.quick(), 0.02,
+                                      policy.action_bound_rad, policy.tilt_limit_rad,
+                                      clock=lambda: clock["t"])
+    env = BallPlateEnv(preset="nominal", action_bound_rad=0.25, episode_s=120.0)
+    try:
+        obs, info = env.reset(seed=1, options={"ball_xy_m": (0.0, 0.0),
+                                               "ball_velocity_mps": (0.0, 0.0)})
+        commands = []
+        for _ in range(6000):
+            clock["t"] += 0.02
+            obs, _, terminated, _, info = env.step(controller.act(obs))
+            commands.append(info["commanded_tilt_rad"])
+            assert not terminated, f"ball lost during {controller.phase}"
+            if controller.finished:
+                break
+    finally:
+        env.close()
+    assert controller.finished and controller.failure is None
+    assert len(controller.probes_done) == len(controller.probes)
+    commands = np.array(commands)
+    assert np.max(np.abs(commands)) <= 0.25 + 1e-9
+    assert np.max(np.abs(commands[:, 0])) > 0.15 and np.max(np.abs(commands[:, 1])) > 0.15
+
+
+# ------------------------------------------------------------------------- bad telemetry
+def _write_run(run: Path, cycles: int = 1500, excite: bool = True, completed: bool = True,
+               drop_column: str | None = None, lost_at: int | None = None) -> Path:
+    """A run folder in the format the excitation writes (synthetic rows)."""
+    run.mkdir(parents=True, exist_ok=True)
+    columns = [c for c in TELEMETRY_COLUMNS if c != drop_column]
+    rng = np.random.default_rng(0)
+    with open(run / "telemetry.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        w.writeheader()
+        for i in range(cycles):
+            tilt = 0.1 * math.sin(i / 7.0) if excite else 0.0
+            w.writerow({"cycle": i, "t_s": 100 + 0.02 * i, "frame_index": i, "frame_age_ms": 40,
+                        "capture_ms": 1, "track_ms": 1, "estimate_ms": 0.1, "infer_ms": 0.1,
+                        "send_ms": 0.1, "ball_found": 1, "u_m": 0.01 * rng.normal(),
+                        "v_m": 0.01 * rng.normal(), "tilt_x_rad": tilt, "tilt_y_rad": -tilt,
+                        "servo1_deg": math.degrees(tilt), "servo2_deg": -math.degrees(tilt),
+                        "mode": "level_ball_lost" if lost_at is not None and i >= lost_at
+                        else "active", "rtt_ms": 5})
+    with open(run / "excitation.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=EXCITATION_COLUMNS)
+        w.writeheader()
+        for i in range(cycles):
+            w.writerow({"cycle": i, "phase": "doublet", "probe": "p"})
+    (run / "excitation.json").write_text(json.dumps({
+        "schema": "ballplate-excitation", "schema_version": 1, "completed": completed,
+        "failure": None if completed else "the ball was lost 3.0 s into the excitation: put "
+                                          "the ball back near the centre and re-run --excite",
+        "tilt_limit_rad": 0.25, "markers": False, "rolling_factor": 0.6,
+        "frame_stamps": "arrival"}))
+    return run
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"completed": False}, "ball was lost"),
+    ({"lost_at": 700}, "ball was lost"),
+    ({"cycles": 200}, "too short"),
+    ({"excite": False}, "no excitation"),
+    ({"drop_column": "u_m"}, "lacks the columns"),
+])
+def test_bad_telemetry_gets_one_line_saying_what_to_redo(tmp_path, capsys, kwargs,
+                                                         message) -> None:
+    run = _write_run(tmp_path / "run", **kwargs)
+    out = tmp_path / "fitted.json"
+    assert main([str(run), "-o", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err and "Traceback" not in err
+    assert "re-run" in err or "redo" in err or "record one" in err
+    assert not out.exists()
+
+
+def test_a_policy_run_or_an_empty_folder_is_not_an_identification_run(tmp_path, capsys) -> None:
+    run = _write_run(tmp_path / "run")
+    (run / "excitation.json").unlink()
+    assert main([str(run), "--no-progress"]) == 2
+    assert "not an identification run" in capsys.readouterr().err
+    assert main([str(tmp_path / "nothing"), "--no-progress"]) == 2
+    assert "not a folder" in capsys.readouterr().err
+
+
+def test_truth_file_errors_name_the_problem(tmp_path) -> None:
+    pytest.importorskip("pybullet")
+    bad = tmp_path / "t.json"
+    bad.write_text('{"servo_gains": [1, 1]}')
+    with pytest.raises(ValueError, match="servo_gains"):
+        load_truth_file(bad)
+    bad.write_text("[1, 2")
+    with pytest.raises(ValueError, match="not JSON"):
+        load_truth_file(bad)
+
+
+# ------------------------------------------------------------------------- the fit feeds sim
+def _fitted_file(path: Path) -> Path:
+    from ballplate.deploy.excite import device_truth
+    from ballplate.sim.config import RandomizationConfig
+
+    physics = device_truth({"servo_gain": [0.9, 1.1], "servo_speed_radps": 5.5}).to_dict()
+    start = set(RandomizationConfig._START_FIELDS)
+    ranges = {k: v for k, v in RandomizationConfig().to_dict().items() if k not in start}
+    ranges["servo_gain"] = [0.88, 1.12]
+    ranges["servo_speed_radps"] = [5.3, 5.7]
+    path.write_text(json.dumps({"schema": "ballplate-fitted-plate", "schema_version": 1,
+                                "physics": physics, "ranges": ranges}))
+    return path
+
+
+def test_env_params_give_train_and_eval_the_identified_plate(tmp_path) -> None:
+    pytest.importorskip("pybullet")
+    from ballplate.sim.evaluate import main as eval_main
+    from ballplate.sim.fitted import fitted_config, fitted_physics
+    from ballplate.sim.scenarios import make_scenarios
+    from ballplate.training.train import main as train_main
+
+    fitted = _fitted_file(tmp_path / "fitted.json")
+    config = fitted_config(fitted)
+    assert config.randomization.servo_speed_radps == (5.3, 5.7)
+    nominal = make_scenarios("nominal", 2, 0, config=config,
+                             nominal_params=fitted_physics(fitted))
+    assert nominal.scenarios[0].options["params"]["servo_gain"] == [0.9, 1.1]
+    randomized = make_scenarios("randomized", 5, 0, config=config)
+    speeds = [s.options["params"]["servo_speed_radps"] for s in randomized.scenarios]
+    assert all(5.3 <= v <= 5.7 for v in speeds)
+    assert eval_main(["--controller", "lqr", "--scenarios", "nominal", "--episodes", "1",
+                      "--env-params", str(fitted), "--out", str(tmp_path / "e"),
+                      "--no-progress", "--no-figures"]) == 0
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"schema": "something-else"}')
+    assert eval_main(["--controller", "lqr", "--env-params", str(bad),
+                      "--out", str(tmp_path / "e2"), "--no-progress"]) == 2
+    assert train_main(["--env-params", str(bad), "--runs-dir", str(tmp_path / "r")]) == 2
+
+
+# ------------------------------------------------------------------------- hidden truths
+TRUTHS = [
+    # Far from the rig preset's centre in gain, offset, speed and latency.
+    {"servo_gain": [0.953, 1.046], "mount_offset_rad": [0.009, -0.008],
+     "servo_offset_rad": [0.007, -0.006], "servo_speed_radps": 3.2,
+     "observation_latency_s": 0.057, "camera_hz": 45.0, "action_delay_s": 0.02,
+     "rolling_resistance": 0.007},
+    {"servo_gain": [1.04, 0.96], "mount_offset_rad": [-0.006, 0.004],
+     "servo_offset_rad": [0.002, 0.009], "servo_speed_radps": 5.6,
+     "observation_latency_s": 0.025, "camera_hz": 50.0, "action_delay_s": 0.008,
+     "rolling_resistance": 0.002},
+]
+
+
+@pytest.mark.hil
+@pytest.mark.slow
+@pytest.mark.parametrize("truth", TRUTHS, ids=["slow-servo-high-latency", "fast-servo"])
+def test_fit_finds_a_hidden_truth_on_the_simulated_device(tmp_path, truth) -> None:
+    from ballplate.deploy.excite import ExcitationError, demo_excitation
+
+    run = tmp_path / "run"
+    try:
+        demo_excitation(run, truth)
+    except ExcitationError:
+        # A loaded machine can stall the loop long enough to lose the ball: the abort is
+        # the specified behaviour; the identification is tried once more.
+        demo_excitation(tmp_path / "run2", truth)
+        run = tmp_path / "run2"
+    doc = fitted_document(fit_run(load_run(run)), run)
+    e = doc["estimates"]
+    gain = np.array(e["effective_gain"]["value"])
+    assert np.all(np.abs(gain / (0.6 * np.array(truth["servo_gain"])) - 1) <= 0.05), e
+    offset = np.array(e["effective_offset_rad"]["value"])
+    true_offset = np.add(truth["mount_offset_rad"], truth["servo_offset_rad"])
+    assert np.all(np.abs(offset - true_offset) <= 0.002), e
+    assert abs(e["servo_speed_radps"]["value"] / truth["servo_speed_radps"] - 1) <= 0.15, e
+    assert abs(e["camera_latency_s"]["value"] - truth["observation_latency_s"]) <= 0.005, e
+    # The fitted plate predicts held-out paths far better than the preset's centre.
+    assert doc["fit"]["heldout_rms_mm"] < 0.5 * doc["fit"]["preset_rms_mm"]
+    # ... and is a plate the simulator accepts.
+    from ballplate.sim.config import EpisodeParams
+
+    EpisodeParams(**{k: tuple(v) if isinstance(v, list) else v
+                     for k, v in doc["physics"].items()})
