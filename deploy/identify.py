@@ -522,8 +522,8 @@ def _tilt_fit(data: RunData, grid_t: np.ndarray, axis: int, keep: np.ndarray,
         # speed-limited ramp. Less sensitive to how the ramps' ends are modelled than the fit.
         x[3] = float(np.median(slopes))
         x = fit(x, data.cmd_t + shift)
-        x[3] = float(np.median(_ramp_slopes(data, grid_t, axis, x, pre, keep, shift)
-                               if slopes.size >= 5 else slopes))
+        again = _ramp_slopes(data, grid_t, axis, x, pre, keep, shift)
+        x[3] = float(np.median(again if again.size >= 5 else slopes))
     return x, shift
 
 
