@@ -81,15 +81,20 @@ def main(argv: list[str] | None = None) -> int:
         config = ExcitationConfig.quick() if args.quick else ExcitationConfig()
         attempts = 0
         t0 = time.monotonic()
-        while True:
+        aborted = None
+        while attempts < 3:
             attempts += 1
             try:
                 demo_excitation(run, truth, config)
+                aborted = None
                 break
             except ExcitationError as exc:
-                print(f"truth {i}: attempt {attempts} aborted: {exc}", file=sys.stderr)
-                if attempts >= 2:
-                    raise
+                aborted = str(exc)
+                print(f"truth {i}: attempt {attempts} aborted: {exc} (load average "
+                      f"{os.getloadavg()[0]:.1f})", flush=True)
+        if aborted is not None:
+            rows.append({"truth": i, "attempts": attempts, "ok": False, "aborted": aborted})
+            continue
         result = fit_run(load_run(run))
         doc = fitted_document(result, run)
         e = doc["estimates"]
@@ -115,14 +120,18 @@ def main(argv: list[str] | None = None) -> int:
               f"{1000 * base['camera_latency_s']:.1f}); held-out RMS "
               f"{doc['fit'].get('heldout_rms_mm', math.nan):.2f} mm", flush=True)
     passed = sum(r["ok"] for r in rows)
+    fitted = [r for r in rows if "errors" in r]
     summary = {"truths": len(rows), "passed": passed, "tolerances": TOLERANCES,
+               "aborted": sum("aborted" in r for r in rows),
                "load_average": os.getloadavg(), "rows": rows,
-               "worst": {k: max(r["errors"][k] for r in rows) for k in TOLERANCES},
-               "preset_worst": {k: max(r["preset_errors"][k] for r in rows) for k in TOLERANCES}}
+               "worst": {k: max(r["errors"][k] for r in fitted) for k in TOLERANCES},
+               "preset_worst": {k: max(r["preset_errors"][k] for r in fitted)
+                                for k in TOLERANCES}}
     ratio = {k: summary["worst"][k] / max(summary["preset_worst"][k], 1e-12) for k in TOLERANCES}
     summary["worst_ratio_fit_to_preset"] = ratio
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"\n{passed}/{len(rows)} truths within every tolerance; load average "
+    print(f"\n{passed}/{len(rows)} truths within every tolerance ({summary['aborted']} runs "
+          f"aborted); load average "
           f"{os.getloadavg()[0]:.1f}")
     for k in TOLERANCES:
         print(f"  worst {k}: fit {summary['worst'][k]:.4g}, preset centre "

@@ -79,6 +79,12 @@ class ExcitationConfig:
     """Tilt amplitudes of the doublets, each played with both signs on both axes."""
     doublet_half_s: tuple[float, ...] = (0.1, 0.16)
     """Duration of each half of a doublet (seconds)."""
+    fast_above_rad: float = 0.12
+    """Doublets of larger amplitude change at the supervisor's full rate (they show the servos'
+    speed); smaller ones ramp at ``ramp_radps`` (a ball jolted by a plate that starts and stops
+    at full servo speed can slip, and a slipping ball says little about the gain)."""
+    ramp_radps: float = 1.5
+    """Ramp rate of the small doublets' edges (rad/s)."""
     chirp_s: float = 6.0
     """Length of each axis's chirp (0: no chirps)."""
     chirp_hz: tuple[float, float] = (0.5, 3.0)
@@ -103,7 +109,8 @@ class ExcitationConfig:
     """k in ẍ = k g θ of the ball (3/5 ping-pong, 5/7 solid); sizes the chirp amplitudes."""
 
     def __post_init__(self) -> None:
-        for name in ("wait_for_ball_s", "level_check_s", "max_level_offset_rad",
+        for name in ("wait_for_ball_s", "level_check_s", "max_level_offset_rad", "ramp_radps",
+                     "fast_above_rad",
                      "chirp_amplitude_rad", "chirp_displacement_m", "recover_radius_m",
                      "recover_speed_mps", "recover_timeout_s", "safe_radius_m",
                      "rolling_factor"):
@@ -323,6 +330,10 @@ class ExcitationController:
                 self.phase, self.probe_name, self._phase_t = "recover", "", 0.0
                 self._calm_s = 0.0
             else:
+                previous = float(self._probe[probe.axis])
+                if probe.kind == "doublet" and abs(probe.amplitude_rad) <= cfg.fast_above_rad:
+                    step = cfg.ramp_radps * dt
+                    value = previous + min(max(value - previous, -step), step)
                 self._probe[:] = 0.0
                 self._probe[probe.axis] = value
         else:  # done: hold the ball until the loop stops

@@ -670,12 +670,43 @@ def _estimate(setup: _Setup, keep_frames: np.ndarray, segments: list[np.ndarray]
             servo[a], found[a] = _tilt_fit(d, setup.grid_t, a, keep_frames, start,
                                            None if shifts is None else shifts[a])
         theta = _theta_grid(setup, servo, found)
-        return _Estimate(servo, [_ball_axis(setup, theta, ax, segments, False) for ax in AXES],
+        gentle = _gentle(setup, theta, segments)
+        return _Estimate(servo, [_ball_axis(setup, theta, ax, gentle, False) for ax in AXES],
                          False, found)
     servo = x0 if x0 is not None else _ball_only_servo(setup, segments)
     theta = _theta_grid(setup, servo)
     return _Estimate(servo, [_ball_axis(setup, theta, ax, segments, True) for ax in AXES],
                      True)
+
+
+def _gentle(setup: _Setup, theta: np.ndarray, segments: list[np.ndarray],
+            fast_radps: float = 3.0, after_s: float = 0.3, min_segments: int = 8
+            ) -> list[np.ndarray]:
+    """The stretches of the ball's path away from fast plate motion.
+
+    A plate that starts and stops at full servo speed jolts the ball, which can slip (on a
+    slick plate it does): its path then says little about the rolling gain. Frames within
+    ``after_s`` of the plate moving faster than ``fast_radps`` are left out of the ball's fit
+    when enough stretches remain (the servo's speed comes from the markers).
+    """
+    d = setup.data
+    h = setup.grid_t[1] - setup.grid_t[0]
+    rate = np.max(np.abs(np.gradient(theta, h, axis=0)), axis=1)
+    fast_t = setup.grid_t[rate > fast_radps]
+    if fast_t.size == 0:
+        return segments
+    i = np.searchsorted(fast_t, d.frame_t, side="right") - 1
+    since = np.where(i >= 0, d.frame_t - fast_t[np.clip(i, 0, None)], np.inf)
+    calm = since > after_s
+    out = []
+    for seg in segments:
+        keep = seg[calm[seg]]
+        if keep.size < 12:
+            continue
+        for run in np.split(keep, np.flatnonzero(np.diff(keep) > 1) + 1):
+            if run.size >= 12:
+                out.append(run)
+    return out if len(out) >= min_segments else segments
 
 
 def _jackknife(values: list[dict[str, Any]]) -> dict[str, Any]:
