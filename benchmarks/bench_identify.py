@@ -66,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="the short excitation schedule")
     p.add_argument("--out", default="runs/bench_identify")
+    p.add_argument("--reuse", action="store_true",
+                   help="fit the runs already in --out (completed excitations) again instead of "
+                        "recording new ones (the same truths: the same --seed)")
     args = p.parse_args(argv)
     from ballplate.deploy.excite import ExcitationConfig, ExcitationError, demo_excitation
     from ballplate.deploy.identify import fit_run, fitted_document, load_run
@@ -82,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
         attempts = 0
         t0 = time.monotonic()
         aborted = None
+        meta = run / "excitation.json"
+        if args.reuse and meta.exists() and json.loads(meta.read_text()).get("completed"):
+            attempts = 3  # reuse the recorded run
         while attempts < 3:
             attempts += 1
             try:
@@ -105,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
         target = truth_targets(truth)
         err, base = errors(estimate, target), errors(preset, target)
         ok = all(err[k + "_ok"] for k in TOLERANCES)
-        rows.append({"truth": i, "attempts": attempts, "ok": ok, "errors": err,
+        rows.append({"truth": i, "attempts": None if args.reuse else attempts, "ok": ok,
+                     "errors": err,
                      "preset_errors": base, "estimate": estimate, "target": target,
                      "score": doc["fit"], "warnings": doc["warnings"],
                      "wall_s": time.monotonic() - t0})

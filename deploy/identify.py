@@ -65,6 +65,9 @@ MIN_TRACKED_S = 10.0
 """Shortest stretch of tracked ball the fit accepts."""
 MIN_TILT_STD_RAD = 0.01
 """Least spread of the commanded tilt per axis that counts as an excitation."""
+SLIP_SLACK = 0.1
+"""Relative difference of the measured rolling factor from the ball's own that counts as slip
+(beyond three standard errors too)."""
 MIN_SPEED_MPS = 0.03
 """A stretch of the ball's path is fitted when the ball reaches this speed in it."""
 
@@ -654,6 +657,7 @@ class _Estimate:
                 "rolling_factor": k, "rolling_resistance": float(np.mean(crr)),
                 "rolling_resistance_axes": crr,
                 "servo_gain_seen": [float(self.servo[a, 0]) for a in (0, 1)],
+                "level_offset_seen": [float(self.servo[a, 1]) for a in (0, 1)],
                 "delay_s": [float(self.servo[a, 2]) for a in (0, 1)],
                 "servo_speed_radps": [float(self.servo[a, 3]) for a in (0, 1)]}
 
@@ -744,12 +748,40 @@ def fit_run(data: RunData, blocks: int = 10, progress: bool = False) -> dict[str
         est = _estimate(setup, keep, segs, markers, full.servo, full.shifts)
         jk.append(est.values(k_nominal))
     errors = _jackknife(jk)
+    if markers:
+        _rolling_prior(values, errors, k_nominal)
     score = _score(setup, full, k_nominal)
     camera = _camera(data, values)
     warnings = _warnings(data, values, errors, markers, k_nominal)
     return {"values": values, "errors": errors, "markers": markers, "score": score,
             "camera": camera, "warnings": warnings, "estimate": full, "setup": setup,
             "k_nominal": k_nominal}
+
+
+def _rolling_prior(values: dict[str, Any], errors: dict[str, Any], k_nominal: float,
+                   slack: float = SLIP_SLACK) -> None:
+    """With markers, the ball's rolling factor is a test of the physics, not a free number.
+
+    A ball rolling without slipping has the rolling factor of its build (3/5 for a thin shell);
+    where the measured one agrees with it (within three standard errors, or within ``slack``:
+    the fitting model's own bias), the effective gain is that factor times the gain the markers
+    saw, which they measure to about 1 %. Where it does not, the ball slips: the measured
+    factor is kept (the plate then really pushes the ball less) and a warning says so.
+    """
+    used = []
+    for a in (0, 1):
+        k, sk = values["rolling_factor"][a], errors["rolling_factor"][a]
+        if abs(k - k_nominal) <= max(3 * sk, slack * k_nominal):
+            g, sg = values["servo_gain_seen"][a], errors["servo_gain_seen"][a]
+            offset_ball = values["effective_offset_rad"][a] - values["level_offset_seen"][a]
+            values["effective_gain"][a] = k_nominal * g
+            errors["effective_gain"][a] = k_nominal * sg
+            values["effective_offset_rad"][a] = (values["level_offset_seen"][a]
+                                                 + offset_ball * k / k_nominal)
+            used.append(k_nominal)
+        else:
+            used.append(k)
+    values["rolling_factor_used"] = used
 
 
 def _preset_estimate(setup: _Setup, k_nominal: float) -> _Estimate:
@@ -847,7 +879,7 @@ def _warnings(data: RunData, values: dict[str, Any], errors: dict[str, Any], mar
                        f"--tilt-limit-deg")
     if markers:
         k = np.asarray(values["rolling_factor"], float)
-        if np.any(np.abs(k / k_nominal - 1) > 0.15):
+        if any(u != k_nominal for u in values.get("rolling_factor_used", [k_nominal] * 2)):
             out.append(f"slipping ball: the ball's rolling factor comes out {k.round(3).tolist()}"
                        f" where a ball rolling without slipping has {k_nominal:.3f}: clean the "
                        f"plate and the ball, or use a plate with more grip, and re-run --excite")
@@ -859,9 +891,9 @@ def _warnings(data: RunData, values: dict[str, Any], errors: dict[str, Any], mar
                    "schedule")
     rel_gain = np.asarray(errors["effective_gain"]) / np.maximum(
         np.abs(values["effective_gain"]), 1e-9)
-    if np.max(rel_gain) > 0.1:
-        out.append("too little excitation: the gain is uncertain by more than 10 %: run the "
-                   "full --excite schedule")
+    if np.max(rel_gain) > 0.05:
+        out.append(f"too little excitation: the effective gain is uncertain by "
+                   f"{100 * np.max(rel_gain):.0f} %: run the full --excite schedule")
     return out
 
 
@@ -908,7 +940,10 @@ def fitted_document(result: dict[str, Any], run_dir: str | Path) -> dict[str, An
     if result["markers"]:
         estimates["rolling_factor"] = {"value": v["rolling_factor"],
                                        "std": e["rolling_factor"], "unit": "1",
-                                       "nominal": k_nom}
+                                       "nominal": k_nom, "used": v["rolling_factor_used"],
+                                       "meaning": "measured from the ball; where it agrees with "
+                                                  "the ball's own (no slip) the effective gain "
+                                                  "is the ball's own times the markers' gain"}
         estimates["servo_gain_seen"] = {"value": v["servo_gain_seen"],
                                         "std": e["servo_gain_seen"], "unit": "1",
                                         "meaning": "plate tilt / command, from the markers"}
