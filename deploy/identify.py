@@ -604,29 +604,39 @@ def _ball_axis(setup: _Setup, theta: np.ndarray, axis: _Axis, segments: list[np.
     return _fit_ball(feats, names, d.frame_t, d.ball[:, axis.ball], segments)
 
 
-def _ball_only_servo(setup: _Setup, segments: list[np.ndarray]) -> np.ndarray:
+SEARCH_DELAY_STEP_S = 0.002
+"""Resolution of the ball-only search for the delay (its finer pass)."""
+SEARCH_SPEED_STEP = 0.08
+"""Relative resolution of the ball-only search for the servo speed (its finer pass)."""
+
+
+def _ball_only_servo(setup: _Setup, segments: list[np.ndarray],
+                     progress: bool = False) -> np.ndarray:
     """Delay and speed by a search on the ball's fit (no markers): gain 1, offset 0."""
-    best: list[tuple[float, float, float]] = []
-    for axis in AXES:
-        scores = []
-        for delay in np.arange(0.0, 0.1001, 0.005):
-            for speed in (2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 7.0, 8.0):
-                servo = np.array([[1.0, 0.0, delay, speed]] * 2)
-                theta = _theta_grid(setup, servo)
-                fit = _ball_axis(setup, theta, axis, segments, True)
-                scores.append((fit.rss, delay, speed))
-        best.append(min(scores))
+    from tqdm import tqdm
+
+    scores: list[list[tuple[float, float, float]]] = [[], []]
+    for delay in tqdm(np.arange(0.0, 0.1001, 0.005), desc="delay and speed",
+                      disable=not progress, leave=False):
+        for speed in (2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 7.0, 8.0):
+            servo = np.array([[1.0, 0.0, delay, speed]] * 2)
+            theta = _theta_grid(setup, servo)
+            for i, axis in enumerate(AXES):
+                scores[i].append((_ball_axis(setup, theta, axis, segments, True).rss, delay,
+                                  speed))
+    best = [min(axis_scores) for axis_scores in scores]
     delay = float(np.mean([b[1] for b in best]))
     speed = float(np.mean([b[2] for b in best]))
     # Refine on a finer grid around the best point, both axes together.
-    scores = []
-    for dd in np.arange(delay - 0.006, delay + 0.0061, 0.002):
-        for ss in speed * np.array([0.85, 0.92, 1.0, 1.08, 1.16]):
+    fine: list[tuple[float, float, float]] = []
+    step = SEARCH_DELAY_STEP_S
+    for dd in np.arange(delay - 3 * step, delay + 3.01 * step, step):
+        for ss in speed * (1 + SEARCH_SPEED_STEP * np.arange(-2, 3)):
             servo = np.array([[1.0, 0.0, max(dd, 0.0), ss]] * 2)
             theta = _theta_grid(setup, servo)
             rss = sum(_ball_axis(setup, theta, a, segments, True).rss for a in AXES)
-            scores.append((rss, max(dd, 0.0), ss))
-    _, delay, speed = min(scores)
+            fine.append((rss, max(dd, 0.0), ss))
+    _, delay, speed = min(fine)
     return np.array([[1.0, 0.0, delay, speed]] * 2)
 
 
@@ -664,7 +674,7 @@ class _Estimate:
 
 def _estimate(setup: _Setup, keep_frames: np.ndarray, segments: list[np.ndarray],
               markers: bool, x0: np.ndarray | None = None,
-              shifts: np.ndarray | None = None) -> _Estimate:
+              shifts: np.ndarray | None = None, progress: bool = False) -> _Estimate:
     d = setup.data
     if markers:
         servo = np.zeros((2, 4))
@@ -677,7 +687,7 @@ def _estimate(setup: _Setup, keep_frames: np.ndarray, segments: list[np.ndarray]
         gentle = _gentle(setup, theta, segments)
         return _Estimate(servo, [_ball_axis(setup, theta, ax, gentle, False) for ax in AXES],
                          False, found)
-    servo = x0 if x0 is not None else _ball_only_servo(setup, segments)
+    servo = x0 if x0 is not None else _ball_only_servo(setup, segments, progress)
     theta = _theta_grid(setup, servo)
     return _Estimate(servo, [_ball_axis(setup, theta, ax, segments, True) for ax in AXES],
                      True)
@@ -734,7 +744,7 @@ def fit_run(data: RunData, blocks: int = 10, progress: bool = False) -> dict[str
     markers = bool(data.meta.get("markers")) and markers_frac > 0.3
     k_nominal = float(data.meta.get("rolling_factor", 0.6))
     all_frames = np.ones(data.frame_t.size, bool)
-    full = _estimate(setup, all_frames, setup.train, markers)
+    full = _estimate(setup, all_frames, setup.train, markers, progress=progress)
     values = full.values(k_nominal)
     # Jackknife: leave one block of the run out (frames and segments), refit.
     edges = np.quantile(data.frame_t, np.linspace(0, 1, blocks + 1))
@@ -748,6 +758,10 @@ def fit_run(data: RunData, blocks: int = 10, progress: bool = False) -> dict[str
         est = _estimate(setup, keep, segs, markers, full.servo, full.shifts)
         jk.append(est.values(k_nominal))
     errors = _jackknife(jk)
+    if not markers:
+        # The jackknife keeps the searched delay and speed; their error is the search's step.
+        errors["delay_s"] = [SEARCH_DELAY_STEP_S] * 2
+        errors["servo_speed_radps"] = [SEARCH_SPEED_STEP * v for v in values["servo_speed_radps"]]
     if markers:
         _rolling_prior(values, errors, k_nominal)
     score = _score(setup, full, k_nominal)

@@ -233,3 +233,16 @@ def test_fit_finds_a_hidden_truth_on_the_simulated_device(tmp_path, truth) -> No
 
     EpisodeParams(**{k: tuple(v) if isinstance(v, list) else v
                      for k, v in doc["physics"].items()})
+    if truth is TRUTHS[0]:
+        # The same run as a rig without markers sees it: everything from the ball alone.
+        meta_path = run / "excitation.json"
+        meta = json.loads(meta_path.read_text())
+        meta_path.write_text(json.dumps({**meta, "markers": False}))
+        ball = fitted_document(fit_run(load_run(run)), run)
+        assert ball["identified_from"] == "ball"
+        b = ball["estimates"]
+        gain = np.array(b["effective_gain"]["value"])
+        assert np.all(np.abs(gain / (0.6 * np.array(truth["servo_gain"])) - 1) <= 0.05), b
+        offset = np.array(b["effective_offset_rad"]["value"])
+        assert np.all(np.abs(offset - true_offset) <= 0.002), b
+        assert abs(b["servo_speed_radps"]["value"] / truth["servo_speed_radps"] - 1) <= 0.15, b
