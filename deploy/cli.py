@@ -196,6 +196,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/deploy", help="folder for telemetry, summary, plots")
     p.add_argument("--view", nargs="?", type=int, const=8765, default=None, metavar="PORT",
                    help="serve a live view at http://127.0.0.1:PORT/ (default port 8765)")
+    p.add_argument("--excite", action="store_true",
+                   help="run the identification excitation (LQR with tilt steps and chirps, "
+                        "ball on the plate) instead of a policy; then ballplate-identify --out")
     p.add_argument("-v", "--verbose", action="store_true", help="log link events")
     return p
 
@@ -218,6 +221,10 @@ def _run(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    if args.excite:
+        from ballplate.deploy.excite import deploy_main
+
+        return deploy_main(args)
     calibration = (default_calibration() if args.calibration == "sim"
                    else load_calibration(args.calibration))
     policy = load_policy(args.policy, None if args.period_ms is None

@@ -445,6 +445,9 @@ def _run(argv: list[str] | None) -> int:
     parser.add_argument("--preset", default="rig", help="environment preset: rig, nominal, seed")
     parser.add_argument("--any-preset", action="store_true",
                         help="evaluate a policy on a preset other than the one it was trained on")
+    parser.add_argument("--env-params", metavar="FITTED.json",
+                        help="an identified plate (ballplate-identify): its ranges for the "
+                             "randomised sets, its values for nominal and edge")
     parser.add_argument("--out", default=None,
                         help="output folder (default runs/eval/<controller>)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -460,8 +463,14 @@ def _run(argv: list[str] | None) -> int:
                                  check_preset=not args.any_preset)
     out_dir = prepare_output_dir(args.out or Path("runs") / "eval" / _slug(args.policy))
     results = []
+    fitted: dict[str, Any] = {}
+    if args.env_params:
+        from ballplate.sim.fitted import fitted_config, fitted_physics
+
+        fitted = {"config": fitted_config(args.env_params, args.preset),
+                  "nominal_params": fitted_physics(args.env_params)}
     for name in sets:
-        scenario_set = make_scenarios(name, args.episodes, args.seed, args.preset)
+        scenario_set = make_scenarios(name, args.episodes, args.seed, args.preset, **fitted)
         result = evaluate(controller, scenario_set, progress=not args.no_progress,
                           name=args.policy)
         results.append(result)
