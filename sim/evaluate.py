@@ -31,19 +31,28 @@ those.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from ballplate.deploy.atomic import save_figure_atomic, write_json_atomic
-from ballplate.sim.scenarios import SCENARIO_SETS, ScenarioSet, brake_feasible, make_scenarios
+from ballplate.sim.config import EnvConfig
+from ballplate.sim.scenarios import (
+    SCENARIO_SETS,
+    Scenario,
+    ScenarioSet,
+    brake_feasible,
+    make_scenarios,
+)
 
-__all__ = ["EpisodeResult", "EvalResult", "EvaluationError", "evaluate", "load_controller",
-           "main"]
+__all__ = ["EpisodeResult", "EvalResult", "EvaluationError", "aggregate", "evaluate",
+           "load_controller", "main", "run_episodes"]
 
 SUCCESS_RADIUS_M = 0.02
 FINE_RADIUS_M = 0.005
@@ -228,33 +237,61 @@ def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 1
     each
     start (default: for the ``edge`` and ``hard`` sets).
     """
-    from ballplate.sim.env import BallPlateEnv
-
     if isinstance(scenario_set, str):
         scenario_set = make_scenarios(scenario_set, episodes, seed, preset)
     if check_feasibility is None:
-        check_feasibility = scenario_set.name in ("edge", "hard")
+        check_feasibility = default_feasibility(scenario_set)
     label = name or getattr(controller, "name", None) or type(controller).__name__
-    env = BallPlateEnv(config=scenario_set.config)
-    period = scenario_set.config.control_period_s
-    success_steps = int(round(SUCCESS_WINDOW_S / period))
-    steady_steps = int(round(STEADY_WINDOW_S / period))
-    max_steps = scenario_set.config.max_episode_steps
-    results: list[EpisodeResult] = []
-    trajectories: list[dict[str, list[float]]] = []
-    iterator: Any = scenario_set.scenarios
+    bar = None
     if progress:
         from tqdm import tqdm
 
-        iterator = tqdm(iterator, desc=f"{label} on {scenario_set.name}", unit="ep",
-                        file=sys.stderr)
+        bar = tqdm(total=len(scenario_set), desc=f"{label} on {scenario_set.name}", unit="ep",
+                   file=sys.stderr)
     try:
-        for sc in iterator:
-            feasible = _feasible(sc, scenario_set) if check_feasibility else None
+        results, trajectories = run_episodes(
+            controller, scenario_set.config, scenario_set.scenarios,
+            check_feasibility=check_feasibility, keep_trajectories=keep_trajectories,
+            on_episode=None if bar is None else lambda: bar.update(1))
+    finally:
+        if bar is not None:
+            bar.close()
+    return aggregate(label, scenario_set, results, trajectories)
+
+
+def default_feasibility(scenario_set: ScenarioSet) -> bool:
+    """Whether an evaluation checks its starts with the braking oracle by default."""
+    return scenario_set.name in ("edge", "hard")
+
+
+def run_episodes(controller: Any, config: EnvConfig, scenarios: Sequence[Scenario], *,
+                 check_feasibility: bool, keep_trajectories: int = 10,
+                 on_episode: Callable[[], None] | None = None,
+                 ) -> tuple[list[EpisodeResult], list[dict[str, Any]]]:
+    """Run ``controller`` on ``scenarios`` in one environment built from ``config``.
+
+    Each episode depends only on its scenario (``env.reset(seed, options)`` and
+    ``controller.reset()`` before it), never on the episodes before it, so any split of a set
+    into parts gives the same per-episode results: ``ballplate.sim.distributed`` runs the parts
+    on Ray workers. Trajectories are kept for scenarios whose ``index`` is below
+    ``keep_trajectories``; ``on_episode`` is called after each episode (a progress bar).
+    """
+    from ballplate.sim.env import BallPlateEnv
+
+    env = BallPlateEnv(config=config)
+    period = config.control_period_s
+    success_steps = int(round(SUCCESS_WINDOW_S / period))
+    steady_steps = int(round(STEADY_WINDOW_S / period))
+    max_steps = config.max_episode_steps
+    results: list[EpisodeResult] = []
+    trajectories: list[dict[str, Any]] = []
+    try:
+        for sc in scenarios:
+            feasible = _feasible(sc, config) if check_feasibility else None
             obs, info = env.reset(seed=sc.seed, options=sc.options)
             controller.reset()
             d = np.empty(max_steps)
-            keep = len(trajectories) < keep_trajectories
+            keep = sc.index < keep_trajectories
             xs: list[float] = []
             ys: list[float] = []
             total, effort, n = 0.0, 0.0, 0
@@ -286,24 +323,29 @@ def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 1
                 t = (np.arange(1, n + 1) * period).round(4).tolist()
                 trajectories.append({"index": sc.index, "t_s": t, "x_m": xs, "y_m": ys,
                                      "d_m": d.tolist(), "dropped": dropped})
+            if on_episode is not None:
+                on_episode()
     finally:
         env.close()
-    return _aggregate(label, scenario_set, results, trajectories)
+    return results, trajectories
 
 
 _FEASIBLE_CACHE: dict[tuple[str, str], bool] = {}
 
 
-def _feasible(scenario: Any, scenario_set: ScenarioSet) -> bool:
+def _feasible(scenario: Scenario, config: EnvConfig) -> bool:
     """brake_feasible, remembered per configuration and start (repeated evaluations reuse it)."""
-    key = (scenario_set.config.config_hash(), json.dumps(scenario.options, sort_keys=True))
+    key = (config.config_hash(), json.dumps(scenario.options, sort_keys=True))
     if key not in _FEASIBLE_CACHE:
-        _FEASIBLE_CACHE[key] = brake_feasible(scenario, scenario_set.config)
+        _FEASIBLE_CACHE[key] = brake_feasible(scenario, config)
     return _FEASIBLE_CACHE[key]
 
 
-def _aggregate(label: str, scenario_set: ScenarioSet, results: list[EpisodeResult],
-               trajectories: list[dict[str, Any]]) -> EvalResult:
+def aggregate(label: str, scenario_set: ScenarioSet, results: list[EpisodeResult],
+              trajectories: list[dict[str, Any]]) -> EvalResult:
+    """The set figures of ``results`` (episodes of ``scenario_set``, in any order)."""
+    results = sorted(results, key=lambda r: r.index)
+    trajectories = sorted(trajectories, key=lambda t: t["index"])
     n = len(results)
     returns = np.array([r.episode_return for r in results])
 
@@ -402,6 +444,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="output folder (default runs/eval/<controller>)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="Ray workers that share each set's episodes (results identical "
+                             "to 1 worker; needs the 'scale' extra; docs/scale.md)")
+    parser.add_argument("--address", default=None, metavar="ADDR",
+                        help="Ray cluster to run the workers on (what 'ray start --head' "
+                             "prints); default: a local Ray with --workers CPUs")
     args = parser.parse_args(argv)
 
     sets = list(SCENARIO_SETS) if args.scenarios == ["all"] else args.scenarios
@@ -411,14 +459,16 @@ def main(argv: list[str] | None = None) -> int:
                          f"{', '.join(SCENARIO_SETS)} or all")
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    if args.workers < 1:
+        parser.error(f"--workers must be >= 1, got {args.workers}")
+    stack = contextlib.ExitStack()
     try:
-        controller = load_controller(args.controller, args.preset)
+        run_set = _set_runner(args, stack)
         out_dir = Path(args.out or Path("runs") / "eval" / _slug(args.controller))
         results = []
         for name in sets:
             scenario_set = make_scenarios(name, args.episodes, args.seed, args.preset)
-            result = evaluate(controller, scenario_set, progress=not args.no_progress,
-                              name=args.controller)
+            result = run_set(scenario_set)
             results.append(result)
             write_json_atomic(out_dir / f"{_slug(args.controller)}_{name}.json",
                               {**result.to_dict(),
@@ -430,9 +480,26 @@ def main(argv: list[str] | None = None) -> int:
     except (EvaluationError, ValueError) as exc:
         print(f"ballplate-eval: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        stack.close()
     print(format_table(results))
     print(f"\nwritten to {out_dir}/")
     return 0
+
+
+def _set_runner(args: argparse.Namespace, stack: contextlib.ExitStack
+                ) -> Callable[[ScenarioSet], EvalResult]:
+    """Evaluate a set in this process (``--workers 1``) or on Ray workers (docs/scale.md)."""
+    if args.workers == 1 and not args.address:
+        controller = load_controller(args.controller, args.preset)
+        return lambda scenario_set: evaluate(controller, scenario_set, name=args.controller,
+                                             progress=not args.no_progress)
+    from ballplate.sim.distributed import EvalPool, ray_session
+
+    stack.enter_context(ray_session(args.address, num_cpus=args.workers))
+    pool = stack.enter_context(EvalPool(args.controller, args.workers, args.preset))
+    return lambda scenario_set: pool.evaluate(scenario_set, name=args.controller,
+                                              progress=not args.no_progress)
 
 
 if __name__ == "__main__":
