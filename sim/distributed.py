@@ -127,8 +127,12 @@ class ControllerPayload:
 class _EpisodeWorker:
     """A Ray actor: one controller, loaded once, that runs parts of scenario sets."""
 
-    def __init__(self, payload: ControllerPayload) -> None:
+    def __init__(self) -> None:
         self._folder = tempfile.TemporaryDirectory(prefix="ballplate-eval-")
+        self.controller: Any = None
+
+    def load(self, payload: ControllerPayload) -> None:
+        # A method, not __init__: Ray passes a method's exception on as it was raised.
         self.controller = payload.load(Path(self._folder.name))
 
     def run(self, config: Any, scenarios: list, check_feasibility: bool,
@@ -156,9 +160,12 @@ class EvalPool:
         remote = self.ray.remote(num_cpus=1)(_EpisodeWorker)
         payload = self.ray.put(ControllerPayload.from_spec(controller, preset))
         self.workers = workers
-        self.actors = [remote.remote(payload) for _ in range(workers)]
-        # Surface a controller that cannot load now, as the error it raised.
-        self._get([actor.__ray_ready__.remote() for actor in self.actors])
+        self.actors = [remote.remote() for _ in range(workers)]
+        try:  # a controller that cannot load fails here, with the error it raised
+            self._get([actor.load.remote(payload) for actor in self.actors])
+        except BaseException:
+            self.close()
+            raise
 
     def evaluate(self, scenario_set: ScenarioSet, name: str, progress: bool = True,
                  check_feasibility: bool | None = None,
@@ -225,9 +232,4 @@ class EvalPool:
         except RayTaskError as exc:
             raise exc.cause from None
         except RayActorError as exc:
-            cause = getattr(exc, "cause", None) or getattr(exc, "error_msg", None)
-            if isinstance(cause, RayTaskError):
-                raise cause.cause from None
-            if isinstance(cause, BaseException):
-                raise cause from None
             raise ScaleError(f"an evaluation worker died: {str(exc).splitlines()[0]}") from None

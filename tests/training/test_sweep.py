@@ -1,0 +1,128 @@
+"""``ballplate-sweep``: trials on a local Ray, results files, and resume after a killed sweep."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from ballplate.training.sweep import main, parse_assignment, split_values
+
+from .._ray import local_ray as _local_ray
+
+local_ray = pytest.fixture(scope="module")(_local_ray)
+
+TINY = {"env_preset": "nominal", "num_envs": 2, "total_env_steps": 400, "learning_starts": 200,
+        "buffer_size": 5000, "batch_size": 64, "hidden_sizes": [32, 32], "compile": False,
+        "eval_interval_steps": 0, "log_interval_steps": 100, "checkpoint_interval_steps": 0,
+        "curriculum_steps": 0, "eval_scenarios": "nominal", "eval_episodes": 2}
+
+
+def _config(tmp_path: Path, **changes) -> str:
+    path = tmp_path / "tiny.json"
+    path.write_text(json.dumps({**TINY, **changes}))
+    return str(path)
+
+
+def _rows(out: Path) -> list[dict[str, str]]:
+    with open(out / "results.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_grid_values_and_keys_parse() -> None:
+    assert split_values('[64,64],[128,128]') == ["[64,64]", "[128,128]"]
+    assert parse_assignment("utd-ratio=0.5,1", many=True) == ("utd_ratio", [0.5, 1])
+    assert parse_assignment("env_kwargs.reward.precision_bonus=0,1", many=True) == (
+        "env_kwargs.reward.precision_bonus", [0, 1])
+    assert parse_assignment("eval_scenarios=edge", many=False) == ("eval_scenarios", ["edge"])
+
+
+def test_bad_sweeps_are_refused_before_ray_starts(tmp_path, capsys) -> None:
+    config = _config(tmp_path)
+    for argv, message in [
+        (["--grid", "no_such_field=1,2"], "unknown SACConfig field 'no_such_field'"),
+        (["--grid", "batch_size=64,0"], "batch_size must be a positive integer"),
+        (["--grid", "utd_ratio"], "expected KEY=VALUE"),
+        (["--seeds", "0,x"], "--seeds must be integers"),
+        (["--set", "seed=3"], "seed is set by the sweep"),
+    ]:
+        assert main(["--config", config, "--out", str(tmp_path / "bad"), *argv]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "bad").exists()
+
+
+def test_two_trial_sweep_on_a_local_ray(local_ray, tmp_path, capsys) -> None:
+    from ballplate.sim.evaluate import evaluate
+    from ballplate.training.policy import load_checkpoint_policy
+
+    out = tmp_path / "sweep"
+    assert main(["--config", _config(tmp_path), "--seeds", "3", "--grid", "utd_ratio=0.5,1.0",
+                 "--set", "env_kwargs.reward.precision_bonus=0.5", "--out", str(out)]) == 0
+    rows = _rows(out)
+    assert [(r["trial"], r["utd_ratio"], r["seed"], r["status"]) for r in rows] == [
+        ("utd_ratio=0.5_s3", "0.5", "3", "done"), ("utd_ratio=1.0_s3", "1.0", "3", "done")]
+    for row in rows:
+        run = out / "trials" / row["trial"]
+        config = json.loads((run / "config.json").read_text())
+        assert config["utd_ratio"] == float(row["utd_ratio"]) and config["seed"] == 3
+        assert config["env_kwargs"] == {"reward": {"precision_bonus": 0.5}}
+        with open(run / "metrics.csv", newline="") as f:
+            metrics = list(csv.DictReader(f))
+        assert int(metrics[-1]["env_step"]) == 400 == int(row["env_steps"])
+        updates = int(metrics[-1]["updates"])
+        # the grid value really trained: updates = utd_ratio x the steps after learning_starts
+        assert abs(updates - 200 * config["utd_ratio"]) <= 2
+        assert (run / "curves.png").stat().st_size > 1000
+        assert Path(row["best_model"]) == run / "best_model.pth"
+        # held-out success is the best model's success on the config's held-out episodes
+        again = evaluate(load_checkpoint_policy(row["best_model"]), "nominal", episodes=2,
+                         seed=config["eval_seed"], preset="nominal", progress=False)
+        assert float(row["held_out_success"]) == again.success_rate
+        assert float(row["held_out_return"]) == pytest.approx(again.return_mean, rel=1e-9)
+        assert float(row["wall_s"]) > 0
+    assert (out / "results.png").stat().st_size > 1000
+    assert "2 of 2 trials finished" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_a_killed_sweep_resumes_without_redoing_finished_trials(local_ray, tmp_path) -> None:
+    out = tmp_path / "sweep"
+    config = _config(tmp_path, total_env_steps=1200, checkpoint_interval_steps=200)
+    argv = ["--config", config, "--seeds", "0,1", "--max-concurrent", "1", "--out", str(out)]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    first, second = out / "trials" / "s0", out / "trials" / "s1"
+    with open(tmp_path / "first.log", "w") as log:
+        sweep = subprocess.Popen([sys.executable, "-m", "ballplate.training.sweep", *argv,
+                                  "--address", local_ray], stdout=log,
+                                 stderr=subprocess.STDOUT, env=env)
+        deadline = time.monotonic() + 400
+        while not ((first / "result.json").is_file() and (second / "checkpoint.pth").is_file()):
+            assert sweep.poll() is None, (tmp_path / "first.log").read_text()[-3000:]
+            assert time.monotonic() < deadline, "the first sweep made no progress"
+            time.sleep(0.5)
+        sweep.send_signal(signal.SIGKILL)  # a real interruption: the sweep's process is gone
+        sweep.wait()
+    assert not (second / "result.json").exists()
+    finished = {name: _digest(first / name) for name in ("result.json", "metrics.csv",
+                                                         "best_model.pth")}
+
+    assert main([*argv, "--address", local_ray]) == 0
+    assert {name: _digest(first / name) for name in finished} == finished  # not trained again
+    assert (first / "train.log").read_text().count("$ ") == 1
+    second_log = (second / "train.log").read_text()
+    assert f"--resume {second}" in second_log and "resuming" in second_log
+    rows = _rows(out)
+    assert [(r["trial"], r["status"], r["env_steps"]) for r in rows] == [
+        ("s0", "done", "1200"), ("s1", "done", "1200")]
