@@ -21,6 +21,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import os
+import socket
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -77,6 +79,8 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         ScaleError: Ray is missing, or no cluster answers at ``address``.
     """
     ray = import_ray()
+    if address:
+        _probe(address)
     if ray.is_initialized():
         yield ray
         return
@@ -84,6 +88,10 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         if address:
             ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
         else:
+            # Ray starts its workers at niceness +15 by default; on a shared machine that puts
+            # the workers behind every other job (a 2-worker evaluation ran slower than one
+            # worker in this process). Here they get the command's own priority.
+            os.environ.setdefault("RAY_worker_niceness", "0")
             ray.init(num_cpus=num_cpus, include_dashboard=False, logging_level=logging.WARNING,
                      log_to_driver=False)
     except (ConnectionError, ValueError, RuntimeError) as exc:
@@ -95,6 +103,20 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         yield ray
     finally:
         ray.shutdown()
+
+
+def _probe(address: str, timeout_s: float = 10.0) -> None:
+    """Fail fast when nothing listens at a ``host:port`` address (Ray itself retries for a
+    minute or more); other forms (``auto``, ``ray://...``) go to Ray as they are."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or "/" in host:
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise ScaleError(f"nothing answers at --address {address} ({exc.strerror or exc}); "
+                         f"start the head with 'ray start --head' and pass the address it "
+                         f"prints") from None
 
 
 @dataclass(frozen=True)

@@ -59,6 +59,9 @@ def test_worker_errors_are_one_line(local_ray, tmp_path, capsys) -> None:
     assert main(["--controller", str(tmp_path / "missing.onnx"), "--workers", "2",
                  "--no-progress"]) == 2
     assert "does not exist" in capsys.readouterr().err
+    assert main(["--workers", "2", "--address", "127.0.0.1:9", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "nothing answers at --address 127.0.0.1:9" in err and len(err.splitlines()) == 1
     with pytest.raises(SystemExit) as exc:
         main(["--workers", "0"])
     assert exc.value.code == 2
