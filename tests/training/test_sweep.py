@@ -126,3 +126,40 @@ def test_a_killed_sweep_resumes_without_redoing_finished_trials(local_ray, tmp_p
     rows = _rows(out)
     assert [(r["trial"], r["status"], r["env_steps"]) for r in rows] == [
         ("s0", "done", "1200"), ("s1", "done", "1200")]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="finds the worker in /proc")
+def test_a_lost_trial_process_is_retried_from_its_checkpoint(local_ray, tmp_path) -> None:
+    """The trial's Ray worker dies (as with a lost node): the trainer checkpoints on the
+    SIGTERM it gets, and Tune's retry continues it with --resume."""
+    out = tmp_path / "sweep"
+    config = _config(tmp_path, total_env_steps=1000, checkpoint_interval_steps=0)
+    run = out / "trials" / "s0"
+    killed: list[int] = []
+
+    def kill_the_trial_worker() -> None:
+        deadline = time.monotonic() + 400
+        while time.monotonic() < deadline:
+            rows = (run / "metrics.csv").read_text().splitlines() if (
+                run / "metrics.csv").is_file() else []
+            if len(rows) > 3 and (run / "trainer.pid").is_file():
+                trainer = int((run / "trainer.pid").read_text().split()[1])
+                worker = int(Path(f"/proc/{trainer}/stat").read_text().split(")")[1].split()[1])
+                os.kill(worker, signal.SIGKILL)
+                killed.append(worker)
+                return
+            time.sleep(0.3)
+
+    import threading
+
+    killer = threading.Thread(target=kill_the_trial_worker, daemon=True)
+    killer.start()
+    assert main(["--config", config, "--seeds", "0", "--out", str(out)]) == 0
+    killer.join()
+    assert killed, "the trial finished before its worker could be killed"
+    log = (run / "train.log").read_text()
+    assert "interrupted at step" in log and f"--resume {run}" in log
+    step = int(log.split("interrupted at step ")[1].split(":")[0])
+    assert f"resuming {run} at step {step}" in log and 0 < step < 1000
+    assert _rows(out)[0]["status"] == "done" and _rows(out)[0]["env_steps"] == "1000"
