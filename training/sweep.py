@@ -419,8 +419,18 @@ def check_output_folder(out: Path, spec: SweepSpec) -> bool:
 
 def run_sweep(out: Path, trials: list[Trial], resources: dict[str, float],
               max_concurrent: int | None, max_failures: int) -> None:
-    """Schedule the trials with Ray Tune (new, or restored from ``out/tune``)."""
-    from ray import tune
+    """Schedule the trials with Ray Tune (new, or restored from ``out/tune``).
+
+    Raises:
+        ScaleError: Ray Tune is not installed (Ray without its ``tune`` part).
+    """
+    try:
+        from ray import tune
+    except ImportError:
+        from ballplate.sim.distributed import ScaleError
+
+        raise ScaleError("Ray Tune is not installed: install the 'scale' extra "
+                         "(pip install 'ballplate[scale]', which pulls ray[tune])") from None
 
     trainable = tune.with_resources(run_trial, resources)
     storage = out.resolve()
