@@ -134,7 +134,7 @@ def test_a_lost_trial_process_is_retried_from_its_checkpoint(local_ray, tmp_path
     """The trial's Ray worker dies (as with a lost node): the trainer checkpoints on the
     SIGTERM it gets, and Tune's retry continues it with --resume."""
     out = tmp_path / "sweep"
-    config = _config(tmp_path, total_env_steps=1000, checkpoint_interval_steps=0)
+    config = _config(tmp_path, total_env_steps=2000, checkpoint_interval_steps=0)
     run = out / "trials" / "s0"
     killed: list[int] = []
 
@@ -145,9 +145,10 @@ def test_a_lost_trial_process_is_retried_from_its_checkpoint(local_ray, tmp_path
                 run / "metrics.csv").is_file() else []
             if len(rows) > 3 and (run / "trainer.pid").is_file():
                 trainer = int((run / "trainer.pid").read_text().split()[1])
-                worker = int(Path(f"/proc/{trainer}/stat").read_text().split(")")[1].split()[1])
-                os.kill(worker, signal.SIGKILL)
-                killed.append(worker)
+                state, ppid = Path(f"/proc/{trainer}/stat").read_text().split(")")[1].split()[:2]
+                if state != "Z":  # still training, not done
+                    os.kill(int(ppid), signal.SIGKILL)
+                    killed.append(int(ppid))
                 return
             time.sleep(0.3)
 
@@ -157,9 +158,9 @@ def test_a_lost_trial_process_is_retried_from_its_checkpoint(local_ray, tmp_path
     killer.start()
     assert main(["--config", config, "--seeds", "0", "--out", str(out)]) == 0
     killer.join()
-    assert killed, "the trial finished before its worker could be killed"
+    assert killed, "the trainer finished before its trial's worker could be killed"
     log = (run / "train.log").read_text()
     assert "interrupted at step" in log and f"--resume {run}" in log
     step = int(log.split("interrupted at step ")[1].split(":")[0])
-    assert f"resuming {run} at step {step}" in log and 0 < step < 1000
-    assert _rows(out)[0]["status"] == "done" and _rows(out)[0]["env_steps"] == "1000"
+    assert f"resuming {run} at step {step}" in log and 0 < step < 2000
+    assert _rows(out)[0]["status"] == "done" and _rows(out)[0]["env_steps"] == "2000"
