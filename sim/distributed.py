@@ -71,14 +71,15 @@ def import_ray() -> Any:
 
 @contextlib.contextmanager
 def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iterator[Any]:
-    """Connect to the Ray cluster at ``address``, or start a local Ray (``num_cpus`` CPUs, no
-    dashboard) when it is None, and shut it down afterwards. A session that is already open in
-    this process is used as it is and left open.
+    """Connect to the Ray cluster at ``address`` (or ``$RAY_ADDRESS``), or start a new local Ray
+    (``num_cpus`` CPUs, no dashboard) when neither is given, and shut it down afterwards. A
+    session that is already open in this process is used as it is and left open.
 
     Raises:
         ScaleError: Ray is missing, or no cluster answers at ``address``.
     """
     ray = import_ray()
+    address = address or os.environ.get("RAY_ADDRESS") or None
     if address:
         _probe(address)
     if ray.is_initialized():
@@ -92,8 +93,10 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
             # the workers behind every other job (a 2-worker evaluation ran slower than one
             # worker in this process). Here they get the command's own priority.
             os.environ.setdefault("RAY_worker_niceness", "0")
-            ray.init(num_cpus=num_cpus, include_dashboard=False, logging_level=logging.WARNING,
-                     log_to_driver=False)
+            # "local": a new Ray of its own, even where 'ray start' runs one on this machine
+            # (a bare ray.init() would join that and refuse num_cpus).
+            ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
+                     logging_level=logging.WARNING, log_to_driver=False)
     except (ConnectionError, ValueError, RuntimeError) as exc:
         where = f"the Ray cluster at {address!r}" if address else "a local Ray"
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
