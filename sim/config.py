@@ -103,6 +103,12 @@ class RandomizationConfig:
     """Half-width of the uniform jitter of each control period (seconds)."""
     drop_height_m: Range = (0.0, 0.01)
     """Height of the ball's lowest point above the plate surface when released (metres)."""
+    servo_deadband_rad: Range = (0.0, 0.003)
+    """Servo deadband at the plate (radians): the servo holds its position until the commanded
+    position differs from it by at least this much (hobby servos: 4-10 µs of pulse width)."""
+    servo_quantum_rad: Range = (0.0002, 0.002)
+    """Pulse-width resolution at the plate (radians): commands are rounded to multiples of this
+    (1 µs steps of ``writeMicroseconds`` up to whole degrees of ``Servo.write``, via a linkage)."""
     start_fraction: float = 0.8
     """Ordinary starts are uniform in a square of this fraction of the plate's half size."""
     start_speed_mps: Range = (0.0, 0.1)
@@ -126,6 +132,7 @@ class RandomizationConfig:
             "observation_noise_m": (0.0, 0.1), "camera_hz": (1.0, 1000.0),
             "dropout_probability": (0.0, 1.0), "control_jitter_s": (0.0, 0.1),
             "drop_height_m": (0.0, 5.0), "start_speed_mps": (0.0, 10.0),
+            "servo_deadband_rad": (0.0, 0.1), "servo_quantum_rad": (0.0, 0.1),
             "edge_band_fraction": (0.0, 1.0), "edge_start_speed_mps": (0.0, 10.0),
         }
         for name, (lo, hi) in bounds.items():
@@ -336,6 +343,10 @@ class EpisodeParams:
     """Half-width of the control period jitter (seconds)."""
     drop_height_m: float
     """Release height above the surface (metres)."""
+    servo_deadband_rad: float = 0.0
+    """Servo deadband at the plate (radians; 0: none)."""
+    servo_quantum_rad: float = 0.0
+    """Pulse-width resolution of the servo commands at the plate (radians; 0: continuous)."""
 
     def __post_init__(self) -> None:
         owner = "EpisodeParams"
@@ -346,7 +357,8 @@ class EpisodeParams:
                                  f"got {value!r}")
         for name in ("lateral_friction", "rolling_resistance", "spinning_friction_m",
                      "action_delay_s", "observation_latency_s", "observation_noise_m",
-                     "camera_phase_s", "control_jitter_s", "drop_height_m"):
+                     "camera_phase_s", "control_jitter_s", "drop_height_m",
+                     "servo_deadband_rad", "servo_quantum_rad"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{owner}.{name} must be a finite number >= 0, got {value!r}")
@@ -392,9 +404,15 @@ class EpisodeParams:
 # ---------------------------------------------------------------------------------- sampling
 def sample_episode_params(rng: np.random.Generator, ranges: RandomizationConfig,
                           nominal: PhysicsParams) -> EpisodeParams:
-    """Draw one episode's parameters (always the same number of draws, in the same order)."""
+    """Draw one episode's parameters (always the same number of draws, in the same order).
+
+    The servo deadband and pulse-width resolution (added later) come from a jumped copy of the
+    stream, which leaves ``rng`` where it was: every other value, and the start drawn after
+    them, is the same as before they existed, so the seeded scenario sets keep their episodes.
+    """
     u = rng.uniform
     r = ranges
+    servo = np.random.Generator(rng.bit_generator.jumped())
 
     def pair(bounds: Range) -> tuple[float, float]:
         return (float(u(*bounds)), float(u(*bounds)))
@@ -420,6 +438,8 @@ def sample_episode_params(rng: np.random.Generator, ranges: RandomizationConfig,
         dropout_probability=float(u(*r.dropout_probability)),
         control_jitter_s=float(u(*r.control_jitter_s)),
         drop_height_m=float(u(*r.drop_height_m)),
+        servo_deadband_rad=float(servo.uniform(*r.servo_deadband_rad)),
+        servo_quantum_rad=float(servo.uniform(*r.servo_quantum_rad)),
     )
 
 
@@ -476,7 +496,8 @@ def _seed() -> EnvConfig:
         servo_gain=(1.0, 1.0), servo_offset_rad=(0.0, 0.0), action_delay_s=(0.0, 0.0),
         observation_latency_s=(0.0, 0.0), observation_noise_m=(1e-4, 1e-4),
         camera_hz=(50.0, 50.0), dropout_probability=(0.0, 0.0), control_jitter_s=(0.0, 0.0),
-        drop_height_m=(0.5, 0.5), start_fraction=0.8, start_speed_mps=(0.0, 0.0))
+        drop_height_m=(0.5, 0.5), start_fraction=0.8, start_speed_mps=(0.0, 0.0),
+        servo_deadband_rad=(0.0, 0.0), servo_quantum_rad=(0.0, 0.0))
     return EnvConfig(preset="seed", physics=physics, randomization=randomization,
                      tilt_limit_rad=math.pi / 4, assumed_latency_s=0.0,
                      estimator=EstimatorConfig(position_noise_m=5e-4))

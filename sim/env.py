@@ -19,7 +19,10 @@ from ballplate.sim.config import (
 from ballplate.sim.physics import PlatePhysics, display_available
 from gymnasium import spaces
 
-__all__ = ["BallPlateEnv"]
+__all__ = ["MAX_START_WAIT_S", "BallPlateEnv"]
+
+MAX_START_WAIT_S = 1.0
+"""A reset waits at most this long for the camera's first frame of the ball (seconds)."""
 
 
 class BallPlateEnv(gym.Env):
@@ -139,6 +142,8 @@ class BallPlateEnv(gym.Env):
         self._frames: list[tuple[float, float, float, bool]] = []  # (arrival, u, v, seen)
         self._next_frame_t = 0.0
         self._last_state = None
+        self._held = (0.0, 0.0)  # servo positions held inside the deadband (joint targets)
+        self._start_wait_s = 0.0
 
     # ------------------------------------------------------------------ sampling
     def sample_params(self) -> EpisodeParams:
@@ -189,20 +194,32 @@ class BallPlateEnv(gym.Env):
         self._next_frame_t = params.camera_phase_s
         self._gain = params.servo_gain
         self._offset = params.servo_offset_rad
+        self._deadband = params.servo_deadband_rad
+        self._quantum = params.servo_quantum_rad
         physics = self._physics
         physics.configure(params.physics(self.config.physics))
         self._target = [tilt[0], tilt[1]]
-        physics.reset(xy, params.drop_height_m, velocity, self._servo_tilt(tilt[0], tilt[1]))
+        self._held = (0.0, 0.0)
+        self._held = self._servo_tilt(tilt[0], tilt[1], force=True)
+        physics.reset(xy, params.drop_height_m, velocity, self._held)
         builder = self._builder
         builder.ball_radius_m = params.ball_radius_m
         builder.reset()
-        # The loop starts once the tracker sees the ball: one frame of the release point.
+        # Honest start: the camera's first frame of the released ball is exposed at
+        # camera_phase_s and reaches the estimator observation_latency_s later; until then the
+        # plate holds its start tilt and nothing acts. The episode's first observation is that
+        # of the first control instant after a frame with the ball has arrived.
+        t = 0.0
+        while not builder.estimator.initialized:
+            if physics.ball_state().off_plate or t >= MAX_START_WAIT_S:
+                break
+            t = self._advance(tilt[0], tilt[1])
+        self._start_wait_s = t
         state = physics.ball_state()
-        u0, v0 = self._measure(float(state.position_plate_m[0]), float(state.position_plate_m[1]))
-        builder.update(0.0, np.array((u0, v0)), tilt)
         self._last_state = state
-        obs = self._observation(0.0)
-        info = self._info(state, 0.0, rewards=False)
+        obs = self._observation(t)
+        info = self._info(state, t, rewards=False)
+        info["start_wait_s"] = t
         info["params"] = params.to_dict()
         info["start"] = {"ball_xy_m": list(xy), "ball_velocity_mps": list(velocity),
                          "tilt_rad": list(tilt), "edge": edge}
@@ -232,6 +249,27 @@ class BallPlateEnv(gym.Env):
         tx = limit if tx > limit else (-limit if tx < -limit else tx)
         ty = limit if ty > limit else (-limit if ty < -limit else ty)
         self._target = [tx, ty]
+        self._control_steps += 1
+        t_end = self._advance(tx, ty)
+        physics = self._physics
+        state = physics.ball_state()
+        self._last_state = state
+        obs = self._observation(t_end)
+
+        info = self._info(state, t_end)
+        reward = info["reward_distance"] + info["reward_velocity"] + info["reward_angle"] \
+            + info["reward_bonus"] + info["reward_precision"]
+        terminated = state.off_plate
+        truncated = (not terminated) and self._control_steps >= self._max_steps
+        if self.render_mode == "human":
+            self.render()
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    # ------------------------------------------------------------------ pieces
+    def _advance(self, tx: float, ty: float) -> float:
+        """Command the tilt ``(tx, ty)`` and run one control period: servos, physics, camera
+        frames, and the frames that arrive by its end into the estimator. Returns its end."""
+        cfg = self.config
         self._servo_queue.append((self._t + self._delay, tx, ty))
 
         period = self._period_s
@@ -257,8 +295,7 @@ class BallPlateEnv(gym.Env):
                 _, qx, qy = queue.pop(0)
                 while queue and queue[0][0] <= k * dt + eps:
                     _, qx, qy = queue.pop(0)
-                gain, offset = self._gain, self._offset
-                physics.set_tilt(gain[0] * qx + offset[0], gain[1] * qy + offset[1])
+                physics.set_tilt(*self._servo_tilt(qx, qy))
             stop = n_end if frame_k > n_end else (frame_k if frame_k > k else k + 1)
             if queue:
                 servo_k = ceil(queue[0][0] / dt - 1e-9)
@@ -272,7 +309,6 @@ class BallPlateEnv(gym.Env):
                 frame_k = ceil(self._next_frame_t / dt - 1e-9)
         self._steps_done = max(self._steps_done, n_end)
         self._t = t_end
-        self._control_steps += 1
 
         builder = self._builder
         frames = self._frames
@@ -280,24 +316,30 @@ class BallPlateEnv(gym.Env):
             arrival, u, v, seen = frames.pop(0)
             stamp = max(arrival - cfg.assumed_latency_s, 0.0)
             builder.update_xy(stamp, u if seen else None, v, (tx, ty))
-        state = physics.ball_state()
-        self._last_state = state
-        obs = self._observation(t_end)
+        return t_end
 
-        info = self._info(state, t_end)
-        reward = info["reward_distance"] + info["reward_velocity"] + info["reward_angle"] \
-            + info["reward_bonus"] + info["reward_precision"]
-        terminated = state.off_plate
-        truncated = (not terminated) and self._control_steps >= self._max_steps
-        if self.render_mode == "human":
-            self.render()
-        return obs, float(reward), bool(terminated), bool(truncated), info
+    def _servo_tilt(self, theta_x: float, theta_y: float, force: bool = False
+                    ) -> tuple[float, float]:
+        """Joint target the servos go to for a commanded tilt.
 
-    # ------------------------------------------------------------------ pieces
-    def _servo_tilt(self, theta_x: float, theta_y: float) -> tuple[float, float]:
-        """Joint target the servos reach for a commanded tilt (gain and trim errors)."""
-        return (self._gain[0] * theta_x + self._offset[0],
-                self._gain[1] * theta_y + self._offset[1])
+        The command is sent as a pulse width of finite resolution (rounded to multiples of
+        ``servo_quantum_rad``), the servo turns it into a position with gain and trim errors, and
+        its deadband keeps it where it is unless the new position differs from the held one by
+        at least ``servo_deadband_rad`` (per axis; ``force`` moves it regardless, at reset).
+        """
+        q = self._quantum
+        if q > 0.0:
+            theta_x, theta_y = round(theta_x / q) * q, round(theta_y / q) * q
+        jx = self._gain[0] * theta_x + self._offset[0]
+        jy = self._gain[1] * theta_y + self._offset[1]
+        hx, hy = self._held
+        db = self._deadband
+        if force or abs(jx - hx) >= db:
+            hx = jx
+        if force or abs(jy - hy) >= db:
+            hy = jy
+        self._held = (hx, hy)
+        return hx, hy
 
     def _measure(self, u: float, v: float) -> tuple[float, float]:
         if self._noise > 0.0:

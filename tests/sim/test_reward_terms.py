@@ -67,14 +67,17 @@ def test_truncates_at_the_time_limit() -> None:
     env = BallPlateEnv(preset="nominal", episode_s=0.5, control_hz=40,
                        control_jitter_s=(0.0, 0.0))
     try:
-        env.reset(seed=0, options={"ball_xy_m": (0.0, 0.0), "ball_velocity_mps": (0.0, 0.0)})
+        _, start = env.reset(seed=0, options={"ball_xy_m": (0.0, 0.0),
+                                              "ball_velocity_mps": (0.0, 0.0)})
         steps = 0
         while True:
             _, _, terminated, truncated, info = env.step(np.zeros(2))
             steps += 1
             if terminated or truncated:
                 break
+        # The episode's steps start once the first camera frame has arrived (start_wait_s).
         assert truncated and not terminated and steps == 20
-        assert math.isclose(info["t_s"], 0.5, abs_tol=1e-9)
+        assert start["start_wait_s"] > 0
+        assert math.isclose(info["t_s"], start["start_wait_s"] + 0.5, abs_tol=1e-9)
     finally:
         env.close()
