@@ -38,11 +38,18 @@ import numpy as np
 from ballplate.deploy.estimator import BallStateEstimator, EstimatorConfig, EstimatorState
 
 __all__ = [
+    "CONTRACT_V1",
+    "CONTRACT_V2",
     "GRAVITY_MPS2",
+    "OBS_CONTRACTS",
     "OBS_DIM",
     "OBS_NAMES",
     "OBS_UNITS",
+    "OBS2_NAMES",
+    "OBS2_UNITS",
     "ObservationBuilder",
+    "ObservationMemory",
+    "plate_state",
     "observation_bounds",
     "plate_rotation",
     "rolling_acceleration",
@@ -53,6 +60,14 @@ __all__ = [
 OBS_NAMES: tuple[str, ...] = ("x", "y", "z", "vx", "vy", "vz", "theta_x", "theta_y")
 OBS_UNITS: tuple[str, ...] = ("m", "m", "m", "m/s", "m/s", "m/s", "rad", "rad")
 OBS_DIM = len(OBS_NAMES)
+OBS2_NAMES: tuple[str, ...] = OBS_NAMES + ("prev_theta_x", "prev_theta_y", "int_x", "int_y")
+"""Contract ``ballplate-obs/2``: the 8 values, the commanded tilt one control step earlier, and
+the time integral of the ball's plate-frame position (see :class:`ObservationMemory`)."""
+OBS2_UNITS: tuple[str, ...] = OBS_UNITS + ("rad", "rad", "m*s", "m*s")
+CONTRACT_V1 = "ballplate-obs/1"
+CONTRACT_V2 = "ballplate-obs/2"
+OBS_CONTRACTS: dict[str, tuple[str, ...]] = {CONTRACT_V1: OBS_NAMES, CONTRACT_V2: OBS2_NAMES}
+"""Observation contracts by name (the ONNX metadata ``obs_contract``; absent means v1)."""
 GRAVITY_MPS2 = 9.81
 # Translational share of gravity for a ball rolling without slipping: 1 / (1 + I / (m r²)).
 ROLLING_FACTOR_SOLID = 5.0 / 7.0  # solid sphere, I = 2/5 m r² (steel, glass, rubber)
@@ -171,3 +186,92 @@ class ObservationBuilder:
         return np.array((cy * u + sy * r, sx * sy * u + cx * v - sx * cy * r,
                          -cx * sy * u + sx * v + cx * cy * r, vx, vy, vz, theta_x, theta_y),
                         dtype=np.float32)
+
+
+def plate_state(obs: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """``(x, y, vx, vy, θx, θy)`` in the plate frame from one observation (v1 or v2).
+
+    The observation holds world-frame vectors; the commanded tilt it carries is the rotation the
+    observation builder used, so rotating back (``R^T``) recovers the estimator's plate-frame
+    values.
+
+    Raises:
+        ValueError: the observation is shorter than 8 values or not finite.
+    """
+    o = np.asarray(obs, dtype=float).reshape(-1)
+    if o.shape[0] < OBS_DIM or not np.all(np.isfinite(o)):
+        raise ValueError(f"observation must be at least {OBS_DIM} finite numbers, got {obs!r}")
+    theta_x, theta_y = float(o[6]), float(o[7])
+    cx, sx = math.cos(theta_x), math.sin(theta_x)
+    cy, sy = math.cos(theta_y), math.sin(theta_y)
+    # R^T rows of R = Rx(θx) Ry(θy): (cy, sx sy, −cx sy) and (0, cx, sx).
+    x = cy * o[0] + sx * sy * o[1] - cx * sy * o[2]
+    y = cx * o[1] + sx * o[2]
+    vx = cy * o[3] + sx * sy * o[4] - cx * sy * o[5]
+    vy = cx * o[4] + sx * o[5]
+    return float(x), float(y), float(vx), float(vy), theta_x, theta_y
+
+
+class ObservationMemory:
+    """Builds contract ``ballplate-obs/2`` from the 8-value observations of one episode.
+
+    Appends to each observation the commanded tilt of the step before (``prev_theta_x``,
+    ``prev_theta_y``; at the first step the current one) and the integral over time of the
+    ball's plate-frame position (``int_x``, ``int_y``, metre-seconds), integrated as the LQR of
+    ``ballplate.sim.controllers`` integrates it: a step's position counts (times the control
+    period) only while the ball is within ``integral_zone_m`` of the centre on that axis and the
+    command that followed it is inside the tilt limit, and the integral is clamped to
+    ``±integral_limit_ms``. The integral of step k holds the positions of steps before k, so
+    a policy reading it acts on what the LQR would. Call :meth:`reset` at each episode start.
+    """
+
+    def __init__(self, period_s: float, integral_zone_m: float = 0.03,
+                 integral_limit_ms: float = 0.05, tilt_limit_rad: float = 0.25) -> None:
+        for name, value in (("period_s", period_s), ("integral_zone_m", integral_zone_m),
+                            ("integral_limit_ms", integral_limit_ms),
+                            ("tilt_limit_rad", tilt_limit_rad)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"ObservationMemory.{name} must be a positive finite number, "
+                                 f"got {value!r}")
+        self.period_s = float(period_s)
+        self.integral_zone_m = float(integral_zone_m)
+        self.integral_limit_ms = float(integral_limit_ms)
+        self.tilt_limit_rad = float(tilt_limit_rad)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the episode: no previous command, integrals at zero."""
+        self._prev: tuple[float, float, float, float] | None = None  # x, y, θx, θy
+        self._int = [0.0, 0.0]
+
+    @property
+    def settings(self) -> dict[str, float]:
+        """The values that define this contract's extra entries (stored in ONNX metadata)."""
+        return {"period_s": self.period_s, "integral_zone_m": self.integral_zone_m,
+                "integral_limit_ms": self.integral_limit_ms,
+                "tilt_limit_rad": self.tilt_limit_rad}
+
+    def extend(self, obs: np.ndarray) -> np.ndarray:
+        """The 12-value observation (float32) for the next 8-value one of the episode."""
+        o = np.asarray(obs, dtype=np.float32).reshape(-1)
+        if o.shape[0] != OBS_DIM:
+            raise ValueError(f"ObservationMemory.extend takes the {OBS_DIM}-value observation, "
+                             f"got shape {o.shape}")
+        x, y, _, _, theta_x, theta_y = plate_state(o)
+        prev = self._prev
+        if prev is None:
+            prev_tx, prev_ty = theta_x, theta_y
+        else:
+            px, py, prev_tx, prev_ty = prev
+            lim, zone, cap, dt = (self.tilt_limit_rad, self.integral_zone_m,
+                                  self.integral_limit_ms, self.period_s)
+            # Axis x is driven by θy, axis y by θx: the command that followed the previous step
+            # is the tilt this observation carries.
+            for i, (p, command) in enumerate(((px, theta_y), (py, theta_x))):
+                if abs(command) < lim and abs(p) < zone:
+                    self._int[i] = min(max(self._int[i] + p * dt, -cap), cap)
+        self._prev = (x, y, theta_x, theta_y)
+        out = np.empty(len(OBS2_NAMES), dtype=np.float32)
+        out[:OBS_DIM] = o
+        out[OBS_DIM:] = (prev_tx, prev_ty, self._int[0], self._int[1])
+        return out

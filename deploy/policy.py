@@ -6,6 +6,12 @@ caller expects (control period, action bound, preset, ...), and acts as a contro
 ``reset()`` / ``act(obs) -> [dθx, dθy]``. One observation runs through a preallocated I/O binding
 on one thread (no per-call allocation of input or output tensors).
 
+A model of observation contract ``ballplate-obs/2`` (metadata ``obs_contract``) takes 12 values:
+the runner builds them from the loop's 8-value observation with an
+:class:`~ballplate.deploy.observation.ObservationMemory` configured from the metadata
+(``obs_memory``), so the caller passes the 8 values either way and calls ``reset()`` at the start
+of each episode (ball).
+
 ``default_policy_path()`` is the policy shipped inside the package (``deploy/policies/``).
 """
 
@@ -17,7 +23,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ballplate.deploy.observation import OBS_DIM, OBS_NAMES
+from ballplate.deploy.observation import (
+    CONTRACT_V1,
+    OBS_CONTRACTS,
+    OBS_DIM,
+    OBS_NAMES,
+    ObservationMemory,
+)
 
 __all__ = [
     "OnnxPolicy",
@@ -102,12 +114,19 @@ class OnnxPolicy:
         self.path = path
         self.metadata: dict[str, str] = dict(
             self.session.get_modelmeta().custom_metadata_map)
+        self.contract = self.metadata.get("obs_contract", CONTRACT_V1)
+        if self.contract not in OBS_CONTRACTS:
+            raise PolicyMismatchError(f"{path}: observation contract {self.contract!r} is not "
+                                      f"one of this version's {sorted(OBS_CONTRACTS)}; update "
+                                      f"ballplate or re-export the policy")
+        self.input_dim = len(OBS_CONTRACTS[self.contract])
         self._check_signature()
         self._check_metadata(expect or {})
+        self.memory = self._memory()
         self.action_bound_rad = float(self.metadata["action_bound_rad"])
         self.control_period_s = float(self.metadata["control_period_s"])
         self.obs_names = tuple(json.loads(self.metadata["obs_names"]))
-        self._obs = np.zeros((1, OBS_DIM), dtype=np.float32)
+        self._obs = np.zeros((1, self.input_dim), dtype=np.float32)
         self._action = np.zeros((1, ACTION_DIM), dtype=np.float32)
         self._binding = self.session.io_binding()
         self._binding.bind_input("obs", "cpu", 0, np.float32, list(self._obs.shape),
@@ -123,7 +142,7 @@ class OnnxPolicy:
         if len(outputs) != 1 or outputs[0].name != "action":
             raise PolicyMismatchError(f"{self.path}: expected one output named 'action', found "
                                       f"{[o.name for o in outputs]}")
-        for arg, width in ((inputs[0], OBS_DIM), (outputs[0], ACTION_DIM)):
+        for arg, width in ((inputs[0], self.input_dim), (outputs[0], ACTION_DIM)):
             shape = arg.shape
             if arg.type != "tensor(float)" or len(shape) != 2 or shape[1] != width:
                 raise PolicyMismatchError(
@@ -136,7 +155,7 @@ class OnnxPolicy:
             raise PolicyMismatchError(
                 f"{self.path}: metadata ballplate_format is {meta.get('ballplate_format')!r}, "
                 f"expected {METADATA_FORMAT!r}; export the model with ballplate-export")
-        required = {"obs_names": list(OBS_NAMES), **expect}
+        required = {"obs_names": list(OBS_CONTRACTS[self.contract]), **expect}
         for key, expected in required.items():
             if key not in meta:
                 raise PolicyMismatchError(f"{self.path}: metadata lacks {key!r} (expected "
@@ -148,24 +167,38 @@ class OnnxPolicy:
             if key not in meta:
                 raise PolicyMismatchError(f"{self.path}: metadata lacks {key!r}")
 
+    def _memory(self) -> ObservationMemory | None:
+        if self.contract == CONTRACT_V1:
+            return None
+        try:
+            return ObservationMemory(**json.loads(self.metadata["obs_memory"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PolicyMismatchError(f"{self.path}: contract {self.contract} needs metadata "
+                                      f"'obs_memory' with its settings ({exc!r}); re-export "
+                                      f"the policy with ballplate-export") from exc
+
     def reset(self) -> None:
-        """Nothing to forget: the policy has no memory."""
+        """Start an episode: a contract-v2 policy's observation memory forgets the last one
+        (a v1 policy has no memory)."""
+        if self.memory is not None:
+            self.memory.reset()
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Action ``[dθx, dθy]`` (float32, radians, within ±action_bound_rad) for one
-        observation of shape (8,)."""
+        observation of shape (8,) (extended to the model's contract here)."""
         obs = np.asarray(obs, dtype=np.float32)
         if obs.shape != (OBS_DIM,):
             raise PolicyMismatchError(f"observation must have shape ({OBS_DIM},) in the order "
                                       f"{list(OBS_NAMES)}, got shape {obs.shape}")
-        self._obs[0] = obs
+        self._obs[0] = obs if self.memory is None else self.memory.extend(obs)
         self.session.run_with_iobinding(self._binding)
         return self._action[0].copy()
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        """Actions (float32 [n, 2]) for observations of shape (n, 8)."""
+        """Actions (float32 [n, 2]) for observations of the model's own contract, shape
+        (n, input_dim) (stateless: 12 values each for contract v2)."""
         obs = np.asarray(obs, dtype=np.float32)
-        if obs.ndim != 2 or obs.shape[1] != OBS_DIM:
-            raise PolicyMismatchError(f"observations must have shape (n, {OBS_DIM}), "
+        if obs.ndim != 2 or obs.shape[1] != self.input_dim:
+            raise PolicyMismatchError(f"observations must have shape (n, {self.input_dim}), "
                                       f"got {obs.shape}")
         return self.session.run(["action"], {"obs": obs})[0]

@@ -25,8 +25,8 @@ from ballplate.deploy.observation import (
     GRAVITY_MPS2,
     OBS_DIM,
     ROLLING_FACTOR_HOLLOW,
-    plate_rotation,
 )
+from ballplate.deploy.observation import plate_state as _plate_state
 from ballplate.deploy.validation import require_positive
 
 __all__ = ["Controller", "LQRConfig", "LQRController", "PIDConfig", "PIDController",
@@ -45,19 +45,16 @@ class Controller:
 
 
 def plate_state(obs: np.ndarray) -> tuple[float, float, float, float, float, float]:
-    """``(x, y, vx, vy, θx, θy)`` in the plate frame from one observation.
+    """``(x, y, vx, vy, θx, θy)`` in the plate frame from one 8-value observation
+    (:func:`ballplate.deploy.observation.plate_state`).
 
-    The observation holds world-frame vectors; the commanded tilt it carries is the rotation the
-    observation builder used, so rotating back recovers the estimator's plate-frame values.
+    Raises:
+        ValueError: the observation is not 8 finite numbers.
     """
     o = np.asarray(obs, dtype=float).reshape(-1)
     if o.shape[0] != OBS_DIM or not np.all(np.isfinite(o)):
         raise ValueError(f"observation must be {OBS_DIM} finite numbers, got {obs!r}")
-    theta_x, theta_y = float(o[6]), float(o[7])
-    Rt = plate_rotation(theta_x, theta_y).T
-    p = Rt @ o[0:3]
-    v = Rt @ o[3:6]
-    return float(p[0]), float(p[1]), float(v[0]), float(v[1]), theta_x, theta_y
+    return _plate_state(o)
 
 
 def _check_hold(owner: str, value: float) -> None:

@@ -20,18 +20,21 @@ _FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated")
 class ReplayBuffer:
     """Ring buffer of ``(obs, action, reward, next_obs, terminated)``; actions in (-1, 1)."""
 
-    def __init__(self, capacity: int, obs_dim: int, action_dim: int, seed: int = 0) -> None:
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int, seed: int = 0,
+                 device: str = "cpu") -> None:
         if capacity < 1:
             raise ValueError(f"ReplayBuffer capacity must be >= 1, got {capacity!r}")
         self.capacity = int(capacity)
-        self.obs = torch.zeros((capacity, obs_dim), dtype=torch.float32)
-        self.actions = torch.zeros((capacity, action_dim), dtype=torch.float32)
-        self.rewards = torch.zeros(capacity, dtype=torch.float32)
-        self.next_obs = torch.zeros((capacity, obs_dim), dtype=torch.float32)
-        self.terminated = torch.zeros(capacity, dtype=torch.float32)
+        self.device = device
+        kw = {"dtype": torch.float32, "device": device}
+        self.obs = torch.zeros((capacity, obs_dim), **kw)
+        self.actions = torch.zeros((capacity, action_dim), **kw)
+        self.rewards = torch.zeros(capacity, **kw)
+        self.next_obs = torch.zeros((capacity, obs_dim), **kw)
+        self.terminated = torch.zeros(capacity, **kw)
         self.pos = 0
         self.size = 0
-        self.generator = torch.Generator().manual_seed(seed)
+        self.generator = torch.Generator(device=device).manual_seed(seed)
 
     def __len__(self) -> int:
         return self.size
@@ -40,10 +43,11 @@ class ReplayBuffer:
             next_obs: np.ndarray, terminated: np.ndarray) -> None:
         """Append one step of ``n`` environments (arrays with leading dimension ``n``)."""
         n = len(obs)
-        idx = (self.pos + torch.arange(n)) % self.capacity
+        idx = (self.pos + torch.arange(n, device=self.device)) % self.capacity
         for name, value in zip(_FIELDS, (obs, actions, rewards, next_obs, terminated),
                                strict=True):
-            getattr(self, name)[idx] = torch.as_tensor(np.asarray(value, dtype=np.float32))
+            getattr(self, name)[idx] = torch.as_tensor(np.asarray(value, dtype=np.float32),
+                                                       device=self.device)
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
@@ -51,7 +55,8 @@ class ReplayBuffer:
         """A uniform batch ``(obs, actions, rewards, next_obs, terminated)``."""
         if self.size == 0:
             raise RuntimeError("ReplayBuffer.sample: the buffer is empty; add transitions first")
-        idx = torch.randint(self.size, (batch_size,), generator=self.generator)
+        idx = torch.randint(self.size, (batch_size,), generator=self.generator,
+                            device=self.device)
         return tuple(getattr(self, name).index_select(0, idx) for name in _FIELDS)
 
     def state_dict(self) -> dict[str, Any]:

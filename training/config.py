@@ -95,7 +95,24 @@ class SACConfig:
     averages the actor over the plate's four mirror images, so its rest point is exactly the
     centre (``ballplate.training.sac.Actor``); the stochastic policy that explores is unchanged."""
 
+    # --- policy form ---
+    obs_contract: str = "ballplate-obs/1"
+    """Observation the networks see: ``ballplate-obs/1`` (the 8 values) or ``ballplate-obs/2``
+    (plus the previous command and the LQR's position integrals,
+    ``ballplate.deploy.observation.ObservationMemory``)."""
+    lqr_residual: bool = False
+    """Act ``LQR(s) + gate(s) · residual(s)`` (``ballplate.training.residual``): the learned part
+    is a bounded residual on top of the preset's LQR; needs ``obs_contract = ballplate-obs/2``."""
+    residual_bound_rad: float = 0.03
+    """Largest residual per axis and step (radians)."""
+    residual_gate_radius_m: float = 0.02
+    """The residual fades out quadratically inside this distance from the centre..."""
+    residual_gate_speed_mps: float = 0.1
+    """... and below this ball speed (the gate is min(1, (d/r)² + (|v|/s)²))."""
+
     # --- speed ---
+    device: str = "auto"
+    """Where the update runs: ``auto`` (CUDA when available, else CPU), ``cpu`` or ``cuda``."""
     threads: int = 1
     """Torch intra-op threads (this machine has 2 cores shared by several jobs)."""
     compile: bool = True
@@ -165,6 +182,20 @@ class SACConfig:
                 raise ValueError(f"SACConfig.{name} must lie in (0, 1], got {value!r}")
         if not (math.isfinite(self.max_wall_s) and self.max_wall_s >= 0):
             raise ValueError(f"SACConfig.max_wall_s must be >= 0, got {self.max_wall_s!r}")
+        if self.obs_contract not in ("ballplate-obs/1", "ballplate-obs/2"):
+            raise ValueError(f"SACConfig.obs_contract must be 'ballplate-obs/1' or "
+                             f"'ballplate-obs/2', got {self.obs_contract!r}")
+        if self.lqr_residual and self.obs_contract != "ballplate-obs/2":
+            raise ValueError("SACConfig.lqr_residual needs obs_contract = 'ballplate-obs/2' "
+                             "(the LQR's previous command and integral)")
+        for name in ("residual_bound_rad", "residual_gate_radius_m", "residual_gate_speed_mps"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"SACConfig.{name} must be a positive finite number, "
+                                 f"got {value!r}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"SACConfig.device must be 'auto', 'cpu' or 'cuda', "
+                             f"got {self.device!r}")
         if not self.eval_scenarios.strip():
             raise ValueError("SACConfig.eval_scenarios must name at least one scenario set")
         for name in ("edge_start_fraction", "curriculum_start_scale"):

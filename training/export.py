@@ -48,7 +48,7 @@ class DeterministicPolicy(nn.Module):
     def __init__(self, actor: Actor) -> None:
         super().__init__()
         self.actor = actor
-        self.bound = actor.action_bound
+        self.bound = actor.output_bound
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.actor(obs).clamp(-self.bound, self.bound)
@@ -97,17 +97,21 @@ def _rolling_factor_of(policy: dict[str, Any]) -> float:
 
 def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
     """The ``metadata_props`` of an exported policy, from a checkpoint's ``policy`` entry."""
-    from ballplate.deploy.observation import OBS_NAMES, OBS_UNITS
+    from ballplate.deploy.observation import CONTRACT_V1, OBS2_UNITS, OBS_CONTRACTS, OBS_UNITS
 
-    if list(policy["obs_names"]) != list(OBS_NAMES):
-        raise CheckpointError(f"checkpoint was trained on observations {policy['obs_names']}, "
-                              f"the observation contract is {list(OBS_NAMES)}")
+    contract = policy.get("obs_contract") or CONTRACT_V1
+    names = OBS_CONTRACTS.get(contract)
+    if names is None or list(policy["obs_names"]) != list(names):
+        raise CheckpointError(f"checkpoint was trained on observations {policy['obs_names']} "
+                              f"(contract {contract!r}), which is not an observation contract "
+                              f"of this version: {OBS_CONTRACTS}")
     values: dict[str, Any] = {
         "ballplate_format": METADATA_FORMAT,
         "rolling_factor": policy.get("rolling_factor", _rolling_factor_of(policy)),
-        "obs_names": list(OBS_NAMES),
-        "obs_units": list(OBS_UNITS),
-        "obs_dim": len(OBS_NAMES),
+        "obs_contract": contract,
+        "obs_names": list(names),
+        "obs_units": list(OBS_UNITS if contract == CONTRACT_V1 else OBS2_UNITS),
+        "obs_dim": len(names),
         "action_names": list(ACTION_NAMES),
         "action_units": ["rad", "rad"],
         "action_bound_rad": policy["action_bound_rad"],
@@ -126,10 +130,15 @@ def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
         "hidden_sizes": policy["hidden_sizes"],
         "train_seed": policy["seed"],
         "train_env_steps": policy["env_step"],
+        "train_wall_s": policy.get("train_wall_s"),
         "ballplate_version": ballplate_version(),
         "git_commit": git_commit(),
         "exported_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
+    if contract != CONTRACT_V1:
+        values["obs_memory"] = policy["obs_memory"]
+    if policy.get("residual"):
+        values["lqr_residual"] = policy["residual"]
     return {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()}
 
 
@@ -167,9 +176,10 @@ def export_policy(checkpoint: str | Path, out: str | Path, verify_samples: int =
         else:
             dim.dim_value = value
     model.producer_name = "ballplate-export"
-    model.doc_string = ("ballplate ball-and-plate policy: obs float32 [batch, 8] "
-                        "(x, y, z, vx, vy, vz, theta_x, theta_y; m, m/s, rad) -> action float32 "
-                        "[batch, 2] (dtheta_x, dtheta_y; rad per control step)")
+    model.doc_string = (f"ballplate ball-and-plate policy: obs float32 [batch, {obs_dim}] "
+                        f"({', '.join(json.loads(meta['obs_names']))}; contract "
+                        f"{meta['obs_contract']}) -> action float32 [batch, 2] (dtheta_x, "
+                        f"dtheta_y; rad per control step)")
     del model.metadata_props[:]
     for key, value in meta.items():
         model.metadata_props.add(key=key, value=value)
@@ -180,6 +190,9 @@ def export_policy(checkpoint: str | Path, out: str | Path, verify_samples: int =
     rng = np.random.default_rng(seed)
     scale = np.asarray(policy.info["obs_scale"], dtype=np.float32)
     obs = (rng.uniform(-1.0, 1.0, (verify_samples, obs_dim)) * scale).astype(np.float32)
+    if policy.actor.base is not None:
+        # Near the centre and at rest too, where the residual's gate and the LQR matter most.
+        obs[: verify_samples // 4] *= 0.05
     obs[0] = 0.0
     options = ort.SessionOptions()
     options.intra_op_num_threads = 1

@@ -12,39 +12,64 @@ from typing import Any
 
 import numpy as np
 import torch
+from ballplate.deploy.observation import CONTRACT_V1, OBS_DIM, ObservationMemory
 from ballplate.training.checkpoint import CheckpointMismatchError, load_checkpoint
+from ballplate.training.residual import LQRBase, ResidualSpec
 from ballplate.training.sac import Actor
 
-__all__ = ["TorchPolicy", "build_actor", "load_checkpoint_policy"]
+__all__ = ["TorchPolicy", "build_actor", "load_checkpoint_policy", "observation_memory"]
 
 
 def build_actor(policy: dict[str, Any]) -> Actor:
-    """An untrained actor with the architecture a checkpoint's ``policy`` entry describes."""
+    """An untrained actor with the architecture a checkpoint's ``policy`` entry describes
+    (a residual policy's LQR base included)."""
+    residual = policy.get("residual")
+    base = LQRBase(ResidualSpec.from_dict(residual)) if residual else None
     return Actor(int(policy["obs_dim"]), int(policy["action_dim"]),
                  tuple(int(h) for h in policy["hidden_sizes"]),
                  torch.tensor(policy["obs_scale"], dtype=torch.float32),
-                 float(policy["action_bound_rad"]),
-                 mirror_symmetric=bool(policy.get("mirror_symmetric", False)))
+                 float(policy["action_bound_rad"]) if not residual
+                 else float(residual["residual_bound_rad"]),
+                 mirror_symmetric=bool(policy.get("mirror_symmetric", False)), base=base,
+                 output_bound=float(policy["action_bound_rad"]))
+
+
+def observation_memory(policy: dict[str, Any]) -> ObservationMemory | None:
+    """The observation memory of a policy description's contract (None for contract v1)."""
+    if policy.get("obs_contract", CONTRACT_V1) == CONTRACT_V1:
+        return None
+    return ObservationMemory(**policy["obs_memory"])
 
 
 class TorchPolicy:
-    """The deterministic actor ``tanh(mean) · bound`` as a controller (stateless)."""
+    """The deterministic actor as a controller: takes the 8-value observation, and for
+    contract v2 extends it with its :class:`ObservationMemory` (cleared by :meth:`reset`)."""
 
     def __init__(self, actor: Actor, info: dict[str, Any] | None = None) -> None:
         self.actor = actor.eval()
         self.info = dict(info or {})
-        self.obs_dim = actor.obs_dim
+        self.memory = observation_memory(self.info)
+        if (self.memory is None) != (actor.obs_dim == OBS_DIM):
+            raise ValueError(f"an actor of {actor.obs_dim} observation values needs the "
+                             f"policy description of its contract (obs_contract, obs_memory)")
+        self.obs_dim = OBS_DIM
 
     def reset(self) -> None:
-        """Nothing to forget: the actor has no memory."""
+        """Start an episode: the observation memory (if any) forgets the last one."""
+        if self.memory is not None:
+            self.memory.reset()
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Action ``[dθx, dθy]`` (radians, within ±action_bound) for one observation."""
         obs = np.asarray(obs, dtype=np.float32)
         if obs.shape != (self.obs_dim,):
             raise ValueError(f"observation must have shape ({self.obs_dim},), got {obs.shape}")
+        if self.memory is not None:
+            obs = self.memory.extend(obs)
         with torch.inference_mode():
-            return self.actor(torch.from_numpy(obs)).numpy().astype(np.float32)
+            action = self.actor(torch.from_numpy(obs))
+            bound = self.actor.output_bound
+            return action.clamp(-bound, bound).numpy().astype(np.float32)
 
 
 def load_checkpoint_policy(path: str | Path) -> TorchPolicy:

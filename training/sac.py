@@ -64,15 +64,22 @@ class Actor(nn.Module):
 
     def __init__(self, obs_dim: int, action_dim: int, hidden_sizes: tuple[int, ...],
                  obs_scale: torch.Tensor, action_bound: float,
-                 mirror_symmetric: bool = False) -> None:
+                 mirror_symmetric: bool = False, base: nn.Module | None = None,
+                 output_bound: float | None = None) -> None:
         super().__init__()
         self.obs_dim, self.action_dim = obs_dim, action_dim
         self.net = _mlp_module(obs_dim, 2 * action_dim, hidden_sizes)
         self.register_buffer("obs_scale", torch.as_tensor(obs_scale, dtype=torch.float32))
         self.action_bound = float(action_bound)
+        self.base = base
+        """``None``, or a residual policy's base (:class:`ballplate.training.residual.LQRBase`):
+        the action is then ``base(obs) + gate(obs) · residual`` and ``action_bound`` bounds
+        the residual."""
+        self.output_bound = float(action_bound if output_bound is None else output_bound)
+        """The environment's action bound (the deterministic policy is clipped to it)."""
         self.mirror_symmetric = bool(mirror_symmetric)
         if self.mirror_symmetric:
-            obs_signs, action_signs = mirror_group()
+            obs_signs, action_signs = mirror_group(obs_dim)
             # Not persistent: the weights file is the same with or without symmetrisation.
             self.register_buffer("mirror_obs", obs_signs, persistent=False)
             self.register_buffer("mirror_action", action_signs, persistent=False)
@@ -85,10 +92,23 @@ class Actor(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         if not self.mirror_symmetric:
             mean, _ = self.net(obs / self.obs_scale).chunk(2, dim=-1)
-            return torch.tanh(mean) * self.action_bound
-        images = obs.unsqueeze(-2) * self.mirror_obs  # [..., 4, obs_dim]
-        mean, _ = self.net(images / self.obs_scale).chunk(2, dim=-1)
-        return (torch.tanh(mean) * self.mirror_action).mean(dim=-2) * self.action_bound
+            learned = torch.tanh(mean) * self.action_bound
+        else:
+            images = obs.unsqueeze(-2) * self.mirror_obs  # [..., 4, obs_dim]
+            mean, _ = self.net(images / self.obs_scale).chunk(2, dim=-1)
+            learned = (torch.tanh(mean) * self.mirror_action).mean(dim=-2) * self.action_bound
+        if self.base is None:
+            return learned
+        return self.env_action(obs, learned / self.action_bound)
+
+    def env_action(self, obs: torch.Tensor, normalised: torch.Tensor) -> torch.Tensor:
+        """The environment's action (radians) for SAC's normalised action in (-1, 1): the
+        action itself times the bound, or for a residual policy the base action plus the gated
+        residual."""
+        if self.base is None:
+            return normalised * self.action_bound
+        base, gate = self.base(obs)
+        return base + gate * normalised * self.action_bound
 
 
 class Critic(nn.Module):
@@ -259,7 +279,8 @@ def build_state(actor: Actor, q1: Critic, q2: Critic, q1_target: Critic, q2_targ
         net.requires_grad_(False)
     q1_target.load_state_dict(q1.state_dict())
     q2_target.load_state_dict(q2.state_dict())
-    log_alpha = torch.tensor(math.log(initial_alpha), dtype=torch.float32)
+    log_alpha = torch.tensor(math.log(initial_alpha), dtype=torch.float32,
+                             device=actor.obs_scale.device)
     return SACState(
         actor=actor.params(), q1=q1.params(), q2=q2.params(),
         q1_target=q1_target.params(), q2_target=q2_target.params(),

@@ -48,7 +48,7 @@ from ballplate.training.config import (
     load_config_file,
 )
 
-__all__ = ["CURRICULUM_STAGES", "Trainer", "curriculum_at", "main"]
+__all__ = ["CURRICULUM_STAGES", "Trainer", "curriculum_at", "main", "resolve_device"]
 
 SUCCESS_RADIUS_M = 0.02
 SUCCESS_WINDOW_S = 1.0
@@ -86,6 +86,22 @@ def make_env(cfg: SACConfig, curriculum: float) -> Any:
     return gym.make(cfg.env_id, disable_env_checker=True, **kwargs)
 
 
+def resolve_device(device: str) -> str:
+    """``auto``: ``cuda`` when torch sees a CUDA device, else ``cpu``; others as given.
+
+    Raises:
+        ValueError: ``cuda`` was asked for and torch sees no CUDA device.
+    """
+    import torch
+
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' was asked for but torch sees no CUDA device; use "
+                         "device = 'auto' or 'cpu'")
+    return device
+
+
 def episode_success(terminated: bool, steps_within_2cm: int, period_s: float) -> bool:
     """Training-time success, the evaluation harness's criterion (``ballplate.sim.evaluate``): the
     ball was
@@ -108,6 +124,7 @@ class Trainer:
 
     def __post_init__(self) -> None:
         import torch
+        from ballplate.deploy.observation import CONTRACT_V2, ObservationMemory
         from ballplate.training.buffer import ReplayBuffer
         from ballplate.training.sac import Actor, Critic, SACHyper, build_state, sac_update
         from ballplate.training.symmetry import mirror_batch
@@ -116,25 +133,46 @@ class Trainer:
         torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
         self.torch = torch
+        self.device = resolve_device(cfg.device)
         self.curriculum = curriculum_at(cfg, 0)
         self.envs = [make_env(cfg, self.curriculum) for _ in range(cfg.num_envs)]
         self.env_curriculum = [self.curriculum] * cfg.num_envs
         env0 = self.envs[0].unwrapped
         self.env_config = env0.config
-        obs_dim = env0.observation_space.shape[0]
         self.action_dim = env0.action_space.shape[0]
         self.action_bound = float(self.env_config.action_bound_rad)
         half = self.env_config.physics.plate_half_size_m
         vlim, tilt = self.env_config.velocity_limit_mps, self.env_config.tilt_limit_rad
         # Fixed observation scales (a fraction of the plate half size, velocity limit and tilt
-        # limit) make typical inputs of order one; they are part of the actor, so the exported
-        # graph applies them too.
-        limits = torch.tensor([half] * 3 + [vlim] * 3 + [tilt] * 2, dtype=torch.float32)
-        obs_scale = limits * cfg.obs_scale_fraction
+        # limit; for contract v2 also the tilt limit and the integral's clamp) make typical
+        # inputs of order one; they are part of the actor, so the exported graph applies them.
+        scales = [half] * 3 + [vlim] * 3 + [tilt] * 2
+        self.residual = None
+        self.memories: list[Any] | None = None
+        base = None
+        if cfg.obs_contract == CONTRACT_V2:
+            from ballplate.sim.controllers import LQRConfig
 
+            if cfg.lqr_residual:
+                from ballplate.training.residual import LQRBase, lqr_spec
+
+                self.residual = lqr_spec(cfg.env_preset, cfg.residual_bound_rad,
+                                         cfg.residual_gate_radius_m, cfg.residual_gate_speed_mps)
+                base = LQRBase(self.residual)
+                zone, cap = self.residual.integral_zone_m, self.residual.integral_limit_ms
+            else:
+                zone, cap = LQRConfig.integral_zone_m, LQRConfig.integral_limit_ms
+            self.memories = [ObservationMemory(self.env_config.control_period_s, zone, cap, tilt)
+                             for _ in range(cfg.num_envs)]
+            scales += [tilt] * 2 + [cap] * 2
+        obs_dim = len(scales)
+        obs_scale = torch.tensor(scales, dtype=torch.float32) * cfg.obs_scale_fraction
+        learned_bound = cfg.residual_bound_rad if cfg.lqr_residual else self.action_bound
         self.actor = Actor(obs_dim, self.action_dim, cfg.hidden_sizes, obs_scale,
-                           self.action_bound, mirror_symmetric=cfg.symmetric_policy)
-        self.critics = [Critic(obs_dim, self.action_dim, cfg.hidden_sizes) for _ in range(4)]
+                           learned_bound, mirror_symmetric=cfg.symmetric_policy, base=base,
+                           output_bound=self.action_bound).to(self.device)
+        self.critics = [Critic(obs_dim, self.action_dim, cfg.hidden_sizes).to(self.device)
+                        for _ in range(4)]
         self.state = build_state(self.actor, *self.critics, initial_alpha=cfg.initial_alpha)
         target_entropy = (-float(self.action_dim) if cfg.target_entropy is None
                           else cfg.target_entropy)
@@ -144,12 +182,13 @@ class Trainer:
                       log_std_max=cfg.log_std_max, bf16=cfg.bf16_matmuls)
         update = functools.partial(sac_update, hp=hp)
         self.update = torch.compile(update) if cfg.compile else update
-        self.buffer = ReplayBuffer(cfg.buffer_size, obs_dim, self.action_dim, seed=cfg.seed)
-        self.noise_gen = torch.Generator().manual_seed(cfg.seed + 1)
+        self.buffer = ReplayBuffer(cfg.buffer_size, obs_dim, self.action_dim, seed=cfg.seed,
+                                   device=self.device)
+        self.noise_gen = torch.Generator(device=self.device).manual_seed(cfg.seed + 1)
         self.mirror = mirror_batch if cfg.mirror_augmentation else None
-        self.loss_sum = torch.zeros(4)
+        self.loss_sum = torch.zeros(4, device=self.device)
         self.loss_count = 0
-        self.obs = np.stack([env.reset(seed=cfg.seed * 1000 + i)[0]
+        self.obs = np.stack([self._first_obs(i, env.reset(seed=cfg.seed * 1000 + i)[0])
                              for i, env in enumerate(self.envs)])
         self.ep_return = np.zeros(cfg.num_envs)
         self.ep_length = np.zeros(cfg.num_envs, dtype=int)
@@ -164,26 +203,48 @@ class Trainer:
         torch = self.torch
         from ballplate.training.sac import actor_sample
 
-        n = len(obs)
+        n, dev = len(obs), self.device
         if self.env_step < self.cfg.learning_starts:
-            return (torch.rand((n, self.action_dim), generator=self.noise_gen) * 2 - 1).numpy()
-        noise = torch.randn((n, self.action_dim), generator=self.noise_gen)
+            return (torch.rand((n, self.action_dim), generator=self.noise_gen, device=dev)
+                    * 2 - 1).cpu().numpy()
+        noise = torch.randn((n, self.action_dim), generator=self.noise_gen, device=dev)
         with torch.no_grad():
-            obs_n = torch.from_numpy(obs) / self.state.obs_scale
+            obs_n = torch.from_numpy(obs).to(dev) / self.state.obs_scale
             action, _ = actor_sample(self.state.actor, obs_n, noise, self.cfg.log_std_min,
                                      self.cfg.log_std_max)
-        return action.numpy()
+        return action.cpu().numpy()
+
+    def env_actions(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """The environments' actions (radians) for SAC's normalised ones: times the bound, or
+        for a residual policy the LQR's action plus the gated residual."""
+        if self.residual is None:
+            return actions * self.action_bound
+        torch = self.torch
+        with torch.no_grad():
+            out = self.actor.env_action(torch.from_numpy(obs).to(self.device),
+                                        torch.from_numpy(actions).to(self.device))
+        return out.cpu().numpy()
+
+    def _first_obs(self, i: int, obs: np.ndarray) -> np.ndarray:
+        """Environment ``i``'s first observation of an episode, in the run's contract."""
+        if self.memories is None:
+            return obs
+        self.memories[i].reset()
+        return self.memories[i].extend(obs)
 
     def step_envs(self) -> None:
         """One step of every environment; transitions into the buffer; episode ends handled."""
         cfg, n = self.cfg, self.cfg.num_envs
         actions = self.act(self.obs)
+        env_actions = self.env_actions(self.obs, actions)
         next_obs = np.empty_like(self.obs)
         rewards = np.empty(n, dtype=np.float32)
         terminated = np.zeros(n, dtype=np.float32)
         policy_obs = np.empty_like(self.obs)
         for i, env in enumerate(self.envs):
-            o, r, term, trunc, info = env.step(actions[i] * self.action_bound)
+            o, r, term, trunc, info = env.step(env_actions[i])
+            if self.memories is not None:
+                o = self.memories[i].extend(o)
             next_obs[i], rewards[i], terminated[i] = o, r, float(term)
             self.ep_return[i] += r
             self.ep_length[i] += 1
@@ -202,6 +263,7 @@ class Trainer:
                     o, _ = env.reset(seed=cfg.seed * 1000 + 100 * self.episodes + i)
                 else:
                     o, _ = env.reset()
+                o = self._first_obs(i, o)
             policy_obs[i] = o
         self.buffer.add(self.obs, actions, rewards, next_obs, terminated)
         self.obs = policy_obs
@@ -214,7 +276,7 @@ class Trainer:
         if self.mirror is not None:
             batch = self.mirror(batch, self.noise_gen)
         noise = self.torch.randn((2, self.cfg.batch_size, self.action_dim),
-                                 generator=self.noise_gen)
+                                 generator=self.noise_gen, device=self.device)
         self.loss_sum += self.update(self.state, *batch, noise)
         self.loss_count += 1
         self.updates += 1
@@ -299,7 +361,8 @@ class Trainer:
         from ballplate.training.policy import TorchPolicy
 
         cfg = self.cfg
-        results = [evaluate(TorchPolicy(self.actor), name.strip(), episodes=cfg.eval_episodes,
+        results = [evaluate(TorchPolicy(self._cpu_actor(), self.policy_description()),
+                            name.strip(), episodes=cfg.eval_episodes,
                             seed=cfg.eval_seed, preset=cfg.env_preset, progress=False,
                             check_feasibility=False, keep_trajectories=0)
                    for name in cfg.eval_scenarios.split(",")]
@@ -367,19 +430,34 @@ class Trainer:
         self._writer = SummaryWriter(str(self.run_dir / "tensorboard"))
 
     # ------------------------------------------------------------------ checkpoints
+    def _cpu_actor(self) -> Any:
+        """The actor for evaluation on this host (itself on a CPU run, a copy otherwise)."""
+        if self.device == "cpu":
+            return self.actor
+        import copy
+
+        return copy.deepcopy(self.actor).to("cpu")
+
     def policy_description(self) -> dict[str, Any]:
         """What a deployed policy must know about its training (stored in every checkpoint)."""
-        from ballplate.deploy.observation import OBS_NAMES, OBS_UNITS
+        from ballplate.deploy.observation import OBS2_UNITS, OBS_CONTRACTS, OBS_UNITS
 
         env_cfg = self.env_config
+        contract = self.cfg.obs_contract
+        names = OBS_CONTRACTS[contract]
         return {
+            "obs_contract": contract,
+            "obs_memory": self.memories[0].settings if self.memories else None,
+            "residual": self.residual.to_dict() if self.residual else None,
+            "train_wall_s": round(self.wall_s, 1),
             "obs_dim": self.actor.obs_dim, "action_dim": self.action_dim,
             "hidden_sizes": list(self.cfg.hidden_sizes),
             "obs_scale": self.actor.obs_scale.tolist(),
             "mirror_symmetric": self.actor.mirror_symmetric,
             "action_bound_rad": self.action_bound,
             "control_period_s": env_cfg.control_period_s,
-            "obs_names": list(OBS_NAMES), "obs_units": list(OBS_UNITS),
+            "obs_names": list(names),
+            "obs_units": list(OBS_UNITS if len(names) == len(OBS_UNITS) else OBS2_UNITS),
             "env_id": self.cfg.env_id, "env_preset": self.cfg.env_preset,
             "env_kwargs": json.dumps(self.cfg.env_kwargs, sort_keys=True, default=repr),
             "randomization_hash": env_cfg.randomization.config_hash(),
@@ -473,7 +551,7 @@ class Trainer:
             env.reset(seed=0)
             env.unwrapped.np_random.bit_generator.state = state
             obs.append(env.reset()[0])
-        self.obs = np.stack(obs)
+        self.obs = np.stack([self._first_obs(i, o) for i, o in enumerate(obs)])
         self.ep_return[:] = 0.0
         self.ep_length[:] = 0
         self.steps_within[:] = 0

@@ -1,0 +1,180 @@
+"""Observation contract v2 and the residual policy on top of the LQR: the memory integrates as
+the LQR does, the graph computes the LQR exactly, the gate hands a ball at rest to the LQR alone,
+and the exported model (v2 metadata) acts as the torch policy does through OnnxPolicy."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from ballplate.deploy.observation import CONTRACT_V2, OBS2_NAMES, ObservationMemory
+from ballplate.deploy.policy import OnnxPolicy, PolicyMismatchError
+from ballplate.sim.controllers import make_controller
+from ballplate.sim.env import BallPlateEnv
+from ballplate.sim.scenarios import make_scenarios
+from ballplate.training.checkpoint import load_checkpoint, save_checkpoint
+from ballplate.training.export import export_policy
+from ballplate.training.policy import load_checkpoint_policy
+from ballplate.training.symmetry import mirror_group
+from ballplate.training.train import Trainer, resolve_device
+
+from tests.training.conftest import tiny_config
+
+RESIDUAL = dict(env_preset="rig", obs_contract=CONTRACT_V2, lqr_residual=True,
+                mirror_augmentation=True, symmetric_policy=True)
+
+
+@pytest.fixture(scope="module")
+def residual_run(tmp_path_factory):
+    runs = tmp_path_factory.mktemp("runs")
+    cfg = tiny_config(runs, run_name="residual", **RESIDUAL)
+    trainer = Trainer(cfg, runs / cfg.run_name)
+    assert trainer.run() == 0
+    return runs / cfg.run_name
+
+
+def _scaled_checkpoint(run, tmp_path, factor):
+    """The run's actor with its output layer scaled (0: no residual; large: a saturated one)."""
+    payload = load_checkpoint(run / "best_model.pth")
+    last = max(k for k in payload["actor"] if k.startswith("net.") and k.endswith(".weight"))
+    payload["actor"][last] = payload["actor"][last] * factor
+    payload["actor"][last.replace("weight", "bias")] = (
+        payload["actor"][last.replace("weight", "bias")] * factor)
+    return save_checkpoint(tmp_path / f"scaled_{factor}.pth", payload)
+
+
+def _episodes(controller, reference=None, sets=("hard", "randomized"), n=3):
+    """Run ``controller`` (and ``reference`` on the same observations); yield action pairs."""
+    for name in sets:
+        scenarios = make_scenarios(name, n, seed=4)
+        env = BallPlateEnv(config=scenarios.config)
+        try:
+            for sc in scenarios:
+                obs, _ = env.reset(seed=sc.seed, options=sc.options)
+                controller.reset()
+                if reference is not None:
+                    reference.reset()
+                for _ in range(200):
+                    a = controller.act(obs)
+                    b = reference.act(obs) if reference is not None else a
+                    yield obs, a, b
+                    obs, _, term, trunc, _ = env.step(a)
+                    if term or trunc:
+                        break
+        finally:
+            env.close()
+
+
+def test_memory_integrates_as_the_lqr_does():
+    lqr = make_controller("lqr")
+    memory = ObservationMemory(0.02, lqr.config.integral_zone_m, lqr.config.integral_limit_ms,
+                               lqr.config.tilt_limit_rad)
+    scenarios = make_scenarios("randomized", 2, seed=1)
+    env = BallPlateEnv(config=scenarios.config)
+    nonzero = 0
+    try:
+        for sc in scenarios:
+            obs, _ = env.reset(seed=sc.seed, options=sc.options)
+            lqr.reset()
+            memory.reset()
+            previous = obs[6:8].copy()
+            for _ in range(300):
+                ext = memory.extend(obs)
+                # The LQR's memory before it acts on this observation.
+                np.testing.assert_allclose(ext[10:12], lqr._integral, atol=1e-7)
+                np.testing.assert_allclose(ext[8:10], previous, atol=0)
+                nonzero += bool(np.any(ext[10:12] != 0))
+                previous = obs[6:8].copy()
+                obs, _, term, trunc, _ = env.step(lqr.act(obs))
+                if term or trunc:
+                    break
+    finally:
+        env.close()
+    assert nonzero > 100
+
+
+def test_a_zero_residual_is_the_lqr(residual_run, tmp_path):
+    policy = load_checkpoint_policy(_scaled_checkpoint(residual_run, tmp_path, 0.0))
+    pairs = list(_episodes(policy, make_controller("lqr")))
+    worst = max(float(np.max(np.abs(a - b))) for _, a, b in pairs)
+    assert len(pairs) > 500 and worst < 1e-6
+
+
+def test_the_gate_leaves_a_ball_at_rest_to_the_lqr(residual_run, tmp_path):
+    policy = load_checkpoint_policy(_scaled_checkpoint(residual_run, tmp_path, 50.0))
+    actor = policy.actor
+    at_rest = torch.zeros((1, 12))
+    at_rest[0, 2] = 0.02  # the ball centre one radius above the level plate's centre
+    with torch.inference_mode():
+        assert torch.equal(actor(at_rest), torch.zeros((1, 2)))
+        lqr, gate = actor.base(at_rest)
+        assert float(gate) == 0.0
+        # Away from rest the saturated residual moves the action by up to its bound.
+        moving = at_rest.clone()
+        moving[0, 0], moving[0, 3] = 0.1, 0.3
+        lqr, gate = actor.base(moving)
+        assert float(gate) == 1.0
+        assert float(torch.max(torch.abs(actor(moving) - lqr))) > 0.5 * actor.action_bound
+
+
+def test_the_symmetric_residual_policy_is_mirror_equivariant(residual_run, tmp_path):
+    actor = load_checkpoint_policy(_scaled_checkpoint(residual_run, tmp_path, 30.0)).actor
+    obs_signs, action_signs = mirror_group(12)
+    obs = torch.randn((64, 12)) * torch.tensor([0.05] * 3 + [0.2] * 3 + [0.05] * 4 + [0.01] * 2)
+    with torch.inference_mode():
+        base = actor(obs)
+        for g in range(4):
+            torch.testing.assert_close(actor(obs * obs_signs[g]), base * action_signs[g],
+                                       atol=1e-6, rtol=0)
+
+
+def test_export_v2_metadata_and_stateful_runner_match_torch(residual_run, tmp_path):
+    checkpoint = _scaled_checkpoint(residual_run, tmp_path, 30.0)
+    out = tmp_path / "residual.onnx"
+    result = export_policy(checkpoint, out)
+    meta = result["metadata"]
+    assert meta["obs_contract"] == CONTRACT_V2
+    assert json.loads(meta["obs_names"]) == list(OBS2_NAMES)
+    assert json.loads(meta["obs_dim"]) == 12
+    assert json.loads(meta["obs_memory"])["period_s"] == pytest.approx(0.02)
+    residual = json.loads(meta["lqr_residual"])
+    np.testing.assert_allclose(residual["gain"], make_controller("lqr").K, rtol=1e-12)
+    assert json.loads(meta["train_wall_s"]) > 0 and json.loads(meta["train_seed"]) == 3
+    onnx_policy = OnnxPolicy(out)
+    assert onnx_policy.input_dim == 12
+    torch_policy = load_checkpoint_policy(checkpoint)
+    pairs = list(_episodes(onnx_policy, torch_policy, n=2))
+    worst = max(float(np.max(np.abs(a - b))) for _, a, b in pairs)
+    assert worst < 1e-5
+    # The residual does act: the policy is not the LQR.
+    lqr_pairs = list(_episodes(load_checkpoint_policy(checkpoint), make_controller("lqr"),
+                               sets=("hard",), n=1))
+    assert max(float(np.max(np.abs(a - b))) for _, a, b in lqr_pairs) > 1e-3
+    with pytest.raises(PolicyMismatchError, match="shape"):
+        onnx_policy.act(np.zeros(12, dtype=np.float32))
+
+
+def test_residual_needs_contract_v2(tmp_path):
+    with pytest.raises(ValueError, match="obs_contract"):
+        tiny_config(tmp_path, lqr_residual=True)
+
+
+def test_device_auto_picks_cuda_only_when_there_is_one():
+    expected = "cuda" if torch.cuda.is_available() else "cpu"
+    assert resolve_device("auto") == expected
+    assert resolve_device("cpu") == "cpu"
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="CUDA"):
+            resolve_device("cuda")
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_a_residual_run_trains_on_cuda(tmp_path):
+    cfg = tiny_config(tmp_path, run_name="cuda", device="auto", compile=True, **RESIDUAL)
+    trainer = Trainer(cfg, tmp_path / "cuda")
+    assert trainer.device == "cuda" and trainer.buffer.obs.is_cuda
+    assert trainer.run() == 0
+    policy = load_checkpoint_policy(tmp_path / "cuda" / "final_model.pth")
+    assert next(policy.actor.parameters()).device.type == "cpu"
