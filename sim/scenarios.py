@@ -35,7 +35,8 @@ from ballplate.sim.config import (
     sample_start,
 )
 
-__all__ = ["SCENARIO_SETS", "Scenario", "ScenarioSet", "brake_feasible", "make_scenarios"]
+__all__ = ["SCENARIO_SETS", "Scenario", "ScenarioSet", "brake_feasible", "first_action_s",
+           "make_scenarios"]
 
 SCENARIO_SETS = ("nominal", "randomized", "edge", "hard")
 
@@ -110,8 +111,18 @@ def make_scenarios(name: str, episodes: int = 100, seed: int = 0, preset: str = 
     return ScenarioSet(name, preset, seed, config, tuple(scenarios))
 
 
+def first_action_s(scenario: Scenario, config: EnvConfig) -> float:
+    """When the plate can first move in a scenario with honest starts: the first control instant
+    after the first camera frame reaches the estimator, plus the command delay (seconds)."""
+    params = scenario.options["params"]
+    period = config.control_period_s
+    arrival = params["camera_phase_s"] + params["observation_latency_s"]
+    return math.ceil(arrival / period - 1e-9) * period + params["action_delay_s"]
+
+
 def brake_feasible(scenario: Scenario, config: EnvConfig, horizon_s: float = 1.5,
-                   slew_radps: tuple[float, ...] = (1.0, 2.0, 4.0, math.inf)) -> bool:
+                   slew_radps: tuple[float, ...] = (1.0, 2.0, 4.0, math.inf),
+                   start_delay_s: float = 0.0) -> bool:
     """Whether a strong braking response keeps the ball on the plate (an optimistic oracle).
 
     The oracle knows the true state, has no sensor and no command delay, and tilts each axis
@@ -121,7 +132,9 @@ def brake_feasible(scenario: Scenario, config: EnvConfig, horizon_s: float = 1.5
     so the oracle tries several slew rates, each with and without keeping the plate level while
     the ball is in the air (landing on a tilted plate throws it), and the start is savable if any
     of them saves it. A start that fails all of them is, for practical purposes, lost for every
-    controller within these limits. Uses PyBullet.
+    controller within these limits. ``start_delay_s`` keeps the plate level for that long first
+    (e.g. :func:`first_action_s`: an oracle that, like every controller, sees the ball only once
+    the camera's first frame has arrived); the evaluation's figure uses 0. Uses PyBullet.
     """
     from ballplate.sim.physics import PlatePhysics
 
@@ -131,18 +144,22 @@ def brake_feasible(scenario: Scenario, config: EnvConfig, horizon_s: float = 1.5
     physics = PlatePhysics(physics_params)
     try:
         return any(_brake(physics, scenario, params, config.tilt_limit_rad, rate, horizon_s,
-                          level_in_air)
+                          level_in_air, start_delay_s)
                    for level_in_air in (False, True) for rate in slew_radps)
     finally:
         physics.close()
 
 
 def _brake(physics: Any, scenario: Scenario, params: EpisodeParams, limit: float,
-           slew_radps: float, horizon_s: float, level_in_air: bool) -> bool:
+           slew_radps: float, horizon_s: float, level_in_air: bool,
+           start_delay_s: float = 0.0) -> bool:
     physics.reset(scenario.options["ball_xy_m"], params.drop_height_m,
                   scenario.options["ball_velocity_mps"])
     step = slew_radps * physics.dt_s
     command = [0.0, 0.0]
+    wait_steps = int(round(start_delay_s / physics.dt_s))
+    if wait_steps > 0:
+        physics.step(wait_steps)
     state = physics.ball_state()
     (px, py, _), (vx, vy, _) = state.position_plate_m, state.velocity_plate_mps
     stopped = [vx * px <= 0.0, vy * py <= 0.0]  # no motion towards the nearer edge

@@ -171,6 +171,13 @@ class Trainer:
         self.actor = Actor(obs_dim, self.action_dim, cfg.hidden_sizes, obs_scale,
                            learned_bound, mirror_symmetric=cfg.symmetric_policy, base=base,
                            output_bound=self.action_bound).to(self.device)
+        if cfg.lqr_residual:
+            # The residual's mean starts at zero, so the deterministic policy starts as the LQR
+            # (exploration comes from the log-std half, which is left as initialised).
+            out_layer = self.actor.net[-1]
+            with torch.no_grad():
+                out_layer.weight[: self.action_dim].zero_()
+                out_layer.bias[: self.action_dim].zero_()
         self.critics = [Critic(obs_dim, self.action_dim, cfg.hidden_sizes).to(self.device)
                         for _ in range(4)]
         self.state = build_state(self.actor, *self.critics, initial_alpha=cfg.initial_alpha)
@@ -303,6 +310,10 @@ class Trainer:
         last_t, last_step, last_updates = start, self.env_step, self.updates
         previous_sigterm = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
         try:
+            if cfg.lqr_residual and self.env_step == 0 and cfg.eval_interval_steps:
+                # The zero-initialised residual policy is the LQR: evaluated first, it is the
+                # floor that best_model.pth starts from.
+                self.evaluate()
             while self.env_step < cfg.total_env_steps:
                 before = self.env_step
                 self.step_envs()

@@ -129,3 +129,22 @@ def test_servo_ranges_leave_the_other_draws_unchanged():
 def test_seed_preset_has_ideal_servos():
     r = make_config("seed").randomization
     assert r.servo_deadband_rad == (0.0, 0.0) and r.servo_quantum_rad == (0.0, 0.0)
+
+
+def test_an_oracle_that_waits_for_the_first_frame_saves_fewer_starts():
+    from ballplate.sim.scenarios import brake_feasible, first_action_s, make_scenarios
+
+    scenarios = make_scenarios("hard", 12, seed=0)
+    config = scenarios.config
+    for sc in scenarios:
+        p = sc.options["params"]
+        wait = first_action_s(sc, config)
+        assert wait >= p["camera_phase_s"] + p["observation_latency_s"] + p["action_delay_s"]
+        assert wait < p["camera_phase_s"] + p["observation_latency_s"] + p["action_delay_s"] + 0.02
+    at_once = [brake_feasible(sc, config) for sc in scenarios]
+    waiting = [brake_feasible(sc, config, start_delay_s=first_action_s(sc, config))
+               for sc in scenarios]
+    # Waiting never saves a start that acting at once loses, and loses some it saves.
+    assert all(a or not w for a, w in zip(at_once, waiting, strict=True))
+    late = [brake_feasible(sc, config, start_delay_s=0.5) for sc in scenarios]
+    assert sum(late) < sum(at_once)
