@@ -213,6 +213,9 @@ class RewardConfig:
     policy is paid for settling there quickly rather than anywhere inside the 5 cm disc."""
     precision_radius_m: float = 0.02
     """Radius of the precision disc (metres; 2 cm, the evaluation's success radius)."""
+    drop_penalty: float = 0.0
+    """Subtracted once when the ball leaves the plate (0 in the original, which removed its
+    termination penalty)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):

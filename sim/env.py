@@ -64,7 +64,8 @@ class BallPlateEnv(gym.Env):
     speed on the plate, θ the commanded tilt): ``reward_distance = -w_d · d / half_size``,
     ``reward_velocity = -w_v · |v|``, ``reward_angle = -0.5 (θx² + θy²)``, ``reward_bonus = +1``
     while d < 5 cm, ``reward_precision = +precision_bonus`` while d < 2 cm (0 by default, so the
-    original's reward). No termination penalty (the original report removed it). The report does not
+    original's reward); ``reward_drop = -drop_penalty`` when the ball leaves the plate (0 by
+    default: no termination penalty, as the original report removed it). The report does not
     give its distance and velocity terms' form; these are ours (weights in ``RewardConfig``).
 
     **Episode end**: terminated when the ball's centre leaves the plate's square or falls below
@@ -258,7 +259,7 @@ class BallPlateEnv(gym.Env):
 
         info = self._info(state, t_end)
         reward = info["reward_distance"] + info["reward_velocity"] + info["reward_angle"] \
-            + info["reward_bonus"] + info["reward_precision"]
+            + info["reward_bonus"] + info["reward_precision"] + info["reward_drop"]
         terminated = state.off_plate
         truncated = (not terminated) and self._control_steps >= self._max_steps
         if self.render_mode == "human":
@@ -396,6 +397,7 @@ class BallPlateEnv(gym.Env):
             "reward_bonus": (rw.bonus if d < rw.bonus_radius_m else 0.0) if rewards else 0.0,
             "reward_precision": ((rw.precision_bonus if d < rw.precision_radius_m else 0.0)
                                  if rewards else 0.0),
+            "reward_drop": -rw.drop_penalty if (rewards and state.off_plate) else 0.0,
         }
 
     def true_tilt(self) -> tuple[float, float]:

@@ -34,6 +34,10 @@ class SACConfig:
     """Folder that holds the run folders."""
     run_name: str = ""
     """Name of the run folder; empty: ``<env_preset>_s<seed>_<UTC time>``."""
+    seeds: tuple[int, ...] = ()
+    """Train one run per seed, in parallel processes (``<run_name>_s<seed>``), and put the best
+    seed's ``best_model.pth`` (by its held-out score) into ``<run_name>/``; empty: one run of
+    ``seed``."""
 
     # --- environment ---
     env_id: str = "ballplate/BallPlate-v0"
@@ -155,6 +159,9 @@ class SACConfig:
 
     def __post_init__(self) -> None:
         self.hidden_sizes = tuple(int(h) for h in self.hidden_sizes)
+        self.seeds = tuple(int(x) for x in self.seeds)
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"SACConfig.seeds must not repeat a seed, got {self.seeds!r}")
         positive_ints = ("num_envs", "total_env_steps", "batch_size", "buffer_size", "threads",
                          "eval_episodes", "log_interval_steps")
         for name in positive_ints:
@@ -227,6 +234,7 @@ class SACConfig:
         """Plain-JSON form (tuples as lists)."""
         d = dataclasses.asdict(self)
         d["hidden_sizes"] = list(self.hidden_sizes)
+        d["seeds"] = list(self.seeds)
         return d
 
     @classmethod

@@ -131,6 +131,7 @@ def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
         "train_seed": policy["seed"],
         "train_env_steps": policy["env_step"],
         "train_wall_s": policy.get("train_wall_s"),
+        "train_chosen_at_wall_s": policy.get("chosen_at_wall_s"),
         "ballplate_version": ballplate_version(),
         "git_commit": git_commit(),
         "exported_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),

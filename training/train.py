@@ -356,6 +356,7 @@ class Trainer:
         bar.close()
         if not (self.run_dir / "best_model.pth").exists():
             self.save_policy(self.run_dir / "best_model.pth")
+        self._stamp_run_wall_time(self.run_dir / "best_model.pth")
         self.save_policy(self.run_dir / "final_model.pth")
         self.save_checkpoint()
         self.plot()
@@ -386,6 +387,8 @@ class Trainer:
         if score > self.best_eval:
             self.best_eval = score
             self.save_policy(self.run_dir / "best_model.pth")
+            self._stamp(self.run_dir / "best_model.pth", eval_score=score,
+                        eval_success_rate=self.eval_row["eval_success_rate"])
 
     def log_row(self, sps: float, ups: float) -> dict[str, float]:
         """Append one row to metrics.csv (and TensorBoard), refresh the curves at evaluations."""
@@ -488,6 +491,24 @@ class Trainer:
         save_checkpoint(path, {"actor": self.actor.state_dict(),
                                "policy": self.policy_description(),
                                "config": self.cfg.to_dict()})
+
+    def _stamp(self, path: Path, **values: Any) -> None:
+        """Add entries to a saved actor's policy description."""
+        from ballplate.training.checkpoint import load_checkpoint, save_checkpoint
+
+        payload = load_checkpoint(path)
+        payload["policy"].update(values)
+        save_checkpoint(path, payload)
+
+    def _stamp_run_wall_time(self, path: Path) -> None:
+        """Record the whole run's training wall time in a saved actor (``train_wall_s``; the
+        time at which it was chosen stays as ``chosen_at_wall_s``)."""
+        from ballplate.training.checkpoint import load_checkpoint
+
+        policy = load_checkpoint(path)["policy"]
+        self._stamp(path, chosen_at_wall_s=policy.get("chosen_at_wall_s",
+                                                      policy.get("train_wall_s")),
+                    train_wall_s=round(self.wall_s, 1))
 
     def save_checkpoint(self) -> None:
         """Everything needed to continue this run, written atomically to checkpoint.pth."""
@@ -622,6 +643,77 @@ def _next_multiple(value: int, interval: int) -> float:
 
 
 
+def _train_one(cfg_dict: dict[str, Any], run_dir: str, log_path: str) -> int:
+    """One seed's run in a child process (progress and messages into its own log)."""
+    import os
+
+    with open(log_path, "w") as log:
+        os.dup2(log.fileno(), 1)
+        os.dup2(log.fileno(), 2)
+        cfg = SACConfig.from_dict(cfg_dict)
+        return Trainer(cfg, Path(run_dir)).run()
+
+
+def train_seeds(cfg: SACConfig, run_dir: Path) -> int:
+    """Train ``cfg.seeds`` in parallel processes; the best seed's actor becomes
+    ``run_dir/best_model.pth`` and ``run_dir/seeds.json`` lists every seed's outcome."""
+    import multiprocessing as mp
+    import shutil
+    from dataclasses import replace
+
+    from ballplate.training.checkpoint import load_checkpoint
+
+    for seed in cfg.seeds:
+        child_dir = run_dir.parent / f"{run_dir.name}_s{seed}"
+        if (child_dir / "checkpoint.pth").exists():
+            print(f"error: {child_dir} already holds a run; choose another --run-name",
+                  file=sys.stderr)
+            return 2
+    run_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    ctx = mp.get_context("spawn")
+    jobs = []
+    for seed in cfg.seeds:
+        child = replace(cfg, seed=seed, seeds=(), run_name=f"{run_dir.name}_s{seed}")
+        child_dir = run_dir.parent / child.run_name
+        child_dir.mkdir(parents=True, exist_ok=True)
+        proc = ctx.Process(target=_train_one, args=(child.to_dict(), str(child_dir),
+                                                     str(child_dir / "train.log")))
+        proc.start()
+        jobs.append((seed, child_dir, proc))
+        print(f"seed {seed}: {child_dir} (log {child_dir / 'train.log'})")
+    outcomes = []
+    try:
+        for seed, child_dir, proc in jobs:
+            proc.join()
+            best = child_dir / "best_model.pth"
+            score = None
+            if proc.exitcode == 0 and best.exists():
+                score = load_checkpoint(best)["policy"].get("eval_score")
+            outcomes.append({"seed": seed, "run": str(child_dir), "exit": proc.exitcode,
+                             "eval_score": score})
+    except KeyboardInterrupt:
+        for _, _, proc in jobs:
+            proc.terminate()
+        for _, _, proc in jobs:
+            proc.join()
+        return 130
+    wall = time.perf_counter() - start
+    done = [o for o in outcomes if o["eval_score"] is not None]
+    summary = {"seeds": outcomes, "wall_s": round(wall, 1)}
+    if done:
+        winner = max(done, key=lambda o: o["eval_score"])
+        shutil.copyfile(Path(winner["run"]) / "best_model.pth", run_dir / "best_model.pth.tmp")
+        (run_dir / "best_model.pth.tmp").replace(run_dir / "best_model.pth")
+        summary["best_seed"] = winner["seed"]
+    write_text_atomic(run_dir / "seeds.json", json.dumps(summary, indent=2) + "\n")
+    for o in outcomes:
+        print(f"seed {o['seed']}: exit {o['exit']}, held-out score {o['eval_score']}")
+    print(f"{len(cfg.seeds)} seeds in {wall:.0f} s; best: seed {summary.get('best_seed')} -> "
+          f"{run_dir / 'best_model.pth'}")
+    return 0 if len(done) == len(outcomes) else 1
+
+
 def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
@@ -660,6 +752,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if cfg.seeds and not args.resume:
+        return train_seeds(cfg, run_dir)
     try:
         trainer = Trainer(cfg, run_dir)
     except ValueError as exc:  # e.g. an unknown environment option in env_kwargs

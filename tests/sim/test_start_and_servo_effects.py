@@ -148,3 +148,18 @@ def test_an_oracle_that_waits_for_the_first_frame_saves_fewer_starts():
     assert all(a or not w for a, w in zip(at_once, waiting, strict=True))
     late = [brake_feasible(sc, config, start_delay_s=0.5) for sc in scenarios]
     assert sum(late) < sum(at_once)
+
+
+def test_drop_penalty_is_paid_once_when_the_ball_leaves():
+    env = BallPlateEnv(preset="nominal", reward={"drop_penalty": 5.0})
+    try:
+        env.reset(seed=0, options={"ball_xy_m": (0.13, 0.0), "ball_velocity_mps": (0.3, 0.0)})
+        rewards = []
+        for _ in range(100):
+            _, reward, terminated, _, info = env.step(np.zeros(2))
+            rewards.append(info["reward_drop"])
+            if terminated:
+                break
+        assert terminated and rewards[-1] == -5.0 and all(r == 0.0 for r in rewards[:-1])
+    finally:
+        env.close()

@@ -178,3 +178,23 @@ def test_a_residual_run_trains_on_cuda(tmp_path):
     assert trainer.run() == 0
     policy = load_checkpoint_policy(tmp_path / "cuda" / "final_model.pth")
     assert next(policy.actor.parameters()).device.type == "cpu"
+
+
+def test_one_command_trains_several_seeds_and_keeps_the_best(tmp_path):
+    from ballplate.training.train import main
+
+    code = main(["--env-preset", "nominal", "--num-envs", "2", "--total-env-steps", "300",
+                 "--learning-starts", "150", "--buffer-size", "2000", "--batch-size", "32",
+                 "--hidden-sizes", "16,16", "--no-compile", "--eval-interval-steps", "300",
+                 "--eval-episodes", "1", "--eval-scenarios", "nominal",
+                 "--checkpoint-interval-steps", "0", "--curriculum-steps", "0",
+                 "--runs-dir", str(tmp_path), "--run-name", "multi", "--seeds", "4,5"])
+    assert code == 0
+    summary = json.loads((tmp_path / "multi" / "seeds.json").read_text())
+    assert [o["seed"] for o in summary["seeds"]] == [4, 5]
+    assert all(o["exit"] == 0 and o["eval_score"] is not None for o in summary["seeds"])
+    best = load_checkpoint(tmp_path / "multi" / "best_model.pth")["policy"]
+    assert best["seed"] == summary["best_seed"]
+    assert best["train_wall_s"] >= best["chosen_at_wall_s"] > 0
+    for seed in (4, 5):
+        assert (tmp_path / f"multi_s{seed}" / "final_model.pth").exists()
