@@ -84,10 +84,11 @@ class DemoConfig:
     truth_measurements: bool = False
     """Diagnostic only: feed the loop the true ball position of each rendered frame instead of
     the tracker's (separates the tracker from the rest of the loop; never the demo's default)."""
-    start: str = "held"
-    """How a ball starts: 'held' at its release point until the loop has seen it, then let go
-    (the simulator's episode start: one frame of the release point, acted on at once), or
-    'dropped' (let go at once: the loop first sees it a camera latency and a frame later)."""
+    start: str = "dropped"
+    """How a ball starts: 'dropped' (let go at once: the loop first sees it a camera latency and
+    a frame later, as the simulator's honest episode start has it), or 'held' at its release
+    point until the loop has seen it, then let go (the simulator's start before issue 10: one
+    frame of the release point, acted on at once)."""
     hold_timeout_s: float = 1.0
     """A held ball is let go after this long even if the loop has not seen it."""
     line_latency_ms: float = 0.0
@@ -386,8 +387,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-compare-sim", action="store_true",
                    help="skip the pure-simulation run of the same starts")
     p.add_argument("--start", choices=("held", "dropped"), default=d.start,
-                   help="'held': each ball waits at its release point until the loop has seen "
-                        "it (the simulator's start); 'dropped': let go at once")
+                   help="'dropped' (default): let go at once, seen after the camera's "
+                        "latency (the simulator's start); 'held': each ball waits at its "
+                        "release point until the loop has seen it")
     g = p.add_argument_group("diagnostics (for separating the sim-to-real gap; not for use)")
     g.add_argument("--device-default-physics", action="store_true",
                    help="leave the device's own physics instead of each scenario's")

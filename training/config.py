@@ -107,6 +107,10 @@ class SACConfig:
     lqr_residual: bool = False
     """Act ``LQR(s) + gate(s) · residual(s)`` (``ballplate.training.residual``): the learned part
     is a bounded residual on top of the preset's LQR; needs ``obs_contract = ballplate-obs/2``."""
+    lqr_blend: bool = False
+    """The deterministic policy (evaluation, ``best_model.pth``, export) is ``LQR(s) + gate(s) ·
+    (π(s) − LQR(s))``: the learned policy π away from rest, handing over to the LQR as the ball
+    comes to rest at the centre; training explores with π alone. Needs ``ballplate-obs/2``."""
     residual_bound_rad: float = 0.03
     """Largest residual per axis and step (radians)."""
     residual_gate_radius_m: float = 0.02
@@ -192,6 +196,11 @@ class SACConfig:
         if self.obs_contract not in ("ballplate-obs/1", "ballplate-obs/2"):
             raise ValueError(f"SACConfig.obs_contract must be 'ballplate-obs/1' or "
                              f"'ballplate-obs/2', got {self.obs_contract!r}")
+        if self.lqr_residual and self.lqr_blend:
+            raise ValueError("SACConfig.lqr_residual and lqr_blend exclude each other")
+        if self.lqr_blend and self.obs_contract != "ballplate-obs/2":
+            raise ValueError("SACConfig.lqr_blend needs obs_contract = 'ballplate-obs/2' "
+                             "(the LQR's previous command and integral)")
         if self.lqr_residual and self.obs_contract != "ballplate-obs/2":
             raise ValueError("SACConfig.lqr_residual needs obs_contract = 'ballplate-obs/2' "
                              "(the LQR's previous command and integral)")

@@ -25,13 +25,14 @@ def build_actor(policy: dict[str, Any]) -> Actor:
     (a residual policy's LQR base included)."""
     residual = policy.get("residual")
     base = LQRBase(ResidualSpec.from_dict(residual)) if residual else None
+    blend = bool(residual) and residual.get("mode") == "blend"
+    learned_bound = (float(residual["residual_bound_rad"]) if residual and not blend
+                     else float(policy.get("learned_bound_rad", policy["action_bound_rad"])))
     return Actor(int(policy["obs_dim"]), int(policy["action_dim"]),
                  tuple(int(h) for h in policy["hidden_sizes"]),
-                 torch.tensor(policy["obs_scale"], dtype=torch.float32),
-                 float(policy["action_bound_rad"]) if not residual
-                 else float(residual["residual_bound_rad"]),
+                 torch.tensor(policy["obs_scale"], dtype=torch.float32), learned_bound,
                  mirror_symmetric=bool(policy.get("mirror_symmetric", False)), base=base,
-                 output_bound=float(policy["action_bound_rad"]))
+                 output_bound=float(policy["action_bound_rad"]), blend=blend)
 
 
 def observation_memory(policy: dict[str, Any]) -> ObservationMemory | None:

@@ -46,6 +46,8 @@ class ResidualSpec:
     """Residual gate: full residual beyond this distance from the centre."""
     gate_speed_mps: float
     """Residual gate: full residual beyond this ball speed."""
+    mode: str = "residual"
+    """``residual`` (LQR + gate · residual) or ``blend`` (LQR + gate · (policy − LQR))."""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (JSON-ready)."""
@@ -60,7 +62,7 @@ class ResidualSpec:
 
 
 def lqr_spec(preset: str, residual_bound_rad: float, gate_radius_m: float,
-             gate_speed_mps: float) -> ResidualSpec:
+             gate_speed_mps: float, mode: str = "residual") -> ResidualSpec:
     """The residual spec on top of ``make_controller("lqr", preset)``.
 
     Raises:
@@ -79,7 +81,8 @@ def lqr_spec(preset: str, residual_bound_rad: float, gate_radius_m: float,
                         tilt_limit_rad=c.tilt_limit_rad, integral_zone_m=c.integral_zone_m,
                         integral_limit_ms=c.integral_limit_ms,
                         residual_bound_rad=float(residual_bound_rad),
-                        gate_radius_m=float(gate_radius_m), gate_speed_mps=float(gate_speed_mps))
+                        gate_radius_m=float(gate_radius_m), gate_speed_mps=float(gate_speed_mps),
+                        mode=mode)
 
 
 class LQRBase(nn.Module):

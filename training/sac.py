@@ -65,7 +65,7 @@ class Actor(nn.Module):
     def __init__(self, obs_dim: int, action_dim: int, hidden_sizes: tuple[int, ...],
                  obs_scale: torch.Tensor, action_bound: float,
                  mirror_symmetric: bool = False, base: nn.Module | None = None,
-                 output_bound: float | None = None) -> None:
+                 output_bound: float | None = None, blend: bool = False) -> None:
         super().__init__()
         self.obs_dim, self.action_dim = obs_dim, action_dim
         self.net = _mlp_module(obs_dim, 2 * action_dim, hidden_sizes)
@@ -77,6 +77,10 @@ class Actor(nn.Module):
         the residual."""
         self.output_bound = float(action_bound if output_bound is None else output_bound)
         """The environment's action bound (the deterministic policy is clipped to it)."""
+        self.blend = bool(blend)
+        """With a base: the deterministic policy is ``base + gate · (actor − base)`` (the
+        actor itself where the gate is 1, the LQR alone at rest); training explores with the
+        plain actor, whose actions are ``action · action_bound``."""
         self.mirror_symmetric = bool(mirror_symmetric)
         if self.mirror_symmetric:
             obs_signs, action_signs = mirror_group(obs_dim)
@@ -99,13 +103,16 @@ class Actor(nn.Module):
             learned = (torch.tanh(mean) * self.mirror_action).mean(dim=-2) * self.action_bound
         if self.base is None:
             return learned
+        if self.blend:
+            base, gate = self.base(obs)
+            return base + gate * (learned - base)
         return self.env_action(obs, learned / self.action_bound)
 
     def env_action(self, obs: torch.Tensor, normalised: torch.Tensor) -> torch.Tensor:
         """The environment's action (radians) for SAC's normalised action in (-1, 1): the
         action itself times the bound, or for a residual policy the base action plus the gated
         residual."""
-        if self.base is None:
+        if self.base is None or self.blend:
             return normalised * self.action_bound
         base, gate = self.base(obs)
         return base + gate * normalised * self.action_bound

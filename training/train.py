@@ -153,11 +153,12 @@ class Trainer:
         if cfg.obs_contract == CONTRACT_V2:
             from ballplate.sim.controllers import LQRConfig
 
-            if cfg.lqr_residual:
+            if cfg.lqr_residual or cfg.lqr_blend:
                 from ballplate.training.residual import LQRBase, lqr_spec
 
                 self.residual = lqr_spec(cfg.env_preset, cfg.residual_bound_rad,
-                                         cfg.residual_gate_radius_m, cfg.residual_gate_speed_mps)
+                                         cfg.residual_gate_radius_m, cfg.residual_gate_speed_mps,
+                                         mode="blend" if cfg.lqr_blend else "residual")
                 base = LQRBase(self.residual)
                 zone, cap = self.residual.integral_zone_m, self.residual.integral_limit_ms
             else:
@@ -170,7 +171,9 @@ class Trainer:
         learned_bound = cfg.residual_bound_rad if cfg.lqr_residual else self.action_bound
         self.actor = Actor(obs_dim, self.action_dim, cfg.hidden_sizes, obs_scale,
                            learned_bound, mirror_symmetric=cfg.symmetric_policy, base=base,
-                           output_bound=self.action_bound).to(self.device)
+                           output_bound=(max(self.action_bound, self.residual.rate_limit_rad)
+                                         if cfg.lqr_blend else self.action_bound),
+                           blend=cfg.lqr_blend).to(self.device)
         if cfg.lqr_residual:
             # The residual's mean starts at zero, so the deterministic policy starts as the LQR
             # (exploration comes from the log-std half, which is left as initialised).
@@ -224,7 +227,7 @@ class Trainer:
     def env_actions(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """The environments' actions (radians) for SAC's normalised ones: times the bound, or
         for a residual policy the LQR's action plus the gated residual."""
-        if self.residual is None:
+        if self.residual is None or self.cfg.lqr_blend:
             return actions * self.action_bound
         torch = self.torch
         with torch.no_grad():
@@ -468,7 +471,8 @@ class Trainer:
             "hidden_sizes": list(self.cfg.hidden_sizes),
             "obs_scale": self.actor.obs_scale.tolist(),
             "mirror_symmetric": self.actor.mirror_symmetric,
-            "action_bound_rad": self.action_bound,
+            "action_bound_rad": self.actor.output_bound,
+            "learned_bound_rad": self.actor.action_bound,
             "control_period_s": env_cfg.control_period_s,
             "obs_names": list(names),
             "obs_units": list(OBS_UNITS if len(names) == len(OBS_UNITS) else OBS2_UNITS),

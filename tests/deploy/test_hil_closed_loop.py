@@ -56,15 +56,15 @@ def test_loop_recovers_from_corruption_stall_and_reset(tmp_path) -> None:
 
 def test_demo_starts_each_ball_like_the_simulator_and_pairs_it_with_its_sim_run(
         tmp_path) -> None:
-    # Held start: the ball waits at its release point until the loop has seen it, and is let
-    # go right after the cycle that acted on that frame (the simulator's episode start).
+    # Dropped start (the default, as the simulator's honest start): the ball is let go at once
+    # and the loop first sees it a camera latency and a frame later.
     summary = run_demo(DemoConfig(controller="default", episodes=2, episode_s=3.0,
                                   scenarios="mixed", seed=0, out_dir=str(tmp_path)),
                        progress=False)
+    assert DemoConfig().start == "dropped"
     for ball in summary["episode_results"]:
-        assert ball["first_seen_s"] is not None
-        assert ball["released_after_s"] >= ball["first_seen_s"]
-        assert ball["released_after_s"] < DemoConfig().hold_timeout_s
+        assert ball["first_seen_s"] is not None and ball["first_seen_s"] > 0
+        assert ball["released_after_s"] == 0.0
     # The same starts in pure simulation, ball by ball, in the same order.
     sim = summary["sim_episode_results"]
     assert [(b["index"], b["edge"]) for b in sim] == [

@@ -198,3 +198,34 @@ def test_one_command_trains_several_seeds_and_keeps_the_best(tmp_path):
     assert best["train_wall_s"] >= best["chosen_at_wall_s"] > 0
     for seed in (4, 5):
         assert (tmp_path / f"multi_s{seed}" / "final_model.pth").exists()
+
+
+def test_the_blend_is_the_lqr_at_rest_and_the_learned_policy_away_from_it(tmp_path):
+    cfg = tiny_config(tmp_path, run_name="blend", env_preset="rig", obs_contract=CONTRACT_V2,
+                      lqr_blend=True, symmetric_policy=True, total_env_steps=200,
+                      learning_starts=100, env_kwargs={"action_bound_rad": 0.03})
+    trainer = Trainer(cfg, tmp_path / "blend")
+    assert trainer.run() == 0
+    policy = load_checkpoint_policy(tmp_path / "blend" / "final_model.pth")
+    actor = policy.actor
+    assert actor.blend and actor.output_bound == pytest.approx(0.04)
+    assert actor.action_bound == pytest.approx(0.03)
+    with torch.inference_mode():
+        at_rest = torch.zeros((1, 12))
+        at_rest[0, 2] = 0.02
+        lqr, gate = actor.base(at_rest)
+        assert float(gate) == 0.0 and torch.equal(actor(at_rest), lqr)
+        far = at_rest.clone()
+        far[0, 0], far[0, 3] = 0.12, 0.3
+        lqr, gate = actor.base(far)
+        plain_images = far.unsqueeze(-2) * actor.mirror_obs
+        mean, _ = actor.net(plain_images / actor.obs_scale).chunk(2, dim=-1)
+        plain = (torch.tanh(mean) * actor.mirror_action).mean(dim=-2) * actor.action_bound
+        assert float(gate) == 1.0
+        torch.testing.assert_close(actor(far), plain, atol=1e-7, rtol=0)
+    out = tmp_path / "blend.onnx"
+    meta = export_policy(tmp_path / "blend" / "final_model.pth", out)["metadata"]
+    assert json.loads(meta["lqr_residual"])["mode"] == "blend"
+    assert float(meta["action_bound_rad"]) == pytest.approx(0.04)
+    pairs = list(_episodes(OnnxPolicy(out), policy, n=1))
+    assert max(float(np.max(np.abs(a - b))) for _, a, b in pairs) < 1e-5
