@@ -46,6 +46,8 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     policy = OnnxPolicy(args.model)
+    if policy.memory is not None:
+        return _bench_contract_v2(policy, args)
     model = onnx.load(args.model)
     weights = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
     # Rebuild the actor from the graph's own tensors, layer by layer in graph order: a Gemm
@@ -120,6 +122,39 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'runner':32s} {'median µs':>10s} {'p99 µs':>10s} {'median vs torch':>16s}")
     for name, med, p99 in rows:
         print(f"{name:32s} {med:10.1f} {p99:10.1f} {base / med:15.2f}×")
+    return 0
+
+
+def _bench_contract_v2(policy, args) -> int:
+    """A contract-v2 model (e.g. the LQR blend, whose graph also computes the LQR): the plain
+    actor rebuilds above do not apply; time onnxruntime on the 12 values against the runner,
+    which builds them from the 8-value observation (ObservationMemory) and runs the graph."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    options.inter_op_num_threads = 1
+    session = ort.InferenceSession(args.model, options, providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(0)
+    scale = np.array([0.1, 0.1, 0.02, 0.3, 0.3, 0.01, 0.05, 0.05], dtype=np.float32)
+    obs = (rng.uniform(-1.0, 1.0, (1000, 8)) * scale).astype(np.float32)
+    ext = np.stack([policy.memory.extend(o) for o in obs])
+    policy.reset()
+
+    def ort_run(o12: np.ndarray) -> np.ndarray:
+        return session.run(["action"], {"obs": o12[None]})[0][0]
+
+    rows = []
+    for name, fn, data in (("onnxruntime sess.run (12 values)", ort_run, ext),
+                           ("OnnxPolicy.act (memory + binding)", policy.act, obs)):
+        t = _timings(fn, data, args.repeats)
+        rows.append((name, float(np.median(t)), float(np.percentile(t, 99))))
+    base = rows[0][1]
+    print(f"one observation, 1 thread, {args.repeats} calls each, model {args.model} "
+          f"(contract {policy.contract})")
+    print(f"{'runner':36s} {'median µs':>10s} {'p99 µs':>10s} {'median vs sess.run':>19s}")
+    for name, med, p99 in rows:
+        print(f"{name:36s} {med:10.1f} {p99:10.1f} {base / med:18.2f}×")
     return 0
 
 

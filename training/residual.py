@@ -23,7 +23,7 @@ from typing import Any
 import torch
 from torch import nn
 
-__all__ = ["LQRBase", "ResidualSpec", "lqr_spec"]
+__all__ = ["LQRBase", "ResidualSpec", "blend_from_onnx", "lqr_spec", "main"]
 
 
 @dataclass(frozen=True)
@@ -113,3 +113,104 @@ class LQRBase(nn.Module):
         gate = ((x * x + y * y) / s.gate_radius_m**2
                 + (vx * vx + vy * vy) / s.gate_speed_mps**2).clamp(max=1.0)
         return lqr, gate.unsqueeze(-1)
+
+
+def blend_from_onnx(onnx_path: str, gate_radius_m: float, gate_speed_mps: float,
+                    preset: str = "rig") -> dict[str, Any]:
+    """A blend checkpoint (``policy`` + ``actor``) around the actor of an exported contract-v1
+    policy: its weights are kept, the first layer reads the 12 values with zero weight on the
+    four new ones, so away from rest it acts exactly as the exported policy.
+
+    Raises:
+        ValueError: the model is not a contract-v1 two-hidden-layer actor.
+    """
+    import json
+
+    import onnx
+    from ballplate.deploy.observation import CONTRACT_V2, OBS2_NAMES, OBS2_UNITS
+    from ballplate.training.sac import Actor
+    from onnx import numpy_helper
+
+    model = onnx.load(onnx_path)
+    meta = {p.key: p.value for p in model.metadata_props}
+    if meta.get("obs_contract", "ballplate-obs/1") != "ballplate-obs/1":
+        raise ValueError(f"{onnx_path} is not a contract-v1 policy")
+    weights = {i.name: torch.from_numpy(numpy_helper.to_array(i).copy())
+               for i in model.graph.initializer}
+    matrices = [w for name, w in weights.items() if name.startswith("onnx::MatMul")]
+    biases = [weights[f"actor.net.{k}.bias"] for k in (0, 2, 4)]
+    if len(matrices) != 3:
+        raise ValueError(f"{onnx_path}: expected three weight matrices, found {len(matrices)}")
+    spec = lqr_spec(preset, float(meta["action_bound_rad"]), gate_radius_m, gate_speed_mps,
+                    mode="blend")
+    tilt = float(meta["tilt_limit_rad"])
+    scale = torch.cat([weights["actor.obs_scale"],
+                       torch.tensor([tilt, tilt, spec.integral_limit_ms, spec.integral_limit_ms])])
+    hidden = tuple(int(m.shape[1]) for m in matrices[:-1])
+    learned = float(meta["action_bound_rad"])
+    actor = Actor(12, 2, hidden, scale, learned, mirror_symmetric=True, base=LQRBase(spec),
+                  output_bound=max(learned, spec.rate_limit_rad), blend=True)
+    with torch.no_grad():
+        layers = [m for m in actor.net if isinstance(m, nn.Linear)]
+        first = torch.zeros_like(layers[0].weight)
+        first[:, :8] = matrices[0].T
+        layers[0].weight.copy_(first)
+        for layer, w, b in zip(layers, [first.T, *matrices[1:]], biases, strict=True):
+            layer.weight.copy_(w.T)
+            layer.bias.copy_(b)
+    from ballplate.deploy.observation import ObservationMemory
+
+    memory = ObservationMemory(float(meta["control_period_s"]), spec.integral_zone_m,
+                               spec.integral_limit_ms, tilt)
+    policy = {
+        "obs_contract": CONTRACT_V2, "obs_memory": memory.settings, "residual": spec.to_dict(),
+        "obs_dim": 12, "action_dim": 2, "hidden_sizes": list(hidden),
+        "obs_scale": scale.tolist(), "mirror_symmetric": True,
+        "action_bound_rad": actor.output_bound, "learned_bound_rad": learned,
+        "control_period_s": float(meta["control_period_s"]),
+        "obs_names": list(OBS2_NAMES), "obs_units": list(OBS2_UNITS),
+        "env_id": "ballplate/BallPlate-v0", "env_preset": meta["env_preset"],
+        "env_kwargs": meta["env_kwargs"], "randomization_hash": meta["randomization_hash"],
+        "env_config_hash": meta["env_config_hash"], "estimator": meta["estimator"],
+        "assumed_latency_s": float(meta["assumed_latency_s"]),
+        "tilt_limit_rad": tilt, "velocity_limit_mps": float(meta["velocity_limit_mps"]),
+        "rolling_factor": float(meta["rolling_factor"]),
+        "seed": int(json.loads(meta["train_seed"])),
+        "env_step": int(json.loads(meta["train_env_steps"])), "updates": 0,
+        "train_wall_s": json.loads(meta["train_wall_s"]) if "train_wall_s" in meta else None,
+        "blended_from": {"path": str(onnx_path), "git_commit": meta.get("git_commit")},
+    }
+    return {"actor": actor.state_dict(), "policy": policy}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m ballplate.training.residual POLICY.onnx -o BLEND.pth``: wrap an exported
+    contract-v1 policy into the LQR blend (then ``ballplate-export BLEND.pth -o X.onnx``)."""
+    import argparse
+    import sys
+
+    from ballplate.training.checkpoint import save_checkpoint
+
+    parser = argparse.ArgumentParser(prog="python -m ballplate.training.residual",
+                                     description=main.__doc__.splitlines()[0])
+    parser.add_argument("policy", help="an exported contract-v1 .onnx policy")
+    parser.add_argument("-o", "--output", required=True, help="blend checkpoint (.pth) to write")
+    parser.add_argument("--gate-radius-m", type=float, default=0.03)
+    parser.add_argument("--gate-speed-mps", type=float, default=0.15)
+    parser.add_argument("--train-wall-s", type=float, default=None,
+                        help="training wall time of the wrapped policy (for the metadata)")
+    args = parser.parse_args(argv)
+    try:
+        payload = blend_from_onnx(args.policy, args.gate_radius_m, args.gate_speed_mps)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"error: {args.policy}: {exc}", file=sys.stderr)
+        return 2
+    if args.train_wall_s is not None:
+        payload["policy"]["train_wall_s"] = args.train_wall_s
+    save_checkpoint(args.output, payload)
+    print(f"wrote {args.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -229,3 +229,37 @@ def test_the_blend_is_the_lqr_at_rest_and_the_learned_policy_away_from_it(tmp_pa
     assert float(meta["action_bound_rad"]) == pytest.approx(0.04)
     pairs = list(_episodes(OnnxPolicy(out), policy, n=1))
     assert max(float(np.max(np.abs(a - b))) for _, a, b in pairs) < 1e-5
+
+
+def test_an_exported_v1_policy_wraps_into_the_blend(sharp_v1_onnx, tmp_path):
+    from ballplate.training.residual import main as residual_main
+
+    out = tmp_path / "blend.pth"
+    assert residual_main([str(sharp_v1_onnx), "-o", str(out), "--train-wall-s", "12"]) == 0
+    blend = load_checkpoint_policy(out)
+    assert blend.info["train_wall_s"] == 12
+    v1 = OnnxPolicy(sharp_v1_onnx)
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        obs = (rng.uniform(-1, 1, 8) * [0.1, 0.1, 0.02, 0.3, 0.3, 0.01, 0.1, 0.1]).astype(
+            np.float32)
+        obs[0] = 0.1  # 10 cm from the centre: the gate is open
+        blend.reset()
+        np.testing.assert_allclose(blend.act(obs), v1.act(obs), atol=1e-6)
+    at_rest = np.zeros(8, dtype=np.float32)
+    at_rest[2] = 0.02
+    blend.reset()
+    lqr = make_controller("lqr")
+    np.testing.assert_allclose(blend.act(at_rest), lqr.act(at_rest), atol=1e-7)
+    assert residual_main([str(tmp_path / "missing.onnx"), "-o", str(out)]) == 2
+
+
+@pytest.fixture
+def sharp_v1_onnx(tiny_run, tmp_path):
+    payload = load_checkpoint(tiny_run / "best_model.pth")
+    last = max(k for k in payload["actor"] if k.endswith(".weight"))
+    payload["actor"][last] = payload["actor"][last] * 40.0
+    payload["policy"]["mirror_symmetric"] = True
+    path = save_checkpoint(tmp_path / "v1.pth", payload)
+    export_policy(path, tmp_path / "v1.onnx")
+    return tmp_path / "v1.onnx"
