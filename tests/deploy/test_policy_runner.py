@@ -175,6 +175,12 @@ def test_the_shipped_default_policy_loads_and_acts():
     assert path == REPO / "deploy" / "policies" / "default.onnx"
     if not path.exists():
         pytest.fail(f"the default policy {path} is not shipped")
-    policy = OnnxPolicy(path, expect={"obs_names": list(OBS_NAMES), "env_preset": "rig"})
+    # Contract v2 (the LQR blend): the runner extends the loop's 8 values itself.
+    policy = OnnxPolicy(path, expect={"obs_contract": "ballplate-obs/2",
+                                      "obs_names": list(OBS_NAMES) + ["prev_theta_x",
+                                                                      "prev_theta_y", "int_x",
+                                                                      "int_y"],
+                                      "env_preset": "rig"})
     action = policy.act(np.zeros(8, np.float32))
     assert np.all(np.abs(action) <= policy.action_bound_rad)
+    assert float(policy.metadata["train_wall_s"]) > 0
