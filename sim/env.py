@@ -77,7 +77,9 @@ class BallPlateEnv(gym.Env):
     up to 0.3 m/s in any direction. ``reset(seed=..., options={"ball_xy_m": (x, y),
     "ball_velocity_mps": (vx, vy), "tilt_rad": (θx, θy), "params": {name: value}})`` replays any
     scenario exactly; ``info["params"]`` holds every sampled value
-    (:class:`ballplate.sim.config.EpisodeParams`).
+    (:class:`ballplate.sim.config.EpisodeParams`). The start is honest: the plate holds its
+    start tilt until the camera's first frame of the ball has reached the estimator, and the
+    first observation is that of the next control instant (``info["start_wait_s"]``).
 
     **Timing**: physics at 240 Hz; each control step lasts one period plus uniform jitter, and
     the number of physics steps is whatever brings the simulated time closest to the control
@@ -93,7 +95,9 @@ class BallPlateEnv(gym.Env):
     ``curriculum=0.5``, ``episode_s=20``).
 
     **Version history**: v0: first version; later added (defaults unchanged, rollouts
-    identical): the optional ``reward_precision`` term (``RewardConfig.precision_bonus``, 0).
+    identical): the optional ``reward_precision`` term (``RewardConfig.precision_bonus``, 0);
+    issue 10 (rollouts differ): honest starts, servo deadband and pulse-width quantisation
+    (``servo_deadband_rad``, ``servo_quantum_rad``), the optional ``reward_drop`` term.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
