@@ -36,12 +36,15 @@ def residual_run(tmp_path_factory):
 
 
 def _scaled_checkpoint(run, tmp_path, factor):
-    """The run's actor with its output layer scaled (0: no residual; large: a saturated one)."""
+    """The run's actor with a random output layer of this scale (0: no residual; large: a
+    saturated one). The run's own output layer is near zero: the residual starts at zero."""
     payload = load_checkpoint(run / "best_model.pth")
     last = max(k for k in payload["actor"] if k.startswith("net.") and k.endswith(".weight"))
-    payload["actor"][last] = payload["actor"][last] * factor
-    payload["actor"][last.replace("weight", "bias")] = (
-        payload["actor"][last.replace("weight", "bias")] * factor)
+    bias = last.replace("weight", "bias")
+    gen = torch.Generator().manual_seed(7)
+    for key in (last, bias):
+        w = payload["actor"][key]
+        payload["actor"][key] = torch.randn(w.shape, generator=gen) * (0.05 * factor)
     return save_checkpoint(tmp_path / f"scaled_{factor}.pth", payload)
 
 
@@ -103,7 +106,7 @@ def test_a_zero_residual_is_the_lqr(residual_run, tmp_path):
 
 
 def test_the_gate_leaves_a_ball_at_rest_to_the_lqr(residual_run, tmp_path):
-    policy = load_checkpoint_policy(_scaled_checkpoint(residual_run, tmp_path, 50.0))
+    policy = load_checkpoint_policy(_scaled_checkpoint(residual_run, tmp_path, 5.0))
     actor = policy.actor
     at_rest = torch.zeros((1, 12))
     at_rest[0, 2] = 0.02  # the ball centre one radius above the level plate's centre
@@ -113,10 +116,19 @@ def test_the_gate_leaves_a_ball_at_rest_to_the_lqr(residual_run, tmp_path):
         assert float(gate) == 0.0
         # Away from rest the saturated residual moves the action by up to its bound.
         moving = at_rest.clone()
-        moving[0, 0], moving[0, 3] = 0.1, 0.3
+        moving[0, 0], moving[0, 1], moving[0, 3], moving[0, 4] = 0.1, 0.04, 0.3, -0.2
         lqr, gate = actor.base(moving)
         assert float(gate) == 1.0
-        assert float(torch.max(torch.abs(actor(moving) - lqr))) > 0.5 * actor.action_bound
+        images = moving.unsqueeze(-2) * actor.mirror_obs
+        mean, _ = actor.net(images / actor.obs_scale).chunk(2, dim=-1)
+        learned = (torch.tanh(mean) * actor.mirror_action).mean(dim=-2) * actor.action_bound
+        assert float(torch.max(torch.abs(learned))) > 1e-4
+        torch.testing.assert_close(actor(moving), lqr + learned, atol=1e-7, rtol=0)
+        # Half-way in (d = 1.4 cm at rest: gate 0.5) half the residual.
+        half = at_rest.clone()
+        half[0, 0] = 0.02 / 2**0.5
+        lqr, gate = actor.base(half)
+        assert float(gate) == pytest.approx(0.5, abs=1e-5)
 
 
 def test_the_symmetric_residual_policy_is_mirror_equivariant(residual_run, tmp_path):
