@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from ballplate.deploy.atomic import write_json_atomic
 from ballplate.deploy.observation import GRAVITY_MPS2, plate_rotation
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 
 __all__ = ["EXCITATION_COLUMNS", "ExcitationError", "ExcitationConfig",
            "ExcitationController", "MarkerTiltLocator", "excitation_policy", "run_excitation",
@@ -648,7 +649,7 @@ class DelayedWorld:
 
 def demo_excitation(out_dir: str | Path, truth: dict[str, Any] | None = None,
                     config: ExcitationConfig | None = None, period_s: float = 0.02,
-                    baudrate: int = 115200, watchdog_ms: int = 250) -> dict[str, Any]:
+                    baudrate: int = DEFAULT_BAUDRATE, watchdog_ms: int = 250) -> dict[str, Any]:
     """The excitation on the simulated device whose plate has the physics ``truth``.
 
     ``truth``: any subset of an episode's parameters (the rest: the ``rig`` preset's centre).

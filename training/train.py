@@ -54,7 +54,8 @@ from ballplate.training.config import (
     load_config_file,
 )
 
-__all__ = ["CURRICULUM_STAGES", "TENSORBOARD_TAGS", "Trainer", "curriculum_at", "main"]
+__all__ = ["CURRICULUM_STAGES", "TENSORBOARD_TAGS", "Trainer", "curriculum_at", "main",
+           "resolve_device"]
 
 log = logging.getLogger(__name__)
 
@@ -112,6 +113,22 @@ def make_env(cfg: SACConfig, curriculum: float) -> Any:
     return gym.make(cfg.env_id, disable_env_checker=True, **kwargs)
 
 
+def resolve_device(device: str) -> str:
+    """``auto``: ``cuda`` when torch sees a CUDA device, else ``cpu``; others as given.
+
+    Raises:
+        ValueError: ``cuda`` was asked for and torch sees no CUDA device.
+    """
+    import torch
+
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' was asked for but torch sees no CUDA device; use "
+                         "device = 'auto' or 'cpu'")
+    return device
+
+
 def episode_success(terminated: bool, steps_within_2cm: int, period_s: float) -> bool:
     """Training-time success, the evaluation harness's criterion (``ballplate.sim.evaluate``): the
     ball was
@@ -134,6 +151,7 @@ class Trainer:
 
     def __post_init__(self) -> None:
         import torch
+        from ballplate.deploy.observation import CONTRACT_V2, ObservationMemory
         from ballplate.training.buffer import ReplayBuffer
         from ballplate.training.sac import Actor, Critic, SACHyper, build_state, sac_update
         from ballplate.training.symmetry import mirror_batch
@@ -142,25 +160,56 @@ class Trainer:
         torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
         self.torch = torch
+        self.device = resolve_device(cfg.device)
         self.curriculum = curriculum_at(cfg, 0)
         self.envs = [make_env(cfg, self.curriculum) for _ in range(cfg.num_envs)]
         self.env_curriculum = [self.curriculum] * cfg.num_envs
         env0 = self.envs[0].unwrapped
         self.env_config = env0.config
-        obs_dim = env0.observation_space.shape[0]
         self.action_dim = env0.action_space.shape[0]
         self.action_bound = float(self.env_config.action_bound_rad)
         half = self.env_config.physics.plate_half_size_m
         vlim, tilt = self.env_config.velocity_limit_mps, self.env_config.tilt_limit_rad
         # Fixed observation scales (a fraction of the plate half size, velocity limit and tilt
-        # limit) make typical inputs of order one; they are part of the actor, so the exported
-        # graph applies them too.
-        limits = torch.tensor([half] * 3 + [vlim] * 3 + [tilt] * 2, dtype=torch.float32)
-        obs_scale = limits * cfg.obs_scale_fraction
+        # limit; for contract v2 also the tilt limit and the integral's clamp) make typical
+        # inputs of order one; they are part of the actor, so the exported graph applies them.
+        scales = [half] * 3 + [vlim] * 3 + [tilt] * 2
+        self.residual = None
+        self.memories: list[Any] | None = None
+        base = None
+        if cfg.obs_contract == CONTRACT_V2:
+            from ballplate.sim.controllers import LQRConfig
 
+            if cfg.lqr_residual or cfg.lqr_blend:
+                from ballplate.training.residual import LQRBase, lqr_spec
+
+                self.residual = lqr_spec(cfg.env_preset, cfg.residual_bound_rad,
+                                         cfg.residual_gate_radius_m, cfg.residual_gate_speed_mps,
+                                         mode="blend" if cfg.lqr_blend else "residual")
+                base = LQRBase(self.residual)
+                zone, cap = self.residual.integral_zone_m, self.residual.integral_limit_ms
+            else:
+                zone, cap = LQRConfig.integral_zone_m, LQRConfig.integral_limit_ms
+            self.memories = [ObservationMemory(self.env_config.control_period_s, zone, cap, tilt)
+                             for _ in range(cfg.num_envs)]
+            scales += [tilt] * 2 + [cap] * 2
+        obs_dim = len(scales)
+        obs_scale = torch.tensor(scales, dtype=torch.float32) * cfg.obs_scale_fraction
+        learned_bound = cfg.residual_bound_rad if cfg.lqr_residual else self.action_bound
         self.actor = Actor(obs_dim, self.action_dim, cfg.hidden_sizes, obs_scale,
-                           self.action_bound, mirror_symmetric=cfg.symmetric_policy)
-        self.critics = [Critic(obs_dim, self.action_dim, cfg.hidden_sizes) for _ in range(4)]
+                           learned_bound, mirror_symmetric=cfg.symmetric_policy, base=base,
+                           output_bound=(max(self.action_bound, self.residual.rate_limit_rad)
+                                         if cfg.lqr_blend else self.action_bound),
+                           blend=cfg.lqr_blend).to(self.device)
+        if cfg.lqr_residual:
+            # The residual's mean starts at zero, so the deterministic policy starts as the LQR
+            # (exploration comes from the log-std half, which is left as initialised).
+            out_layer = self.actor.net[-1]
+            with torch.no_grad():
+                out_layer.weight[: self.action_dim].zero_()
+                out_layer.bias[: self.action_dim].zero_()
+        self.critics = [Critic(obs_dim, self.action_dim, cfg.hidden_sizes).to(self.device)
+                        for _ in range(4)]
         self.state = build_state(self.actor, *self.critics, initial_alpha=cfg.initial_alpha)
         target_entropy = (-float(self.action_dim) if cfg.target_entropy is None
                           else cfg.target_entropy)
@@ -170,12 +219,13 @@ class Trainer:
                       log_std_max=cfg.log_std_max, bf16=cfg.bf16_matmuls)
         update = functools.partial(sac_update, hp=hp)
         self.update = torch.compile(update) if cfg.compile else update
-        self.buffer = ReplayBuffer(cfg.buffer_size, obs_dim, self.action_dim, seed=cfg.seed)
-        self.noise_gen = torch.Generator().manual_seed(cfg.seed + 1)
+        self.buffer = ReplayBuffer(cfg.buffer_size, obs_dim, self.action_dim, seed=cfg.seed,
+                                   device=self.device)
+        self.noise_gen = torch.Generator(device=self.device).manual_seed(cfg.seed + 1)
         self.mirror = mirror_batch if cfg.mirror_augmentation else None
-        self.loss_sum = torch.zeros(4)
+        self.loss_sum = torch.zeros(4, device=self.device)
         self.loss_count = 0
-        self.obs = np.stack([env.reset(seed=cfg.seed * 1000 + i)[0]
+        self.obs = np.stack([self._first_obs(i, env.reset(seed=cfg.seed * 1000 + i)[0])
                              for i, env in enumerate(self.envs)])
         self.ep_return = np.zeros(cfg.num_envs)
         self.ep_length = np.zeros(cfg.num_envs, dtype=int)
@@ -190,26 +240,48 @@ class Trainer:
         torch = self.torch
         from ballplate.training.sac import actor_sample
 
-        n = len(obs)
+        n, dev = len(obs), self.device
         if self.env_step < self.cfg.learning_starts:
-            return (torch.rand((n, self.action_dim), generator=self.noise_gen) * 2 - 1).numpy()
-        noise = torch.randn((n, self.action_dim), generator=self.noise_gen)
+            return (torch.rand((n, self.action_dim), generator=self.noise_gen, device=dev)
+                    * 2 - 1).cpu().numpy()
+        noise = torch.randn((n, self.action_dim), generator=self.noise_gen, device=dev)
         with torch.no_grad():
-            obs_n = torch.from_numpy(obs) / self.state.obs_scale
+            obs_n = torch.from_numpy(obs).to(dev) / self.state.obs_scale
             action, _ = actor_sample(self.state.actor, obs_n, noise, self.cfg.log_std_min,
                                      self.cfg.log_std_max)
-        return action.numpy()
+        return action.cpu().numpy()
+
+    def env_actions(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """The environments' actions (radians) for SAC's normalised ones: times the bound, or
+        for a residual policy the LQR's action plus the gated residual."""
+        if self.residual is None or self.cfg.lqr_blend:
+            return actions * self.action_bound
+        torch = self.torch
+        with torch.no_grad():
+            out = self.actor.env_action(torch.from_numpy(obs).to(self.device),
+                                        torch.from_numpy(actions).to(self.device))
+        return out.cpu().numpy()
+
+    def _first_obs(self, i: int, obs: np.ndarray) -> np.ndarray:
+        """Environment ``i``'s first observation of an episode, in the run's contract."""
+        if self.memories is None:
+            return obs
+        self.memories[i].reset()
+        return self.memories[i].extend(obs)
 
     def step_envs(self) -> None:
         """One step of every environment; transitions into the buffer; episode ends handled."""
         cfg, n = self.cfg, self.cfg.num_envs
         actions = self.act(self.obs)
+        env_actions = self.env_actions(self.obs, actions)
         next_obs = np.empty_like(self.obs)
         rewards = np.empty(n, dtype=np.float32)
         terminated = np.zeros(n, dtype=np.float32)
         policy_obs = np.empty_like(self.obs)
         for i, env in enumerate(self.envs):
-            o, r, term, trunc, info = env.step(actions[i] * self.action_bound)
+            o, r, term, trunc, info = env.step(env_actions[i])
+            if self.memories is not None:
+                o = self.memories[i].extend(o)
             next_obs[i], rewards[i], terminated[i] = o, r, float(term)
             self.ep_return[i] += r
             self.ep_length[i] += 1
@@ -228,6 +300,7 @@ class Trainer:
                     o, _ = env.reset(seed=cfg.seed * 1000 + 100 * self.episodes + i)
                 else:
                     o, _ = env.reset()
+                o = self._first_obs(i, o)
             policy_obs[i] = o
         self.buffer.add(self.obs, actions, rewards, next_obs, terminated)
         self.obs = policy_obs
@@ -240,7 +313,7 @@ class Trainer:
         if self.mirror is not None:
             batch = self.mirror(batch, self.noise_gen)
         noise = self.torch.randn((2, self.cfg.batch_size, self.action_dim),
-                                 generator=self.noise_gen)
+                                 generator=self.noise_gen, device=self.device)
         self.loss_sum += self.update(self.state, *batch, noise)
         self.loss_count += 1
         self.updates += 1
@@ -267,6 +340,10 @@ class Trainer:
         last_t, last_step, last_updates = start, self.env_step, self.updates
         previous_sigterm = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
         try:
+            if cfg.lqr_residual and self.env_step == 0 and cfg.eval_interval_steps:
+                # The zero-initialised residual policy is the LQR: evaluated first, it is the
+                # floor that best_model.pth starts from.
+                self.evaluate()
             while self.env_step < cfg.total_env_steps:
                 before = self.env_step
                 self.step_envs()
@@ -308,6 +385,7 @@ class Trainer:
         bar.close()
         if not (self.run_dir / "best_model.pth").exists():
             self.save_policy(self.run_dir / "best_model.pth")
+        self._stamp_run_wall_time(self.run_dir / "best_model.pth")
         self.save_policy(self.run_dir / "final_model.pth")
         self.save_checkpoint()
         self.plot()
@@ -324,7 +402,8 @@ class Trainer:
         from ballplate.training.policy import TorchPolicy
 
         cfg = self.cfg
-        results = [evaluate(TorchPolicy(self.actor), name.strip(), episodes=cfg.eval_episodes,
+        results = [evaluate(TorchPolicy(self._cpu_actor(), self.policy_description()),
+                            name.strip(), episodes=cfg.eval_episodes,
                             seed=cfg.eval_seed, preset=cfg.env_preset, progress=False,
                             check_feasibility=False, keep_trajectories=0)
                    for name in cfg.eval_scenarios.split(",")]
@@ -337,6 +416,8 @@ class Trainer:
         if score > self.best_eval:
             self.best_eval = score
             self.save_policy(self.run_dir / "best_model.pth")
+            self._stamp(self.run_dir / "best_model.pth", eval_score=score,
+                        eval_success_rate=self.eval_row["eval_success_rate"])
 
     def log_row(self, sps: float, ups: float) -> dict[str, float]:
         """Append one row to metrics.csv (and TensorBoard), refresh the curves at evaluations."""
@@ -391,19 +472,35 @@ class Trainer:
         self._writer = SummaryWriter(str(self.run_dir / "tensorboard"))
 
     # ------------------------------------------------------------------ checkpoints
+    def _cpu_actor(self) -> Any:
+        """The actor for evaluation on this host (itself on a CPU run, a copy otherwise)."""
+        if self.device == "cpu":
+            return self.actor
+        import copy
+
+        return copy.deepcopy(self.actor).to("cpu")
+
     def policy_description(self) -> dict[str, Any]:
         """What a deployed policy must know about its training (stored in every checkpoint)."""
-        from ballplate.deploy.observation import OBS_NAMES, OBS_UNITS
+        from ballplate.deploy.observation import OBS2_UNITS, OBS_CONTRACTS, OBS_UNITS
 
         env_cfg = self.env_config
+        contract = self.cfg.obs_contract
+        names = OBS_CONTRACTS[contract]
         return {
+            "obs_contract": contract,
+            "obs_memory": self.memories[0].settings if self.memories else None,
+            "residual": self.residual.to_dict() if self.residual else None,
+            "train_wall_s": round(self.wall_s, 1),
             "obs_dim": self.actor.obs_dim, "action_dim": self.action_dim,
             "hidden_sizes": list(self.cfg.hidden_sizes),
             "obs_scale": self.actor.obs_scale.tolist(),
             "mirror_symmetric": self.actor.mirror_symmetric,
-            "action_bound_rad": self.action_bound,
+            "action_bound_rad": self.actor.output_bound,
+            "learned_bound_rad": self.actor.action_bound,
             "control_period_s": env_cfg.control_period_s,
-            "obs_names": list(OBS_NAMES), "obs_units": list(OBS_UNITS),
+            "obs_names": list(names),
+            "obs_units": list(OBS_UNITS if len(names) == len(OBS_UNITS) else OBS2_UNITS),
             "env_id": self.cfg.env_id, "env_preset": self.cfg.env_preset,
             "env_kwargs": json.dumps(self.cfg.env_kwargs, sort_keys=True, default=repr),
             "randomization_hash": env_cfg.randomization.config_hash(),
@@ -423,6 +520,24 @@ class Trainer:
         save_checkpoint(path, {"actor": self.actor.state_dict(),
                                "policy": self.policy_description(),
                                "config": self.cfg.to_dict()})
+
+    def _stamp(self, path: Path, **values: Any) -> None:
+        """Add entries to a saved actor's policy description."""
+        from ballplate.training.checkpoint import load_checkpoint, save_checkpoint
+
+        payload = load_checkpoint(path)
+        payload["policy"].update(values)
+        save_checkpoint(path, payload)
+
+    def _stamp_run_wall_time(self, path: Path) -> None:
+        """Record the whole run's training wall time in a saved actor (``train_wall_s``; the
+        time at which it was chosen stays as ``chosen_at_wall_s``)."""
+        from ballplate.training.checkpoint import load_checkpoint
+
+        policy = load_checkpoint(path)["policy"]
+        self._stamp(path, chosen_at_wall_s=policy.get("chosen_at_wall_s",
+                                                      policy.get("train_wall_s")),
+                    train_wall_s=round(self.wall_s, 1))
 
     def save_checkpoint(self) -> None:
         """Everything needed to continue this run, written atomically to checkpoint.pth."""
@@ -497,7 +612,7 @@ class Trainer:
             env.reset(seed=0)
             env.unwrapped.np_random.bit_generator.state = state
             obs.append(env.reset()[0])
-        self.obs = np.stack(obs)
+        self.obs = np.stack([self._first_obs(i, o) for i, o in enumerate(obs)])
         self.ep_return[:] = 0.0
         self.ep_length[:] = 0
         self.steps_within[:] = 0
@@ -555,6 +670,77 @@ def _next_multiple(value: int, interval: int) -> float:
 
 
 
+def _train_one(cfg_dict: dict[str, Any], run_dir: str, log_path: str) -> int:
+    """One seed's run in a child process (progress and messages into its own log)."""
+    import os
+
+    with open(log_path, "w") as log:
+        os.dup2(log.fileno(), 1)
+        os.dup2(log.fileno(), 2)
+        cfg = SACConfig.from_dict(cfg_dict)
+        return Trainer(cfg, Path(run_dir)).run()
+
+
+def train_seeds_main(cfg: SACConfig, run_dir: Path) -> int:
+    """Train ``cfg.seeds`` in parallel processes; the best seed's actor becomes
+    ``run_dir/best_model.pth`` and ``run_dir/seeds.json`` lists every seed's outcome."""
+    import multiprocessing as mp
+    import shutil
+    from dataclasses import replace
+
+    from ballplate.training.checkpoint import load_checkpoint
+
+    for seed in cfg.seeds:
+        child_dir = run_dir.parent / f"{run_dir.name}_s{seed}"
+        if (child_dir / "checkpoint.pth").exists():
+            print(f"error: {child_dir} already holds a run; choose another --run-name",
+                  file=sys.stderr)
+            return 2
+    run_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    ctx = mp.get_context("spawn")
+    jobs = []
+    for seed in cfg.seeds:
+        child = replace(cfg, seed=seed, seeds=(), run_name=f"{run_dir.name}_s{seed}")
+        child_dir = run_dir.parent / child.run_name
+        child_dir.mkdir(parents=True, exist_ok=True)
+        proc = ctx.Process(target=_train_one, args=(child.to_dict(), str(child_dir),
+                                                     str(child_dir / "train.log")))
+        proc.start()
+        jobs.append((seed, child_dir, proc))
+        print(f"seed {seed}: {child_dir} (log {child_dir / 'train.log'})")
+    outcomes = []
+    try:
+        for seed, child_dir, proc in jobs:
+            proc.join()
+            best = child_dir / "best_model.pth"
+            score = None
+            if proc.exitcode == 0 and best.exists():
+                score = load_checkpoint(best)["policy"].get("eval_score")
+            outcomes.append({"seed": seed, "run": str(child_dir), "exit": proc.exitcode,
+                             "eval_score": score})
+    except KeyboardInterrupt:
+        for _, _, proc in jobs:
+            proc.terminate()
+        for _, _, proc in jobs:
+            proc.join()
+        return 130
+    wall = time.perf_counter() - start
+    done = [o for o in outcomes if o["eval_score"] is not None]
+    summary = {"seeds": outcomes, "wall_s": round(wall, 1)}
+    if done:
+        winner = max(done, key=lambda o: o["eval_score"])
+        shutil.copyfile(Path(winner["run"]) / "best_model.pth", run_dir / "best_model.pth.tmp")
+        (run_dir / "best_model.pth.tmp").replace(run_dir / "best_model.pth")
+        summary["best_seed"] = winner["seed"]
+    write_text_atomic(run_dir / "seeds.json", json.dumps(summary, indent=2) + "\n")
+    for o in outcomes:
+        print(f"seed {o['seed']}: exit {o['exit']}, held-out score {o['eval_score']}")
+    print(f"{len(cfg.seeds)} seeds in {wall:.0f} s; best: seed {summary.get('best_seed')} -> "
+          f"{run_dir / 'best_model.pth'}")
+    return 0 if len(done) == len(outcomes) else 1
+
+
 def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
@@ -605,6 +791,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if cfg.seeds and not args.resume:
+        return train_seeds_main(cfg, run_dir)
     try:
         prepare_output_dir(run_dir, "the run folder")  # not a file, ours, writable
         trainer = Trainer(cfg, run_dir)

@@ -27,7 +27,7 @@ def test_two_workers_match_one_worker_episode_by_episode(local_ray, tmp_path, ca
     assert main([*common, "--out", str(tmp_path / "one")]) == 0
     assert main([*common, "--out", str(tmp_path / "two"), "--workers", "2",
                  "--address", local_ray]) == 0
-    for name in ("lqr_edge.json", "lqr_randomized.json"):
+    for name in ("lqr_rig_edge.json", "lqr_rig_randomized.json"):
         one, two = _without_command(tmp_path / "one" / name), _without_command(
             tmp_path / "two" / name)
         assert [e["index"] for e in two["episode_results"]] == list(range(10))
@@ -54,7 +54,7 @@ def test_a_policy_file_is_sent_to_the_workers(local_ray) -> None:
 def test_worker_errors_are_one_line(local_ray, tmp_path, capsys) -> None:
     assert main(["--controller", "mpc", "--workers", "2", "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert "controller must be 'pid', 'lqr' or a policy file" in err
+    assert "policy must be 'default', 'pid', 'lqr' or a policy file" in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert main(["--controller", str(tmp_path / "missing.onnx"), "--workers", "2",
                  "--no-progress"]) == 2

@@ -64,6 +64,7 @@ def _own_returns(policy, seed: int, episodes: int) -> list[float]:
     try:
         obs, _ = env.reset(seed=seed)
         for _ in range(episodes):
+            policy.reset()  # a contract-v2 policy's memory starts each episode afresh
             total, done = 0.0, False
             while not done:
                 obs, reward, terminated, truncated, _ = env.step(policy.act(obs))
