@@ -339,6 +339,7 @@ class Trainer:
         start, wall0 = time.perf_counter(), self.wall_s
         last_t, last_step, last_updates = start, self.env_step, self.updates
         previous_sigterm = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+        previous_sigint = signal.getsignal(signal.SIGINT)
         try:
             if cfg.lqr_residual and self.env_step == 0 and cfg.eval_interval_steps:
                 # The zero-initialised residual policy is the LQR: evaluated first, it is the
@@ -375,6 +376,10 @@ class Trainer:
                     break
         except KeyboardInterrupt:
             bar.close()
+            # A second signal while the checkpoint is written (a repeated Ctrl-C, or the
+            # SIGTERMs a dying Ray worker's children get) must not lose the checkpoint.
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
             log.warning("interrupted at step %d: writing a checkpoint ...", self.env_step)
             self.save_checkpoint()
             log.warning("saved %s; continue with ballplate-train --resume %s",
@@ -382,6 +387,7 @@ class Trainer:
             return 130
         finally:
             signal.signal(signal.SIGTERM, previous_sigterm)
+            signal.signal(signal.SIGINT, previous_sigint)
         bar.close()
         if not (self.run_dir / "best_model.pth").exists():
             self.save_policy(self.run_dir / "best_model.pth")
