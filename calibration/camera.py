@@ -17,6 +17,7 @@ from typing import Any
 import cv2
 import numpy as np
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
+from ballplate.calibration.values import number, numbers
 
 __all__ = ["CameraCalibration", "CameraCalibrationReport", "calibrate_camera",
            "find_chessboard", "parse_pattern"]
@@ -77,10 +78,17 @@ class CameraCalibration:
         """Build from the JSON form; raises CalibrationError on a missing or bad field."""
         _require(data, "camera", ("camera_matrix", "dist_coeffs", "image_size", "rms_px"))
         try:
-            return cls(np.array(data["camera_matrix"], dtype=float),
-                       np.array(data["dist_coeffs"], dtype=float),
-                       (int(data["image_size"][0]), int(data["image_size"][1])),
-                       float(data["rms_px"]))
+            matrix = data["camera_matrix"]
+            if not (isinstance(matrix, list) and len(matrix) == 3):
+                raise CalibrationError("camera.camera_matrix must be 3 rows of 3 numbers")
+            rows = [numbers(row, f"camera.camera_matrix[{i}]", 3) for i, row in enumerate(matrix)]
+            size = numbers(data["image_size"], "camera.image_size", 2)
+            if any(v != int(v) or v < 1 for v in size):
+                raise CalibrationError(f"camera.image_size must be two positive whole numbers "
+                                       f"(width, height), found {data['image_size']!r}")
+            return cls(np.array(rows, dtype=float),
+                       np.array(numbers(data["dist_coeffs"], "camera.dist_coeffs"), dtype=float),
+                       (int(size[0]), int(size[1])), number(data["rms_px"], "camera.rms_px"))
         except (TypeError, ValueError, IndexError) as exc:
             raise CalibrationError(f"camera section holds a value of the wrong type: {exc}") \
                 from exc

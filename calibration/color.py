@@ -17,6 +17,7 @@ from typing import Any
 import cv2
 import numpy as np
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
+from ballplate.calibration.values import numbers
 
 __all__ = ["ColorCalibration", "calibrate_color", "color_range", "hsv_mask", "sample_ball_pixels"]
 
@@ -66,7 +67,13 @@ class ColorCalibration:
             raise CalibrationError("color section must hold hsv_lower and hsv_upper: re-run "
                                    "`ballplate-calibrate color`")
         try:
-            return cls(tuple(data["hsv_lower"]), tuple(data["hsv_upper"]))
+            bounds = [numbers(data[k], f"color.{k}", 3) for k in ("hsv_lower", "hsv_upper")]
+            for k, values in zip(("hsv_lower", "hsv_upper"), bounds, strict=True):
+                if any(v != int(v) for v in values):
+                    raise CalibrationError(f"color.{k} must be three whole numbers (H 0-179, "
+                                           f"S and V 0-255), found {data[k]!r}")
+            return cls(tuple(int(v) for v in bounds[0]),  # type: ignore[arg-type]
+                       tuple(int(v) for v in bounds[1]))  # type: ignore[arg-type]
         except (TypeError, ValueError) as exc:
             raise CalibrationError(f"color section holds a value of the wrong type: {exc}") \
                 from exc

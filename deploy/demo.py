@@ -34,7 +34,13 @@ from ballplate.deploy.observation import plate_rotation
 from ballplate.deploy.view import ViewError
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 
-from ballplate.command import EXIT_FAILURE, bounded_float, bounded_int, run_command
+from ballplate.command import (
+    EXIT_FAILURE,
+    UsageError,
+    bounded_float,
+    bounded_int,
+    run_command,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -513,6 +519,12 @@ def _parser() -> argparse.ArgumentParser:
 
 def _run(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
+    try:  # the simulated device's plate is the simulator's: a deploy-only install lacks it
+        import gymnasium  # noqa: F401
+        import pybullet  # noqa: F401
+    except ImportError as exc:
+        raise UsageError(f"ballplate-demo simulates the plate, which needs the 'train' extra "
+                         f"({exc.name} is not installed): pip install 'ballplate[train]'") from exc
     if args.excite or args.device_physics:
         from ballplate.deploy.excite import demo_main
 

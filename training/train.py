@@ -752,7 +752,14 @@ def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point ``ballplate-train``."""
+    """Console entry point ``ballplate-train`` (exit codes: 0 done, 1 failed, 2 bad input, 130
+    interrupted; see :mod:`ballplate.command`)."""
+    from ballplate.command import run_command
+
+    return run_command("ballplate-train", lambda: _run(argv))
+
+
+def _run(argv: list[str] | None) -> int:
     parser = argparse.ArgumentParser(
         prog="ballplate-train", description="Train a SAC policy on BallPlate-v0.",
         epilog="Every SACConfig field is a flag; a flag overrides the config file.")
