@@ -83,6 +83,43 @@ def _schema(columns: dict[str, np.ndarray]) -> dict[str, Any]:
             "description": "One control cycle of the ballplate deploy loop (telemetry.csv)"}
 
 
+def _read_summary(path: Path) -> dict[str, Any] | None:
+    """``summary.json`` as an object, or None (missing, unreadable or not an object: the
+    telemetry is exported without it, with a warning)."""
+    if not path.is_file():
+        return None
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        log.warning("%s is unreadable (%s); exporting the telemetry without it", path, exc)
+        return None
+    if not isinstance(summary, dict):
+        log.warning("%s is not a JSON object; exporting the telemetry without it", path)
+        return None
+    return summary
+
+
+def _json_type(value: Any) -> str:
+    if isinstance(value, bool):
+        return "boolean"
+    if isinstance(value, (int, float)):
+        return "number"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, list):
+        return "array"
+    return "object" if isinstance(value, dict) else "null"
+
+
+def _summary_schema(summary: dict[str, Any]) -> dict[str, Any]:
+    """The run summary's schema: each top-level key with the type it has (or null), so
+    Foxglove's message-path completion offers them."""
+    properties = {key: {"type": [_json_type(value), "null"]} for key, value in summary.items()}
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": SUMMARY_SCHEMA, "type": "object", "properties": properties,
+            "description": "The run's summary.json (ballplate-deploy or ballplate-demo)"}
+
+
 def export_mcap(run_dir: str | Path, output: str | Path | None = None) -> Path:
     """Write ``run_dir/telemetry.csv`` (and ``summary.json``) as an MCAP file; returns its path
     (default ``run_dir/telemetry.mcap``). Written to a temporary file and moved into place.
@@ -109,7 +146,7 @@ def export_mcap(run_dir: str | Path, output: str | Path | None = None) -> Path:
     end_ns = int(csv_path.stat().st_mtime * 1e9)
     stamps = end_ns - np.round((t[-1] - t) * 1e9).astype(np.int64)
     summary_path = run_dir / "summary.json"
-    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
+    summary = _read_summary(summary_path)
 
     out = Path(output) if output is not None else run_dir / "telemetry.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -129,7 +166,7 @@ def export_mcap(run_dir: str | Path, output: str | Path | None = None) -> Path:
             if summary is not None:
                 summary_schema = writer.register_schema(
                     SUMMARY_SCHEMA, "jsonschema",
-                    json.dumps({"title": SUMMARY_SCHEMA, "type": "object"}).encode())
+                    json.dumps(_summary_schema(summary)).encode())
                 summary_channel = writer.register_channel(SUMMARY_TOPIC, "json", summary_schema)
                 writer.add_message(summary_channel, int(stamps[0]), json.dumps(summary).encode(),
                                    int(stamps[0]))
