@@ -30,7 +30,8 @@ TOLERANCES = {"effective_gain": 0.05, "effective_offset_rad": 0.002, "servo_spee
 
 def draw_truth(rng: np.random.Generator) -> dict:
     """One plate from the rig preset's ranges (every key of an episode's params)."""
-    from ballplate.sim.config import make_config, sample_episode_params
+    from ballplate.sim.presets import make_config
+    from ballplate.sim.randomization import sample_episode_params
 
     config = make_config("rig")
     return sample_episode_params(rng, config.randomization, config.physics).to_dict()

@@ -554,9 +554,10 @@ def device_truth(overrides: dict[str, Any] | None, preset: str = "rig") -> Any:
     """Episode parameters for the simulated device: the preset's centre, with ``overrides``.
 
     ``overrides`` holds any subset of the keys of an episode's ``info["params"]``
-    (:class:`ballplate.sim.config.EpisodeParams`); unknown keys raise ValueError.
+    (:class:`ballplate.sim.randomization.EpisodeParams`); unknown keys raise ValueError.
     """
-    from ballplate.sim.config import make_config, sample_episode_params
+    from ballplate.sim.presets import make_config
+    from ballplate.sim.randomization import sample_episode_params
 
     config = make_config(preset)
     centre = sample_episode_params(np.random.default_rng(0), config.randomization.fixed(),
@@ -671,7 +672,7 @@ def demo_excitation(out_dir: str | Path, truth: dict[str, Any] | None = None,
     from ballplate.firmware_protocol.client import LinkConfig
     from ballplate.firmware_protocol.device_sim import FaultConfig, start_device_sim
     from ballplate.firmware_protocol.world_state import WorldStateReader
-    from ballplate.sim.config import make_config
+    from ballplate.sim.presets import make_config
 
     config = config or ExcitationConfig()
     params = device_truth(truth)

@@ -31,7 +31,8 @@ three standard errors, at least a floor per parameter; the rest the preset's), `
 ``warnings``. ``identify.png``: measured against simulated ball paths on held-out segments.
 
 Only numpy and matplotlib: the command runs on the board next to the rig. The simulator's keys
-and preset are read from :mod:`ballplate.sim.config` when it is installed.
+and preset are read from :mod:`ballplate.sim.randomization` and :mod:`ballplate.sim.presets`
+when it is installed.
 """
 
 from __future__ import annotations
@@ -976,7 +977,8 @@ def _physics_and_ranges(gain: list[float], gain_err: list[float], off: list[floa
                         cam: dict[str, Any], crr: float, crr_err: float
                         ) -> tuple[dict[str, Any], dict[str, Any], dict[str, str]]:
     try:
-        from ballplate.sim.config import RandomizationConfig, make_config, sample_episode_params
+        from ballplate.sim.presets import make_config
+        from ballplate.sim.randomization import RandomizationConfig, sample_episode_params
     except ImportError as exc:  # pragma: no cover - a deploy-only install
         raise IdentificationError("writing fitted.json needs the simulator's parameter "
                                   "names: install ballplate with the 'train' extra") from exc

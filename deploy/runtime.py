@@ -69,7 +69,7 @@ def load_policy(spec: str, period_s: float | None = None) -> PolicySpec:
     """
     if spec in CLASSICAL:
         from ballplate.sim import controllers
-        from ballplate.sim.config import make_config
+        from ballplate.sim.presets import make_config
 
         period = 0.02 if period_s is None else float(period_s)
         env = make_config("rig", control_hz=1.0 / period)

@@ -330,7 +330,7 @@ class LQRController(Controller):
 
 def make_controller(name: str, preset: str = "rig", **overrides: object) -> Controller:
     """``"pid"`` or ``"lqr"`` configured for a preset's rate, limits and ball."""
-    from ballplate.sim.config import make_config
+    from ballplate.sim.presets import make_config
 
     env_config = make_config(preset)
     # Beyond about 0.25 rad the small-angle model fails and a fast ball hops: the baselines

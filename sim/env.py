@@ -9,14 +9,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from ballplate.deploy.observation import ObservationBuilder, observation_bounds
-from ballplate.sim.config import (
-    EnvConfig,
-    EpisodeParams,
-    make_config,
-    sample_episode_params,
-    sample_start,
-)
+from ballplate.sim.config import EnvConfig
 from ballplate.sim.physics import PlatePhysics, display_available
+from ballplate.sim.presets import make_config
+from ballplate.sim.randomization import EpisodeParams, sample_episode_params, sample_start
 from gymnasium import spaces
 
 __all__ = ["MAX_START_WAIT_S", "BallPlateEnv"]
@@ -77,7 +73,7 @@ class BallPlateEnv(gym.Env):
     up to 0.3 m/s in any direction. ``reset(seed=..., options={"ball_xy_m": (x, y),
     "ball_velocity_mps": (vx, vy), "tilt_rad": (θx, θy), "params": {name: value}})`` replays any
     scenario exactly; ``info["params"]`` holds every sampled value
-    (:class:`ballplate.sim.config.EpisodeParams`). The start is honest: the plate holds its
+    (:class:`ballplate.sim.randomization.EpisodeParams`). The start is honest: the plate holds its
     start tilt until the camera's first frame of the ball has reached the estimator, and the
     first observation is that of the next control instant (``info["start_wait_s"]``).
 

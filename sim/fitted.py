@@ -14,7 +14,9 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from ballplate.sim.config import EnvConfig, EpisodeParams, RandomizationConfig, make_config
+from ballplate.sim.config import EnvConfig
+from ballplate.sim.presets import make_config
+from ballplate.sim.randomization import EpisodeParams, RandomizationConfig
 
 __all__ = ["FittedPlateError", "fitted_config", "fitted_env_kwargs", "fitted_physics",
            "load_fitted"]

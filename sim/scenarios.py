@@ -27,13 +27,9 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from ballplate.sim.config import (
-    EnvConfig,
-    EpisodeParams,
-    make_config,
-    sample_episode_params,
-    sample_start,
-)
+from ballplate.sim.config import EnvConfig
+from ballplate.sim.presets import make_config
+from ballplate.sim.randomization import EpisodeParams, sample_episode_params, sample_start
 
 __all__ = ["SCENARIO_SETS", "Scenario", "ScenarioSet", "brake_feasible", "first_action_s",
            "make_scenarios"]

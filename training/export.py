@@ -89,7 +89,7 @@ def _rolling_factor_of(policy: dict[str, Any]) -> float:
     Checkpoints written before it was recorded name their preset and overrides; the factor is a
     property of that configuration (the estimator's acceleration input), so it is recomputed.
     """
-    from ballplate.sim.config import make_config
+    from ballplate.sim.presets import make_config
 
     kwargs = json.loads(policy.get("env_kwargs") or "{}")
     return float(make_config(policy["env_preset"], **kwargs).physics.rolling_factor)
