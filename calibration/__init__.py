@@ -12,6 +12,10 @@ OpenCV, so the deploy path can load a calibration on a small board.
   push rod).
 - :mod:`ballplate.calibration.file`: ``Calibration``, ``load_calibration``, ``save_calibration``,
   ``default_calibration`` (the simulated rig).
-- :mod:`ballplate.calibration.cli`: ``ballplate-calibrate``.
+- :mod:`ballplate.calibration.guided_servo`: the interactive levelling, sign and gain procedure
+  of the servos, and its wiring to a device over a serial link.
+- :mod:`ballplate.calibration.markers`: the printable ArUco sheet, a synthetic frame of a rig,
+  clicking the plate corners.
+- :mod:`ballplate.calibration.cli`: ``ballplate-calibrate`` (parses and prints).
 - :mod:`ballplate.calibration.errors`: ``CalibrationError`` and its subclasses.
 """

@@ -19,22 +19,19 @@ replaced atomically after each step.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-import threading
-from collections.abc import Callable, Sequence
-from dataclasses import replace
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from ballplate.calibration.errors import CalibrationError
+from ballplate.calibration.guided_servo import guided_servo_over_link, guided_servo_procedure
 
 from ballplate.command import run_command
 
 if TYPE_CHECKING:
     from ballplate.calibration.camera import CameraCalibration
-    from ballplate.calibration.servo import ServoCalibration
 
 __all__ = ["guided_servo_over_link", "guided_servo_procedure", "main"]
 
@@ -107,35 +104,6 @@ def _cmd_export_camera(args: argparse.Namespace) -> int:
     return 0
 
 
-def _click_corners(image: np.ndarray) -> list[list[float]]:
-    import cv2
-
-    clicks: list[list[float]] = []
-    title = "click the plate corners: +x+y, -x+y, -x-y, +x-y (Esc cancels)"
-    try:
-        cv2.namedWindow(title)
-    except cv2.error as exc:
-        raise CalibrationError("this OpenCV build has no GUI (opencv-python-headless): give the "
-                               "corners with --corners x,y x,y x,y x,y instead of --click") \
-            from exc
-
-    def on_mouse(event: int, x: int, y: int, *_: object) -> None:
-        if event == cv2.EVENT_LBUTTONDOWN:
-            clicks.append([float(x), float(y)])
-
-    cv2.setMouseCallback(title, on_mouse)
-    while len(clicks) < 4:
-        shown = image.copy()
-        for x, y in clicks:
-            cv2.circle(shown, (int(x), int(y)), 5, (0, 0, 255), 2)
-        cv2.imshow(title, shown)
-        if cv2.waitKey(30) == 27:
-            cv2.destroyWindow(title)
-            raise CalibrationError("corner clicking cancelled")
-    cv2.destroyWindow(title)
-    return clicks
-
-
 def _cmd_plate(args: argparse.Namespace) -> int:
     from ballplate.calibration.file import update_calibration_file
     from ballplate.calibration.plate import (
@@ -163,7 +131,9 @@ def _cmd_plate(args: argparse.Namespace) -> int:
             values = _floats(args.corners, 8)
             corners = [values[i:i + 2] for i in range(0, 8, 2)]
         elif args.click:
-            corners = _click_corners(image)
+            from ballplate.calibration.markers import click_corners
+
+            corners = click_corners(image)
         else:
             raise CalibrationError("give the plate corners (--corners), click them (--click) or "
                                    "use markers (--aruco)")
@@ -271,142 +241,6 @@ def _detect_in(paths: list[str], color: Any, sections: dict[str, Any]
     return len(paths) - len(misses), paths, misses
 
 
-def guided_servo_procedure(calibration: ServoCalibration,
-                           send: Callable[[float, float], None], ask: Callable[[str], str],
-                           say: Callable[[str], None] = print, step_deg: float = 0.5,
-                           test_tilt_rad: float = 0.1, max_nudges: int = 200
-                           ) -> ServoCalibration:
-    """Level, sign and gain calibration of the servos, asking a person at the rig.
-
-    ``calibration`` is the starting :class:`~ballplate.calibration.servo.ServoCalibration`
-    (mechanism and
-    geometry), ``send(servo1_deg, servo2_deg)`` moves the servos, ``ask(prompt)`` returns the
-    person's answer. Returns the calibrated ServoCalibration.
-    """
-    from ballplate.calibration.servo import ServoMap
-
-    cal = calibration
-    say("Levelling: put a spirit level on the plate. Answer + or - to nudge a servo by "
-        f"{step_deg}°, a number to nudge by that many degrees, or nothing when level.")
-    for axis, name in ((0, "servo 1 (θx: the +y/-y edges)"), (1, "servo 2 (θy: the +x/-x "
-                                                                  "edges)")):
-        for _ in range(max_nudges):
-            send(*ServoMap(cal).tilt_to_servo(0.0, 0.0))
-            answer = ask(f"{name}: zero at {cal.zero_offset_deg[axis]:+.2f}°; level? ").strip()
-            if not answer:
-                break
-            if answer in ("+", "-"):
-                delta = step_deg if answer == "+" else -step_deg
-            else:
-                try:
-                    delta = float(answer)
-                except ValueError:
-                    say("answer +, -, a number of degrees, or nothing")
-                    continue
-            zero = list(cal.zero_offset_deg)
-            zero[axis] += delta
-            try:
-                cal = replace(cal, zero_offset_deg=(zero[0], zero[1]))
-            except CalibrationError as exc:
-                say(f"not possible: {exc}")
-        else:
-            raise CalibrationError(f"{name} was not levelled after {max_nudges} nudges: check "
-                                   f"that the servo moves, then start again")
-    checks = ((0, (test_tilt_rad, 0.0), "Did the +y edge go UP?"),
-              (1, (0.0, test_tilt_rad), "Did the +x edge go DOWN?"))
-    for axis, tilt, question in checks:
-        send(*ServoMap(cal).tilt_to_servo(*tilt))
-        answer = ask(f"Commanded {math.degrees(test_tilt_rad):.1f}° about "
-                     f"{'x' if axis == 0 else 'y'}. {question} [y/n] ").strip().lower()
-        if answer.startswith("n"):
-            sign = list(cal.sign)
-            sign[axis] = -sign[axis]
-            cal = replace(cal, sign=(sign[0], sign[1]))
-            say(f"servo {axis + 1} sign flipped to {sign[axis]:+d}")
-        send(*ServoMap(cal).tilt_to_servo(*tilt))
-        answer = ask("Measured tilt in degrees (inclinometer or phone), nothing to skip: ")
-        if answer.strip():
-            try:
-                measured = abs(float(answer))
-            except ValueError:
-                say("not a number; gain left unchanged")
-                continue
-            if measured > 0:
-                gain = list(cal.gain)
-                gain[axis] *= math.degrees(test_tilt_rad) / measured
-                try:
-                    cal = replace(cal, gain=(gain[0], gain[1]))
-                    say(f"servo {axis + 1} gain now {gain[axis]:.3f}")
-                except CalibrationError as exc:
-                    say(f"gain not changed: {exc}")
-    send(*ServoMap(cal).tilt_to_servo(0.0, 0.0))
-    return cal
-
-
-class _HeldSetpoint:
-    """Resends the newest set-point at ``rate_hz`` while a person answers a question, so the
-    device's watchdog stays fed and the telemetry is drained; call it to change the set-point."""
-
-    def __init__(self, link: Any, rate_hz: float = 50.0) -> None:
-        self.link = link
-        self.period_s = 1.0 / rate_hz
-        self._setpoint = (0.0, 0.0)
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="servo-hold", daemon=True)
-        self.error: BaseException | None = None
-
-    def __call__(self, servo1_deg: float, servo2_deg: float) -> None:
-        if self.error is not None:
-            raise CalibrationError(f"the servo link failed: {self.error}") from self.error
-        with self._lock:
-            self._setpoint = (float(servo1_deg), float(servo2_deg))
-
-    def _run(self) -> None:
-        try:
-            while not self._stop.is_set():
-                with self._lock:
-                    setpoint = self._setpoint
-                self.link.send(*setpoint)
-                self.link.read()
-                self._stop.wait(self.period_s)
-        except Exception as exc:  # noqa: BLE001 - reported to the caller on the next call
-            self.error = exc
-
-    def __enter__(self) -> _HeldSetpoint:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-
-
-def guided_servo_over_link(calibration: ServoCalibration, port_url: str,
-                           ask: Callable[[str], str], say: Callable[[str], None] = print,
-                           baudrate: int | None = None) -> ServoCalibration:
-    """Run :func:`guided_servo_procedure` driving the servos of a device over ``port_url``.
-
-    The device (real, or ``ballplate-device-sim``) is armed with the servo limits and levelled
-    on exit (the link disarms on close).
-    """
-    from ballplate.firmware_protocol.client import LinkConfig, ServoLink
-    from ballplate.firmware_protocol.errors import ProtocolError
-
-    limit = min(calibration.limit_deg, 90.0)
-    # Re-armed after a watchdog failsafe: a host descheduled for a watchdog period (a loaded
-    # machine) would otherwise leave the plate level and every later nudge without effect.
-    config = LinkConfig(servo_min_deg=(-limit, -limit), servo_max_deg=(limit, limit),
-                        level_deg=calibration.zero_offset_deg, rearm_after_failsafe=True)
-    try:
-        with ServoLink(port_url, baudrate, config=config) as link:
-            link.arm()
-            with _HeldSetpoint(link) as send:
-                return guided_servo_procedure(calibration, send, ask, say)
-    except ProtocolError as exc:
-        raise CalibrationError(f"servo link {port_url}: {exc}") from exc
-
-
 def _cmd_servo(args: argparse.Namespace) -> int:
     from ballplate.calibration.file import update_calibration_file
     from ballplate.calibration.servo import ServoCalibration, ServoMap
@@ -486,23 +320,14 @@ def _cmd_default(args: argparse.Namespace) -> int:
 
 def _cmd_markers(args: argparse.Namespace) -> int:
     import cv2
+    from ballplate.calibration.markers import aruco_sheet
     from ballplate.calibration.plate import ArucoLayout
 
     half = args.plate_size_m / 2
     layout = ArucoLayout.corners_of_plate(half, args.marker_size_m, args.marker_inset_m,
                                           args.dictionary)
-    px_per_m = args.dpi / 0.0254
-    side = int(round(args.plate_size_m * px_per_m))
-    sheet = np.full((side, side), 255, np.uint8)
-    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, layout.dictionary))
-    for m in layout.markers:
-        n = int(round(m.size_m * px_per_m))
-        image = cv2.aruco.generateImageMarker(dictionary, m.marker_id, n, borderBits=1)
-        # Plate +x is to the right and +y up on the printed sheet (image rows run down).
-        x0 = int(round((m.center_m[0] + half) * px_per_m - n / 2))
-        y0 = int(round((half - m.center_m[1]) * px_per_m - n / 2))
-        sheet[y0:y0 + n, x0:x0 + n] = image
-    cv2.rectangle(sheet, (0, 0), (side - 1, side - 1), 160, 1)
+    sheet = aruco_sheet(layout, half, args.dpi)
+    side = sheet.shape[0]
     if not cv2.imwrite(args.output, sheet):
         raise CalibrationError(f"cannot write {args.output}")
     print(f"plate template {args.plate_size_m * 1000:.0f} mm square at {args.dpi} dpi "
@@ -514,23 +339,13 @@ def _cmd_markers(args: argparse.Namespace) -> int:
 def _cmd_synthetic_frame(args: argparse.Namespace) -> int:
     import cv2
     from ballplate.calibration.file import default_calibration, load_calibration
-    from ballplate.calibration.plate import plate_rotation
-    from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
+    from ballplate.calibration.markers import synthetic_frame
 
     cal = load_calibration(args.calibration) if args.calibration else default_calibration()
-    tilt = tuple(_floats(args.tilt_rad, 2))
-    r = cal.plate.ball_radius_m
-    position = plate_rotation(*tilt) @ np.array([args.ball_x_m, args.ball_y_m, r])
-    scene = Scene(position, r, (tilt[0], tilt[1]), cal.plate.plate_half_size_m,
-                  not args.no_ball)
-    config = (RenderConfig.realistic(seed=args.seed, hand_probability=0.0)
-              if args.realistic else RenderConfig(seed=args.seed))
-    if args.gain is not None:
-        try:
-            config = replace(config, gain_range=(args.gain, args.gain))
-        except ValueError as exc:
-            raise CalibrationError(f"--gain {args.gain}: {exc}") from exc
-    image, truth = FrameRenderer(cal, config).render(scene)
+    tilt_x, tilt_y = _floats(args.tilt_rad, 2)
+    image, truth = synthetic_frame(cal, (tilt_x, tilt_y), (args.ball_x_m, args.ball_y_m),
+                                   ball=not args.no_ball, seed=args.seed,
+                                   realistic=args.realistic, gain=args.gain)
     if not cv2.imwrite(args.output, image):
         raise CalibrationError(f"cannot write {args.output}")
     if truth.ball_visible:

@@ -15,8 +15,7 @@ carries them. Two mechanisms:
 
 ``zero_offset_deg`` levels the plate, ``sign`` is the mounting direction and ``gain`` corrects a
 servo that turns more or less than commanded; the guided procedure in
-:mod:`ballplate.calibration.cli`
-measures all three.
+:mod:`ballplate.calibration.guided_servo` measures all three.
 """
 
 from __future__ import annotations

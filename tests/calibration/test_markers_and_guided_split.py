@@ -1,0 +1,64 @@
+"""The images of the plate step (``ballplate.calibration.markers``) as functions, and the old
+import path of the guided servo procedure (``ballplate.calibration.cli``) after the split."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from ballplate.calibration import cli, guided_servo
+from ballplate.calibration.errors import CalibrationError
+from ballplate.calibration.file import default_calibration
+from ballplate.calibration.markers import aruco_sheet, click_corners, synthetic_frame
+from ballplate.calibration.plate import ArucoLayout
+
+
+def test_the_sheet_holds_each_marker_at_its_layout_position() -> None:
+    half, dpi = 0.12, 120
+    layout = ArucoLayout.corners_of_plate(half, 0.04, 0.01, "DICT_5X5_50")
+    sheet = aruco_sheet(layout, half, dpi)
+    px_per_m = dpi / 0.0254
+    assert sheet.dtype == np.uint8 and sheet.shape == (round(0.24 * px_per_m),) * 2
+    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_5X5_50))
+    corners, ids, _ = detector.detectMarkers(sheet)
+    assert sorted(ids.ravel().tolist()) == [0, 1, 2, 3]
+    for quad, marker_id in zip(corners, ids.ravel(), strict=True):
+        marker = layout.markers[int(marker_id)]
+        centre_px = quad.reshape(4, 2).mean(axis=0)
+        expected = ((marker.center_m[0] + half) * px_per_m, (half - marker.center_m[1]) * px_per_m)
+        assert centre_px == pytest.approx(expected, abs=1.5)  # +x right, +y up on the sheet
+        side_px = np.linalg.norm(quad.reshape(4, 2)[0] - quad.reshape(4, 2)[1])
+        assert side_px == pytest.approx(0.04 * px_per_m, rel=0.03)
+
+
+def test_the_synthetic_frame_shows_the_ball_where_its_truth_says() -> None:
+    cal = default_calibration()
+    image, truth = synthetic_frame(cal, (0.0, 0.0), (0.05, -0.03))
+    assert image.shape[:2] == (cal.camera.image_size[1], cal.camera.image_size[0])
+    assert truth.ball_visible
+    u, v = (int(round(c)) for c in truth.ball_center_px)
+    hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
+    assert cal.color.hsv_lower[0] <= hsv[v, u, 0] <= cal.color.hsv_upper[0]
+    plate_only, none = synthetic_frame(cal, (0.0, 0.0), (0.05, -0.03), ball=False)
+    assert not none.ball_visible
+    assert not np.array_equal(plate_only, image)
+
+
+def test_a_gain_the_renderer_refuses_names_the_flag() -> None:
+    with pytest.raises(CalibrationError, match=r"^--gain -1\.0: "):
+        synthetic_frame(default_calibration(), (0.0, 0.0), (0.0, 0.0), gain=-1.0)
+
+
+def test_clicking_without_a_gui_is_refused_with_the_typed_alternative(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    def no_gui(*_: object) -> None:
+        raise cv2.error("no GUI")
+
+    monkeypatch.setattr(cv2, "namedWindow", no_gui)
+    with pytest.raises(CalibrationError, match="--corners"):
+        click_corners(np.zeros((10, 10, 3), np.uint8))
+
+
+def test_the_cli_still_exports_the_guided_procedure() -> None:
+    assert cli.guided_servo_procedure is guided_servo.guided_servo_procedure
+    assert cli.guided_servo_over_link is guided_servo.guided_servo_over_link
