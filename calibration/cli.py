@@ -19,16 +19,21 @@ replaced atomically after each step.
 from __future__ import annotations
 
 import argparse
+import inspect
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from ballplate.calibration.errors import CalibrationError
+from ballplate.calibration.file import SIM_BALL_RADIUS_M, SIM_PLATE_HALF_SIZE_M
 from ballplate.calibration.guided_servo import guided_servo_over_link, guided_servo_procedure
+from ballplate.calibration.plate import ArucoLayout, ArucoMarker, PlateCalibration
+from ballplate.calibration.servo import MECHANISMS, LinkageGeometry, ServoCalibration
 
 from ballplate.command import run_command
+from ballplate.fielddoc import field_help
 
 if TYPE_CHECKING:
     from ballplate.calibration.camera import CameraCalibration
@@ -106,11 +111,7 @@ def _cmd_export_camera(args: argparse.Namespace) -> int:
 
 def _cmd_plate(args: argparse.Namespace) -> int:
     from ballplate.calibration.file import update_calibration_file
-    from ballplate.calibration.plate import (
-        ArucoLayout,
-        calibrate_plate_aruco,
-        calibrate_plate_corners,
-    )
+    from ballplate.calibration.plate import calibrate_plate_aruco, calibrate_plate_corners
 
     camera = _camera_section(args.calibration)
     image = _read_image(args.image)
@@ -243,7 +244,7 @@ def _detect_in(paths: list[str], color: Any, sections: dict[str, Any]
 
 def _cmd_servo(args: argparse.Namespace) -> int:
     from ballplate.calibration.file import update_calibration_file
-    from ballplate.calibration.servo import ServoCalibration, ServoMap
+    from ballplate.calibration.servo import ServoMap
 
     common: dict[str, object] = {}
     if args.zero_deg:
@@ -254,13 +255,11 @@ def _cmd_servo(args: argparse.Namespace) -> int:
         common["gain"] = tuple(_floats(args.gain, 2))
     if args.limit_deg is not None:
         common["limit_deg"] = args.limit_deg
+    if args.max_tilt_rad is not None:
+        common["max_tilt_rad"] = args.max_tilt_rad
     if args.mechanism == "direct":
-        if args.max_tilt_rad is not None:
-            common["max_tilt_rad"] = args.max_tilt_rad
         cal = ServoCalibration(mechanism="direct", **common)  # type: ignore[arg-type]
     else:
-        if args.max_tilt_rad is not None:
-            common["max_tilt_rad"] = args.max_tilt_rad
         cal = ServoCalibration.linkage_preset(
             args.plate_size_m / 2, args.layout, args.horn_length_m, args.rod_length_m,
             args.attachment_fraction, **common)
@@ -321,7 +320,6 @@ def _cmd_default(args: argparse.Namespace) -> int:
 def _cmd_markers(args: argparse.Namespace) -> int:
     import cv2
     from ballplate.calibration.markers import aruco_sheet
-    from ballplate.calibration.plate import ArucoLayout
 
     half = args.plate_size_m / 2
     layout = ArucoLayout.corners_of_plate(half, args.marker_size_m, args.marker_inset_m,
@@ -353,6 +351,61 @@ def _cmd_synthetic_frame(args: argparse.Namespace) -> int:
               f"{truth.ball_center_px[1]:.1f}), radius {truth.ball_radius_px:.1f} px")
     print(f"frame written to {args.output}")
     return 0
+
+
+def _default(function: Callable[..., Any], name: str) -> Any:
+    """The default of parameter ``name`` of ``function``: an option that feeds it shows and
+    uses that default instead of declaring its own."""
+    return inspect.signature(function).parameters[name].default
+
+
+def _plate_size_arg(q: argparse.ArgumentParser) -> None:
+    q.add_argument("--plate-size-m", type=float, default=2 * SIM_PLATE_HALF_SIZE_M,
+                   help="side of the plate (m)")
+
+
+def _ball_radius_arg(q: argparse.ArgumentParser) -> None:
+    q.add_argument("--ball-radius-m", type=float, default=SIM_BALL_RADIUS_M,
+                   help=field_help(PlateCalibration, "ball_radius_m", SIM_BALL_RADIUS_M))
+
+
+def _aruco_args(q: argparse.ArgumentParser) -> None:
+    """The options of :meth:`ArucoLayout.corners_of_plate` (its defaults, the fields' help)."""
+    corners = ArucoLayout.corners_of_plate
+    q.add_argument("--marker-size-m", type=float, default=_default(corners, "marker_size_m"),
+                   help="ArUco markers. " + field_help(ArucoMarker, "size_m",
+                                                       _default(corners, "marker_size_m")))
+    q.add_argument("--marker-inset-m", type=float, default=_default(corners, "inset_m"),
+                   help="gap between a marker and the plate edges (m)")
+    q.add_argument("--dictionary", default=_default(corners, "dictionary"),
+                   help=field_help(ArucoLayout, "dictionary", _default(corners, "dictionary")))
+
+
+def _servo_args(q: argparse.ArgumentParser) -> None:
+    """The options of a :class:`ServoCalibration` and of its
+    :meth:`~ServoCalibration.linkage_preset` (their defaults, the fields' help)."""
+    preset = ServoCalibration.linkage_preset
+    q.add_argument("--mechanism", choices=MECHANISMS, default=ServoCalibration.mechanism,
+                   help=field_help(ServoCalibration, "mechanism"))
+    q.add_argument("--layout", choices=("edges", "corners"), default=_default(preset, "layout"),
+                   help="linkage: rods to the edges or towards the corners")
+    _plate_size_arg(q)
+    for name, flag in (("horn_length_m", "--horn-length-m"), ("rod_length_m", "--rod-length-m")):
+        q.add_argument(flag, type=float, default=_default(preset, name),
+                       help="Linkage only. " + field_help(LinkageGeometry, name,
+                                                          _default(preset, name)))
+    q.add_argument("--attachment-fraction", type=float,
+                   default=_default(preset, "attachment_fraction"),
+                   help="linkage: rod attachment distance as a fraction of the half size")
+    for name, flag, metavar in (("zero_offset_deg", "--zero-deg", "S1,S2"),
+                                ("sign", "--sign", "±1,±1"), ("gain", "--gain", "G1,G2")):
+        q.add_argument(flag, metavar=metavar, help=field_help(ServoCalibration, name))
+    q.add_argument("--limit-deg", type=float, default=None,
+                   help=field_help(ServoCalibration, "limit_deg"))
+    max_tilt = field_help(ServoCalibration, "max_tilt_rad", None)
+    q.add_argument("--max-tilt-rad", type=float, default=None,
+                   help=f"{max_tilt} (default: {ServoCalibration.max_tilt_rad} direct, "
+                        f"{_default(preset, 'max_tilt_rad')} linkage)")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -401,14 +454,11 @@ def _parser() -> argparse.ArgumentParser:
     how.add_argument("--aruco", action="store_true", help="find the ArUco corner markers")
     q.add_argument("--per-frame", action="store_true",
                    help="measure the plate pose from the markers in every frame")
-    q.add_argument("--plate-size-m", type=float, default=0.30, help="side of the plate (m)")
-    q.add_argument("--ball-radius-m", type=float, default=0.02, help="ball radius (m)")
-    q.add_argument("--pivot-height-m", type=float, default=0.0,
-                   help="height of the tilt axes above the plate surface (m)")
-    q.add_argument("--marker-size-m", type=float, default=0.03, help="ArUco marker side (m)")
-    q.add_argument("--marker-inset-m", type=float, default=0.01,
-                   help="gap between a marker and the plate edges (m)")
-    q.add_argument("--dictionary", default="DICT_4X4_50", help="ArUco dictionary")
+    _plate_size_arg(q)
+    _ball_radius_arg(q)
+    q.add_argument("--pivot-height-m", type=float, default=PlateCalibration.pivot_height_m,
+                   help=field_help(PlateCalibration, "pivot_height_m"))
+    _aruco_args(q)
     calib_arg(q)
     q.set_defaults(func=_cmd_plate)
 
@@ -432,22 +482,7 @@ def _parser() -> argparse.ArgumentParser:
     q.set_defaults(func=_cmd_color)
 
     q = sub.add_parser("servo", help="tilt <-> servo angle mapping, guided levelling")
-    q.add_argument("--mechanism", choices=("direct", "linkage"), default="direct",
-                   help="'direct': a gimbal on the servo shafts; 'linkage': horn and push rod")
-    q.add_argument("--layout", choices=("edges", "corners"), default="edges",
-                   help="linkage: rods to the edges or towards the corners")
-    q.add_argument("--plate-size-m", type=float, default=0.30, help="side of the plate (m)")
-    q.add_argument("--horn-length-m", type=float, default=0.035,
-                   help="linkage: servo shaft to the rod's lower end on the horn (m)")
-    q.add_argument("--rod-length-m", type=float, default=0.08,
-                   help="linkage: push rod length between its two ball joints (m)")
-    q.add_argument("--attachment-fraction", type=float, default=0.4,
-                   help="linkage: rod attachment distance as a fraction of the half size")
-    q.add_argument("--zero-deg", help="levelling offsets: s1,s2 (degrees)")
-    q.add_argument("--sign", help="mounting signs: ±1,±1")
-    q.add_argument("--gain", help="servo gains: g1,g2")
-    q.add_argument("--limit-deg", type=float, default=None, help="servo horn limit (degrees)")
-    q.add_argument("--max-tilt-rad", type=float, default=None, help="tilt that must be reachable")
+    _servo_args(q)
     q.add_argument("--guided", action="store_true",
                    help="interactive levelling, sign and gain procedure")
     q.add_argument("--port", default=None,
@@ -466,17 +501,14 @@ def _parser() -> argparse.ArgumentParser:
     q = sub.add_parser("default", help="write the calibration of the simulated rig")
     q.add_argument("-o", "--output", type=Path, required=True,
                    help="calibration file (JSON) to write")
-    q.add_argument("--plate-size-m", type=float, default=0.30, help="side of the plate (m)")
-    q.add_argument("--ball-radius-m", type=float, default=0.02, help="ball radius (m)")
+    _plate_size_arg(q)
+    _ball_radius_arg(q)
     q.set_defaults(func=_cmd_default)
 
     q = sub.add_parser("markers", help="printable plate template with the ArUco corner markers")
     q.add_argument("-o", "--output", required=True, help="PNG to write")
-    q.add_argument("--plate-size-m", type=float, default=0.30, help="side of the plate (m)")
-    q.add_argument("--marker-size-m", type=float, default=0.03, help="ArUco marker side (m)")
-    q.add_argument("--marker-inset-m", type=float, default=0.01,
-                   help="gap between a marker and the plate edges (m)")
-    q.add_argument("--dictionary", default="DICT_4X4_50", help="ArUco dictionary")
+    _plate_size_arg(q)
+    _aruco_args(q)
     q.add_argument("--dpi", type=int, default=150,
                    help="print resolution: dots per inch of the PNG at true size")
     q.set_defaults(func=_cmd_markers)

@@ -62,3 +62,26 @@ def test_clicking_without_a_gui_is_refused_with_the_typed_alternative(
 def test_the_cli_still_exports_the_guided_procedure() -> None:
     assert cli.guided_servo_procedure is guided_servo.guided_servo_procedure
     assert cli.guided_servo_over_link is guided_servo.guided_servo_over_link
+
+
+def test_the_servo_options_default_to_the_librarys_values(tmp_path) -> None:
+    from ballplate.calibration.file import read_sections
+    from ballplate.calibration.servo import ServoCalibration
+
+    for mechanism, expected in (("direct", ServoCalibration()),
+                                ("linkage", ServoCalibration.linkage_preset(0.15))):
+        path = tmp_path / f"{mechanism}.json"
+        assert cli.main(["servo", "--mechanism", mechanism, "-c", str(path)]) == 0
+        assert read_sections(path)["servo"] == expected
+
+
+def test_the_servo_help_is_the_fields_docstrings(capsys: pytest.CaptureFixture[str]) -> None:
+    from ballplate.calibration.servo import ServoCalibration
+
+    from ballplate.fielddoc import field_docs
+
+    with pytest.raises(SystemExit):
+        cli.main(["servo", "--help"])
+    shown = " ".join(capsys.readouterr().out.split())
+    for name in ("mechanism", "zero_offset_deg", "sign", "gain", "limit_deg", "max_tilt_rad"):
+        assert field_docs(ServoCalibration)[name] in shown
