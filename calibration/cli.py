@@ -27,7 +27,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from ballplate.calibration.errors import CalibrationError
-from ballplate.calibration.file import SIM_BALL_RADIUS_M, SIM_PLATE_HALF_SIZE_M
+from ballplate.calibration.file import (
+    SIM_BALL_RADIUS_M,
+    SIM_PLATE_HALF_SIZE_M,
+    write_image_atomic,
+)
 from ballplate.calibration.guided_servo import guided_servo_over_link, guided_servo_procedure
 from ballplate.calibration.plate import ArucoLayout, ArucoMarker, PlateCalibration
 from ballplate.calibration.servo import MECHANISMS, LinkageGeometry, ServoCalibration
@@ -318,7 +322,6 @@ def _cmd_default(args: argparse.Namespace) -> int:
 
 
 def _cmd_markers(args: argparse.Namespace) -> int:
-    import cv2
     from ballplate.calibration.markers import aruco_sheet
 
     half = args.plate_size_m / 2
@@ -326,8 +329,7 @@ def _cmd_markers(args: argparse.Namespace) -> int:
                                           args.dictionary)
     sheet = aruco_sheet(layout, half, args.dpi)
     side = sheet.shape[0]
-    if not cv2.imwrite(args.output, sheet):
-        raise CalibrationError(f"cannot write {args.output}")
+    write_image_atomic(args.output, sheet)
     print(f"plate template {args.plate_size_m * 1000:.0f} mm square at {args.dpi} dpi "
           f"({side}x{side} px) written to {args.output}: print at 100 % scale, check the marker "
           f"side measures {args.marker_size_m * 1000:.0f} mm, glue it with +x to the right")
@@ -335,7 +337,6 @@ def _cmd_markers(args: argparse.Namespace) -> int:
 
 
 def _cmd_synthetic_frame(args: argparse.Namespace) -> int:
-    import cv2
     from ballplate.calibration.file import default_calibration, load_calibration
     from ballplate.calibration.markers import synthetic_frame
 
@@ -344,8 +345,7 @@ def _cmd_synthetic_frame(args: argparse.Namespace) -> int:
     image, truth = synthetic_frame(cal, (tilt_x, tilt_y), (args.ball_x_m, args.ball_y_m),
                                    ball=not args.no_ball, seed=args.seed,
                                    realistic=args.realistic, gain=args.gain)
-    if not cv2.imwrite(args.output, image):
-        raise CalibrationError(f"cannot write {args.output}")
+    write_image_atomic(args.output, image)
     if truth.ball_visible:
         print(f"ball centre at pixel ({truth.ball_center_px[0]:.1f}, "
               f"{truth.ball_center_px[1]:.1f}), radius {truth.ball_radius_px:.1f} px")

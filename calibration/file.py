@@ -31,7 +31,8 @@ from ballplate.calibration.plate import ArucoLayout, PlateCalibration, look_at_p
 from ballplate.calibration.servo import ServoCalibration, ServoMap
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "SECTIONS", "Calibration", "default_calibration",
-           "load_calibration", "read_sections", "save_calibration", "update_calibration_file"]
+           "load_calibration", "read_sections", "save_calibration", "update_calibration_file",
+           "write_bytes_atomic", "write_image_atomic", "write_text_atomic"]
 
 SCHEMA = "ballplate-calibration"
 MAX_FILE_CHARS = 1 << 20
@@ -161,6 +162,37 @@ def write_text_atomic(path: str | Path, text: str) -> None:
     Raises:
         CalibrationFileError: the folder cannot be created, or belongs to another user.
     """
+    write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def write_image_atomic(path: str | Path, image: Any) -> None:
+    """Encode ``image`` (a numpy array) in the format its suffix names (``.png``, ``.jpg``, ...)
+    and write it atomically.
+
+    Raises:
+        CalibrationFileError: a suffix OpenCV cannot write, or the file cannot be written.
+    """
+    import cv2
+
+    path = Path(path)
+    suffix = path.suffix.lower() or "(none)"
+    try:
+        ok, data = cv2.imencode(path.suffix, image)
+    except cv2.error:
+        ok = False
+    if not ok:
+        raise CalibrationFileError(f"{path}: cannot write an image with the suffix {suffix}; "
+                                   f"use .png (or .jpg, .bmp, .tif)")
+    write_bytes_atomic(path, data.tobytes())
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder + ``os.replace``
+    (never through a symlink at ``path``: the link itself is replaced).
+
+    Raises:
+        CalibrationFileError: the folder cannot be created, or belongs to another user.
+    """
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -172,10 +204,17 @@ def write_text_atomic(path: str | Path, text: str) -> None:
         # Another user could swap the file for a link between our write and a rig's read.
         raise CalibrationFileError(f"{path.parent} is a folder of another user (uid {owner}): "
                                    f"keep the calibration in a folder of your own")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise CalibrationFileError(f"cannot write in {path.parent} ({exc.strerror or exc}); "
+                                   f"choose a folder you can write") from exc
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes it private; a file as open(..., "w") would
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)

@@ -85,3 +85,24 @@ def test_the_servo_help_is_the_fields_docstrings(capsys: pytest.CaptureFixture[s
     shown = " ".join(capsys.readouterr().out.split())
     for name in ("mechanism", "zero_offset_deg", "sign", "gain", "limit_deg", "max_tilt_rad"):
         assert field_docs(ServoCalibration)[name] in shown
+
+
+def test_images_are_written_atomically_with_a_one_line_error_for_a_bad_suffix(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    from ballplate.calibration.cli import main
+
+    link_target = tmp_path / "elsewhere.png"
+    link = tmp_path / "frame.png"
+    link.symlink_to(link_target)
+    assert main(["synthetic-frame", "-o", str(link)]) == 0
+    assert not link.is_symlink() and link.stat().st_size > 0  # the link replaced, not followed
+    assert not link_target.exists()
+    assert not list(tmp_path.glob(".*.tmp"))
+    done = subprocess.run([sys.executable, "-m", "ballplate.calibration.cli", "markers", "-o",
+                           str(tmp_path / "sheet.nope")], capture_output=True, text=True)
+    assert done.returncode == 2
+    assert "suffix .nope" in done.stderr and "Traceback" not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "sheet.nope").exists()
