@@ -6,40 +6,25 @@ written, the device process's memory before and after, whether it still answers 
 
 from __future__ import annotations
 
-import os
-import time
-from pathlib import Path
-
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink
 from ballplate.firmware_protocol.device_sim import start_device_sim
+from ballplate.firmware_protocol.device_sim.testing import flood_pty, rss_kib
 from ballplate.firmware_protocol.errors import ProtocolError
 
 
 def rss_mib(pid: int) -> float:
-    """Resident memory of a process (MiB)."""
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
+    """Resident memory of a process (MiB; NaN once it has exited)."""
+    try:
+        return rss_kib(pid) / 1024
+    except (OSError, LookupError):
+        return float("nan")
 
 
 def main(seconds: float = 3.0) -> None:
     """Flood the device, then print the figures."""
     with start_device_sim(115200, physics=False) as dev:
         before = rss_mib(dev.process.pid)
-        fd = os.open(dev.device_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        junk, written, t_end = bytes(range(1, 256)) * 64, 0, time.monotonic() + seconds
-        while time.monotonic() < t_end:
-            try:
-                written += os.write(fd, junk)
-            except BlockingIOError:
-                time.sleep(0.0005)
-            try:
-                while os.read(fd, 65536):
-                    pass
-            except BlockingIOError:
-                pass
-        os.close(fd)
+        written = flood_pty(dev.device_path, seconds)
         after = rss_mib(dev.process.pid)
         try:
             config = LinkConfig(disarm_wait_s=0, request_retries=10)

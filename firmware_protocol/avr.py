@@ -9,8 +9,9 @@ simulated UART and reports what the firmware sends and the servo pulse widths it
 Timer1's outputs (pins 9 and 10). :class:`PulseMap` turns a pulse width back into a horn angle
 with the calibration's servo section, exactly as the firmware maps angles to pulses.
 
-``ballplate-device-sim --backend avr`` (:mod:`ballplate.firmware_protocol.device_sim`) puts the
-plate, the camera's world state and the control socket around it. ``python -m
+``ballplate-device-sim --backend avr`` (:mod:`ballplate.firmware_protocol.device_sim`, through
+:class:`~ballplate.firmware_protocol.avr_device.AvrBackend`) puts the line, the plate, the
+camera's world state and the control socket around it. ``python -m
 ballplate.firmware_protocol.avr servo-header rig.json -o FILE`` writes the pulse mapping of a
 calibration as the C header the Makefile compiles in (``make CALIBRATION=rig.json``).
 """

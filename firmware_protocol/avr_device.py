@@ -1,7 +1,8 @@
 """The avr backend of the simulated device: the firmware ELF on simavr behind the pty.
 
-:class:`AvrBackend` is what :class:`ballplate.firmware_protocol.device_sim.DeviceSim` runs when
-``--backend avr`` is given. The bytes that reach the device's RX pin go to the simulated UART
+:class:`AvrBackend` is the :class:`~ballplate.firmware_protocol.device_sim.backend.DeviceBackend`
+that :class:`~ballplate.firmware_protocol.device_sim.server.DeviceSim` runs when ``--backend avr``
+is given. The bytes that reach the device's RX pin go to the simulated UART
 (which paces them at the firmware's baud rate), what the firmware transmits goes back to the
 line, and the servo commands are the pulse widths measured on Timer1's outputs, turned into horn
 angles with the calibration's pulse mapping. State, boot id and counters for ``status`` are read
@@ -19,11 +20,14 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ballplate.firmware_protocol import codec
 from ballplate.firmware_protocol.avr import AvrMcu, PulseMap, build_firmware
 from ballplate.firmware_protocol.codec import State
+
+if TYPE_CHECKING:
+    from ballplate.firmware_protocol.device_sim.config import DeviceSimConfig
 
 __all__ = ["AvrBackend"]
 
@@ -45,7 +49,7 @@ class AvrBackend:
 
     models_wire_time = True
 
-    def __init__(self, config: Any, write: Callable[[bytes], None],
+    def __init__(self, config: DeviceSimConfig, write: Callable[[bytes], None],
                  servo_write: Callable[[int, float], None]) -> None:
         """Build the firmware for ``config.baudrate`` and ``config.calibration_path`` (cached)
         and start it.

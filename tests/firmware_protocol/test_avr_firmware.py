@@ -35,12 +35,13 @@ def test_one_baud_rate_default_for_the_firmware_and_every_tool() -> None:
     from ballplate.deploy import cli as deploy_cli
     from ballplate.deploy import demo
     from ballplate.firmware_protocol import device_sim
+    from ballplate.firmware_protocol.device_sim.__main__ import parse_config
 
     header = (FIRMWARE_DIR / "ballplate" / "src" / "bp_protocol.h").read_text()
     firmware = int(re.search(r"#define BP_DEFAULT_BAUD (\d+)UL", header).group(1))
     assert firmware == DEFAULT_BAUDRATE == 250000
     assert LinkConfig().baudrate == DEFAULT_BAUDRATE
-    assert device_sim._parser().parse_args([]).baud == DEFAULT_BAUDRATE
+    assert parse_config([]).baudrate == DEFAULT_BAUDRATE
     assert demo._parser().parse_args([]).baud == DEFAULT_BAUDRATE
     deploy_args = ["--port", "x", "--calibration", "sim"]
     assert deploy_cli._parser().parse_args(deploy_args).baud == DEFAULT_BAUDRATE

@@ -10,7 +10,6 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink
@@ -21,6 +20,7 @@ from ballplate.firmware_protocol.device_sim import (
     main,
     start_device_sim,
 )
+from ballplate.firmware_protocol.device_sim.testing import flood_pty, rss_kib
 
 pytestmark = pytest.mark.hil
 
@@ -58,38 +58,15 @@ def test_bad_protocol_major_baud_and_calibration_are_one_line_errors(tmp_path) -
         DeviceSimConfig(protocol_major=300)
 
 
-def _rss_kib(pid: int) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    raise AssertionError("no VmRSS")
-
-
 def test_a_host_writing_faster_than_the_line_overruns_the_uart_and_the_device_still_answers(
         ) -> None:
     with start_device_sim(115200, physics=False) as device:
-        rss0 = _rss_kib(device.process.pid)
-        fd = os.open(device.device_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        try:
-            junk = bytes(range(1, 256)) * 64  # no delimiter: one endless oversize frame
-            t_end = time.monotonic() + 3.0
-            written = 0
-            while time.monotonic() < t_end:
-                try:
-                    written += os.write(fd, junk)
-                except BlockingIOError:
-                    time.sleep(0.0005)
-                try:
-                    while os.read(fd, 65536):
-                        pass
-                except BlockingIOError:
-                    pass
-        finally:
-            os.close(fd)
+        rss0 = rss_kib(device.process.pid)
+        written = flood_pty(device.device_path, 3.0)  # no delimiter: one endless oversize frame
         assert written > 100 * RX_BACKLOG_BYTES
         st = device.status()
         assert st["counters"]["rx_overrun_bytes"] > 0
-        assert _rss_kib(device.process.pid) - rss0 < 50_000
+        assert rss_kib(device.process.pid) - rss0 < 50_000
         with ServoLink(device.device_path, 115200, LinkConfig(disarm_wait_s=0)) as link:
             assert link.ping() < 1.0
 
