@@ -62,8 +62,9 @@ def _add_field_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup
     return nested
 
 
-
 def _parser() -> argparse.ArgumentParser:
+    """The command's options: ``--config-json``, the device's fields, then a group per nested
+    config (the faults)."""
     p = argparse.ArgumentParser(
         prog="ballplate-device-sim",
         description="Simulated ballplate device on a pseudo-terminal: the firmware's state "
