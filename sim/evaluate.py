@@ -11,7 +11,8 @@ Command line: ``ballplate-eval --policy default|pid|lqr|PATH --scenarios NAME [N
 (return histogram, trajectories) into DIR.
 
 Metrics, per episode, from the true ball state (d = distance of the ball centre from the plate
-centre, sampled at every control step):
+centre, sampled at every control step); the first four are :mod:`ballplate.sim.scoring`'s, which
+``ballplate-demo`` scores its balls with too:
 
 * dropped: the ball left the plate (the episode terminated).
 * settle time to r: the earliest time after which d < r holds at every step up to the end of the
@@ -50,16 +51,20 @@ from ballplate.sim.scenarios import (
     brake_feasible,
     make_scenarios,
 )
+from ballplate.sim.scoring import (
+    FINE_RADIUS_M,
+    STEADY_WINDOW_S,
+    SUCCESS_RADIUS_M,
+    SUCCESS_WINDOW_S,
+    score_episode,
+    settle_time,
+)
 
 from ballplate.command import bounded_int, run_command
 
-__all__ = ["EpisodeResult", "EvalResult", "EvaluationError", "aggregate", "evaluate",
-           "load_controller", "main", "run_episodes"]
-
-SUCCESS_RADIUS_M = 0.02
-FINE_RADIUS_M = 0.005
-SUCCESS_WINDOW_S = 1.0
-STEADY_WINDOW_S = 2.0
+__all__ = ["FINE_RADIUS_M", "STEADY_WINDOW_S", "SUCCESS_RADIUS_M", "SUCCESS_WINDOW_S",
+           "EpisodeResult", "EvalResult", "EvaluationError", "aggregate", "evaluate",
+           "load_controller", "main", "run_episodes", "settle_time"]
 
 
 class EvaluationError(RuntimeError):
@@ -189,17 +194,6 @@ def format_table(results: list[EvalResult]) -> str:
     return "\n".join(rows)
 
 
-def settle_time(d: np.ndarray, radius: float, period_s: float) -> float | None:
-    """Time after which ``d`` (one distance per period) stays below ``radius``; None if never."""
-    outside = np.flatnonzero(d >= radius)
-    if outside.size == 0:
-        return 0.0
-    last = int(outside[-1])
-    if last == d.size - 1:
-        return None
-    return (last + 1) * period_s
-
-
 def load_controller(spec: str, preset: str = "rig", check_preset: bool = False) -> Any:
     """``"default"`` (the shipped policy), ``"pid"``, ``"lqr"``, an ``.onnx`` policy or a
     ``.pth``/``.pt`` training checkpoint.
@@ -310,8 +304,6 @@ def run_episodes(controller: Any, config: EnvConfig, scenarios: Sequence[Scenari
 
     env = BallPlateEnv(config=config)
     period = config.control_period_s
-    success_steps = int(round(SUCCESS_WINDOW_S / period))
-    steady_steps = int(round(STEADY_WINDOW_S / period))
     max_steps = config.max_episode_steps
     results: list[EpisodeResult] = []
     trajectories: list[dict[str, Any]] = []
@@ -339,15 +331,11 @@ def run_episodes(controller: Any, config: EnvConfig, scenarios: Sequence[Scenari
                     break
             d = d[:n]
             dropped = bool(terminated)
-            full = n >= max_steps
-            success = (not dropped and full
-                       and bool(np.all(d[-success_steps:] < SUCCESS_RADIUS_M)))
+            score = score_episode(d, period, dropped=dropped, complete=n >= max_steps)
             results.append(EpisodeResult(
                 index=sc.index, seed=sc.seed, edge=sc.edge, feasible=feasible, steps=n,
-                dropped=dropped, success=success,
-                settle_2cm_s=None if dropped else settle_time(d, SUCCESS_RADIUS_M, period),
-                settle_5mm_s=None if dropped else settle_time(d, FINE_RADIUS_M, period),
-                steady_rms_m=None if dropped else float(np.sqrt(np.mean(d[-steady_steps:]**2))),
+                dropped=dropped, success=score.success, settle_2cm_s=score.settle_2cm_s,
+                settle_5mm_s=score.settle_5mm_s, steady_rms_m=score.steady_rms_m,
                 effort_radps=effort / (n * period), episode_return=float(total)))
             if keep:
                 t = (np.arange(1, n + 1) * period).round(4).tolist()
