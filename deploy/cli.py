@@ -22,6 +22,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,8 @@ from ballplate.calibration.file import Calibration, default_calibration, load_ca
 from ballplate.deploy.atomic import prepare_output_dir, write_json_atomic
 from ballplate.deploy.camera import Camera, CameraError, SyntheticCamera
 from ballplate.deploy.link import SupervisedLink, link_config_for
-from ballplate.deploy.loop import ControlLoop, CycleResult, LoopConfig
+from ballplate.deploy.loop import ControlLoop, CycleResult, Locator, LoopConfig
+from ballplate.deploy.options import add_options, config_from_args, ms_to_s, option
 from ballplate.deploy.policy import PolicyError
 from ballplate.deploy.runtime import (
     PolicySpec,
@@ -47,15 +49,9 @@ from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.errors import ProtocolError
 from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
 
-from ballplate.command import (
-    EXIT_FAILURE,
-    UsageError,
-    bounded_float,
-    bounded_int,
-    run_command,
-)
+from ballplate.command import EXIT_FAILURE, UsageError, run_command
 
-__all__ = ["DeploySession", "live_states", "main"]
+__all__ = ["DeployConfig", "DeploySession", "live_states", "main"]
 
 log = logging.getLogger("ballplate.deploy")
 
@@ -90,8 +86,8 @@ class DeploySession:
     def __init__(self, policy: PolicySpec, calibration: Calibration, camera: Camera,
                  link: SupervisedLink, out_dir: str | Path,
                  truth: Callable[[], tuple[float, float] | None] | None = None,
-                 tilt_limit_rad: float | None = None, locator: Any = None,
-                 view: Any = None) -> None:
+                 tilt_limit_rad: float | None = None, locator: Locator | None = None,
+                 view: LiveView | None = None) -> None:
         self.policy = policy
         self.calibration = calibration
         self.camera = camera
@@ -171,31 +167,45 @@ class DeploySession:
         return summary
 
 
+@dataclass(frozen=True)
+class DeployConfig:
+    """What ``ballplate-deploy`` runs: the one declaration of its options."""
+
+    port: str = field(metadata=option("--port"))
+    """pyserial URL of the device: /dev/ttyUSB0, a pty path, socket://, spy://, or 'auto' (the one
+    Arduino/USB-serial board plugged in; see ballplate-ports)."""
+    calibration: str = field(metadata=option("--calibration"))
+    """Calibration JSON of this rig (ballplate-calibrate), or 'sim' for the simulated rig's (only
+    right for the simulated device)."""
+    policy: str = field(default="default", metadata=option("--policy"))
+    """'default' (the shipped policy), PATH.onnx, 'pid' or 'lqr'."""
+    baudrate: int = field(default=DEFAULT_BAUDRATE,
+                          metadata=option("--baud", lo=50, hi=4_000_000))
+    """Serial line speed (the firmware's default)."""
+    camera: str = field(default="0", metadata=option("--camera"))
+    """Camera device index, a URL/path for OpenCV, or 'sim' (synthetic)."""
+    world_state: str | None = field(default=None, metadata=option("--world-state"))
+    """World-state file of the simulated device (--camera sim)."""
+    period_s: float | None = field(default=None, metadata=option(
+        "--period-ms", lo=1.0, hi=1000.0, unit="ms", from_flag=ms_to_s))
+    """Control period for pid/lqr (a trained policy uses its own)."""
+    tilt_limit_rad: float | None = field(default=None, metadata=option(
+        "--tilt-limit-deg", lo=0.0, hi=45.0, lo_open=True, unit="degrees",
+        from_flag=math.radians))
+    """A tilt limit tighter than the policy's (unset: the policy's)."""
+    duration_s: float | None = field(default=None, metadata=option(
+        "--duration", lo=0.0, lo_open=True, unit="s"))
+    """Seconds to run (unset: until Ctrl-C)."""
+    out_dir: str = field(default="runs/deploy", metadata=option("--out"))
+    """Folder for telemetry, summary, plots."""
+    view_port: int | None = field(default=None, metadata=option(
+        "--view", const=8765, metavar="PORT"))
+    """Serve a live view at http://127.0.0.1:PORT/ (unset: no view)."""
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ballplate-deploy", description=__doc__.splitlines()[0])
-    p.add_argument("--policy", default="default",
-                   help="'default' (the shipped policy), PATH.onnx, 'pid' or 'lqr'")
-    p.add_argument("--port", required=True,
-                   help="pyserial URL of the device: /dev/ttyUSB0, a pty path, socket://, "
-                        "spy://, or 'auto' (the one Arduino/USB-serial board plugged in; "
-                        "see ballplate-ports)")
-    p.add_argument("--baud", type=bounded_int(50, 4_000_000), default=DEFAULT_BAUDRATE,
-                   help=f"serial line speed (default {DEFAULT_BAUDRATE}, the firmware's)")
-    p.add_argument("--camera", default="0",
-                   help="camera device index, a URL/path for OpenCV, or 'sim' (synthetic)")
-    p.add_argument("--world-state", help="world-state file of the simulated device (--camera sim)")
-    p.add_argument("--calibration", required=True,
-                   help="calibration JSON of this rig (ballplate-calibrate), or 'sim' for the "
-                        "simulated rig's (only right for the simulated device)")
-    p.add_argument("--period-ms", type=bounded_float(1.0, 1000.0),
-                   help="control period for pid/lqr, 1..1000 ms (a trained policy uses its own)")
-    p.add_argument("--tilt-limit-deg", type=bounded_float(0.0, 45.0, lo_open=True),
-                   help="tighter tilt limit than the policy's (degrees, at most 45)")
-    p.add_argument("--duration", type=bounded_float(0.0, lo_open=True), default=None,
-                   help="seconds to run, > 0 (default: until Ctrl-C)")
-    p.add_argument("--out", default="runs/deploy", help="folder for telemetry, summary, plots")
-    p.add_argument("--view", nargs="?", type=int, const=8765, default=None, metavar="PORT",
-                   help="serve a live view at http://127.0.0.1:PORT/ (default port 8765)")
+    add_options(p, DeployConfig)
     p.add_argument("--excite", action="store_true",
                    help="run the identification excitation (LQR with tilt steps and chirps, "
                         "ball on the plate) instead of a policy; then ballplate-identify --out")
@@ -203,15 +213,15 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _camera(args: argparse.Namespace, calibration: Calibration) -> Camera:
-    if args.camera == "sim":
-        if not args.world_state:
+def _camera(cfg: DeployConfig, calibration: Calibration) -> Camera:
+    if cfg.camera == "sim":
+        if not cfg.world_state:
             raise UsageError("--camera sim needs --world-state PATH (the file the simulated "
                              "device publishes with its --world-state)")
-        if not Path(args.world_state).is_file():
-            raise UsageError(f"--world-state {args.world_state} does not exist: start "
-                             f"ballplate-device-sim with --world-state {args.world_state} first")
-    camera = make_camera(args.camera, calibration, args.world_state)
+        if not Path(cfg.world_state).is_file():
+            raise UsageError(f"--world-state {cfg.world_state} does not exist: start "
+                             f"ballplate-device-sim with --world-state {cfg.world_state} first")
+    camera = make_camera(cfg.camera, calibration, cfg.world_state)
     if isinstance(camera, SyntheticCamera):
         camera.state_source = live_states(camera.state_source)
     return camera
@@ -221,37 +231,36 @@ def _run(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    cfg = config_from_args(DeployConfig, args)
     if args.excite:
         from ballplate.deploy.excite import deploy_main
 
-        return deploy_main(args)
-    calibration = (default_calibration() if args.calibration == "sim"
-                   else load_calibration(args.calibration))
-    policy = load_policy(args.policy, None if args.period_ms is None
-                         else args.period_ms / 1000.0)
+        return deploy_main(cfg)
+    calibration = (default_calibration() if cfg.calibration == "sim"
+                   else load_calibration(cfg.calibration))
+    policy = load_policy(cfg.policy, cfg.period_s)
     try:
-        port = resolve_port(args.port)
+        port = resolve_port(cfg.port)
     except PortNotFoundError as exc:  # a ProtocolError, but the user's to fix: exit 2
         raise UsageError(str(exc)) from exc
-    camera = _camera(args, calibration)
-    link = SupervisedLink(port, args.baud)
-    tilt = None if args.tilt_limit_deg is None else math.radians(args.tilt_limit_deg)
+    camera = _camera(cfg, calibration)
+    link = SupervisedLink(port, cfg.baudrate)
     view = None
     try:
-        if args.view is not None:
-            view = LiveView(args.view, plate_half_size_m=calibration.plate.plate_half_size_m)
+        if cfg.view_port is not None:
+            view = LiveView(cfg.view_port, plate_half_size_m=calibration.plate.plate_half_size_m)
             print(f"ballplate-deploy: live view at {view.url}", file=sys.stderr)
-        session = DeploySession(policy, calibration, camera, link, args.out,
-                                tilt_limit_rad=tilt, view=view)
+        session = DeploySession(policy, calibration, camera, link, cfg.out_dir,
+                                tilt_limit_rad=cfg.tilt_limit_rad, view=view)
     except BaseException:
         if view is not None:
             view.close()
         raise
     with session:
         print(f"ballplate-deploy: {policy.name} at {1 / policy.period_s:.0f} Hz on "
-              f"{args.port}; Ctrl-C to stop", file=sys.stderr)
+              f"{cfg.port}; Ctrl-C to stop", file=sys.stderr)
         try:
-            session.run(args.duration)
+            session.run(cfg.duration_s)
         except KeyboardInterrupt:
             print("ballplate-deploy: stopping: levelling and disarming", file=sys.stderr)
     s = session.summary or {}
@@ -259,7 +268,7 @@ def _run(argv: list[str] | None) -> int:
           f"{s.get('latency_ms_p50')} ms p99 {s.get('latency_ms_p99')} ms, link errors "
           f"{s.get('link_errors')}, device losses {s.get('device_losses')}, reconnects "
           f"{s.get('reconnects')}, levelled {s.get('levelled_s', 0.0):.2f} s; outputs in "
-          f"{args.out}")
+          f"{cfg.out_dir}")
     if s.get("device_lost_at_end"):
         print(f"ballplate-deploy: the device was lost ({s.get('final_device_state')}) and not "
               f"recovered by the end of the run", file=sys.stderr)

@@ -35,12 +35,16 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from ballplate.deploy.atomic import write_json_atomic
 from ballplate.deploy.observation import GRAVITY_MPS2, plate_rotation
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
+
+if TYPE_CHECKING:
+    from ballplate.deploy.cli import DeployConfig
+    from ballplate.deploy.demo.config import DemoConfig
 
 __all__ = ["EXCITATION_COLUMNS", "ExcitationError", "ExcitationConfig",
            "ExcitationController", "MarkerTiltLocator", "excitation_policy", "run_excitation",
@@ -718,7 +722,7 @@ def demo_excitation(out_dir: str | Path, truth: dict[str, Any] | None = None,
         tmp.cleanup()
 
 
-def deploy_main(args: Any) -> int:
+def deploy_main(cfg: DeployConfig) -> int:
     """``ballplate-deploy --excite``: the excitation on a rig; returns the exit status."""
     import sys
 
@@ -732,24 +736,22 @@ def deploy_main(args: Any) -> int:
     from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
 
     try:
-        calibration = (default_calibration() if args.calibration == "sim"
-                       else load_calibration(args.calibration))
-        period = 0.02 if args.period_ms is None else args.period_ms / 1000.0
-        camera = make_camera(args.camera, calibration, args.world_state)
-        link = SupervisedLink(resolve_port(args.port), args.baud)
-        tilt = None if args.tilt_limit_deg is None else math.radians(args.tilt_limit_deg)
-        config = ExcitationConfig.quick() if getattr(args, "excite_quick", False) \
-            else ExcitationConfig()
-        session, controller = _session(calibration, camera, link, args.out, period, config,
-                                       tilt_limit_rad=tilt)
+        calibration = (default_calibration() if cfg.calibration == "sim"
+                       else load_calibration(cfg.calibration))
+        period = 0.02 if cfg.period_s is None else cfg.period_s
+        camera = make_camera(cfg.camera, calibration, cfg.world_state)
+        link = SupervisedLink(resolve_port(cfg.port), cfg.baudrate)
+        config = ExcitationConfig()
+        session, controller = _session(calibration, camera, link, cfg.out_dir, period, config,
+                                       tilt_limit_rad=cfg.tilt_limit_rad)
     except (CalibrationError, PolicyError, CameraError, PortNotFoundError, ValueError) as exc:
         print(f"ballplate-deploy: error: {exc}", file=sys.stderr)
         return 2
     try:
         with session:
-            print(f"ballplate-deploy: excitation on {args.port}: put the ball near the centre "
+            print(f"ballplate-deploy: excitation on {cfg.port}: put the ball near the centre "
                   f"of the plate; Ctrl-C to stop", file=sys.stderr)
-            run_excitation(session, config, controller, extra={"device": args.port})
+            run_excitation(session, config, controller, extra={"device": cfg.port})
     except ExcitationError as exc:
         print(f"ballplate-deploy: excitation aborted: {exc}", file=sys.stderr)
         return 1
@@ -759,23 +761,26 @@ def deploy_main(args: Any) -> int:
     except (ProtocolError, CameraError) as exc:
         print(f"ballplate-deploy: {exc}", file=sys.stderr)
         return 1
-    print(f"ballplate-deploy: excitation done; identify with: ballplate-identify {args.out} "
+    print(f"ballplate-deploy: excitation done; identify with: ballplate-identify {cfg.out_dir} "
           f"-o fitted.json")
     return 0
 
 
-def demo_main(args: Any) -> int:
-    """``ballplate-demo --excite [--device-physics truth.json]``; returns the exit status."""
+def demo_main(cfg: DemoConfig, *, excite: bool, device_physics: str | None = None,
+              quick: bool = False) -> int:
+    """``ballplate-demo --excite [--device-physics truth.json] [--excite-quick]``: the
+    excitation on the simulated device, into ``cfg.out_dir`` at ``cfg.period_s``; returns the
+    exit status."""
     import sys
 
-    if not args.excite:
+    if not excite:
         print("ballplate-demo: --device-physics needs --excite", file=sys.stderr)
         return 2
     try:
-        truth = load_truth_file(args.device_physics) if args.device_physics else None
-        period = 0.02 if args.period_ms is None else args.period_ms / 1000.0
-        config = ExcitationConfig.quick() if args.excite_quick else ExcitationConfig()
-        meta = demo_excitation(args.out, truth, config, period_s=period)
+        truth = load_truth_file(device_physics) if device_physics else None
+        period = 0.02 if cfg.period_s is None else cfg.period_s
+        config = ExcitationConfig.quick() if quick else ExcitationConfig()
+        meta = demo_excitation(cfg.out_dir, truth, config, period_s=period)
     except ValueError as exc:
         print(f"ballplate-demo: {exc}", file=sys.stderr)
         return 2
@@ -784,5 +789,5 @@ def demo_main(args: Any) -> int:
         return 1
     print(f"ballplate-demo: excitation done ({meta['cycles']} cycles, "
           f"{len(meta['probes_done'])} probes, {len(meta['probes_cut'])} cut short); "
-          f"identify with: ballplate-identify {args.out} -o fitted.json")
+          f"identify with: ballplate-identify {cfg.out_dir} -o fitted.json")
     return 0
