@@ -23,15 +23,17 @@ from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import cv2
 import numpy as np
 from ballplate.calibration.file import Calibration
 from ballplate.deploy.render import FrameRenderer, GroundTruth, RenderConfig, Scene
 
-__all__ = ["Camera", "CameraError", "CameraNotOpenError", "Frame", "OpenCVCamera",
+__all__ = ["Camera", "CameraError", "CameraNotOpenError", "Frame", "LatestFrame", "OpenCVCamera",
            "SyntheticCamera"]
+
+T = TypeVar("T")
 
 
 class CameraError(RuntimeError):
@@ -52,6 +54,94 @@ class Frame:
     """When the scene looked like this (``time.monotonic()`` seconds)."""
     index: int
     """Frame counter of this camera, from 0, increasing by one per captured frame."""
+
+
+class LatestFrame(Generic[T]):
+    """The newest frame a camera's own thread produced, handed to the reader at most once.
+
+    The producer thread ``put``s every frame (one that replaces a frame nobody took counts in
+    ``dropped``), ``fail``s with the exception that stopped it, or ``end``s at the end of its
+    stream; the reader ``take``s the newest frame it has not taken yet, waiting for one up to a
+    timeout. ``index`` gives an item's frame counter (items are frames, or frames with what came
+    with them).
+    """
+
+    def __init__(self, name: str, index: Callable[[T], int]) -> None:
+        self.name = name
+        """What produces the frames, for the error message (``"camera 0 reader"``)."""
+        self._index = index
+        self._cond = threading.Condition()
+        self._latest: T | None = None
+        self._taken = -1
+        self._error: BaseException | None = None
+        self.ended = False
+        """True once the producer reported the end of its stream."""
+        self.dropped = 0
+        """Frames replaced by a newer one before anybody took them."""
+
+    def restart(self) -> None:
+        """Forget a failure and an end of stream (the camera is opened again)."""
+        with self._cond:
+            self._error = None
+            self.ended = False
+
+    def put(self, item: T) -> None:
+        """Keep ``item`` as the newest frame and wake the reader."""
+        with self._cond:
+            if self._latest is not None and self._index(self._latest) > self._taken:
+                self.dropped += 1
+            self._latest = item
+            self._cond.notify_all()
+
+    def fail(self, exc: BaseException) -> None:
+        """The producer stopped with ``exc``: the reader's next ``take`` raises it."""
+        with self._cond:
+            self._error = exc
+            self._cond.notify_all()
+
+    def end(self) -> None:
+        """The producer's stream ended: ``take`` no longer waits."""
+        with self._cond:
+            self.ended = True
+            self._cond.notify_all()
+
+    def wake(self) -> None:
+        """Wake a waiting reader (it goes on waiting unless there is something for it)."""
+        with self._cond:
+            self._cond.notify_all()
+
+    def wait_first(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for a first frame, a failure or the end; whether a frame
+        came."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self._latest is None and self._error is None and not self.ended:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._cond.wait(left)
+            return self._latest is not None
+
+    def take(self, timeout_s: float = 0.0) -> T | None:
+        """The newest frame not taken before, waiting up to ``timeout_s`` for one; None if none
+        came (at once after the end of the stream).
+
+        Raises:
+            CameraError: the producer failed (its exception is the cause).
+        """
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        with self._cond:
+            while True:
+                if self._error is not None:
+                    raise CameraError(f"{self.name} failed: {self._error!r}") from self._error
+                item = self._latest
+                if item is not None and self._index(item) > self._taken:
+                    self._taken = self._index(item)
+                    return item
+                left = deadline - time.monotonic()
+                if left <= 0 or self.ended:
+                    return None
+                self._cond.wait(left)
 
 
 class Camera(ABC):
@@ -99,15 +189,19 @@ class OpenCVCamera(Camera):
         self._cap: Any = None
         self._thread: threading.Thread | None = None
         self._running = False
-        self._cond = threading.Condition()
-        self._latest: Frame | None = None
-        self._returned_index = -1
+        self._frames: LatestFrame[Frame] = LatestFrame(f"camera {source!r} reader",
+                                                       lambda frame: frame.index)
         self._next_index = 0
-        self._error: BaseException | None = None
-        self.ended = False
+
+    @property
+    def ended(self) -> bool:
         """True when the source reported end of stream (a file played to its end)."""
-        self.frames_dropped = 0
+        return self._frames.ended
+
+    @property
+    def frames_dropped(self) -> int:
         """Frames replaced by a newer one before anybody read them (the drained buffer)."""
+        return self._frames.dropped
 
     @property
     def is_open(self) -> bool:
@@ -131,20 +225,11 @@ class OpenCVCamera(Camera):
             cap.set(cv2.CAP_PROP_FPS, self.fps)
         self._cap = cap
         self._running = True
-        self.ended = False
-        self._error = None
+        self._frames.restart()
         self._thread = threading.Thread(target=self._reader, name=f"camera-{self.source}",
                                         daemon=True)
         self._thread.start()
-        deadline = time.monotonic() + self.first_frame_timeout_s
-        with self._cond:
-            while self._latest is None and self._error is None and not self.ended:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
-                self._cond.wait(left)
-            got_frame = self._latest is not None
-        if not got_frame:
+        if not self._frames.wait_first(self.first_frame_timeout_s):
             self.close()
             raise CameraError(f"camera {self.source!r} opened but delivered no frame within "
                               f"{self.first_frame_timeout_s} s: is another program using it, "
@@ -160,44 +245,23 @@ class OpenCVCamera(Camera):
                 if not ok or image is None:
                     failures += 1
                     if isinstance(self.source, str) and failures >= 3:
-                        with self._cond:
-                            self.ended = True
-                            self._cond.notify_all()
+                        self._frames.end()
                         return
                     time.sleep(0.005)
                     continue
                 failures = 0
                 if image.ndim == 2:
                     image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
-                with self._cond:
-                    if self._latest is not None and self._latest.index > self._returned_index:
-                        self.frames_dropped += 1
-                    self._latest = Frame(image, t, self._next_index)
-                    self._next_index += 1
-                    self._cond.notify_all()
+                self._frames.put(Frame(image, t, self._next_index))
+                self._next_index += 1
         except BaseException as exc:  # surfaced to the caller by read_latest
-            with self._cond:
-                self._error = exc
-                self._cond.notify_all()
+            self._frames.fail(exc)
 
     def read_latest(self, timeout_s: float = 0.0) -> Frame | None:
         if not self._running:
             raise CameraNotOpenError(f"camera {self.source!r} is not open: call open() or use "
                                      f"it in a with-block")
-        deadline = time.monotonic() + max(0.0, timeout_s)
-        with self._cond:
-            while True:
-                if self._error is not None:
-                    raise CameraError(f"camera {self.source!r} reader failed: "
-                                      f"{self._error!r}") from self._error
-                frame = self._latest
-                if frame is not None and frame.index > self._returned_index:
-                    self._returned_index = frame.index
-                    return frame
-                left = deadline - time.monotonic()
-                if left <= 0 or self.ended:
-                    return None
-                self._cond.wait(left)
+        return self._frames.take(timeout_s)
 
     def close(self) -> None:
         self._running = False
@@ -248,10 +312,8 @@ class SyntheticCamera(Camera):
         """Render on a thread of the camera's own at ``fps`` (as a real camera exposes on its
         own clock) instead of in the caller's thread when it asks."""
         self._thread: threading.Thread | None = None
-        self._cond = threading.Condition()
-        self._latest: tuple[Frame, GroundTruth] | None = None
-        self._returned = -1
-        self._error: BaseException | None = None
+        self._frames: LatestFrame[tuple[Frame, GroundTruth]] = LatestFrame(
+            "synthetic camera thread", lambda got: got[0].index)
 
     @property
     def is_open(self) -> bool:
@@ -263,7 +325,7 @@ class SyntheticCamera(Camera):
         self._open = True
         self._next_due = -math.inf
         if self.threaded:
-            self._error = None
+            self._frames.restart()
             self._thread = threading.Thread(target=self._run, name="synthetic-camera",
                                             daemon=True)
             self._thread.start()
@@ -271,8 +333,7 @@ class SyntheticCamera(Camera):
     def close(self) -> None:
         self._open = False
         if self._thread is not None:
-            with self._cond:
-                self._cond.notify_all()
+            self._frames.wake()
             self._thread.join(timeout=2.0)
             self._thread = None
 
@@ -286,13 +347,9 @@ class SyntheticCamera(Camera):
                     continue
                 got = self._capture(now, now + self.period_s)
                 if got is not None:
-                    with self._cond:
-                        self._latest = got
-                        self._cond.notify_all()
+                    self._frames.put(got)
         except BaseException as exc:  # surfaced to the caller by read_latest
-            with self._cond:
-                self._error = exc
-                self._cond.notify_all()
+            self._frames.fail(exc)
 
     def _sample(self, now: float) -> Any | None:
         """The state to show now: the newest one, or the newest at least ``latency_s`` old."""
@@ -315,21 +372,11 @@ class SyntheticCamera(Camera):
             raise CameraNotOpenError("synthetic camera is not open: call open() or use it in a "
                                      "with-block")
         if self.threaded:
-            deadline = time.monotonic() + max(0.0, timeout_s)
-            with self._cond:
-                while True:
-                    if self._error is not None:
-                        raise CameraError(f"synthetic camera thread failed: "
-                                          f"{self._error!r}") from self._error
-                    got = self._latest
-                    if got is not None and got[0].index > self._returned:
-                        self._returned = got[0].index
-                        self.last_truth = got[1]
-                        return got[0]
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        return None
-                    self._cond.wait(left)
+            got = self._frames.take(timeout_s)
+            if got is None:
+                return None
+            self.last_truth = got[1]
+            return got[0]
         now = self.clock()
         if now < self._next_due:
             wait = self._next_due - now

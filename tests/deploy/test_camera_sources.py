@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 from ballplate.calibration.file import default_calibration
 from ballplate.calibration.plate import plate_rotation
-from ballplate.deploy.camera import CameraError, CameraNotOpenError, OpenCVCamera, SyntheticCamera
+from ballplate.deploy.camera import (
+    CameraError,
+    CameraNotOpenError,
+    Frame,
+    LatestFrame,
+    OpenCVCamera,
+    SyntheticCamera,
+)
 from ballplate.deploy.tracker import BallLocator
 
 CAL = default_calibration()
@@ -168,3 +175,30 @@ def test_threaded_synthetic_camera_exposes_on_its_own_clock() -> None:
     assert cam._thread is None
     with pytest.raises(CameraNotOpenError):
         cam.read_latest()
+
+
+def test_latest_frame_hands_each_frame_once_and_surfaces_the_producers_end() -> None:
+    """The holder both threaded cameras keep their newest frame in."""
+    import threading
+
+    frames: LatestFrame[Frame] = LatestFrame("test producer", lambda f: f.index)
+    image = np.zeros((2, 2, 3), np.uint8)
+    assert frames.take(timeout_s=0.01) is None and not frames.wait_first(0.01)
+    for i in range(3):
+        frames.put(Frame(image, float(i), i))
+    assert frames.dropped == 2  # replaced before anybody took them
+    newest = frames.take()
+    assert newest is not None and newest.index == 2 and frames.take() is None
+    # a frame put by another thread while the reader waits
+    threading.Timer(0.05, frames.put, args=(Frame(image, 3.0, 3),)).start()
+    got = frames.take(timeout_s=2.0)
+    assert got is not None and got.index == 3
+    frames.end()
+    t = time.monotonic()
+    assert frames.take(timeout_s=5.0) is None and time.monotonic() - t < 1.0  # ended: no wait
+    frames.fail(OSError("unplugged"))
+    with pytest.raises(CameraError, match="test producer failed: OSError") as caught:
+        frames.take()
+    assert isinstance(caught.value.__cause__, OSError)
+    frames.restart()
+    assert not frames.ended and frames.take() is None
