@@ -12,7 +12,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from ballplate.deploy.link import LinkStatus
@@ -21,7 +21,12 @@ from ballplate.deploy.scheduler import DeadlineScheduler
 from ballplate.deploy.supervisor import Mode, SafetySupervisor
 from ballplate.deploy.telemetry import TelemetryLog
 
-__all__ = ["ControlLoop", "CycleResult", "LoopConfig"]
+if TYPE_CHECKING:
+    from ballplate.deploy.camera import Frame
+    from ballplate.deploy.tracker import BallMeasurement
+    from ballplate.firmware_protocol.client import TelemetrySample
+
+__all__ = ["Camera", "ControlLoop", "Controller", "CycleResult", "Link", "Locator", "LoopConfig"]
 
 
 class Controller(Protocol):
@@ -33,15 +38,16 @@ class Controller(Protocol):
 
 
 class Camera(Protocol):
-    """A frame source; ``read_latest`` returns the newest frame or None."""
+    """A frame source; ``read_latest`` returns the newest frame not returned before, or None
+    (see :class:`ballplate.deploy.camera.Camera`)."""
 
-    def read_latest(self) -> Any: ...
+    def read_latest(self) -> Frame | None: ...
 
 
 class Locator(Protocol):
     """Finds the ball in a frame taken at a plate tilt; returns its plate-frame position."""
 
-    def locate(self, image: np.ndarray, tilt_rad: tuple[float, float]) -> Any: ...
+    def locate(self, image: np.ndarray, tilt_rad: tuple[float, float]) -> BallMeasurement: ...
 
 
 class Link(Protocol):
@@ -50,7 +56,7 @@ class Link(Protocol):
 
     def send(self, servo1_deg: float, servo2_deg: float) -> tuple[float, float] | None: ...
 
-    def read(self) -> Any: ...
+    def read(self) -> TelemetrySample | None: ...
 
     def status(self) -> LinkStatus: ...
 

@@ -15,6 +15,7 @@ from typing import Any
 from ballplate.calibration.file import Calibration
 from ballplate.deploy.camera import Camera, OpenCVCamera, SyntheticCamera
 from ballplate.deploy.estimator import EstimatorConfig
+from ballplate.deploy.loop import Controller
 from ballplate.deploy.observation import ObservationBuilder
 from ballplate.deploy.policy import OnnxPolicy, PolicyMismatchError, default_policy_path
 from ballplate.deploy.supervisor import SafetyConfig
@@ -31,7 +32,7 @@ class PolicySpec:
 
     name: str
     """What the user asked for: 'default', a path, 'pid' or 'lqr'."""
-    controller: Any
+    controller: Controller
     """Object with ``reset()`` and ``act(obs)``."""
     period_s: float
     """Control period the controller expects (seconds)."""
