@@ -173,6 +173,8 @@ def add_options(parser: argparse.ArgumentParser, cls: type) -> None:
         if opt.metavar is not None:
             kwargs["metavar"] = opt.metavar
         if default is dataclasses.MISSING:
+            if opt.alias is not None:  # argparse would still ask for the main spelling
+                raise TypeError(f"{cls.__name__}.{f.name}: a required option has no alias")
             kwargs["required"] = True
         else:
             kwargs["default"] = default

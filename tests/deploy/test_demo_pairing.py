@@ -76,3 +76,23 @@ def test_scoring_uses_the_final_second_on_the_control_grid() -> None:
     assert not scored["success"] and scored["settle_2cm_s"] is None
     assert scored["final_distance_m"] == pytest.approx(0.03)
     assert not score_ball(t, np.full(t.size, 0.01), t0, 0.02, 10.0, dropped=True)["success"]
+
+
+def test_a_ball_scores_as_the_evaluation_scores_the_same_distances() -> None:
+    """The demo's score of a distance series on the control grid is ``ballplate-eval``'s."""
+    pytest.importorskip("pybullet")
+    from ballplate.sim.controllers import make_controller
+    from ballplate.sim.evaluate import evaluate
+
+    starts = demo_starts(DemoConfig(episodes=6, scenarios="edge", seed=3))
+    result = evaluate(make_controller("lqr"), starts, progress=False, check_feasibility=False)
+    period, episode_s = starts.config.control_period_s, starts.config.episode_s
+    outcomes = set()
+    for e, path in zip(result.episode_results, result.trajectories, strict=True):
+        t0 = 50.0
+        t = t0 + period * np.arange(1, len(path["d_m"]) + 1)
+        scored = score_ball(t, np.asarray(path["d_m"]), t0, period, episode_s, e.dropped)
+        assert (scored["success"], scored["settle_2cm_s"], scored["settle_5mm_s"]) == (
+            e.success, e.settle_2cm_s, e.settle_5mm_s)
+        outcomes.add((e.success, e.dropped))
+    assert len(outcomes) > 1  # the set has balls of more than one kind
