@@ -122,7 +122,8 @@ def _help(cls: type, f: dataclasses.Field[Any], opt: Option, default: Any) -> st
     text = field_help(cls, f.name, None)
     if opt.negate:
         return f"turns off: {text}"
-    notes = [n for n in (_range(opt),) if n]
+    span = _range(opt)
+    notes = [span] if span else []
     if opt.const is not None:
         notes.append(f"{opt.flag} alone: {opt.const}")
     if default is not dataclasses.MISSING and default is not None and default is not False:
@@ -137,6 +138,7 @@ def add_options(parser: argparse.ArgumentParser, cls: type) -> None:
 
     Raises:
         TypeError: a field's option does not fit its type or default (a programming error).
+        KeyError: a field with an option has no docstring (its help).
     """
     hints = typing.get_type_hints(cls)
     groups: dict[str, argparse._ArgumentGroup] = {}
