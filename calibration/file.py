@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,8 @@ from ballplate.calibration.color import ColorCalibration
 from ballplate.calibration.errors import CalibrationError, CalibrationFileError
 from ballplate.calibration.plate import ArucoLayout, PlateCalibration, look_at_pose
 from ballplate.calibration.servo import ServoCalibration, ServoMap
+
+from ballplate import atomic
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "SECTIONS", "Calibration", "default_calibration",
            "load_calibration", "read_sections", "save_calibration", "update_calibration_file",
@@ -187,11 +188,12 @@ def write_image_atomic(path: str | Path, image: Any) -> None:
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder + ``os.replace``
-    (never through a symlink at ``path``: the link itself is replaced).
+    """Write ``data`` to ``path`` with :func:`ballplate.atomic.write_bytes_atomic`, in a folder
+    of this user's (never through a symlink at ``path``: the link itself is replaced).
 
     Raises:
         CalibrationFileError: the folder cannot be created, or belongs to another user.
+        OSError: the file cannot be written (the old one is left as it was).
     """
     path = Path(path)
     try:
@@ -204,23 +206,7 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
         # Another user could swap the file for a link between our write and a rig's read.
         raise CalibrationFileError(f"{path.parent} is a folder of another user (uid {owner}): "
                                    f"keep the calibration in a folder of your own")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as exc:
-        raise CalibrationFileError(f"cannot write in {path.parent} ({exc.strerror or exc}); "
-                                   f"choose a folder you can write") from exc
-    try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes it private; a file as open(..., "w") would
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic.write_bytes_atomic(path, data)
 
 
 def save_calibration(calibration: Calibration, path: str | Path) -> None:

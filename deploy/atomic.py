@@ -1,131 +1,17 @@
-"""Atomic file writes: a temporary file in the same folder, then ``os.replace``.
+"""Atomic file writes for deploy and the commands built on it: :mod:`ballplate.atomic`, where
+the one implementation lives (calibration and the protocol use it too, and must not import
+deploy)."""
 
-A reader (or a crash) never sees half a file: it sees the old one or the new one. Used for every
-JSON summary and PNG figure the toolkit writes outside the calibration file and the protocol's
-own files (which keep their own writers so those packages stay independent of ``deploy``).
-
-The temporary file is created with ``O_EXCL`` under a random name and ``os.replace`` replaces a
-symlink at the destination instead of following it, so nothing is ever written through a link
-another user planted. :func:`prepare_output_dir` refuses an output folder that is a file, cannot
-be written, or belongs to another user (in a shared folder such as ``/tmp`` anybody can create
-``runs/`` first); :func:`open_append` appends to a log without following a symlink.
-"""
-
-from __future__ import annotations
-
-import contextlib
-import json
-import os
-import stat
-import tempfile
-from collections.abc import Callable
-from pathlib import Path
-from typing import Any
+from ballplate.atomic import (
+    OutputPathError,
+    open_append,
+    prepare_output_dir,
+    save_figure_atomic,
+    write_atomic,
+    write_bytes_atomic,
+    write_json_atomic,
+    write_text_atomic,
+)
 
 __all__ = ["OutputPathError", "open_append", "prepare_output_dir", "save_figure_atomic",
            "write_atomic", "write_bytes_atomic", "write_json_atomic", "write_text_atomic"]
-
-
-class OutputPathError(ValueError):
-    """An output path that cannot or must not be written (a user's mistake: exit 2)."""
-
-
-def prepare_output_dir(path: str | os.PathLike[str], what: str = "--out") -> Path:
-    """Create the output folder ``path`` if needed and check that this user may write there.
-
-    Raises:
-        OutputPathError: ``path`` is a file, cannot be created or written (``/proc``, a
-            read-only disk), or is a folder another user made.
-    """
-    path = Path(path)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except FileExistsError as exc:
-        raise OutputPathError(f"{what} {path} exists and is not a folder; choose a folder") \
-            from exc
-    except OSError as exc:
-        raise OutputPathError(f"{what} {path}: cannot create the folder ({exc.strerror or exc}); "
-                              f"choose a folder you can write") from exc
-    st = os.stat(path)
-    if not stat.S_ISDIR(st.st_mode):
-        raise OutputPathError(f"{what} {path} is not a folder; choose a folder")
-    if hasattr(os, "geteuid") and st.st_uid != os.geteuid():
-        raise OutputPathError(f"{what} {path} is a folder of another user (uid {st.st_uid}); "
-                              f"writing there lets that user redirect the outputs: choose a "
-                              f"folder of your own")
-    try:
-        fd, probe = tempfile.mkstemp(dir=path, prefix=".ballplate-probe.")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise OutputPathError(f"{what} {path}: cannot write there ({exc.strerror or exc}); "
-                              f"choose a folder you can write") from exc
-    return path
-
-
-def open_append(path: str | os.PathLike[str]) -> Any:
-    """Open a log file of ours for appending (text, ``newline=""``), never through a symlink.
-
-    Raises:
-        OutputPathError: ``path`` is a symlink, not a regular file, has other hard links, or
-            belongs to another user.
-    """
-    flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0)
-    try:
-        fd = os.open(path, flags | getattr(os, "O_CLOEXEC", 0), 0o644)
-    except OSError as exc:
-        raise OutputPathError(f"cannot open {path} for appending ({exc.strerror or exc}); is "
-                              f"it a symlink? remove it or choose another folder") from exc
-    st = os.fstat(fd)
-    if (not stat.S_ISREG(st.st_mode) or st.st_nlink > 1
-            or (hasattr(os, "geteuid") and st.st_uid != os.geteuid())):
-        os.close(fd)
-        raise OutputPathError(f"{path} is not a plain file of this user (a hard link or "
-                              f"another user's file); remove it or choose another folder")
-    return os.fdopen(fd, "a", newline="")
-
-
-def write_atomic(path: str | os.PathLike[str], write: Callable[[str], None]) -> Path:
-    """Call ``write(tmp_path)`` to fill a temporary file, then move it onto ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)  # the data is on disk before the name points at it
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    return path
-
-
-def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically."""
-    return write_atomic(path, lambda tmp: Path(tmp).write_bytes(data))
-
-
-def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
-    """Write ``text`` to ``path`` atomically."""
-    return write_atomic(path, lambda tmp: Path(tmp).write_text(text))
-
-
-def write_json_atomic(path: str | os.PathLike[str], data: Any) -> Path:
-    """Write ``data`` as indented JSON to ``path`` atomically."""
-    return write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
-
-
-def save_figure_atomic(fig: Any, path: str | os.PathLike[str], dpi: int = 110) -> Path:
-    """Save a matplotlib figure (a ``matplotlib.figure.Figure``, not one of pyplot's) to
-    ``path`` atomically.
-
-    Figures are made with ``Figure()`` rather than pyplot, so nothing here touches matplotlib's
-    global state (backend, current figure): a user's own plots and backend stay as they were.
-    """
-    return write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=dpi))

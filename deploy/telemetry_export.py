@@ -26,14 +26,14 @@ import argparse
 import json
 import logging
 import math
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from ballplate.deploy.telemetry import load_telemetry
+
+from ballplate.atomic import write_atomic
 
 __all__ = ["MissingExtraError", "TelemetryExportError", "export_mcap", "main"]
 
@@ -149,15 +149,10 @@ def export_mcap(run_dir: str | Path, output: str | Path | None = None) -> Path:
     summary = _read_summary(summary_path)
 
     out = Path(output) if output is not None else run_dir / "telemetry.mcap"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    tmp = Path(tmp_name)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a log is as readable as the CSV
     names = list(columns)
-    try:
-        with os.fdopen(fd, "wb") as stream:
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as stream:
             writer = Writer(stream)
             writer.start(profile="", library="ballplate")
             schema_id = writer.register_schema(TELEMETRY_SCHEMA, "jsonschema",
@@ -178,12 +173,8 @@ def export_mcap(run_dir: str | Path, output: str | Path | None = None) -> Path:
                 "source": str(run_dir.resolve()), "cycles": str(t.size),
                 "time_base": "t_s of telemetry.csv, last cycle at the file's modification time"})
             writer.finish()
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+
+    write_atomic(out, write)
     log.info("%s: %d cycles -> %s", run_dir, t.size, out)
     return out
 

@@ -16,13 +16,13 @@ alters the wire format cannot go unnoticed.
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from dataclasses import fields
 from pathlib import Path
 
 from ballplate.firmware_protocol import codec
+
+from ballplate.atomic import write_text_atomic
 
 __all__ = ["VECTORS_PATH", "generate", "main", "message_fields", "parse"]
 
@@ -136,10 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     """Rewrite ``vectors.txt`` atomically (or to the path given as the only argument)."""
     args = sys.argv[1:] if argv is None else argv
     path = Path(args[0]) if args else VECTORS_PATH
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".vectors.")
-    with os.fdopen(fd, "w") as f:
-        f.write(generate())
-    os.replace(tmp, path)
+    write_text_atomic(path, generate())
     print(f"wrote {path}")
     return 0
 
