@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def sb3_model(cfg, seed: int):
     import torch
-    from ballplate.training.train import make_env
+    from ballplate.training.envs import make_env
     from stable_baselines3 import SAC
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -66,7 +66,7 @@ class SB3Controller:
 
 def update_speed(cfg, rounds: int, updates: int) -> tuple[list[float], list[float]]:
     """Updates/s of both, alternating rounds, on buffers filled from the same environment."""
-    from ballplate.training.train import Trainer
+    from ballplate.training.trainer import Trainer
 
     trainer = Trainer(cfg, Path("/tmp/bench_sac_unused"))
     while trainer.env_step < 5_000:
@@ -88,8 +88,7 @@ def update_speed(cfg, rounds: int, updates: int) -> tuple[list[float], list[floa
         theirs.append(updates / (time.perf_counter() - t0))
         print(f"round {r + 1}: ballplate {ours[-1]:6.1f} updates/s, SB3 {theirs[-1]:6.1f} "
               f"updates/s, ratio {ours[-1] / theirs[-1]:.2f}×")
-    for env in trainer.envs:
-        env.close()
+    trainer.envs.close()
     model.get_env().close()
     return ours, theirs
 
@@ -100,7 +99,7 @@ def learning(cfg, env_steps: int, episodes: int) -> None:
 
     from ballplate.sim.evaluate import evaluate
     from ballplate.training.policy import TorchPolicy
-    from ballplate.training.train import Trainer
+    from ballplate.training.trainer import Trainer
 
     out = Path("runs") / "bench_sac"
     cfg = dataclasses.replace(cfg, total_env_steps=env_steps, eval_interval_steps=0,

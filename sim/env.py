@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -98,7 +99,7 @@ class BallPlateEnv(gym.Env):
 
     **Version history**: v0: first version; later added (defaults unchanged, rollouts
     identical): the optional ``reward_precision`` term (``RewardConfig.precision_bonus``, 0);
-    the optional normalised action space (``normalize_actions``, off);
+    the optional normalised action space (``normalize_actions``, off); ``set_curriculum``;
     issue 10 (rollouts differ): honest starts, servo deadband and pulse-width quantisation
     (``servo_deadband_rad``, ``servo_quantum_rad``), the optional ``reward_drop`` term.
     """
@@ -169,6 +170,18 @@ class BallPlateEnv(gym.Env):
     def sample_start(self) -> tuple[tuple[float, float], tuple[float, float], bool]:
         """Draw a start position and velocity on the plate: ``(xy_m, velocity_mps, is_edge)``."""
         return sample_start(self.np_random, self._rand, self._half)
+
+    def set_curriculum(self, curriculum: float) -> None:
+        """Scale the randomisation ranges by ``curriculum`` (``EnvConfig.curriculum``) from the
+        next ``reset`` on (ranges are sampled only there); ``gymnasium.vector`` reaches it as
+        ``envs.call("set_curriculum", c)``. The random stream goes on: the environment is not
+        rebuilt.
+
+        Raises:
+            ValueError: ``curriculum`` does not lie in [0, 1].
+        """
+        self.config = replace(self.config, curriculum=curriculum)
+        self._rand = self.config.effective_randomization
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -6,13 +6,15 @@ automatic entropy temperature) plus what makes it fast on a 2-core CPU (several 
 update-to-data ratio, threads, ``torch.compile``) and what makes the policy robust (edge-biased
 starts, initial velocities, a curriculum over the randomisation ranges).
 
-A config comes from defaults, then a JSON or TOML file (``--config FILE``), then command-line
-flags (``--batch-size 128``), each overriding the one before.
+This is the one declaration of each field: ``ballplate-train``'s flags and their help come from
+it (:mod:`ballplate.training.cli`), and a child process (a seed of a parallel run, a sweep's
+trial) gets its config as :meth:`SACConfig.to_dict`, not as a command line. A config comes from
+defaults, then a JSON or TOML file (``--config FILE``), then command-line flags
+(``--batch-size 128``), each overriding the one before.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -20,10 +22,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ballplate.deploy.fielddoc import field_help
 from ballplate.deploy.validation import check_field_types
 
-__all__ = ["SACConfig", "add_config_flags", "config_from_args", "load_config_file"]
+__all__ = ["SACConfig", "load_config_file"]
 
 
 @dataclass
@@ -281,38 +282,3 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
     if not isinstance(values, dict):
         raise ValueError(f"config file {path} must hold a table of fields, got {type(values)}")
     return values
-
-
-def _flag_type(f: dataclasses.Field) -> Any:
-    annotation = str(f.type)
-    if annotation.startswith("tuple"):
-        return lambda s: tuple(int(x) for x in s.split(",") if x)
-    if annotation.startswith("dict"):
-        return json.loads
-    if annotation == "float | None":
-        return lambda s: None if s.lower() in ("none", "") else float(s)
-    return {"int": int, "float": float, "str": str}[annotation]
-
-
-def add_config_flags(parser: argparse.ArgumentParser) -> None:
-    """Add one ``--field-name`` flag per SACConfig field (default: not given), its help text
-    the field's docstring."""
-    group = parser.add_argument_group("SAC configuration (override the config file)")
-    for f in dataclasses.fields(SACConfig):
-        flag = "--" + f.name.replace("_", "-")
-        if str(f.type) == "bool":
-            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
-                               default=None, help=field_help(SACConfig, f.name))
-        else:
-            group.add_argument(flag, dest=f.name, type=_flag_type(f), default=None,
-                               metavar=f.name.upper(), help=field_help(SACConfig, f.name))
-
-
-def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None) -> SACConfig:
-    """Defaults, then ``base`` (e.g. a config file), then the flags that were given."""
-    values = dict(base or {})
-    for f in dataclasses.fields(SACConfig):
-        value = getattr(args, f.name, None)
-        if value is not None:
-            values[f.name] = value
-    return SACConfig.from_dict(values)

@@ -4,7 +4,9 @@ writes a checkpoint, and bad checkpoints give clear errors."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
 
 import numpy as np
 import pytest
@@ -67,21 +69,54 @@ def test_resume_continues_the_run_to_the_new_total(tiny_run, tmp_path):
     assert json.loads((run / "config.json").read_text())["total_env_steps"] == 600
 
 
+def _stop_at_step_240(trainer: Trainer, stop) -> None:
+    """Make the trainer call ``stop()`` once its environments have made 240 steps."""
+    step_envs = trainer.step_envs
+
+    def step_then_stop() -> None:
+        step_envs()
+        if trainer.env_step >= 240:
+            stop()
+
+    trainer.step_envs = step_then_stop
+
+
+def _ctrl_c() -> None:
+    raise KeyboardInterrupt
+
+
 def test_ctrl_c_writes_a_checkpoint_before_stopping(tmp_path):
     cfg = tiny_config(tmp_path, total_env_steps=10_000)
     trainer = Trainer(cfg, tmp_path / "tiny")
-    step_envs = trainer.step_envs
-
-    def step_then_interrupt() -> None:
-        step_envs()
-        if trainer.env_step >= 240:
-            raise KeyboardInterrupt
-
-    trainer.step_envs = step_then_interrupt
+    _stop_at_step_240(trainer, _ctrl_c)
     assert trainer.run() == 130
     payload = load_checkpoint(tmp_path / "tiny" / "checkpoint.pth")
     assert payload["counters"]["env_step"] == 240
     assert len(payload["replay"]["obs"]) == 240
+
+
+def test_sigterm_writes_a_checkpoint_and_further_signals_cannot_cut_it_short(tmp_path,
+                                                                            monkeypatch):
+    import ballplate.training.checkpoint as checkpoint
+
+    cfg = tiny_config(tmp_path, total_env_steps=10_000)
+    trainer = Trainer(cfg, tmp_path / "tiny")
+    _stop_at_step_240(trainer, lambda: os.kill(os.getpid(), signal.SIGTERM))
+    save = checkpoint.save_training_checkpoint
+
+    def save_amid_signals(*args):
+        # A dying Ray worker's children get more than one SIGTERM; a user presses Ctrl-C twice.
+        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGINT)
+        return save(*args)
+
+    monkeypatch.setattr(checkpoint, "save_training_checkpoint", save_amid_signals)
+    sigterm, sigint = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    assert trainer.run() == 130
+    payload = load_checkpoint(tmp_path / "tiny" / "checkpoint.pth")
+    assert payload["counters"]["env_step"] == 240
+    assert signal.getsignal(signal.SIGTERM) == sigterm
+    assert signal.getsignal(signal.SIGINT) == sigint
 
 
 def test_a_new_run_refuses_to_overwrite_an_existing_one(tiny_run, capsys):

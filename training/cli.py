@@ -1,0 +1,225 @@
+"""``ballplate-train``: train a SAC policy on ``BallPlate-v0``.
+
+    ballplate-train --config training/configs/default.toml        # the default policy
+    ballplate-train --env-preset nominal --total-env-steps 20000  # flags override the file
+    ballplate-train --resume runs/<name>                          # continue a run
+
+Every :class:`ballplate.training.config.SACConfig` field is a flag (its help the field's
+docstring); a flag overrides the config file, the file the defaults. Each run gets a folder
+``runs/<name>/`` with ``config.json`` (the resolved config), ``env_config.json``,
+``metrics.csv`` (and TensorBoard events when ``tensorboard`` is installed), ``curves.png``,
+``checkpoint.pth`` (everything needed to continue), ``best_model.pth`` (the actor that did best
+on the held-out evaluation) and ``final_model.pth``. Ctrl-C (or SIGTERM) writes a checkpoint
+before it stops; ``max_wall_s`` ends a run on a time budget. With ``seeds`` one run per seed
+trains in its own process (the config travels to it as a dict) and the best seed's actor
+becomes ``<run_name>/best_model.pth``.
+
+Exit codes: 0 done, 1 a seed failed, 2 bad input, 130 interrupted (:mod:`ballplate.command`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from ballplate.deploy.atomic import prepare_output_dir, write_text_atomic
+from ballplate.deploy.fielddoc import field_help
+from ballplate.training.config import SACConfig, load_config_file
+
+__all__ = ["add_config_flags", "config_from_args", "main", "train_seeds_main"]
+
+
+# ----------------------------------------------------------------------------- the flags
+def _flag_type(f: dataclasses.Field) -> Any:
+    annotation = str(f.type)
+    if annotation.startswith("tuple"):
+        return lambda s: tuple(int(x) for x in s.split(",") if x)
+    if annotation.startswith("dict"):
+        return json.loads
+    if annotation == "float | None":
+        return lambda s: None if s.lower() in ("none", "") else float(s)
+    return {"int": int, "float": float, "str": str}[annotation]
+
+
+def add_config_flags(parser: argparse.ArgumentParser) -> None:
+    """Add one ``--field-name`` flag per SACConfig field (default: not given), its help text
+    the field's docstring."""
+    group = parser.add_argument_group("SAC configuration (override the config file)")
+    for f in dataclasses.fields(SACConfig):
+        flag = "--" + f.name.replace("_", "-")
+        if str(f.type) == "bool":
+            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
+                               default=None, help=field_help(SACConfig, f.name))
+        else:
+            group.add_argument(flag, dest=f.name, type=_flag_type(f), default=None,
+                               metavar=f.name.upper(), help=field_help(SACConfig, f.name))
+
+
+def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None) -> SACConfig:
+    """Defaults, then ``base`` (e.g. a config file), then the flags that were given.
+
+    Raises:
+        ValueError: an unknown field in ``base``, or a value SACConfig refuses.
+    """
+    values = dict(base or {})
+    for f in dataclasses.fields(SACConfig):
+        value = getattr(args, f.name, None)
+        if value is not None:
+            values[f.name] = value
+    return SACConfig.from_dict(values)
+
+
+# ----------------------------------------------------------------------------- the command
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``ballplate-train`` (exit codes: 0 done, 1 failed, 2 bad input, 130
+    interrupted; see :mod:`ballplate.command`)."""
+    from ballplate.command import run_command
+
+    return run_command("ballplate-train", lambda: _run(argv))
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ballplate-train", description="Train a SAC policy on BallPlate-v0.",
+        epilog="Every SACConfig field is a flag; a flag overrides the config file.")
+    parser.add_argument("--config", metavar="FILE", help="JSON or TOML file of SACConfig fields")
+    parser.add_argument("--resume", metavar="RUN", help="run folder to continue "
+                        "(its config.json is the base; flags such as --total-env-steps "
+                        "override it)")
+    parser.add_argument("--env-params", metavar="FITTED.json",
+                        help="train on an identified plate (ballplate-identify): its "
+                             "randomisation ranges replace the preset's")
+    add_config_flags(parser)
+    return parser
+
+
+def _run(argv: list[str] | None) -> int:
+    args = _parser().parse_args(argv)
+    # The trainer reports through logging (it is library code); the command shows it.
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    try:
+        if args.resume:
+            run_dir = Path(args.resume)
+            if not (run_dir / "checkpoint.pth").is_file():
+                print(f"error: {run_dir} holds no checkpoint.pth; give a run folder written by "
+                      f"ballplate-train", file=sys.stderr)
+                return 2
+            base = json.loads((run_dir / "config.json").read_text())
+            if args.config:
+                base.update(load_config_file(args.config))
+            cfg = config_from_args(args, base)
+        else:
+            cfg = config_from_args(args, load_config_file(args.config) if args.config else {})
+            if args.env_params:
+                from ballplate.sim.fitted import fitted_env_kwargs
+
+                cfg = dataclasses.replace(cfg, env_kwargs={
+                    **fitted_env_kwargs(args.env_params), **cfg.env_kwargs})
+            name = cfg.run_name or (f"{cfg.env_preset}_s{cfg.seed}_"
+                                    f"{datetime.now(timezone.utc):%Y%m%d-%H%M%S}")
+            run_dir = Path(cfg.runs_dir) / name
+            if (run_dir / "checkpoint.pth").exists():
+                print(f"error: {run_dir} already holds a run; continue it with --resume "
+                      f"{run_dir} or choose another --run-name", file=sys.stderr)
+                return 2
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if cfg.seeds and not args.resume:
+        return train_seeds_main(cfg, run_dir)
+    # torch, PyBullet and Gymnasium load here, not for --help or a bad flag.
+    from ballplate.training.trainer import Trainer
+
+    try:
+        prepare_output_dir(run_dir, "the run folder")  # not a file, ours, writable
+        trainer = Trainer(cfg, run_dir)
+    except ValueError as exc:  # e.g. an unknown environment option in env_kwargs
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.resume:
+        trainer.load_checkpoint(run_dir / "checkpoint.pth")
+        print(f"resuming {run_dir} at step {trainer.env_step}", file=sys.stderr)
+    return trainer.run()
+
+
+# ----------------------------------------------------------------------------- several seeds
+def _train_one(cfg_dict: dict[str, Any], run_dir: str, log_path: str) -> int:
+    """One seed's run in a child process (progress and messages into its own log)."""
+    import os
+
+    from ballplate.training.trainer import Trainer
+
+    with open(log_path, "w") as log:
+        os.dup2(log.fileno(), 1)
+        os.dup2(log.fileno(), 2)
+        cfg = SACConfig.from_dict(cfg_dict)
+        return Trainer(cfg, Path(run_dir)).run()
+
+
+def train_seeds_main(cfg: SACConfig, run_dir: Path) -> int:
+    """Train ``cfg.seeds`` in parallel processes (each gets its config as a dict); the best
+    seed's actor becomes ``run_dir/best_model.pth`` and ``run_dir/seeds.json`` lists every
+    seed's outcome. Returns the exit status: 0 all seeds done, 1 one failed, 2 a seed's folder
+    holds a run already, 130 interrupted."""
+    import multiprocessing as mp
+    import shutil
+
+    from ballplate.training.checkpoint import load_checkpoint
+
+    for seed in cfg.seeds:
+        child_dir = run_dir.parent / f"{run_dir.name}_s{seed}"
+        if (child_dir / "checkpoint.pth").exists():
+            print(f"error: {child_dir} already holds a run; choose another --run-name",
+                  file=sys.stderr)
+            return 2
+    run_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    ctx = mp.get_context("spawn")
+    jobs = []
+    for seed in cfg.seeds:
+        child = dataclasses.replace(cfg, seed=seed, seeds=(),
+                                    run_name=f"{run_dir.name}_s{seed}")
+        child_dir = run_dir.parent / child.run_name
+        child_dir.mkdir(parents=True, exist_ok=True)
+        proc = ctx.Process(target=_train_one, args=(child.to_dict(), str(child_dir),
+                                                     str(child_dir / "train.log")))
+        proc.start()
+        jobs.append((seed, child_dir, proc))
+        print(f"seed {seed}: {child_dir} (log {child_dir / 'train.log'})")
+    outcomes = []
+    try:
+        for seed, child_dir, proc in jobs:
+            proc.join()
+            best = child_dir / "best_model.pth"
+            score = None
+            if proc.exitcode == 0 and best.exists():
+                score = load_checkpoint(best)["policy"].get("eval_score")
+            outcomes.append({"seed": seed, "run": str(child_dir), "exit": proc.exitcode,
+                             "eval_score": score})
+    except KeyboardInterrupt:
+        for _, _, proc in jobs:
+            proc.terminate()
+        for _, _, proc in jobs:
+            proc.join()
+        return 130
+    wall = time.perf_counter() - start
+    done = [o for o in outcomes if o["eval_score"] is not None]
+    summary = {"seeds": outcomes, "wall_s": round(wall, 1)}
+    if done:
+        winner = max(done, key=lambda o: o["eval_score"])
+        shutil.copyfile(Path(winner["run"]) / "best_model.pth", run_dir / "best_model.pth.tmp")
+        (run_dir / "best_model.pth.tmp").replace(run_dir / "best_model.pth")
+        summary["best_seed"] = winner["seed"]
+    write_text_atomic(run_dir / "seeds.json", json.dumps(summary, indent=2) + "\n")
+    for o in outcomes:
+        print(f"seed {o['seed']}: exit {o['exit']}, held-out score {o['eval_score']}")
+    print(f"{len(cfg.seeds)} seeds in {wall:.0f} s; best: seed {summary.get('best_seed')} -> "
+          f"{run_dir / 'best_model.pth'}")
+    return 0 if len(done) == len(outcomes) else 1
