@@ -122,6 +122,7 @@ def stamp_policy(path: Path, **values: Any) -> None:
 
 def save_training_checkpoint(trainer: Trainer, path: Path) -> Path:
     """Everything needed to continue the trainer's run, written atomically to ``path``."""
+    # Here, not at the top: envs imports PyBullet; export and policy read checkpoints without it.
     from ballplate.training.envs import env_rng_states
 
     s = trainer.state
