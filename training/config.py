@@ -260,7 +260,12 @@ class SACConfig:
 
 
 def load_config_file(path: str | Path) -> dict[str, Any]:
-    """Read a JSON (``.json``) or TOML (``.toml``) file of SACConfig fields."""
+    """Read a JSON (``.json``) or TOML (``.toml``) file of SACConfig fields.
+
+    Raises:
+        FileNotFoundError: ``path`` is not a file.
+        ValueError: not valid JSON or TOML, another suffix, or not a table of fields.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"config file {path} does not exist")
