@@ -34,6 +34,7 @@ from ballplate.deploy.observation import (
     OBS_UNITS,
     ObservationMemory,
 )
+from ballplate.sim.scoring import SUCCESS_RADIUS_M, SUCCESS_WINDOW_S, window_steps
 from ballplate.training.buffer import ReplayBuffer
 from ballplate.training.checkpoint import (
     load_checkpoint,
@@ -56,8 +57,6 @@ __all__ = ["SUCCESS_RADIUS_M", "SUCCESS_WINDOW_S", "Trainer", "episode_success",
 
 log = logging.getLogger(__name__)
 
-SUCCESS_RADIUS_M = 0.02
-SUCCESS_WINDOW_S = 1.0
 
 
 def resolve_device(device: str) -> str:
@@ -75,9 +74,9 @@ def resolve_device(device: str) -> str:
 
 
 def episode_success(terminated: bool, steps_within_2cm: int, period_s: float) -> bool:
-    """Training-time success, the evaluation harness's criterion (``ballplate.sim.evaluate``):
+    """Training-time success, the evaluation's criterion (``ballplate.sim.scoring``):
     the ball was not dropped and stayed within 2 cm of the centre for the whole final second."""
-    return (not terminated) and steps_within_2cm >= round(SUCCESS_WINDOW_S / period_s)
+    return (not terminated) and steps_within_2cm >= window_steps(SUCCESS_WINDOW_S, period_s)
 
 
 class _Every:
