@@ -20,151 +20,27 @@ import argparse
 import logging
 import math
 import sys
-import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from ballplate.calibration.errors import CalibrationError
 from ballplate.calibration.file import Calibration, default_calibration, load_calibration
-from ballplate.deploy.atomic import prepare_output_dir, write_json_atomic
 from ballplate.deploy.camera import Camera, CameraError, SyntheticCamera
-from ballplate.deploy.link import SupervisedLink, link_config_for
-from ballplate.deploy.loop import ControlLoop, CycleResult, Locator, LoopConfig
+from ballplate.deploy.link import SupervisedLink
 from ballplate.deploy.options import add_options, config_from_args, ms_to_s, option
 from ballplate.deploy.policy import PolicyError
-from ballplate.deploy.runtime import (
-    PolicySpec,
-    load_policy,
-    make_builder,
-    make_camera,
-    safety_config,
-)
-from ballplate.deploy.supervisor import SafetySupervisor
-from ballplate.deploy.telemetry import TelemetryLog, load_telemetry, plot_telemetry, summarize
-from ballplate.deploy.tracker import BallLocator
-from ballplate.deploy.view import LiveView, ViewError, ViewLocator
+from ballplate.deploy.runtime import load_policy, make_camera
+from ballplate.deploy.session import DeploySession, live_states
+from ballplate.deploy.view import LiveView, ViewError
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.errors import ProtocolError
 from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
 
 from ballplate.command import EXIT_FAILURE, UsageError, run_command
 
-__all__ = ["DeployConfig", "DeploySession", "live_states", "main"]
+__all__ = ["DeployConfig", "DeploySession", "live_states", "main"]  # the session re-exported
 
 log = logging.getLogger("ballplate.deploy")
-
-WORLD_STALE_S = 0.5
-"""A world state older than this is a scene nobody simulates any more (the device is gone)."""
-
-
-def live_states(source: Callable[[], Any], max_age_s: float = WORLD_STALE_S,
-                clock: Callable[[], float] = time.monotonic) -> Callable[[], Any]:
-    """Wrap a world-state source so that a state older than ``max_age_s`` reads as None.
-
-    The simulated device publishes its scene about every 4 ms; when its process dies the file
-    keeps the last one, and a camera rendering it would report a ball forever.
-    """
-    def read() -> Any:
-        state = source()
-        if state is None:
-            return None
-        t = getattr(state, "t_s", None)
-        return state if isinstance(t, float) and clock() - t <= max_age_s else None
-    return read
-
-
-class DeploySession:
-    """One run of the loop with its parts; a context manager that always levels and disarms.
-
-    ``truth`` (simulation only) returns the true plate-frame ball position for the telemetry;
-    ``locator`` replaces the tracker (default: :class:`ballplate.deploy.tracker.BallLocator` of the
-    calibration; the demo's ground-truth diagnostic passes another).
-    """
-
-    def __init__(self, policy: PolicySpec, calibration: Calibration, camera: Camera,
-                 link: SupervisedLink, out_dir: str | Path,
-                 truth: Callable[[], tuple[float, float] | None] | None = None,
-                 tilt_limit_rad: float | None = None, locator: Locator | None = None,
-                 view: LiveView | None = None) -> None:
-        self.policy = policy
-        self.calibration = calibration
-        self.camera = camera
-        self.link = link
-        self.out_dir = prepare_output_dir(out_dir)
-        self.servo_map = calibration.servo_map()
-        self.view = view
-        """A :class:`ballplate.deploy.view.LiveView` fed by the loop, closed with the session."""
-        if locator is None:
-            locator = BallLocator(calibration)
-        if view is not None:
-            locator = ViewLocator(locator, view)
-        safety = safety_config(policy, tilt_limit_rad)
-        # The device levels the plate on its own (watchdog, DISARM): it must know where level is.
-        link.configure(link_config_for(self.servo_map, safety.tilt_limit_rad,
-                                       config=link.config))
-        self.telemetry = TelemetryLog(self.out_dir / "telemetry.csv")
-        self.loop = ControlLoop(
-            camera=camera, locator=locator,
-            builder=make_builder(policy, calibration),
-            controller=policy.controller,
-            supervisor=SafetySupervisor(safety, policy.period_s),
-            tilt_to_servo=self.servo_map.tilt_to_servo, link=link,
-            config=LoopConfig(period_s=policy.period_s,
-                              camera_latency_s=self._camera_latency()),
-            telemetry=self.telemetry, truth=truth)
-        self.summary: dict[str, Any] | None = None
-
-    def _camera_latency(self) -> float:
-        # A synthetic frame is stamped with its exposure time; a real one when it arrived, so the
-        # estimator dates it back by the latency the policy was trained with.
-        return 0.0 if isinstance(self.camera, SyntheticCamera) else self.policy.assumed_latency_s
-
-    def __enter__(self) -> DeploySession:
-        try:
-            self.camera.open()
-            try:
-                self.link.connect()
-            except BaseException:
-                self.camera.close()
-                raise
-        except BaseException:
-            self.telemetry.discard()  # no header-only telemetry of a run that never started
-            raise
-        return self
-
-    def run(self, duration_s: float | None = None,
-            should_stop: Callable[[], bool] | None = None,
-            on_cycle: Callable[[CycleResult], None] | None = None) -> None:
-        """Run the loop (levels the plate at the end, also on Ctrl-C)."""
-        if self.view is not None:
-            on_cycle = self.view.wrap(on_cycle)
-        self.loop.run(duration_s, should_stop, on_cycle)
-
-    def __exit__(self, *exc: object) -> None:
-        try:
-            self.loop.level_plate()
-        finally:
-            self.link.close()
-            self.camera.close()
-            if self.view is not None:
-                self.view.close()
-            self.finish()
-
-    def finish(self, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-        """Close the telemetry, write summary.json and the plots; return the summary."""
-        path = self.telemetry.close()
-        columns = load_telemetry(path)
-        summary = summarize(columns, self.loop.scheduler.stats.deadline_misses,
-                            {"policy": self.policy.name, "period_s": self.policy.period_s,
-                             **(self.summary or {}), **(extra or {})},
-                            period_s=self.policy.period_s)
-        self.summary = summary
-        write_json_atomic(self.out_dir / "summary.json", summary)
-        if summary["cycles"]:
-            plot_telemetry(columns, self.out_dir, self.calibration.plate.plate_half_size_m)
-        return summary
 
 
 @dataclass(frozen=True)

@@ -426,7 +426,7 @@ class _ExcitationLog:
 def run_excitation(session: Any, config: ExcitationConfig, controller: ExcitationController,
                    on_start: Callable[[], None] | None = None,
                    extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Run the excitation on an open :class:`ballplate.deploy.cli.DeploySession`.
+    """Run the excitation on an open :class:`ballplate.deploy.session.DeploySession`.
 
     ``session.loop.controller`` must be ``controller``. ``on_start`` is called once the
     ball has first been seen (the demo lets a held ball go then). Writes ``excitation.csv`` and
@@ -537,7 +537,7 @@ def _session(calibration: Any, camera: Any, link: Any, out_dir: str | Path, peri
              truth: Callable[[], tuple[float, float] | None] | None = None
              ) -> tuple[Any, ExcitationController]:
     """A deploy session whose controller is the excitation (markers measured where present)."""
-    from ballplate.deploy.cli import DeploySession
+    from ballplate.deploy.session import DeploySession
     from ballplate.deploy.tracker import BallLocator
 
     policy = excitation_policy(period_s, tilt_limit_rad=tilt_limit_rad or 0.25)

@@ -2,11 +2,12 @@
 
 :func:`run_demo` starts the simulated device (``ballplate-device-sim``) as a separate process on a
 pseudo-terminal, points the synthetic camera at the world state it publishes, and runs the real
-deploy loop (:class:`ballplate.deploy.cli.DeploySession`: tracker, estimator, policy, supervisor,
-servo mapping, serial protocol) with the chosen policy. Balls are dropped at the starts of a
-seeded scenario set (:mod:`ballplate.deploy.demo.starts`), each is scored from the simulator's
-ground truth with the evaluation's definitions and the same starts are run in pure simulation
-(:mod:`ballplate.deploy.demo.compare`), so the sim-to-"real" gap is measured in the same run.
+deploy loop (:class:`ballplate.deploy.session.DeploySession`: tracker, estimator, policy,
+supervisor, servo mapping, serial protocol) with the chosen policy. Balls are dropped at the
+starts of a seeded scenario set (:mod:`ballplate.deploy.demo.starts`), each is scored from the
+simulator's ground truth with the evaluation's definitions and the same starts are run in pure
+simulation (:mod:`ballplate.deploy.demo.compare`), so the sim-to-"real" gap is measured in the
+same run.
 """
 
 from __future__ import annotations
@@ -29,8 +30,8 @@ from ballplate.deploy.demo.starts import demo_starts, device_episode
 from ballplate.deploy.demo.truth import TruthLocator, WorldTruth
 
 if TYPE_CHECKING:
-    from ballplate.deploy.cli import DeploySession
     from ballplate.deploy.loop import CycleResult
+    from ballplate.deploy.session import DeploySession
     from ballplate.firmware_protocol.device_sim import DeviceSimHandle
     from ballplate.sim.scenarios import Scenario, ScenarioSet
 
@@ -133,10 +134,10 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     """
     from ballplate.calibration.file import default_calibration
     from ballplate.deploy.camera import SyntheticCamera
-    from ballplate.deploy.cli import DeploySession, live_states
     from ballplate.deploy.link import SupervisedLink
     from ballplate.deploy.render import RenderConfig
     from ballplate.deploy.runtime import load_policy
+    from ballplate.deploy.session import DeploySession, live_states
     from ballplate.firmware_protocol.client import LinkConfig
     from ballplate.firmware_protocol.device_sim import (
         DeviceSimError,

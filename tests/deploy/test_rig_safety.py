@@ -14,9 +14,9 @@ from ballplate.calibration.file import default_calibration, save_calibration
 from ballplate.calibration.servo import ServoCalibration
 from ballplate.deploy import cli
 from ballplate.deploy.camera import SyntheticCamera
-from ballplate.deploy.cli import DeploySession
 from ballplate.deploy.link import SupervisedLink, link_config_for
 from ballplate.deploy.runtime import load_policy
+from ballplate.deploy.session import DeploySession
 from ballplate.deploy.telemetry import load_telemetry
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink
 from ballplate.firmware_protocol.device_sim import FaultConfig, start_device_sim
