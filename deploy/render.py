@@ -43,6 +43,12 @@ __all__ = ["FrameRenderer", "GroundTruth", "RenderConfig", "Scene"]
 
 _SHIFT = 4  # fixed-point bits for sub-pixel polygon vertices
 _SCALE = 1 << _SHIFT
+
+
+def _fill_polygon(img: np.ndarray, points: np.ndarray, color: Any,
+                  line_type: int = cv2.LINE_AA) -> None:
+    """Fill one polygon with sub-pixel vertices (``points`` in pixels, float)."""
+    cv2.fillPoly(img, [np.round(points * _SCALE).astype(np.int32)], color, line_type, _SHIFT)
 _SILHOUETTE_POINTS = 32
 
 
@@ -420,8 +426,7 @@ class FrameRenderer:
             self._draw_distractor(img, kind, spec, lit)
         pose = self.plate_pose(scene.tilt_rad)
         outline = self._project_plate_outline(pose, half_size_m=scene.plate_half_size_m)
-        cv2.fillPoly(img, [np.round(outline * _SCALE).astype(np.int32)], lit(cfg.plate_bgr),
-                     cv2.LINE_AA, _SHIFT)
+        _fill_polygon(img, outline, lit(cfg.plate_bgr))
         if self._marker_cells:
             self._draw_markers(img, pose, lit)
 
@@ -510,14 +515,11 @@ class FrameRenderer:
             self._draw_ball_lit(img, outline, center, radius_px, color * gain, gain, center_cam)
             return
         if not self.config.shading:
-            cv2.fillPoly(img, [np.round(outline * _SCALE).astype(np.int32)], lit(color),
-                         cv2.LINE_AA, _SHIFT)
+            _fill_polygon(img, outline, lit(color))
             return
-        cv2.fillPoly(img, [np.round(outline * _SCALE).astype(np.int32)], lit(color * 0.78),
-                     cv2.LINE_AA, _SHIFT)
+        _fill_polygon(img, outline, lit(color * 0.78))
         inner = center + (outline - center) * 0.8
-        cv2.fillPoly(img, [np.round(inner * _SCALE).astype(np.int32)], lit(color),
-                     cv2.LINE_AA, _SHIFT)
+        _fill_polygon(img, inner, lit(color))
         highlight = center + np.array([-0.3, -0.3]) * radius_px
         cv2.circle(img, tuple(int(v) for v in np.round(highlight * _SCALE)),
                    int(round(0.22 * radius_px * _SCALE)), lit(color * 0.65 + 255 * 0.35),
@@ -540,8 +542,7 @@ class FrameRenderer:
             return
         x0, y0, x1, y1 = box
         alpha = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        cv2.fillPoly(alpha, [np.round((outline - (x0, y0)) * _SCALE).astype(np.int32)], 255,
-                     cv2.LINE_AA, _SHIFT)
+        _fill_polygon(alpha, outline - (x0, y0), 255)
         ys, xs = np.mgrid[y0:y1, x0:x1].astype(np.float32)
         dx, dy = (xs - center[0]) / radius_px, (ys - center[1]) / radius_px
         rho = np.sqrt(dx * dx + dy * dy)
@@ -583,8 +584,7 @@ class FrameRenderer:
             return
         x0, y0, x1, y1 = box
         mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        cv2.fillPoly(mask, [np.round((pix - (x0, y0)) * _SCALE).astype(np.int32)], 255,
-                     cv2.LINE_AA, _SHIFT)
+        _fill_polygon(mask, pix - (x0, y0), 255)
         # Two box filters approximate the Gaussian at a fraction of its cost (sigma² = 2(w²-1)/12).
         w = max(1, int(round(math.sqrt(6 * sigma * sigma + 1))))
         soft = cv2.blur(cv2.blur(mask, (w, w)), (w, w)).astype(np.float32)
@@ -698,8 +698,7 @@ class FrameRenderer:
         if kind == "strip":
             rect, color = spec
             box = cv2.boxPoints(rect)
-            cv2.fillPoly(img, [np.round(box * _SCALE).astype(np.int32)], lit(color),
-                         cv2.LINE_AA, _SHIFT)
+            _fill_polygon(img, box, lit(color))
         elif kind == "specks":
             pts, color = spec
             for x, y, r in pts:
@@ -720,8 +719,7 @@ def _draw_shapes(target: np.ndarray, shapes: list[tuple[Any, ...]], color: Any,
     for shape in shapes:
         kind = shape[0]
         if kind == "poly":
-            cv2.fillPoly(target, [np.round((shape[1] - o) * _SCALE).astype(np.int32)], color,
-                         line_type, _SHIFT)
+            _fill_polygon(target, shape[1] - o, color, line_type)
         elif kind == "line":
             p0, p1 = (tuple(int(v) for v in np.round((p - o) * _SCALE)) for p in shape[1:3])
             cv2.line(target, p0, p1, color, max(1, int(round(shape[3]))), line_type, _SHIFT)
