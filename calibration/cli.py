@@ -30,6 +30,7 @@ from ballplate.calibration.errors import CalibrationError
 from ballplate.calibration.file import (
     SIM_BALL_RADIUS_M,
     SIM_PLATE_HALF_SIZE_M,
+    update_calibration_file,
     write_image_atomic,
 )
 from ballplate.calibration.guided_servo import guided_servo_over_link, guided_servo_procedure
@@ -75,23 +76,27 @@ def _camera_section(path: Path) -> CameraCalibration:
     return sections["camera"]
 
 
+def _write_section(path: str, name: str, value: Any) -> str:
+    """Put one section into the calibration file at ``path`` (the others kept); the line that
+    says so."""
+    update_calibration_file(path, **{name: value})
+    return f"{name} section written to {path}"
+
+
 def _cmd_camera(args: argparse.Namespace) -> int:
     from ballplate.calibration.camera import calibrate_camera, parse_pattern
-    from ballplate.calibration.file import update_calibration_file
 
     report = calibrate_camera(Path(args.images), parse_pattern(args.pattern),
                               args.square_mm / 1000.0, args.min_images, args.max_rms_px)
     print(report.summary())
     if not args.square_mm_given:
         print("note: --square-mm not given; 1 mm assumed (intrinsics do not depend on it)")
-    update_calibration_file(args.calibration, camera=report.calibration)
-    print(f"camera section written to {args.calibration}")
+    print(_write_section(args.calibration, "camera", report.calibration))
     return 0
 
 
 def _cmd_import_camera(args: argparse.Namespace) -> int:
     from ballplate.calibration.camera_formats import import_camera
-    from ballplate.calibration.file import update_calibration_file
 
     camera, fmt = import_camera(args.file)
     K = camera.camera_matrix
@@ -99,8 +104,7 @@ def _cmd_import_camera(args: argparse.Namespace) -> int:
           f"{camera.image_size[0]}x{camera.image_size[1]}, fx={K[0, 0]:.1f} fy={K[1, 1]:.1f} "
           f"cx={K[0, 2]:.1f} cy={K[1, 2]:.1f} px, {camera.dist_coeffs.size} distortion "
           f"coefficients")
-    update_calibration_file(args.calibration, camera=camera)
-    print(f"camera section written to {args.calibration}")
+    print(_write_section(args.calibration, "camera", camera))
     return 0
 
 
@@ -114,7 +118,6 @@ def _cmd_export_camera(args: argparse.Namespace) -> int:
 
 
 def _cmd_plate(args: argparse.Namespace) -> int:
-    from ballplate.calibration.file import update_calibration_file
     from ballplate.calibration.plate import calibrate_plate_aruco, calibrate_plate_corners
 
     camera = _camera_section(args.calibration)
@@ -146,8 +149,7 @@ def _cmd_plate(args: argparse.Namespace) -> int:
                                         args.pivot_height_m)
     print(f"plate pose found ({plate.method}), reprojection error {plate.reprojection_px:.2f} px;"
           f" camera {np.linalg.norm(plate.tvec_m):.3f} m from the plate centre")
-    update_calibration_file(args.calibration, plate=plate)
-    print(f"plate section written to {args.calibration}")
+    print(_write_section(args.calibration, "plate", plate))
     return 0
 
 
@@ -171,7 +173,7 @@ def _check_frames(patterns: Sequence[str]) -> list[str]:
 
 def _cmd_color(args: argparse.Namespace) -> int:
     from ballplate.calibration.color import color_range, sample_ball_pixels
-    from ballplate.calibration.file import read_sections, update_calibration_file
+    from ballplate.calibration.file import read_sections
 
     images = args.image or []
     where = args.point if args.point else args.region
@@ -217,8 +219,7 @@ def _cmd_color(args: argparse.Namespace) -> int:
         if len(misses) > 10:
             print(f"  ... and {len(misses) - 10} more")
     if images:
-        update_calibration_file(args.calibration, color=color)
-        print(f"color section written to {args.calibration}")
+        print(_write_section(args.calibration, "color", color))
     return 0
 
 
@@ -247,7 +248,6 @@ def _detect_in(paths: list[str], color: Any, sections: dict[str, Any]
 
 
 def _cmd_servo(args: argparse.Namespace) -> int:
-    from ballplate.calibration.file import update_calibration_file
     from ballplate.calibration.servo import ServoMap
 
     common: dict[str, object] = {}
@@ -280,8 +280,7 @@ def _cmd_servo(args: argparse.Namespace) -> int:
     print(f"servo map ({cal.mechanism}): ±{t:.2f} rad tilt -> servo 1 "
           f"{smap.tilt_to_servo(t, 0)[0]:+.1f}°/{smap.tilt_to_servo(-t, 0)[0]:+.1f}°, servo 2 "
           f"{smap.tilt_to_servo(0, t)[1]:+.1f}°/{smap.tilt_to_servo(0, -t)[1]:+.1f}°")
-    update_calibration_file(args.calibration, servo=cal)
-    print(f"servo section written to {args.calibration}")
+    print(_write_section(args.calibration, "servo", cal))
     return 0
 
 
