@@ -30,6 +30,30 @@ def _timings(fn, obs: np.ndarray, repeats: int) -> np.ndarray:
     return out / 1e3
 
 
+def _session(model: str):
+    """An onnxruntime session of ``model`` on one thread, as OnnxPolicy runs it."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    options.inter_op_num_threads = 1
+    return ort.InferenceSession(model, options, providers=["CPUExecutionProvider"])
+
+
+def _print_table(runners: list, repeats: int, base_name: str, width: int) -> None:
+    """Time each ``(name, fn, observations)`` and print median, p99 and the median's ratio to
+    the first runner's (the baseline, named ``base_name`` in the header)."""
+    rows = []
+    for name, fn, data in runners:
+        t = _timings(fn, data, repeats)
+        rows.append((name, float(np.median(t)), float(np.percentile(t, 99))))
+    base = rows[0][1]
+    label = f"median vs {base_name}"
+    print(f"{'runner':{width}s} {'median µs':>10s} {'p99 µs':>10s} {label:>{len(label) + 1}s}")
+    for name, med, p99 in rows:
+        print(f"{name:{width}s} {med:10.1f} {p99:10.1f} {base / med:{len(label)}.2f}×")
+
+
 def main(argv: list[str] | None = None) -> int:
     from ballplate.deploy.policy import OnnxPolicy, default_policy_path
 
@@ -39,7 +63,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     import onnx
-    import onnxruntime as ort
     import torch
     from ballplate.training.symmetry import mirror_group
     from onnx import numpy_helper
@@ -93,10 +116,7 @@ def main(argv: list[str] | None = None) -> int:
             action = (torch.tanh(mean) * action_signs_t).mean(0) * bound
             return action.clamp(-bound, bound).numpy()
 
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = 1
-    options.inter_op_num_threads = 1
-    session = ort.InferenceSession(args.model, options, providers=["CPUExecutionProvider"])
+    session = _session(args.model)
 
     def ort_run(obs: np.ndarray) -> np.ndarray:
         return session.run(["action"], {"obs": obs[None]})[0][0]
@@ -109,19 +129,12 @@ def main(argv: list[str] | None = None) -> int:
         if diff > 1e-5:
             raise SystemExit(f"{name} disagrees with torch by {diff:.2e}: not the same policy")
 
-    rows = []
-    for name, fn in (("torch eager (inference_mode)", torch_act),
-                     ("onnxruntime sess.run", ort_run),
-                     ("OnnxPolicy.act (I/O binding)", policy.act),
-                     ("numpy matmuls", numpy_act)):
-        t = _timings(fn, obs, args.repeats)
-        rows.append((name, float(np.median(t)), float(np.percentile(t, 99))))
-    base = rows[0][1]
     print(f"one observation, 1 thread, {args.repeats} calls each, model {args.model}"
           f"{' (mirror-symmetric: 4 images per call)' if symmetric else ''}")
-    print(f"{'runner':32s} {'median µs':>10s} {'p99 µs':>10s} {'median vs torch':>16s}")
-    for name, med, p99 in rows:
-        print(f"{name:32s} {med:10.1f} {p99:10.1f} {base / med:15.2f}×")
+    _print_table([("torch eager (inference_mode)", torch_act, obs),
+                  ("onnxruntime sess.run", ort_run, obs),
+                  ("OnnxPolicy.act (I/O binding)", policy.act, obs),
+                  ("numpy matmuls", numpy_act, obs)], args.repeats, "torch", 32)
     return 0
 
 
@@ -129,12 +142,8 @@ def _bench_contract_v2(policy, args) -> int:
     """A contract-v2 model (e.g. the LQR blend, whose graph also computes the LQR): the plain
     actor rebuilds above do not apply; time onnxruntime on the 12 values against the runner,
     which builds them from the 8-value observation (ObservationMemory) and runs the graph."""
-    import onnxruntime as ort
 
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = 1
-    options.inter_op_num_threads = 1
-    session = ort.InferenceSession(args.model, options, providers=["CPUExecutionProvider"])
+    session = _session(args.model)
     rng = np.random.default_rng(0)
     scale = np.array([0.1, 0.1, 0.02, 0.3, 0.3, 0.01, 0.05, 0.05], dtype=np.float32)
     obs = (rng.uniform(-1.0, 1.0, (1000, 8)) * scale).astype(np.float32)
@@ -144,17 +153,11 @@ def _bench_contract_v2(policy, args) -> int:
     def ort_run(o12: np.ndarray) -> np.ndarray:
         return session.run(["action"], {"obs": o12[None]})[0][0]
 
-    rows = []
-    for name, fn, data in (("onnxruntime sess.run (12 values)", ort_run, ext),
-                           ("OnnxPolicy.act (memory + binding)", policy.act, obs)):
-        t = _timings(fn, data, args.repeats)
-        rows.append((name, float(np.median(t)), float(np.percentile(t, 99))))
-    base = rows[0][1]
     print(f"one observation, 1 thread, {args.repeats} calls each, model {args.model} "
           f"(contract {policy.contract})")
-    print(f"{'runner':36s} {'median µs':>10s} {'p99 µs':>10s} {'median vs sess.run':>19s}")
-    for name, med, p99 in rows:
-        print(f"{name:36s} {med:10.1f} {p99:10.1f} {base / med:18.2f}×")
+    _print_table([("onnxruntime sess.run (12 values)", ort_run, ext),
+                  ("OnnxPolicy.act (memory + binding)", policy.act, obs)], args.repeats,
+                 "sess.run", 36)
     return 0
 
 
