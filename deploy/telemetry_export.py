@@ -74,13 +74,19 @@ def _cell(value: Any) -> Any:
     return int(number) if number.is_integer() else number
 
 
+def _object_schema(title: str, types: dict[str, str], description: str) -> dict[str, Any]:
+    """A JSON Schema of an object whose fields have the given types (each may also be null)."""
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
+            "type": "object", "description": description,
+            "properties": {name: {"type": [kind, "null"]} for name, kind in types.items()}}
+
+
 def _schema(columns: dict[str, np.ndarray]) -> dict[str, Any]:
-    properties = {name: {"type": ["string", "null"] if values.dtype == object
-                         else ["number", "null"]}
-                  for name, values in columns.items()}
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
-            "title": TELEMETRY_SCHEMA, "type": "object", "properties": properties,
-            "description": "One control cycle of the ballplate deploy loop (telemetry.csv)"}
+    return _object_schema(
+        TELEMETRY_SCHEMA,
+        {name: "string" if values.dtype == object else "number"
+         for name, values in columns.items()},
+        "One control cycle of the ballplate deploy loop (telemetry.csv)")
 
 
 def _read_summary(path: Path) -> dict[str, Any] | None:
@@ -114,10 +120,9 @@ def _json_type(value: Any) -> str:
 def _summary_schema(summary: dict[str, Any]) -> dict[str, Any]:
     """The run summary's schema: each top-level key with the type it has (or null), so
     Foxglove's message-path completion offers them."""
-    properties = {key: {"type": [_json_type(value), "null"]} for key, value in summary.items()}
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
-            "title": SUMMARY_SCHEMA, "type": "object", "properties": properties,
-            "description": "The run's summary.json (ballplate-deploy or ballplate-demo)"}
+    return _object_schema(SUMMARY_SCHEMA,
+                          {key: _json_type(value) for key, value in summary.items()},
+                          "The run's summary.json (ballplate-deploy or ballplate-demo)")
 
 
 def export_mcap(run_dir: str | Path, output: str | Path | None = None) -> Path:

@@ -39,9 +39,13 @@ def node() -> str:
     return node
 
 
-def open_in_foxglove_reader(node: str, path: Path) -> dict:
-    done = subprocess.run([node, str(FOXGLOVE / "open_mcap.cjs"), str(path)], cwd=FOXGLOVE,
+def run_foxglove_reader(node: str, path: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([node, str(FOXGLOVE / "open_mcap.cjs"), str(path)], cwd=FOXGLOVE,
                           capture_output=True, text=True, timeout=120)
+
+
+def open_in_foxglove_reader(node: str, path: Path) -> dict:
+    done = run_foxglove_reader(node, path)
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout)
 
@@ -83,6 +87,5 @@ def test_a_truncated_file_is_refused_by_the_reader(tmp_path: Path, node: str) ->
     out = export_mcap(run)
     data = out.read_bytes()
     out.write_bytes(data[: len(data) // 2])
-    done = subprocess.run([node, str(FOXGLOVE / "open_mcap.cjs"), str(out)], cwd=FOXGLOVE,
-                          capture_output=True, text=True, timeout=120)
+    done = run_foxglove_reader(node, out)
     assert done.returncode == 1 and "cannot open" in done.stderr
