@@ -29,6 +29,18 @@ __all__ = ["OutputPathError", "open_append", "prepare_output_dir", "save_figure_
            "write_atomic", "write_bytes_atomic", "write_json_atomic", "write_text_atomic"]
 
 
+def _umask() -> int:
+    # os.umask can only be read by setting it, which for a moment changes it for every thread
+    # of the process: read it once, at import, before a loop or a camera thread runs.
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return umask
+
+
+_FILE_MODE = 0o666 & ~_umask()
+"""The mode ``open()`` gives a new file (``mkstemp`` makes it private, 0600)."""
+
+
 class OutputPathError(ValueError):
     """An output path that cannot or must not be written (a user's mistake: exit 2)."""
 
@@ -99,9 +111,7 @@ def write_atomic(path: str | os.PathLike[str], write: Callable[[str], None]) -> 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.fchmod(fd, 0o666 & ~umask)
+    os.fchmod(fd, _FILE_MODE)
     os.close(fd)
     try:
         write(tmp)
