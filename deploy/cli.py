@@ -40,9 +40,6 @@ from ballplate.command import EXIT_FAILURE, UsageError, run_command
 
 __all__ = ["DeployConfig", "DeploySession", "live_states", "main"]  # the session re-exported
 
-log = logging.getLogger("ballplate.deploy")
-
-
 @dataclass(frozen=True)
 class DeployConfig:
     """What ``ballplate-deploy`` runs: the one declaration of its options."""

@@ -6,7 +6,6 @@ that makes a dead simulated device's last scene read as no scene. ``ballplate-de
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,8 +23,6 @@ from ballplate.deploy.tracker import BallLocator
 from ballplate.deploy.view import LiveView, ViewLocator
 
 __all__ = ["WORLD_STALE_S", "DeploySession", "live_states"]
-
-log = logging.getLogger(__name__)
 
 WORLD_STALE_S = 0.5
 """A world state older than this is a scene nobody simulates any more (the device is gone)."""
