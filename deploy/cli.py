@@ -40,6 +40,7 @@ from ballplate.command import EXIT_FAILURE, UsageError, run_command
 
 __all__ = ["DeployConfig", "DeploySession", "live_states", "main"]  # the session re-exported
 
+
 @dataclass(frozen=True)
 class DeployConfig:
     """What ``ballplate-deploy`` runs: the one declaration of its options."""
