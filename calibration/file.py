@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -192,20 +191,17 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
     of this user's (never through a symlink at ``path``: the link itself is replaced).
 
     Raises:
-        CalibrationFileError: the folder cannot be created, or belongs to another user.
+        CalibrationFileError: the folder cannot be created or written, is a file, or belongs
+            to another user.
         OSError: the file cannot be written (the old one is left as it was).
     """
     path = Path(path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise CalibrationFileError(f"cannot create the folder of {path} ({exc.strerror or exc}); "
-                                   f"choose a folder you can write") from exc
-    owner = path.parent.stat().st_uid
-    if hasattr(os, "geteuid") and owner != os.geteuid():
-        # Another user could swap the file for a link between our write and a rig's read.
-        raise CalibrationFileError(f"{path.parent} is a folder of another user (uid {owner}): "
-                                   f"keep the calibration in a folder of your own")
+        # Another user's folder: that user could swap the file for a link between our write
+        # and a rig's read.
+        atomic.prepare_output_dir(path.parent, what="calibration folder")
+    except atomic.OutputPathError as exc:
+        raise CalibrationFileError(str(exc)) from None
     atomic.write_bytes_atomic(path, data)
 
 

@@ -146,3 +146,23 @@ def test_corrupted_files_never_crash_or_load_wrong(tmp_path: Path, data) -> None
         return
     # A corruption that still loads must have produced a valid calibration (e.g. a digit changed).
     assert cal.camera.camera_matrix[0, 0] > 0 and cal.plate.ball_radius_m > 0
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to make a folder of another user")
+def test_a_calibration_is_not_written_into_another_users_folder(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    os.chown(shared, 12345, 12345)
+    not_a_folder = tmp_path / "file"
+    not_a_folder.write_text("")
+    for target, says in ((shared / "rig.json", "another user"),
+                         (not_a_folder / "rig.json", "not a folder")):
+        done = subprocess.run([sys.executable, "-m", "ballplate.calibration.cli", "default",
+                               "-o", str(target)], capture_output=True, text=True)
+        assert done.returncode == 2, done.stderr
+        assert says in done.stderr and "Traceback" not in done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1
+    assert list(shared.iterdir()) == []
