@@ -4,7 +4,7 @@ A reader (or a crash) never sees half a file: it sees the old one or the new one
 implementation for every file the toolkit writes whole: JSON summaries, PNG figures, the
 calibration file, checkpoints, ONNX models, MCAP logs, the protocol's vector file. It lives at the
 import root so that ``calibration`` and ``firmware_protocol`` use it without importing ``deploy``
-(``ballplate.deploy.atomic`` re-exports it). The file gets the mode ``open()`` would give it (the
+(``ballplate.atomic`` re-exports it). The file gets the mode ``open()`` would give it (the
 umask's), not ``mkstemp``'s private 0600.
 
 The temporary file is created with ``O_EXCL`` under a random name and ``os.replace`` replaces a

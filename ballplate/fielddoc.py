@@ -9,7 +9,7 @@ CleanRL's ``tyro.cli(Args)`` reads)::
 Python keeps no such docstring at run time, so :func:`field_docs` reads the class's source with
 :mod:`ast`; the command-line parsers take their ``--help`` text from it, and a config field and its
 flag are documented once. It lives in the root package, beside :mod:`ballplate.command`, because
-the commands of every package use it (``ballplate.deploy.fielddoc`` re-exports it).
+the commands of every package use it (``ballplate.fielddoc`` re-exports it).
 """
 
 from __future__ import annotations

@@ -28,13 +28,13 @@ import sys
 import time
 
 from ballplate.firmware_protocol import codec
-from ballplate.firmware_protocol.avr import (
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
+from ballplate.simulated.avr import (
     MCU_HZ,
     AvrMcu,
     build_firmware,
     missing_tools,
 )
-from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 
 
 class Bench:

@@ -32,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 def bare_pipeline_ms(frames: list[np.ndarray], repeats: int = 3) -> np.ndarray:
     """Per-frame ms of threshold+moments, one ONNX inference and one set-point write."""
     import cv2
+
     from ballplate.calibration.file import default_calibration
     from ballplate.deploy.policy import OnnxPolicy, default_policy_path
     from ballplate.firmware_protocol import codec
@@ -84,8 +85,8 @@ def main() -> int:
     p.add_argument("--out", default="runs/bench_deploy")
     args = p.parse_args()
 
-    from ballplate.deploy.demo import DemoConfig, run_demo
     from ballplate.deploy.telemetry import load_telemetry
+    from ballplate.simulated.demo import DemoConfig, run_demo
 
     episodes = max(1, int(args.seconds // 10))
     summary = run_demo(DemoConfig(controller=args.controller, episodes=episodes,
@@ -97,8 +98,8 @@ def main() -> int:
     compute = cols["compute_ms"][np.isfinite(cols["compute_ms"])]
 
     from ballplate.calibration.file import default_calibration
-    from ballplate.deploy.render import FrameRenderer
-    from ballplate.firmware_protocol.world_state import WorldState
+    from ballplate.simulated.render import FrameRenderer
+    from ballplate.simulated.world_state import WorldState
 
     renderer = FrameRenderer(default_calibration())
     rng = np.random.default_rng(0)

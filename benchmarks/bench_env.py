@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ballplate.deploy.observation import ObservationBuilder  # noqa: E402
+from ballplate.observation import ObservationBuilder  # noqa: E402
 from ballplate.sim.env import BallPlateEnv  # noqa: E402
 
 

@@ -1,7 +1,7 @@
 """Evaluation on 2 Ray workers against one worker (``ballplate-eval --workers 1``), in one run.
 
 Baseline: :func:`ballplate.sim.evaluate.evaluate` in this process, the path of ``--workers 1``.
-Measured: the same episodes on ``--workers`` Ray actors (:class:`ballplate.sim.distributed.
+Measured: the same episodes on ``--workers`` Ray actors (:class:`ballplate.training.distributed.
 EvalPool`) on a local Ray started here with as many CPUs. Each repeat times the baseline and the
 pool back to back and checks that both gave the same episodes, number for number. The start-up
 of Ray and of the workers (once per ``ballplate-eval`` command without ``--address``; nothing
@@ -23,9 +23,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ballplate.sim.distributed import EvalPool, ray_session  # noqa: E402
-from ballplate.sim.evaluate import evaluate, load_controller  # noqa: E402
+from ballplate.sim.evaluate import evaluate  # noqa: E402
 from ballplate.sim.scenarios import make_scenarios  # noqa: E402
+from ballplate.training.distributed import EvalPool, ray_session  # noqa: E402
+from ballplate.training.loading import load_controller  # noqa: E402
 
 
 def load() -> str:

@@ -71,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="fit the runs already in --out (completed excitations) again instead of "
                         "recording new ones (the same truths: the same --seed)")
     args = p.parse_args(argv)
-    from ballplate.deploy.excite import ExcitationConfig, ExcitationError, demo_excitation
-    from ballplate.deploy.identify import fit_run, fitted_document, load_run
+    from ballplate.identify.excite import ExcitationConfig, ExcitationError, demo_excitation
+    from ballplate.identify.fit import fit_run, fitted_document, load_run
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def draw_truth_centre() -> dict:
     """The rig preset's centre (what one would assume without identification)."""
-    from ballplate.deploy.excite import device_truth
+    from ballplate.identify.excite import device_truth
 
     return device_truth({}).to_dict()
 

@@ -64,8 +64,9 @@ def main(argv: list[str] | None = None) -> int:
 
     import onnx
     import torch
-    from ballplate.training.symmetry import mirror_group
     from onnx import numpy_helper
+
+    from ballplate.training.symmetry import mirror_group
 
     torch.set_num_threads(1)
     policy = OnnxPolicy(args.model)

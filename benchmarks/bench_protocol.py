@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from ballplate.firmware_protocol import codec  # noqa: E402
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink  # noqa: E402
-from ballplate.firmware_protocol.device_sim import start_device_sim  # noqa: E402
+from ballplate.simulated.device_sim import start_device_sim  # noqa: E402
 
 
 def _per_call_us(fn, n: int) -> float:

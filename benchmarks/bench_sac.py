@@ -33,9 +33,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def sb3_model(cfg, seed: int):
     import torch
-    from ballplate.training.envs import make_env
     from stable_baselines3 import SAC
     from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from ballplate.training.envs import make_env
 
     venv = DummyVecEnv([lambda: make_env(cfg, 1.0) for _ in range(cfg.num_envs)])
     venv.seed(seed)

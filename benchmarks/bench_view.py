@@ -26,8 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ballplate.deploy.demo import DemoConfig, run_demo  # noqa: E402
-
+from ballplate.simulated.demo import DemoConfig, run_demo  # noqa: E402
 from tests.deploy import _browser  # noqa: E402
 
 
@@ -87,6 +86,7 @@ def loop_side_cost(n: int = 2000) -> tuple[float, float]:
     """What the loop itself spends on the view: one row per cycle, one 640x480 frame copy per
     frame period (median microseconds per call)."""
     import numpy as np
+
     from ballplate.deploy.view import LiveView
 
     image = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)

@@ -34,8 +34,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ballplate.calibration.color import calibrate_color  # noqa: E402
 from ballplate.calibration.file import default_calibration  # noqa: E402
 from ballplate.calibration.plate import plate_rotation  # noqa: E402
-from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene  # noqa: E402
-from ballplate.deploy.tracker import BallLocator, RadiusModel, detect_ball  # noqa: E402
+from ballplate.calibration.tracker import BallLocator, RadiusModel, detect_ball  # noqa: E402
+from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene  # noqa: E402
 
 ROBUST = RenderConfig(noise_std=4.0, gain_range=(0.6, 1.3), gradient_levels=35.0,
                       exposure_s=0.008, distractors=5, occlusion_fraction=(0.0, 0.35), seed=7)

@@ -10,8 +10,8 @@ import sys
 import time
 
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink
-from ballplate.firmware_protocol.device_sim import FaultConfig, start_device_sim
 from ballplate.firmware_protocol.errors import ProtocolError
+from ballplate.simulated.device_sim import FaultConfig, start_device_sim
 
 
 def main(tries: int = 15) -> None:

@@ -7,9 +7,9 @@ written, the device process's memory before and after, whether it still answers 
 from __future__ import annotations
 
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink
-from ballplate.firmware_protocol.device_sim import start_device_sim
-from ballplate.firmware_protocol.device_sim.testing import flood_pty, rss_kib
 from ballplate.firmware_protocol.errors import ProtocolError
+from ballplate.simulated.device_sim import start_device_sim
+from ballplate.simulated.device_sim.testing import flood_pty, rss_kib
 
 
 def rss_mib(pid: int) -> float:

@@ -1,7 +1,7 @@
 """Camera intrinsics and lens distortion from photographs of a chessboard.
 
 The model is OpenCV's pinhole camera with radial and tangential distortion (k1, k2, p1, p2, k3),
-the same model the synthetic camera renders through (:mod:`ballplate.deploy.render`), so a
+the same model the synthetic camera renders through (:mod:`ballplate.simulated.render`), so a
 calibration of the
 simulated rig and of a real camera are interchangeable.
 """
@@ -16,6 +16,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 from ballplate.calibration.values import number, numbers
 

@@ -25,6 +25,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+
 from ballplate.calibration.camera import CameraCalibration
 from ballplate.calibration.errors import CalibrationFileError
 from ballplate.calibration.file import write_text_atomic

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
 from ballplate.calibration.errors import CalibrationError
 from ballplate.calibration.file import (
     SIM_BALL_RADIUS_M,
@@ -36,7 +37,6 @@ from ballplate.calibration.file import (
 from ballplate.calibration.guided_servo import guided_servo_over_link, guided_servo_procedure
 from ballplate.calibration.plate import ArucoLayout, ArucoMarker, PlateCalibration
 from ballplate.calibration.servo import MECHANISMS, LinkageGeometry, ServoCalibration
-
 from ballplate.command import run_command
 from ballplate.fielddoc import field_help
 
@@ -232,7 +232,7 @@ def _detect_in(paths: list[str], color: Any, sections: dict[str, Any]
     from dataclasses import replace
 
     from ballplate.calibration.file import default_calibration
-    from ballplate.deploy.tracker import BallLocator, TrackerConfig, detect_ball
+    from ballplate.calibration.tracker import BallLocator, TrackerConfig, detect_ball
 
     if "camera" in sections and "plate" in sections:
         cal = replace(default_calibration(), camera=sections["camera"], plate=sections["plate"],

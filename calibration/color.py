@@ -16,6 +16,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 from ballplate.calibration.values import numbers
 

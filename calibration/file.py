@@ -22,13 +22,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ballplate import atomic
 from ballplate.calibration.camera import CameraCalibration
 from ballplate.calibration.color import ColorCalibration
 from ballplate.calibration.errors import CalibrationError, CalibrationFileError
 from ballplate.calibration.plate import ArucoLayout, PlateCalibration, look_at_pose
 from ballplate.calibration.servo import ServoCalibration, ServoMap
-
-from ballplate import atomic
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "SECTIONS", "Calibration", "default_calibration",
            "load_calibration", "read_sections", "save_calibration", "update_calibration_file",

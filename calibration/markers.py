@@ -8,7 +8,7 @@
   (``ballplate-calibrate plate --click``).
 
 Each returns its image or points; the command writes and prints. The renderer of the synthetic
-frame lives in ``ballplate.deploy.render`` and is imported only when a frame is drawn (the
+frame lives in ``ballplate.simulated.render`` and is imported only when a frame is drawn (the
 calibration package itself never imports ``deploy``, which imports it).
 """
 
@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
+
 from ballplate.calibration.errors import CalibrationError
 from ballplate.calibration.plate import ArucoLayout, plate_rotation
 
@@ -65,12 +66,12 @@ def synthetic_frame(calibration: Calibration, tilt_rad: tuple[float, float],
     The plate tilted by ``tilt_rad`` (θx, θy), the ball (unless ``ball`` is false) resting at
     ``ball_xy_m`` on it (plate frame); ``realistic`` adds shading, highlight, shadow, noise,
     uneven light and JPEG (``RenderConfig.realistic``), ``gain`` fixes the lighting gain. The
-    truth (``ballplate.deploy.render``'s) says where the ball's centre is in the image.
+    truth (``ballplate.simulated.render``'s) says where the ball's centre is in the image.
 
     Raises:
         CalibrationError: a ``gain`` the renderer refuses (named as the command's ``--gain``).
     """
-    from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
+    from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene
 
     r = calibration.plate.ball_radius_m
     position = plate_rotation(*tilt_rad) @ np.array([ball_xy_m[0], ball_xy_m[1], r])

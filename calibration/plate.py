@@ -4,7 +4,7 @@ The plate calibration is the pose of the camera relative to the level plate (the
 at the centre of the plate's top surface, z up), found with ``cv2.solvePnP`` from the four plate
 corners (given or clicked) or from ArUco markers at known places on the plate. With the tilt
 ``(θx, θy)`` the plate's pose in the camera follows from the joint model of
-:func:`ballplate.deploy.observation.plate_rotation` (rotation about a pivot ``pivot_height_m``
+:func:`ballplate.observation.plate_rotation` (rotation about a pivot ``pivot_height_m``
 above the
 surface centre; 0 when the joint axes lie in the top surface); with ArUco markers the pose can
 instead be measured in every frame.
@@ -24,6 +24,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+
 from ballplate.calibration.camera import CameraCalibration
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 from ballplate.calibration.values import number, numbers

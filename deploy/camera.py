@@ -3,35 +3,33 @@
 - :class:`OpenCVCamera`: a USB camera (device index) or a stream / file (URL or path) through
   ``cv2.VideoCapture``. A background thread reads continuously, so the driver's buffer never holds
   stale frames; the loop gets the newest one, stamped with ``time.monotonic()`` on arrival.
-- :class:`SyntheticCamera`: renders the newest simulated world state (any object with the
-  ``WorldState`` fields, from a callable) at a fixed frame rate through the calibration's camera
-  model (:mod:`ballplate.deploy.render`); the frame's time is the state's physics time. It draws
-  when the caller asks, or with ``threaded=True`` on a thread of its own at its frame rate (for
-  the realistic frames, which take ~4 ms to draw).
+- camera sources that other packages plug in under a name (:func:`camera_plugins`, the
+  ``ballplate.cameras`` entry-point group): the simulated rig's ``sim`` camera
+  (:class:`ballplate.simulated.camera.SyntheticCamera`) is one. The rig path never imports them;
+  :func:`open_camera` loads one only when ``--camera`` names it.
 
-Both are context managers (``with OpenCVCamera(0) as cam: ...``). ``read_latest`` never returns the
-same frame twice: ``None`` means "nothing new yet" (or nothing at all); a camera that fails to open
-or never delivers a first frame raises :class:`CameraError`.
+Cameras are context managers (``with OpenCVCamera(0) as cam: ...``). ``read_latest`` never
+returns the same frame twice: ``None`` means "nothing new yet" (or nothing at all); a camera that
+fails to open or never delivers a first frame raises :class:`CameraError`.
 """
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from importlib.metadata import entry_points
 from typing import Any, Generic, TypeVar
 
 import cv2
 import numpy as np
-from ballplate.calibration.file import Calibration
-from ballplate.deploy.render import FrameRenderer, GroundTruth, RenderConfig, Scene
 
-__all__ = ["Camera", "CameraError", "CameraNotOpenError", "Frame", "LatestFrame", "OpenCVCamera",
-           "SyntheticCamera"]
+from ballplate.calibration.file import Calibration
+
+__all__ = ["CAMERA_PLUGIN_GROUP", "Camera", "CameraError", "CameraNotOpenError", "CameraPlugin",
+           "Frame", "LatestFrame", "OpenCVCamera", "camera_plugins", "open_camera"]
 
 T = TypeVar("T")
 
@@ -146,6 +144,11 @@ class LatestFrame(Generic[T]):
 
 class Camera(ABC):
     """A frame source with ``open``, ``close`` and ``read_latest``; a context manager."""
+
+    stamps_exposure: bool = False
+    """Whether a frame's ``t_s`` is already the moment the scene looked like that (a simulated
+    camera's physics time), so the estimator dates nothing back; a real camera stamps arrival,
+    and the policy's ``assumed_latency_s`` dates it back."""
 
     @abstractmethod
     def open(self) -> None:
@@ -273,147 +276,35 @@ class OpenCVCamera(Camera):
             self._cap = None
 
 
-class SyntheticCamera(Camera):
-    """Renders the newest world state at ``fps`` frames per second.
+CAMERA_PLUGIN_GROUP = "ballplate.cameras"
+"""The entry-point group under which other packages offer camera sources by name."""
 
-    ``state_source`` returns the newest state (an object with the ``WorldState`` fields) or None
-    when there is none yet; ``ballplate.firmware_protocol.world_state.WorldStateReader(path).read``
-    is one.
-    Frames are rendered on demand in the caller's thread (about 1 ms), at most one per frame
-    period; the frame's ``t_s`` is the state's ``t_s`` (physics time, ``time.monotonic()`` clock).
-    Motion blur uses the ball velocity from the last two states. ``latency_s`` delays what the
-    camera shows, as a real camera's exposure and transfer do: each frame shows the newest state
-    at least that old (the states are sampled whenever ``read_latest`` is called, so call it at
-    least at the frame rate).
+CameraPlugin = Callable[[Calibration, Mapping[str, Any]], Camera]
+"""A plugged-in camera source: ``factory(calibration, options) -> Camera`` (``options`` holds
+the command's camera options, e.g. ``world_state``)."""
+
+
+def camera_plugins() -> dict[str, Any]:
+    """The camera sources installed under :data:`CAMERA_PLUGIN_GROUP`, by name (not loaded)."""
+    return {ep.name: ep for ep in entry_points(group=CAMERA_PLUGIN_GROUP)}
+
+
+def open_camera(spec: str, calibration: Calibration,
+                options: Mapping[str, Any] | None = None) -> Camera:
+    """A camera from ``--camera``: a plugged-in source's name (``sim``), a device index, or a
+    URL/path for OpenCV.
+
+    Raises:
+        ValueError: the plugged-in source refuses its options (the message names them).
+        CameraError: the plugged-in source cannot be loaded.
     """
-
-    def __init__(self, calibration: Calibration, state_source: Callable[[], Any | None],
-                 fps: float = 100.0, render_config: RenderConfig | None = None,
-                 clock: Callable[[], float] = time.monotonic, latency_s: float = 0.0,
-                 threaded: bool = False) -> None:
-        if not (math.isfinite(fps) and 0 < fps <= 1000):
-            raise ValueError(f"SyntheticCamera fps must be in (0, 1000], got {fps!r}")
-        if not (math.isfinite(latency_s) and 0 <= latency_s <= 1):
-            raise ValueError(f"SyntheticCamera latency_s must be in [0, 1] s, got {latency_s!r}")
-        self.latency_s = float(latency_s)
-        self._history: deque[tuple[float, Any]] = deque()
-        self.calibration = calibration
-        self.state_source = state_source
-        self.period_s = 1.0 / fps
-        self.renderer = FrameRenderer(calibration, render_config)
-        self.clock = clock
-        self._open = False
-        self._next_due = -math.inf
-        self._index = 0
-        self._previous: tuple[float, np.ndarray] | None = None
-        self.last_truth: GroundTruth | None = None
-        """Ground truth of the last frame returned (for tests and benchmarks)."""
-        self.threaded = threaded
-        """Render on a thread of the camera's own at ``fps`` (as a real camera exposes on its
-        own clock) instead of in the caller's thread when it asks."""
-        self._thread: threading.Thread | None = None
-        self._frames: LatestFrame[tuple[Frame, GroundTruth]] = LatestFrame(
-            "synthetic camera thread", lambda got: got[0].index)
-
-    @property
-    def is_open(self) -> bool:
-        return self._open
-
-    def open(self) -> None:
-        if self._open:
-            return
-        self._open = True
-        self._next_due = -math.inf
-        if self.threaded:
-            self._frames.restart()
-            self._thread = threading.Thread(target=self._run, name="synthetic-camera",
-                                            daemon=True)
-            self._thread.start()
-
-    def close(self) -> None:
-        self._open = False
-        if self._thread is not None:
-            self._frames.wake()
-            self._thread.join(timeout=2.0)
-            self._thread = None
-
-    def _run(self) -> None:
-        """The camera's own clock: one frame per period, the newest kept for the reader."""
+    plugins = camera_plugins()
+    if spec in plugins:
         try:
-            while self._open:
-                now = self.clock()
-                if now < self._next_due:
-                    time.sleep(min(self._next_due - now, 0.05))
-                    continue
-                got = self._capture(now, now + self.period_s)
-                if got is not None:
-                    self._frames.put(got)
-        except BaseException as exc:  # surfaced to the caller by read_latest
-            self._frames.fail(exc)
-
-    def _sample(self, now: float) -> Any | None:
-        """The state to show now: the newest one, or the newest at least ``latency_s`` old."""
-        state = self.state_source()
-        if self.latency_s == 0 or state is None:
-            return state
-        t = getattr(state, "t_s", None)
-        if not self._history or (isinstance(t, (int, float)) and t > self._history[-1][0]):
-            self._history.append((float(t) if isinstance(t, (int, float)) else now, state))
-        chosen = None
-        while self._history and self._history[0][0] <= now - self.latency_s + 1e-9:
-            chosen = self._history.popleft()
-        if chosen is not None:
-            self._history.appendleft(chosen)  # stays the answer until a newer one is old enough
-            return chosen[1]
-        return None
-
-    def read_latest(self, timeout_s: float = 0.0) -> Frame | None:
-        if not self._open:
-            raise CameraNotOpenError("synthetic camera is not open: call open() or use it in a "
-                                     "with-block")
-        if self.threaded:
-            got = self._frames.take(timeout_s)
-            if got is None:
-                return None
-            self.last_truth = got[1]
-            return got[0]
-        now = self.clock()
-        if now < self._next_due:
-            wait = self._next_due - now
-            if wait > timeout_s:
-                return None
-            time.sleep(wait)
-            now = self.clock()
-        got = self._capture(now, now + max(0.0, timeout_s))
-        if got is None:
-            return None
-        self.last_truth = got[1]
-        return got[0]
-
-    def _capture(self, now: float, deadline: float) -> tuple[Frame, GroundTruth] | None:
-        """Sample the state to show now (waiting until ``deadline`` for one) and render it."""
-        state = self._sample(now)
-        while state is None and self.clock() < deadline:
-            time.sleep(min(0.001, self.period_s))
-            state = self._sample(self.clock())
-        if state is None:
-            return None
-        # Keep the k/fps cadence; after a stall of more than a period, restart it from now.
-        due = self._next_due + self.period_s if math.isfinite(self._next_due) else -math.inf
-        self._next_due = due if due > now else now + self.period_s
-        try:
-            t_s = float(state.t_s)
-            position = np.asarray(state.ball_position_world_m, dtype=float).reshape(3)
-            velocity = None
-            if self._previous is not None and t_s > self._previous[0]:
-                velocity = (position - self._previous[1]) / (t_s - self._previous[0])
-                if not np.all(np.abs(velocity) < 20):
-                    velocity = None  # a new drop: the ball jumped
-            self._previous = (t_s, position)
-            scene = Scene.of(state, velocity)
-        except (AttributeError, TypeError, ValueError) as exc:
-            raise CameraError(f"the world state cannot be rendered: {exc}") from exc
-        image, truth = self.renderer.render(scene)
-        frame = Frame(image, t_s if math.isfinite(t_s) else now, self._index)
-        self._index += 1
-        return frame, truth
+            factory: CameraPlugin = plugins[spec].load()
+        except ImportError as exc:
+            raise CameraError(f"camera source {spec!r} cannot be loaded ({exc}); reinstall "
+                              f"ballplate") from exc
+        return factory(calibration, dict(options or {}))
+    source: int | str = int(spec) if spec.isdigit() else spec
+    return OpenCVCamera(source)

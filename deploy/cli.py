@@ -21,24 +21,22 @@ import logging
 import math
 import sys
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from ballplate.calibration.errors import CalibrationError
-from ballplate.calibration.file import Calibration, default_calibration, load_calibration
-from ballplate.deploy.camera import Camera, CameraError, SyntheticCamera
+from ballplate.calibration.file import default_calibration, load_calibration
+from ballplate.command import EXIT_FAILURE, UsageError, run_command
+from ballplate.deploy.camera import CameraError, open_camera
 from ballplate.deploy.link import SupervisedLink
-from ballplate.deploy.options import add_options, config_from_args, ms_to_s, option
 from ballplate.deploy.policy import PolicyError
-from ballplate.deploy.runtime import load_policy, make_camera
-from ballplate.deploy.session import DeploySession, live_states
+from ballplate.deploy.runtime import load_policy
+from ballplate.deploy.session import DeploySession
 from ballplate.deploy.view import LiveView, ViewError
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.errors import ProtocolError
 from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
+from ballplate.options import add_options, config_from_args, ms_to_s, option
 
-from ballplate.command import EXIT_FAILURE, UsageError, run_command
-
-__all__ = ["DeployConfig", "DeploySession", "live_states", "main"]  # the session re-exported
+__all__ = ["DeployConfig", "DeploySession", "main"]  # the session re-exported
 
 
 @dataclass(frozen=True)
@@ -57,7 +55,8 @@ class DeployConfig:
                           metadata=option("--baud", lo=50, hi=4_000_000))
     """Serial line speed (the firmware's default)."""
     camera: str = field(default="0", metadata=option("--camera"))
-    """Camera device index, a URL/path for OpenCV, or 'sim' (synthetic)."""
+    """Camera device index, a URL/path for OpenCV, or a plugged-in source: 'sim' (synthetic frames
+    of the simulated device's world state)."""
     world_state: str | None = field(default=None, metadata=option("--world-state"))
     """World-state file of the simulated device (--camera sim)."""
     period_s: float | None = field(default=None, metadata=option(
@@ -87,27 +86,13 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _camera(cfg: DeployConfig, calibration: Calibration) -> Camera:
-    if cfg.camera == "sim":
-        if not cfg.world_state:
-            raise UsageError("--camera sim needs --world-state PATH (the file the simulated "
-                             "device publishes with its --world-state)")
-        if not Path(cfg.world_state).is_file():
-            raise UsageError(f"--world-state {cfg.world_state} does not exist: start "
-                             f"ballplate-device-sim with --world-state {cfg.world_state} first")
-    camera = make_camera(cfg.camera, calibration, cfg.world_state)
-    if isinstance(camera, SyntheticCamera):
-        camera.state_source = live_states(camera.state_source)
-    return camera
-
-
 def _run(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     cfg = config_from_args(DeployConfig, args)
     if args.excite:
-        from ballplate.deploy.excite import deploy_main
+        from ballplate.identify.excite import deploy_main
 
         return deploy_main(cfg)
     calibration = (default_calibration() if cfg.calibration == "sim"
@@ -117,7 +102,7 @@ def _run(argv: list[str] | None) -> int:
         port = resolve_port(cfg.port)
     except PortNotFoundError as exc:  # a ProtocolError, but the user's to fix: exit 2
         raise UsageError(str(exc)) from exc
-    camera = _camera(cfg, calibration)
+    camera = open_camera(cfg.camera, calibration, {"world_state": cfg.world_state})
     link = SupervisedLink(port, cfg.baudrate)
     view = None
     try:

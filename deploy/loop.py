@@ -15,15 +15,16 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+
 from ballplate.deploy.link import LinkStatus
-from ballplate.deploy.observation import ObservationBuilder
 from ballplate.deploy.scheduler import DeadlineScheduler
 from ballplate.deploy.supervisor import Mode, SafetySupervisor
 from ballplate.deploy.telemetry import TelemetryLog
+from ballplate.observation import ObservationBuilder
 
 if TYPE_CHECKING:
+    from ballplate.calibration.tracker import BallMeasurement
     from ballplate.deploy.camera import Frame
-    from ballplate.deploy.tracker import BallMeasurement
     from ballplate.firmware_protocol.client import TelemetrySample
 
 __all__ = ["Camera", "ControlLoop", "Controller", "CycleResult", "Link", "Locator", "LoopConfig"]

@@ -8,7 +8,7 @@ on one thread (no per-call allocation of input or output tensors).
 
 A model of observation contract ``ballplate-obs/2`` (metadata ``obs_contract``) takes 12 values:
 the runner builds them from the loop's 8-value observation with an
-:class:`~ballplate.deploy.observation.ObservationMemory` configured from the metadata
+:class:`~ballplate.observation.ObservationMemory` configured from the metadata
 (``obs_memory``), so the caller passes the 8 values either way and calls ``reset()`` at the start
 of each episode (ball).
 
@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ballplate.deploy.observation import (
+
+from ballplate.observation import (
     CONTRACT_V1,
     OBS_CONTRACTS,
     OBS_DIM,

@@ -10,17 +10,16 @@ import json
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
 
 from ballplate.calibration.file import Calibration
-from ballplate.deploy.camera import Camera, OpenCVCamera, SyntheticCamera
-from ballplate.deploy.estimator import EstimatorConfig
+from ballplate.controllers import ControlContract, make_controller
 from ballplate.deploy.loop import Controller
-from ballplate.deploy.observation import ObservationBuilder
 from ballplate.deploy.policy import OnnxPolicy, PolicyMismatchError, default_policy_path
 from ballplate.deploy.supervisor import SafetyConfig
+from ballplate.estimator import EstimatorConfig
+from ballplate.observation import ObservationBuilder
 
-__all__ = ["PolicySpec", "check_contract", "load_policy", "make_builder", "make_camera",
+__all__ = ["PolicySpec", "check_contract", "load_policy", "make_builder",
            "safety_config"]
 
 CLASSICAL = ("pid", "lqr")
@@ -66,26 +65,15 @@ def load_policy(spec: str, period_s: float | None = None) -> PolicySpec:
     """Load 'default', an ONNX path, or 'pid'/'lqr' (at ``period_s``, default 0.02 s).
 
     Classical controllers take the observation contract of the ``rig`` preset; they import
-    ``ballplate.sim.controllers`` (numpy and scipy only) when asked for.
+    ``ballplate.controllers`` (numpy and scipy only) when asked for.
     """
     if spec in CLASSICAL:
-        from ballplate.sim import controllers
-        from ballplate.sim.presets import make_config
-
         period = 0.02 if period_s is None else float(period_s)
-        env = make_config("rig", control_hz=1.0 / period)
-        if spec == "pid":
-            ctrl: Any = controllers.PIDController(controllers.PIDConfig(
-                control_hz=1.0 / period, tilt_limit_rad=env.tilt_limit_rad,
-                action_bound_rad=env.action_bound_rad))
-        else:
-            ctrl = controllers.LQRController(controllers.LQRConfig(
-                control_hz=1.0 / period, tilt_limit_rad=env.tilt_limit_rad,
-                action_bound_rad=env.action_bound_rad,
-                rolling_factor=env.physics.rolling_factor))
-        return PolicySpec(spec, ctrl, period, env.estimator, env.assumed_latency_s,
-                          env.velocity_limit_mps, env.physics.rolling_factor,
-                          env.tilt_limit_rad, env.action_bound_rad, {})
+        contract = ControlContract(control_hz=1.0 / period)
+        return PolicySpec(spec, make_controller(spec, contract), period, contract.estimator,
+                          contract.assumed_latency_s, contract.velocity_limit_mps,
+                          contract.rolling_factor, contract.tilt_limit_rad,
+                          contract.action_bound_rad, {})
     path = default_policy_path() if spec == "default" else Path(spec)
     policy = OnnxPolicy(path)
     meta = policy.metadata
@@ -145,17 +133,3 @@ def safety_config(policy: PolicySpec, tilt_limit_rad: float | None = None) -> Sa
                                                                     policy.tilt_limit_rad)
     return SafetyConfig(tilt_limit_rad=limit, action_bound_rad=policy.action_bound_rad,
                         slew_limit_radps=policy.action_bound_rad / policy.period_s)
-
-
-def make_camera(spec: str, calibration: Calibration, world_state_path: str | None = None,
-                fps: float = 100.0) -> Camera:
-    """'sim' (synthetic frames of a world-state file), a device index, or a URL/path."""
-    if spec == "sim":
-        if not world_state_path:
-            raise ValueError("--camera sim needs --world-state PATH (the simulated device's "
-                             "world-state file)")
-        from ballplate.firmware_protocol.world_state import WorldStateReader
-
-        return SyntheticCamera(calibration, WorldStateReader(world_state_path).read, fps=fps)
-    source: int | str = int(spec) if spec.isdigit() else spec
-    return OpenCVCamera(source)

@@ -1,55 +1,34 @@
 """A deploy session: the loop with its camera, tracker, estimator, policy, supervisor, link and
-telemetry, opened and closed as one (:class:`DeploySession`), and :func:`live_states`, the guard
-that makes a dead simulated device's last scene read as no scene. ``ballplate-deploy``
+telemetry, opened and closed as one (:class:`DeploySession`). ``ballplate-deploy``
 (:mod:`ballplate.deploy.cli`), the demo and the excitation run their loops through it.
 """
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ballplate.atomic import prepare_output_dir, write_json_atomic
 from ballplate.calibration.file import Calibration
-from ballplate.deploy.atomic import prepare_output_dir, write_json_atomic
-from ballplate.deploy.camera import Camera, SyntheticCamera
+from ballplate.calibration.tracker import BallLocator
+from ballplate.deploy.camera import Camera
 from ballplate.deploy.link import SupervisedLink, link_config_for
 from ballplate.deploy.loop import ControlLoop, CycleResult, Locator, LoopConfig
 from ballplate.deploy.runtime import PolicySpec, make_builder, safety_config
 from ballplate.deploy.supervisor import SafetySupervisor
 from ballplate.deploy.telemetry import TelemetryLog, load_telemetry, plot_telemetry, summarize
-from ballplate.deploy.tracker import BallLocator
 from ballplate.deploy.view import LiveView, ViewLocator
 
-__all__ = ["WORLD_STALE_S", "DeploySession", "live_states"]
-
-WORLD_STALE_S = 0.5
-"""A world state older than this is a scene nobody simulates any more (the device is gone)."""
-
-
-def live_states(source: Callable[[], Any], max_age_s: float = WORLD_STALE_S,
-                clock: Callable[[], float] = time.monotonic) -> Callable[[], Any]:
-    """Wrap a world-state source so that a state older than ``max_age_s`` reads as None.
-
-    The simulated device publishes its scene about every 4 ms; when its process dies the file
-    keeps the last one, and a camera rendering it would report a ball forever.
-    """
-    def read() -> Any:
-        state = source()
-        if state is None:
-            return None
-        t = getattr(state, "t_s", None)
-        return state if isinstance(t, float) and clock() - t <= max_age_s else None
-    return read
-
+__all__ = ["DeploySession"]
 
 class DeploySession:
     """One run of the loop with its parts; a context manager that always levels and disarms.
 
     ``truth`` (simulation only) returns the true plate-frame ball position for the telemetry;
-    ``locator`` replaces the tracker (default: :class:`ballplate.deploy.tracker.BallLocator` of the
-    calibration; the demo's ground-truth diagnostic passes another).
+    ``locator`` replaces the tracker (default: the calibration's
+    :class:`ballplate.calibration.tracker.BallLocator`; the demo's ground-truth diagnostic passes
+    another).
     """
 
     def __init__(self, policy: PolicySpec, calibration: Calibration, camera: Camera,
@@ -88,7 +67,7 @@ class DeploySession:
     def _camera_latency(self) -> float:
         # A synthetic frame is stamped with its exposure time; a real one when it arrived, so the
         # estimator dates it back by the latency the policy was trained with.
-        return 0.0 if isinstance(self.camera, SyntheticCamera) else self.policy.assumed_latency_s
+        return 0.0 if self.camera.stamps_exposure else self.policy.assumed_latency_s
 
     def __enter__(self) -> DeploySession:
         try:

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
-from ballplate.deploy.validation import require_positive
+
+from ballplate.validation import require_positive
 
 __all__ = ["Mode", "SafetyConfig", "SafetySupervisor", "SupervisorDecision"]
 

@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ballplate.deploy.atomic import save_figure_atomic
+
+from ballplate.atomic import save_figure_atomic
 
 __all__ = ["STAGES", "TELEMETRY_COLUMNS", "TelemetryLog", "load_telemetry", "plot_telemetry",
            "summarize"]

@@ -31,9 +31,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ballplate.deploy.telemetry import load_telemetry
 
 from ballplate.atomic import write_atomic
+from ballplate.deploy.telemetry import load_telemetry
 
 __all__ = ["MissingExtraError", "TelemetryExportError", "export_mcap", "main"]
 

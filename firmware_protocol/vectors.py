@@ -20,9 +20,8 @@ import sys
 from dataclasses import fields
 from pathlib import Path
 
-from ballplate.firmware_protocol import codec
-
 from ballplate.atomic import write_text_atomic
+from ballplate.firmware_protocol import codec
 
 __all__ = ["VECTORS_PATH", "generate", "main", "message_fields", "parse"]
 

@@ -3,7 +3,7 @@
 Holds the PyBullet environment ``ballplate/BallPlate-v0`` (registered on import), its presets and
 domain
 randomisation, the seeded scenario sets, and the classical PID and LQR baselines with the
-evaluation harness. May import ``ballplate.deploy.observation`` and ``ballplate.deploy.estimator``
+evaluation harness. May import ``ballplate.observation`` and ``ballplate.estimator``
 (the shared
 observation contract), never ``training``. PyBullet is imported lazily, when an environment is
 built.

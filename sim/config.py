@@ -19,8 +19,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
-from ballplate.deploy.estimator import EstimatorConfig
-from ballplate.deploy.validation import check_field_types
+from ballplate.estimator import EstimatorConfig
 from ballplate.sim.physics import PhysicsParams
 from ballplate.sim.randomization import (
     EpisodeParams,
@@ -29,6 +28,7 @@ from ballplate.sim.randomization import (
     sample_start,
     stable_digest,
 )
+from ballplate.validation import check_field_types
 
 if TYPE_CHECKING:
     from ballplate.sim.presets import PRESETS, make_config

@@ -9,12 +9,13 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from ballplate.deploy.observation import ObservationBuilder, observation_bounds
+from gymnasium import spaces
+
+from ballplate.observation import ObservationBuilder, observation_bounds
 from ballplate.sim.config import EnvConfig
 from ballplate.sim.physics import PlatePhysics, display_available
 from ballplate.sim.presets import make_config
 from ballplate.sim.randomization import EpisodeParams, sample_episode_params, sample_start
-from gymnasium import spaces
 
 __all__ = ["MAX_START_WAIT_S", "BallPlateEnv"]
 
@@ -30,11 +31,11 @@ class BallPlateEnv(gym.Env):
     follow it late, at limited speed, with gain and trim errors; a camera measures the ball's
     position late, noisily, at its own frame rate, sometimes not at all; the same Kalman filter
     and observation builder as the deploy loop
-    (:class:`ballplate.deploy.observation.ObservationBuilder`)
+    (:class:`ballplate.observation.ObservationBuilder`)
     turn those measurements into the observation. The true state is in ``info``.
 
     **Observation** (``Box(8,)``, float32; frames and estimator in
-    :mod:`ballplate.deploy.observation`):
+    :mod:`ballplate.observation`):
 
     =====  ========  =====  ================================================  ==============
     index  name      unit   meaning                                           bounds

@@ -6,9 +6,8 @@ Library use (the trainer's periodic held-out evaluation calls this)::
     result = evaluate(controller, "edge", episodes=100, seed=0, preset="rig")
     print(result.table())
 
-Command line: ``ballplate-eval --policy default|pid|lqr|PATH --scenarios NAME [NAME ...]
---episodes N --seed S --preset P --out DIR`` prints a table, writes ``<set>.json`` and PNG figures
-(return histogram, trajectories) into DIR.
+The command ``ballplate-eval`` (:mod:`ballplate.training.evaluate`, which also loads the policy
+files) prints a table of these results and writes them with :func:`save_figures`.
 
 Metrics, per episode, from the true ball state (d = distance of the ball centre from the plate
 centre, sampled at every control step); the first four are :mod:`ballplate.sim.scoring`'s, which
@@ -31,8 +30,6 @@ those.
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import json
 import math
 import sys
@@ -42,10 +39,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ballplate.deploy.atomic import prepare_output_dir, save_figure_atomic, write_json_atomic
+
+from ballplate.atomic import save_figure_atomic
 from ballplate.sim.config import EnvConfig
 from ballplate.sim.scenarios import (
-    SCENARIO_SETS,
     Scenario,
     ScenarioSet,
     brake_feasible,
@@ -60,11 +57,9 @@ from ballplate.sim.scoring import (
     settle_time,
 )
 
-from ballplate.command import bounded_int, run_command
-
 __all__ = ["FINE_RADIUS_M", "STEADY_WINDOW_S", "SUCCESS_RADIUS_M", "SUCCESS_WINDOW_S",
            "EpisodeResult", "EvalResult", "EvaluationError", "aggregate", "evaluate",
-           "load_controller", "main", "run_episodes", "settle_time"]
+           "format_table", "result_stem", "run_episodes", "save_figures", "settle_time", "slug"]
 
 
 class EvaluationError(RuntimeError):
@@ -194,62 +189,6 @@ def format_table(results: list[EvalResult]) -> str:
     return "\n".join(rows)
 
 
-def load_controller(spec: str, preset: str = "rig", check_preset: bool = False) -> Any:
-    """``"default"`` (the shipped policy), ``"pid"``, ``"lqr"``, an ``.onnx`` policy or a
-    ``.pth``/``.pt`` training checkpoint.
-
-    An ONNX policy goes through deploy's loader (its metadata checks); with ``check_preset`` its
-    ``env_preset`` must be ``preset``.
-
-    Raises:
-        EvaluationError: the controller cannot be loaded, or does not fit.
-    """
-    from ballplate.sim.controllers import make_controller
-
-    if spec in ("pid", "lqr"):
-        return make_controller(spec, preset=preset)
-    if spec == "default":
-        from ballplate.deploy.policy import default_policy_path
-
-        spec = str(default_policy_path())
-    path = Path(spec)
-    suffix = path.suffix.lower()
-    if suffix not in (".onnx", ".pth", ".pt"):
-        raise EvaluationError(f"policy must be 'default', 'pid', 'lqr' or a policy file "
-                              f"(.onnx, .pth, .pt), got {spec!r}")
-    if not path.is_file():
-        raise EvaluationError(f"policy file {spec!r} does not exist")
-    if suffix == ".onnx":
-        try:
-            from ballplate.deploy.policy import PolicyError
-            from ballplate.deploy.runtime import load_policy
-        except ImportError as exc:
-            raise EvaluationError(f"cannot load {spec!r}: deploy.policy.OnnxPolicy is not "
-                                  f"available ({exc}); is onnxruntime installed?") from exc
-        try:
-            # The deploy loader: a policy deploy would refuse is refused here too.
-            policy = load_policy(str(path)).controller
-        except PolicyError as exc:
-            raise EvaluationError(str(exc)) from exc
-        trained_on = policy.metadata.get("env_preset")
-        if check_preset and trained_on is not None and trained_on != preset:
-            raise EvaluationError(f"{spec} was trained on preset {trained_on!r}, not "
-                                  f"{preset!r}: evaluate it with --preset {trained_on} (or pass "
-                                  f"--any-preset to cross-evaluate on purpose)")
-        return policy
-    try:
-        from ballplate.training.policy import load_checkpoint_policy
-    except ImportError as exc:
-        raise EvaluationError(f"cannot load {spec!r}: training.policy.load_checkpoint_policy "
-                              f"is not available ({exc}); install the 'train' extra") from exc
-    try:
-        return load_checkpoint_policy(str(path))
-    except Exception as exc:  # noqa: BLE001 - torch/pickle raise many types for a bad file
-        raise EvaluationError(f"{spec} is not a loadable training checkpoint "
-                              f"({type(exc).__name__}: {exc}); point --policy at a "
-                              f"checkpoint written by ballplate-train") from exc
-
-
 def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 100,
              seed: int = 0, preset: str = "rig", progress: bool = True,
              name: str | None = None, check_feasibility: bool | None = None,
@@ -296,7 +235,7 @@ def run_episodes(controller: Any, config: EnvConfig, scenarios: Sequence[Scenari
 
     Each episode depends only on its scenario (``env.reset(seed, options)`` and
     ``controller.reset()`` before it), never on the episodes before it, so any split of a set
-    into parts gives the same per-episode results: ``ballplate.sim.distributed`` runs the parts
+    into parts gives the same per-episode results: ``ballplate.training.distributed`` runs the parts
     on Ray workers. Trajectories are kept for scenarios whose ``index`` is below
     ``keep_trajectories``; ``on_episode`` is called after each episode (a progress bar).
     """
@@ -398,7 +337,7 @@ def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[
     from matplotlib.figure import Figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = _stem(result)
+    stem = result_stem(result)
     paths = []
 
     fig = Figure(figsize=(6, 4))
@@ -439,103 +378,12 @@ def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[
     return paths
 
 
-def _stem(result: EvalResult) -> str:
+def result_stem(result: EvalResult) -> str:
     """File stem of a result: controller, preset and set, so that no two collide."""
-    return f"{_slug(result.controller)}_{result.preset}_{result.scenario_set}"
+    return f"{slug(result.controller)}_{result.preset}_{result.scenario_set}"
 
 
-def _slug(text: str) -> str:
+def slug(text: str) -> str:
+    """A file-name-safe stem of a controller name or policy path."""
     base = Path(text).stem if ("/" in text or "." in text) else text
     return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in base)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``ballplate-eval``: evaluate a controller or policy on scenario sets (exit codes: 0 ok,
-    2 bad input, 130 interrupted)."""
-    return run_command("ballplate-eval", lambda: _run(argv), usage_errors=(EvaluationError,))
-
-
-def _run(argv: list[str] | None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="ballplate-eval",
-        description="Evaluate a controller (pid, lqr) or a policy file (.onnx, .pth, .pt) on "
-                    "seeded scenario sets of the ball-and-plate simulator.")
-    parser.add_argument("--policy", default="lqr",
-                        help="'default' (the shipped policy), 'pid', 'lqr', or a path to an "
-                             ".onnx policy or a .pth/.pt checkpoint (default: lqr)")
-    # The old spelling, kept working but not advertised: one word, --policy, across commands.
-    parser.add_argument("--controller", dest="policy", default=argparse.SUPPRESS,
-                        help=argparse.SUPPRESS)
-    parser.add_argument("--scenarios", nargs="+", default=["nominal"],
-                        help=f"scenario set(s): {', '.join(SCENARIO_SETS)} or all")
-    parser.add_argument("--episodes", type=bounded_int(1, 1_000_000), default=100,
-                        help="episodes per set (1..1000000)")
-    parser.add_argument("--seed", type=bounded_int(0, 2**32 - 1), default=0,
-                        help="scenario seed")
-    parser.add_argument("--preset", default="rig", help="environment preset: rig, nominal, seed")
-    parser.add_argument("--any-preset", action="store_true",
-                        help="evaluate a policy on a preset other than the one it was trained on")
-    parser.add_argument("--env-params", metavar="FITTED.json",
-                        help="an identified plate (ballplate-identify): its ranges for the "
-                             "randomised sets, its values for nominal and edge")
-    parser.add_argument("--out", default=None,
-                        help="output folder (default runs/eval/<controller>)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    parser.add_argument("--workers", type=bounded_int(1, 4096), default=1,
-                        help="Ray workers that share each set's episodes (results identical "
-                             "to 1 worker; needs the 'scale' extra; docs/scale.md)")
-    parser.add_argument("--address", default=None, metavar="ADDR",
-                        help="Ray cluster to run the workers on (what 'ray start --head' "
-                             "prints); default: a local Ray with --workers CPUs")
-    args = parser.parse_args(argv)
-
-    sets = list(SCENARIO_SETS) if args.scenarios == ["all"] else args.scenarios
-    for name in sets:
-        if name not in SCENARIO_SETS:
-            parser.error(f"unknown scenario set {name!r}; choose from "
-                         f"{', '.join(SCENARIO_SETS)} or all")
-    with contextlib.ExitStack() as stack:
-        run_set = _set_runner(args, stack)
-        out_dir = prepare_output_dir(args.out or Path("runs") / "eval" / _slug(args.policy))
-        results = []
-        fitted: dict[str, Any] = {}
-        if args.env_params:
-            from ballplate.sim.fitted import fitted_config, fitted_physics
-
-            fitted = {"config": fitted_config(args.env_params, args.preset),
-                      "nominal_params": fitted_physics(args.env_params)}
-        for name in sets:
-            scenario_set = make_scenarios(name, args.episodes, args.seed, args.preset, **fitted)
-            result = run_set(scenario_set)
-            results.append(result)
-            write_json_atomic(out_dir / f"{_stem(result)}.json",
-                              {**result.to_dict(),
-                               "config_hash": scenario_set.config.config_hash(),
-                               "command": "ballplate-eval " + " ".join(
-                                   sys.argv[1:] if argv is None else argv)})
-            if not args.no_figures:
-                save_figures(result, out_dir, scenario_set.config.physics.plate_half_size_m)
-    print(format_table(results))
-    print(f"\nwritten to {out_dir}/")
-    return 0
-
-
-def _set_runner(args: argparse.Namespace, stack: contextlib.ExitStack
-                ) -> Callable[[ScenarioSet], EvalResult]:
-    """Evaluate a set in this process (``--workers 1``) or on Ray workers (docs/scale.md)."""
-    # Loaded here in every case: a policy that does not fit is refused before Ray starts.
-    controller = load_controller(args.policy, args.preset, check_preset=not args.any_preset)
-    if args.workers == 1 and not args.address:
-        return lambda scenario_set: evaluate(controller, scenario_set, name=args.policy,
-                                             progress=not args.no_progress)
-    from ballplate.sim.distributed import EvalPool, ray_session
-
-    stack.enter_context(ray_session(args.address, num_cpus=args.workers))
-    pool = stack.enter_context(EvalPool(args.policy, args.workers, args.preset))
-    return lambda scenario_set: pool.evaluate(scenario_set, name=args.policy,
-                                              progress=not args.no_progress)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -3,7 +3,7 @@
 World frame: origin at the centre of the plate's top surface at rest, z up. The outer joint turns
 about the world x axis (θx), the inner one about the tilted y axis (θy), both through the centre of
 the top surface, so a plate-frame point ``p`` is ``R @ p`` in the world with
-``R = Rx(θx) @ Ry(θy)`` (:func:`ballplate.deploy.observation.plate_rotation`).
+``R = Rx(θx) @ Ry(θy)`` (:func:`ballplate.observation.plate_rotation`).
 
 The joints are position-controlled with a speed limit, which is what a hobby servo does: it
 slews towards its target at its rated speed. The ball is a sphere whose inertia is set explicitly
@@ -29,8 +29,9 @@ import sys
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
-from ballplate.deploy.observation import GRAVITY_MPS2
-from ballplate.deploy.validation import check_field_types
+
+from ballplate.observation import GRAVITY_MPS2
+from ballplate.validation import check_field_types
 
 __all__ = ["BallState", "PhysicsError", "PhysicsParams", "PlatePhysics", "display_available"]
 

@@ -20,12 +20,14 @@ from collections.abc import Callable
 from dataclasses import fields, replace
 from typing import Any
 
-from ballplate.deploy.estimator import EstimatorConfig
+from ballplate.controllers import ControlContract, Controller, make_controller
+from ballplate.estimator import EstimatorConfig
+from ballplate.observation import GRAVITY_MPS2
 from ballplate.sim.config import EnvConfig
 from ballplate.sim.physics import PhysicsParams
 from ballplate.sim.randomization import RandomizationConfig
 
-__all__ = ["PRESETS", "make_config"]
+__all__ = ["PRESETS", "controller_contract", "make_config", "preset_controller"]
 
 
 def _rig() -> EnvConfig:
@@ -107,3 +109,38 @@ def _replace_known(section: Any, name: str, changes: dict[str, Any]) -> Any:
         raise ValueError(f"unknown {name} option(s) {unknown}; options are the fields of "
                          f"{type(section).__name__} {sorted(known)}")
     return replace(section, **changes)
+
+
+def controller_contract(preset: str = "rig", **overrides: Any) -> ControlContract:
+    """The :class:`~ballplate.controllers.ControlContract` of a preset (``make_config``'s
+    overrides apply): its rate, limits, ball and observation settings, and, where balls are
+    dropped from high up, a start hold for the fall and the bounces.
+
+    Raises:
+        ValueError: as :func:`make_config`.
+    """
+    env = make_config(preset, **overrides)
+    ranges = env.randomization
+    hold = 0.0
+    drop = max(ranges.drop_height_m)
+    if drop > 0.05:
+        # Fall time plus the bounces: t0 (1 + 2e + 2e² + …) = t0 (1 + e) / (1 − e).
+        e = max(ranges.restitution)
+        fall = math.sqrt(2 * drop / GRAVITY_MPS2)
+        hold = fall * (1 + e) / (1 - e)
+    return ControlContract(control_hz=env.control_hz, tilt_limit_rad=env.tilt_limit_rad,
+                           action_bound_rad=env.action_bound_rad,
+                           rolling_factor=env.physics.rolling_factor, start_hold_s=hold,
+                           velocity_limit_mps=env.velocity_limit_mps,
+                           assumed_latency_s=env.assumed_latency_s, estimator=env.estimator)
+
+
+def preset_controller(name: str, preset: str = "rig", **overrides: object) -> Controller:
+    """``"pid"`` or ``"lqr"`` configured for a preset (:func:`controller_contract`);
+    ``overrides`` are fields of the controller's config.
+
+    Raises:
+        ValueError: an unknown preset or controller, or a value a config refuses.
+    """
+    return make_controller(name, controller_contract(preset), **overrides)
+

@@ -27,8 +27,9 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
-from ballplate.deploy.validation import check_field_types
+
 from ballplate.sim.physics import PhysicsParams
+from ballplate.validation import check_field_types
 
 __all__ = [
     "EpisodeParams",

@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+
 from ballplate.sim.config import EnvConfig
 from ballplate.sim.presets import make_config
 from ballplate.sim.randomization import EpisodeParams, sample_episode_params, sample_start
@@ -80,7 +81,7 @@ def make_scenarios(name: str, episodes: int = 100, seed: int = 0, preset: str = 
 
     The same arguments give the same set on any machine (numpy's PCG64 stream). ``config``
     replaces the preset's configuration (e.g. an identified plate's ranges,
-    :mod:`ballplate.sim.fitted`); ``nominal_params`` (episode parameters) replace the ranges'
+    :mod:`ballplate.identify.fitted`); ``nominal_params`` (episode parameters) replace the ranges'
     centre in the ``nominal`` and ``edge`` sets.
     """
     if name not in SCENARIO_SETS:

@@ -23,7 +23,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import torch
-from ballplate.deploy.atomic import write_atomic
+
+from ballplate.atomic import write_atomic
 
 if TYPE_CHECKING:
     from ballplate.training.trainer import Trainer

@@ -29,8 +29,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from ballplate.deploy.atomic import prepare_output_dir, write_text_atomic
-from ballplate.deploy.fielddoc import field_help
+from ballplate.atomic import prepare_output_dir, write_text_atomic
+from ballplate.fielddoc import field_help
 from ballplate.training.config import SACConfig, load_config_file
 
 __all__ = ["add_config_flags", "config_from_args", "main", "train_seeds_main"]
@@ -118,7 +118,7 @@ def _run(argv: list[str] | None) -> int:
         else:
             cfg = config_from_args(args, load_config_file(args.config) if args.config else {})
             if args.env_params:
-                from ballplate.sim.fitted import fitted_env_kwargs
+                from ballplate.identify.fitted import fitted_env_kwargs
 
                 cfg = dataclasses.replace(cfg, env_kwargs={
                     **fitted_env_kwargs(args.env_params), **cfg.env_kwargs})

@@ -18,14 +18,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ballplate.deploy.atomic import write_json_atomic, write_text_atomic
+from ballplate.atomic import write_json_atomic, write_text_atomic
 from ballplate.sim.evaluate import (
     EvalResult,
     EvaluationError,
     evaluate,
     format_table,
-    load_controller,
 )
+from ballplate.training.loading import load_controller
 
 __all__ = ["TARGETS", "check_targets", "compare", "main"]
 

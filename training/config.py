@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ballplate.deploy.validation import check_field_types
+from ballplate.validation import check_field_types
 
 __all__ = ["SACConfig", "load_config_file"]
 
@@ -107,7 +107,7 @@ class SACConfig:
     obs_contract: str = "ballplate-obs/1"
     """Observation the networks see: ``ballplate-obs/1`` (the 8 values) or ``ballplate-obs/2``
     (plus the previous command and the LQR's position integrals,
-    ``ballplate.deploy.observation.ObservationMemory``)."""
+    ``ballplate.observation.ObservationMemory``)."""
     lqr_residual: bool = False
     """Act ``LQR(s) + gate(s) · residual(s)`` (``ballplate.training.residual``): the learned part
     is a bounded residual on top of the preset's LQR; needs ``obs_contract = ballplate-obs/2``."""

@@ -6,7 +6,8 @@ import csv
 from pathlib import Path
 
 import numpy as np
-from ballplate.deploy.atomic import save_figure_atomic
+
+from ballplate.atomic import save_figure_atomic
 
 __all__ = ["plot_curves"]
 

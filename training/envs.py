@@ -20,11 +20,12 @@ import functools
 import math
 from typing import Any
 
-import ballplate.sim  # noqa: F401  (registers ballplate/BallPlate-v0)
 import gymnasium as gym
 import numpy as np
-from ballplate.training.config import SACConfig
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+import ballplate.sim  # noqa: F401  (registers ballplate/BallPlate-v0)
+from ballplate.training.config import SACConfig
 
 __all__ = ["CURRICULUM_STAGES", "curriculum_at", "env_rng_states", "make_env", "make_vector_env",
            "set_env_rng_states"]

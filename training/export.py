@@ -2,7 +2,7 @@
 model.
 
 The graph takes ``obs`` (float32 [batch, 8], the observation of
-:mod:`ballplate.deploy.observation`) and
+:mod:`ballplate.observation`) and
 returns ``action`` (float32 [batch, 2], radians of tilt change per control step). Inside it: the
 fixed observation scaling, the actor MLP, ``tanh(mean) · action_bound`` and a clip to
 ±action_bound. The model's ``metadata_props`` say what the policy was trained for (observation
@@ -28,11 +28,12 @@ from typing import Any
 
 import numpy as np
 import torch
-from ballplate.deploy.atomic import write_bytes_atomic
+from torch import nn
+
+from ballplate.atomic import write_bytes_atomic
 from ballplate.training.checkpoint import CheckpointError
 from ballplate.training.policy import load_checkpoint_policy
 from ballplate.training.sac import Actor
-from torch import nn
 
 __all__ = ["ACTION_NAMES", "PARITY_TOLERANCE", "export_policy", "main", "policy_metadata"]
 
@@ -97,7 +98,7 @@ def _rolling_factor_of(policy: dict[str, Any]) -> float:
 
 def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
     """The ``metadata_props`` of an exported policy, from a checkpoint's ``policy`` entry."""
-    from ballplate.deploy.observation import CONTRACT_V1, OBS2_UNITS, OBS_CONTRACTS, OBS_UNITS
+    from ballplate.observation import CONTRACT_V1, OBS2_UNITS, OBS_CONTRACTS, OBS_UNITS
 
     contract = policy.get("obs_contract") or CONTRACT_V1
     names = OBS_CONTRACTS.get(contract)

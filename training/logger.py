@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ballplate.deploy.atomic import open_append
+from ballplate.atomic import open_append
 
 __all__ = ["METRIC_FIELDS", "TENSORBOARD_TAGS", "MetricsLogger"]
 
@@ -59,7 +59,7 @@ class MetricsLogger:
         finite values to TensorBoard at step ``row["env_step"]``.
 
         Raises:
-            ballplate.deploy.atomic.OutputPathError: metrics.csv is a symlink or another
+            ballplate.atomic.OutputPathError: metrics.csv is a symlink or another
                 user's file (never written through, e.g. in a shared runs folder).
         """
         with open_append(self.csv_path) as f:

@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from ballplate.deploy.observation import CONTRACT_V1, OBS_DIM, ObservationMemory
+
 from ballplate.deploy.policy import PredictMixin
+from ballplate.observation import CONTRACT_V1, OBS_DIM, ObservationMemory
 from ballplate.training.checkpoint import CheckpointMismatchError, load_checkpoint
 from ballplate.training.residual import LQRBase, ResidualSpec
 from ballplate.training.sac import Actor

@@ -1,9 +1,9 @@
-"""The LQR of ``ballplate.sim.controllers`` as a torch function of observation contract v2, and
+"""The LQR of ``ballplate.controllers`` as a torch function of observation contract v2, and
 the gate of a learned residual on top of it.
 
 A residual policy acts ``a = LQR(s) + g(s) · r(s)``: ``LQR(s)`` is exactly the action of
-:class:`ballplate.sim.controllers.LQRController` (same gain, rate limit and tilt limit), computed
-from the 12-value observation of ``ballplate.deploy.observation.ObservationMemory`` (which carries
+:class:`ballplate.controllers.LQRController` (same gain, rate limit and tilt limit), computed
+from the 12-value observation of ``ballplate.observation.ObservationMemory`` (which carries
 the previous command and the LQR's integral, the LQR's only memory); ``r(s)`` is the learned
 residual, bounded by ``residual_bound_rad``; ``g(s) = min(1, (d / gate_radius)² + (|v| /
 gate_speed)²)`` fades the residual out as the ball comes to rest at the centre (d: distance,
@@ -63,14 +63,14 @@ class ResidualSpec:
 
 def lqr_spec(preset: str, residual_bound_rad: float, gate_radius_m: float,
              gate_speed_mps: float, mode: str = "residual") -> ResidualSpec:
-    """The residual spec on top of ``make_controller("lqr", preset)``.
+    """The residual spec on top of ``preset_controller("lqr", preset)``.
 
     Raises:
         ValueError: the preset's LQR is not the two-step-delay model this base implements.
     """
-    from ballplate.sim.controllers import make_controller
+    from ballplate.sim.presets import preset_controller
 
-    lqr = make_controller("lqr", preset=preset)
+    lqr = preset_controller("lqr", preset=preset)
     c = lqr.config
     if c.delay_steps != 2 or c.integral_std_ms <= 0 or c.start_hold_s > 0:
         raise ValueError(f"the LQR base needs delay_steps 2, integral action and no start hold; "
@@ -127,9 +127,10 @@ def blend_from_onnx(onnx_path: str, gate_radius_m: float, gate_speed_mps: float,
     import json
 
     import onnx
-    from ballplate.deploy.observation import CONTRACT_V2, OBS2_NAMES, OBS2_UNITS
-    from ballplate.training.sac import Actor
     from onnx import numpy_helper
+
+    from ballplate.observation import CONTRACT_V2, OBS2_NAMES, OBS2_UNITS
+    from ballplate.training.sac import Actor
 
     model = onnx.load(onnx_path)
     meta = {p.key: p.value for p in model.metadata_props}
@@ -158,7 +159,7 @@ def blend_from_onnx(onnx_path: str, gate_radius_m: float, gate_speed_mps: float,
         for layer, w, b in zip(layers, [first.T, *matrices[1:]], biases, strict=True):
             layer.weight.copy_(w.T)
             layer.bias.copy_(b)
-    from ballplate.deploy.observation import ObservationMemory
+    from ballplate.observation import ObservationMemory
 
     memory = ObservationMemory(float(meta["control_period_s"]), spec.integral_zone_m,
                                spec.integral_limit_ms, tilt)

@@ -19,8 +19,9 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F  # noqa: N812  (the PyTorch convention)
-from ballplate.training.symmetry import mirror_group
 from torch import nn
+
+from ballplate.training.symmetry import mirror_group
 
 __all__ = [
     "Actor",

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ballplate.deploy.atomic import save_figure_atomic, write_text_atomic
+from ballplate.atomic import save_figure_atomic, write_text_atomic
 from ballplate.training.config import SACConfig, load_config_file
 
 __all__ = ["SweepError", "SweepSpec", "Trial", "main", "parse_assignment", "run_trial",
@@ -427,7 +427,7 @@ def run_sweep(out: Path, trials: list[Trial], resources: dict[str, float],
     try:
         from ray import tune
     except ImportError:
-        from ballplate.sim.distributed import ScaleError
+        from ballplate.training.distributed import ScaleError
 
         raise ScaleError("Ray Tune is not installed: install the 'scale' extra "
                          "(pip install 'ballplate[scale]', which pulls ray[tune])") from None
@@ -499,7 +499,7 @@ def main(argv: list[str] | None = None) -> int:
     except (SweepError, ValueError, FileNotFoundError) as exc:
         print(f"ballplate-sweep: error: {exc}", file=sys.stderr)
         return 2
-    from ballplate.sim.distributed import ScaleError, ray_session
+    from ballplate.training.distributed import ScaleError, ray_session
 
     threads = max(int(t.config["threads"]) for t in trials)
     resources = {"cpu": threads, "gpu": args.gpus_per_trial}

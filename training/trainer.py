@@ -26,8 +26,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from ballplate.deploy.atomic import write_text_atomic
-from ballplate.deploy.observation import (
+
+from ballplate.atomic import write_text_atomic
+from ballplate.observation import (
     CONTRACT_V2,
     OBS2_UNITS,
     OBS_CONTRACTS,
@@ -149,7 +150,7 @@ class Trainer:
         self.memories: list[ObservationMemory] | None = None
         base = None
         if cfg.obs_contract == CONTRACT_V2:
-            from ballplate.sim.controllers import LQRConfig
+            from ballplate.controllers import LQRConfig
 
             if cfg.lqr_residual or cfg.lqr_blend:
                 from ballplate.training.residual import LQRBase, lqr_spec
@@ -393,7 +394,7 @@ class Trainer:
         """Append one row to metrics.csv (and TensorBoard), refresh the curves at evaluations.
 
         Raises:
-            ballplate.deploy.atomic.OutputPathError: metrics.csv must not be written (a
+            ballplate.atomic.OutputPathError: metrics.csv must not be written (a
                 symlink, another user's file).
         """
         losses = (self.loss_sum / max(self.loss_count, 1)).tolist()

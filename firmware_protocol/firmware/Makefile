@@ -49,7 +49,7 @@ $(BUILD):
 
 ifneq ($(CALIBRATION),)
 $(BUILD)/bp_servo_config.h: $(CALIBRATION) | $(BUILD)
-	$(PYTHON) -m ballplate.firmware_protocol.avr servo-header $(CALIBRATION) -o $@
+	$(PYTHON) -m ballplate.simulated.avr servo-header $(CALIBRATION) -o $@
 CONFIG_HEADER := $(BUILD)/bp_servo_config.h
 endif
 

@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from ballplate.calibration.errors import CalibrationError, CalibrationFileError
 from ballplate.calibration.file import (
     SCHEMA_VERSION,
@@ -18,8 +21,6 @@ from ballplate.calibration.file import (
     update_calibration_file,
 )
 from ballplate.calibration.servo import ServoCalibration
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 
 @pytest.fixture

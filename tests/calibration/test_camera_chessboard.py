@@ -8,6 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+
 from ballplate.calibration.camera import CameraCalibration, calibrate_camera, parse_pattern
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+
 from ballplate.calibration.camera import CameraCalibration, calibrate_camera
 from ballplate.calibration.camera_formats import (
     export_camera,

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
 from ballplate.calibration.cli import main
 from ballplate.calibration.file import load_calibration
 from ballplate.calibration.plate import pixel_to_plate
@@ -61,6 +62,7 @@ def test_printed_marker_template_is_detected_at_the_layout_positions(tmp_path: P
     """Photograph the printed template head-on (a pinhole camera) and recover the layout."""
     import cv2
     import numpy as np
+
     from ballplate.calibration.camera import CameraCalibration
     from ballplate.calibration.plate import ArucoLayout, detect_plate_pose_aruco
 

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from ballplate.calibration.cli import main
 from ballplate.calibration.file import default_calibration, read_sections
 from ballplate.calibration.plate import plate_rotation
-from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
+from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene
 
 CAL = default_calibration()
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+
 from ballplate.calibration.color import ColorCalibration, calibrate_color, hsv_mask
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 from ballplate.calibration.file import default_calibration
 from ballplate.calibration.plate import plate_rotation
-from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
+from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene
 
 CAL = default_calibration()
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+
 from ballplate.calibration import cli, guided_servo
 from ballplate.calibration.errors import CalibrationError
 from ballplate.calibration.file import default_calibration
@@ -77,7 +78,6 @@ def test_the_servo_options_default_to_the_librarys_values(tmp_path) -> None:
 
 def test_the_servo_help_is_the_fields_docstrings(capsys: pytest.CaptureFixture[str]) -> None:
     from ballplate.calibration.servo import ServoCalibration
-
     from ballplate.fielddoc import field_docs
 
     with pytest.raises(SystemExit):

@@ -6,6 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 from ballplate.calibration.file import default_calibration
 from ballplate.calibration.plate import (
@@ -18,10 +21,8 @@ from ballplate.calibration.plate import (
     plate_rotation,
     plate_to_pixel,
 )
-from ballplate.deploy.observation import plate_rotation as observation_rotation
-from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from ballplate.observation import plate_rotation as observation_rotation
+from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene
 
 CAL = default_calibration()
 tilts = st.floats(-0.3, 0.3)

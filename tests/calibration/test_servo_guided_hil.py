@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from ballplate.calibration.cli import guided_servo_over_link
 from ballplate.calibration.file import default_calibration, save_calibration
 from ballplate.calibration.servo import ServoCalibration, ServoMap
@@ -25,7 +26,7 @@ TRUE_SERVO = ServoCalibration(zero_offset_deg=(1.5, -1.0), sign=(1, -1), gain=(1
 @pytest.fixture
 def device(tmp_path: Path):
     pytest.importorskip("pybullet")
-    device_sim = pytest.importorskip("ballplate.firmware_protocol.device_sim")
+    device_sim = pytest.importorskip("ballplate.simulated.device_sim")
     rig = tmp_path / "true_rig.json"
     save_calibration(default_calibration().with_section(servo=TRUE_SERVO), rig)
     handle = device_sim.start_device_sim(calibration_path=str(rig))

@@ -6,12 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from ballplate.calibration.cli import guided_servo_procedure
 from ballplate.calibration.errors import CalibrationError, ServoRangeError
 from ballplate.calibration.plate import plate_rotation
 from ballplate.calibration.servo import LinkageGeometry, ServoCalibration, ServoMap
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 offsets = st.tuples(st.floats(-10, 10), st.floats(-10, 10))
 signs = st.tuples(st.sampled_from([-1, 1]), st.sampled_from([-1, 1]))

@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import pytest
+
 from ballplate.calibration.camera import CameraCalibration
 from ballplate.calibration.color import ColorCalibration
 from ballplate.calibration.errors import CalibrationError
@@ -59,7 +60,7 @@ def test_color_numbers_are_whole_numbers(bad: object) -> None:
 
 def test_demo_without_the_train_extra_names_it() -> None:
     code = ("import sys; sys.modules['gymnasium'] = None; sys.modules['pybullet'] = None\n"
-            "from ballplate.deploy.demo import main\n"
+            "from ballplate.simulated.demo import main\n"
             "sys.exit(main(['--episodes', '1']))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             timeout=120)

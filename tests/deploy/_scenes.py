@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+
 from ballplate.calibration.plate import plate_rotation
-from ballplate.deploy.render import Scene
+from ballplate.simulated.render import Scene
 
 
 def ball_on_plate(rng: np.random.Generator, reach_m: float = 0.13, tilt_rad: float = 0.2,

@@ -9,17 +9,18 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 import pytest
+
 from ballplate.calibration.file import default_calibration
 from ballplate.calibration.plate import plate_rotation
+from ballplate.calibration.tracker import BallLocator
 from ballplate.deploy.camera import (
     CameraError,
     CameraNotOpenError,
     Frame,
     LatestFrame,
     OpenCVCamera,
-    SyntheticCamera,
 )
-from ballplate.deploy.tracker import BallLocator
+from ballplate.simulated.camera import SyntheticCamera
 
 CAL = default_calibration()
 
@@ -79,7 +80,7 @@ def test_synthetic_camera_rejects_a_broken_state() -> None:
 
 
 def test_synthetic_camera_reads_the_world_state_side_channel(tmp_path: Path) -> None:
-    world_state = pytest.importorskip("ballplate.firmware_protocol.world_state")
+    world_state = pytest.importorskip("ballplate.simulated.world_state")
     path = tmp_path / "world.bin"
     writer = world_state.WorldStateWriter(path)
     reader = world_state.WorldStateReader(path)
@@ -157,7 +158,7 @@ def test_synthetic_camera_latency_shows_an_older_state() -> None:
 def test_threaded_synthetic_camera_exposes_on_its_own_clock() -> None:
     """With ``threaded`` the frames are drawn on the camera's thread at its rate, whether or not
     anybody reads, and each is returned once, with its own ground truth."""
-    from ballplate.deploy.render import RenderConfig
+    from ballplate.simulated.render import RenderConfig
 
     t0 = time.monotonic()
     state = lambda: _state(time.monotonic(), xy=(0.1 * (time.monotonic() - t0), 0.0))  # noqa: E731

@@ -7,8 +7,8 @@ import json
 import threading
 
 import pytest
-from ballplate.deploy import demo
-from ballplate.firmware_protocol import device_sim
+
+from ballplate.simulated import demo, device_sim
 
 pytestmark = [pytest.mark.hil, pytest.mark.slow]
 

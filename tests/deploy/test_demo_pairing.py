@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ballplate.deploy.demo import (
+
+from ballplate.simulated.demo import (
     DemoConfig,
     demo_starts,
     device_episode,
@@ -81,7 +82,7 @@ def test_scoring_uses_the_final_second_on_the_control_grid() -> None:
 def test_a_ball_scores_as_the_evaluation_scores_the_same_distances() -> None:
     """The demo's score of a distance series on the control grid is ``ballplate-eval``'s."""
     pytest.importorskip("pybullet")
-    from ballplate.sim.controllers import make_controller
+    from ballplate.controllers import make_controller
     from ballplate.sim.evaluate import evaluate
 
     starts = demo_starts(DemoConfig(episodes=6, scenarios="edge", seed=3))

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ballplate.deploy.estimator import BallStateEstimator, EstimatorConfig
-from ballplate.deploy.observation import ObservationBuilder, rolling_acceleration
+
+from ballplate.estimator import BallStateEstimator, EstimatorConfig
+from ballplate.observation import ObservationBuilder, rolling_acceleration
 
 
 def test_converges_to_the_velocity_of_a_rolling_ball() -> None:

@@ -7,8 +7,9 @@ goes through ``update``/``observation``. They must not drift apart, bit for bit.
 from __future__ import annotations
 
 import numpy as np
-from ballplate.deploy.estimator import BallStateEstimator
-from ballplate.deploy.observation import ObservationBuilder
+
+from ballplate.estimator import BallStateEstimator
+from ballplate.observation import ObservationBuilder
 
 
 def _measurements(n: int, seed: int) -> list[tuple[float, np.ndarray | None, tuple[float, float]]]:

@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ballplate.deploy.demo import DemoConfig, run_demo
+
 from ballplate.deploy.telemetry import load_telemetry
-from ballplate.firmware_protocol.avr import missing_tools
+from ballplate.simulated.avr import missing_tools
+from ballplate.simulated.demo import DemoConfig, run_demo
 
 pytestmark = [pytest.mark.hil, pytest.mark.slow]
 

@@ -10,14 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ballplate.deploy.excite import (
+
+from ballplate.deploy.telemetry import TELEMETRY_COLUMNS
+from ballplate.identify.excite import (
     EXCITATION_COLUMNS,
     ExcitationConfig,
     ExcitationController,
     load_truth_file,
 )
-from ballplate.deploy.identify import fit_run, fitted_document, load_run, main, servo_response
-from ballplate.deploy.telemetry import TELEMETRY_COLUMNS
+from ballplate.identify.fit import fit_run, fitted_document, load_run, main, servo_response
 
 
 def test_servo_model_is_the_simulators_joint() -> None:
@@ -48,7 +49,7 @@ def test_servo_model_is_the_simulators_joint() -> None:
 
 def test_excitation_keeps_the_ball_on_the_plate_and_plays_every_probe() -> None:
     pytest.importorskip("pybullet")
-    from ballplate.deploy.excite import excitation_policy
+    from ballplate.identify.excite import excitation_policy
     from ballplate.sim.env import BallPlateEnv
 
     policy = excitation_policy(0.02)
@@ -150,7 +151,7 @@ def test_truth_file_errors_name_the_problem(tmp_path) -> None:
 
 # ------------------------------------------------------------------------- the fit feeds sim
 def _fitted_file(path: Path) -> Path:
-    from ballplate.deploy.excite import device_truth
+    from ballplate.identify.excite import device_truth
     from ballplate.sim.config import RandomizationConfig
 
     physics = device_truth({"servo_gain": [0.9, 1.1], "servo_speed_radps": 5.5}).to_dict()
@@ -165,9 +166,9 @@ def _fitted_file(path: Path) -> Path:
 
 def test_env_params_give_train_and_eval_the_identified_plate(tmp_path) -> None:
     pytest.importorskip("pybullet")
-    from ballplate.sim.evaluate import main as eval_main
-    from ballplate.sim.fitted import fitted_config, fitted_physics
+    from ballplate.identify.fitted import fitted_config, fitted_physics
     from ballplate.sim.scenarios import make_scenarios
+    from ballplate.training.evaluate import main as eval_main
     from ballplate.training.train import main as train_main
 
     fitted = _fitted_file(tmp_path / "fitted.json")
@@ -207,7 +208,7 @@ TRUTHS = [
 @pytest.mark.slow
 @pytest.mark.parametrize("truth", TRUTHS, ids=["slow-servo-high-latency", "fast-servo"])
 def test_fit_finds_a_hidden_truth_on_the_simulated_device(tmp_path, truth) -> None:
-    from ballplate.deploy.excite import ExcitationError, demo_excitation
+    from ballplate.identify.excite import ExcitationError, demo_excitation
 
     run = tmp_path / "run"
     try:

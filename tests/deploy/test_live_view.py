@@ -10,11 +10,12 @@ import urllib.request
 import cv2
 import numpy as np
 import pytest
+
 from ballplate.calibration.file import default_calibration
 from ballplate.calibration.plate import plate_rotation
-from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
-from ballplate.deploy.tracker import BallLocator
+from ballplate.calibration.tracker import BallLocator
 from ballplate.deploy.view import LiveView, ViewError, ViewLocator
+from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene
 
 from . import _browser
 
@@ -137,7 +138,7 @@ def test_page_loads_the_image_updates_and_the_plots_move_in_headless_chromium(tm
 
 def test_deploy_and_demo_refuse_a_bad_view_port_with_one_line(capsys) -> None:
     from ballplate.deploy.cli import main as deploy
-    from ballplate.deploy.demo import main as demo
+    from ballplate.simulated.demo import main as demo
 
     assert deploy(["--port", "/dev/null-nothing", "--calibration", "sim", "--view", "70000",
                    "--duration", "1"]) == 2

@@ -6,13 +6,14 @@ import json
 
 import numpy as np
 import pytest
+
 from ballplate.calibration.file import default_calibration
-from ballplate.deploy.camera import SyntheticCamera
 from ballplate.deploy.cli import DeploySession, main
 from ballplate.deploy.link import SupervisedLink
 from ballplate.deploy.runtime import load_policy
 from ballplate.deploy.telemetry import TELEMETRY_COLUMNS, load_telemetry
-from ballplate.firmware_protocol.device_sim import start_device_sim
+from ballplate.simulated.camera import SyntheticCamera
+from ballplate.simulated.device_sim import start_device_sim
 
 pytestmark = pytest.mark.hil
 

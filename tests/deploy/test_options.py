@@ -1,4 +1,4 @@
-"""Command options from config dataclasses (``ballplate.deploy.options``): the config is the one
+"""Command options from config dataclasses (``ballplate.options``): the config is the one
 declaration of a command's fields, its options and their help come from it."""
 
 from __future__ import annotations
@@ -9,12 +9,13 @@ import math
 from dataclasses import dataclass, field
 
 import pytest
+
 from ballplate.deploy.cli import DeployConfig
 from ballplate.deploy.cli import _parser as deploy_parser
-from ballplate.deploy.demo import DemoConfig
-from ballplate.deploy.demo import _parser as demo_parser
-from ballplate.deploy.fielddoc import field_docs
-from ballplate.deploy.options import add_options, config_from_args, ms_to_s, option
+from ballplate.fielddoc import field_docs
+from ballplate.options import add_options, config_from_args, ms_to_s, option
+from ballplate.simulated.demo import DemoConfig
+from ballplate.simulated.demo import _parser as demo_parser
 
 
 @dataclass

@@ -6,7 +6,8 @@ from __future__ import annotations
 import os
 
 import pytest
-from ballplate.deploy.atomic import OutputPathError, open_append, prepare_output_dir
+
+from ballplate.atomic import OutputPathError, open_append, prepare_output_dir
 from ballplate.deploy.telemetry import TelemetryLog
 
 
@@ -41,7 +42,6 @@ def test_metrics_log_refuses_a_symlink(tmp_path) -> None:
 def test_trainer_metrics_csv_is_not_written_through_a_symlink(tmp_path) -> None:
     pytest.importorskip("torch")
     from ballplate.training.train import Trainer
-
     from tests.training.conftest import tiny_config
 
     cfg = tiny_config(tmp_path)

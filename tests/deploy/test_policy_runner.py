@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import onnx
 import pytest
-from ballplate.deploy.observation import OBS_NAMES, OBS_UNITS
+from onnx import TensorProto, helper, numpy_helper
+
 from ballplate.deploy.policy import (
     OnnxPolicy,
     PolicyCorruptError,
@@ -23,7 +24,7 @@ from ballplate.deploy.policy import (
     PolicyNotFoundError,
     default_policy_path,
 )
-from onnx import TensorProto, helper, numpy_helper
+from ballplate.observation import OBS_NAMES, OBS_UNITS
 
 REPO = Path(__file__).resolve().parents[2]
 BOUND = 0.1

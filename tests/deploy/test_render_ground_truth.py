@@ -5,9 +5,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+
 from ballplate.calibration.file import default_calibration
 from ballplate.calibration.plate import plate_rotation, plate_to_pixel
-from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
+from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene
 
 from ._scenes import ball_on_plate
 

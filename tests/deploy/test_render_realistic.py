@@ -5,8 +5,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+
 from ballplate.calibration.file import default_calibration
-from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
+from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene
 
 CAL = default_calibration()
 STILL = Scene(np.array([0.0, 0.0, 0.02]), 0.02, (0.0, 0.0), 0.15)

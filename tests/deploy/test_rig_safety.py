@@ -10,16 +10,17 @@ import time
 
 import numpy as np
 import pytest
+
 from ballplate.calibration.file import default_calibration, save_calibration
 from ballplate.calibration.servo import ServoCalibration
 from ballplate.deploy import cli
-from ballplate.deploy.camera import SyntheticCamera
 from ballplate.deploy.link import SupervisedLink, link_config_for
 from ballplate.deploy.runtime import load_policy
 from ballplate.deploy.session import DeploySession
 from ballplate.deploy.telemetry import load_telemetry
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink
-from ballplate.firmware_protocol.device_sim import FaultConfig, start_device_sim
+from ballplate.simulated.camera import SyntheticCamera
+from ballplate.simulated.device_sim import FaultConfig, start_device_sim
 
 pytestmark = pytest.mark.hil
 

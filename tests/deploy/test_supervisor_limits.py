@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from ballplate.deploy.supervisor import Mode, SafetyConfig, SafetySupervisor
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from ballplate.deploy.supervisor import Mode, SafetyConfig, SafetySupervisor
 
 PERIOD_S = 0.02
 

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from ballplate.deploy.telemetry_export import export_mcap
 from ballplate.deploy.telemetry_export import main as export_main
 

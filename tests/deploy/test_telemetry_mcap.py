@@ -9,9 +9,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
+
 from ballplate.deploy.telemetry import TELEMETRY_COLUMNS, TelemetryLog, load_telemetry
 from ballplate.deploy.telemetry_export import MissingExtraError, export_mcap, main
-from mcap.reader import make_reader
 
 
 def write_run(run: Path, cycles: int = 50) -> None:

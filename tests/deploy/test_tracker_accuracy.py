@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from ballplate.calibration.file import default_calibration
-from ballplate.deploy.render import FrameRenderer, RenderConfig
-from ballplate.deploy.tracker import BallLocator, FrameError, TrackerConfig, detect_ball
+from ballplate.calibration.tracker import BallLocator, FrameError, TrackerConfig, detect_ball
+from ballplate.simulated.render import FrameRenderer, RenderConfig
 
 from ._scenes import ball_on_plate
 
@@ -66,7 +67,7 @@ def test_tilt_source_supplies_the_tilt() -> None:
 def test_roi_search_agrees_with_the_full_frame_and_follows_a_moving_ball() -> None:
     renderer, locator = FrameRenderer(CAL, RenderConfig(seed=5)), BallLocator(CAL)
     from ballplate.calibration.plate import plate_rotation
-    from ballplate.deploy.render import Scene
+    from ballplate.simulated.render import Scene
 
     used_roi = []
     for k in range(60):

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
-from ballplate.calibration.file import default_calibration
-from ballplate.deploy.render import FrameRenderer, RenderConfig
-from ballplate.deploy.tracker import BallLocator, FrameError, detect_ball
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import array_shapes, arrays
+
+from ballplate.calibration.file import default_calibration
+from ballplate.calibration.tracker import BallLocator, FrameError, detect_ball
+from ballplate.simulated.render import FrameRenderer, RenderConfig
 
 from ._scenes import ball_on_plate
 

@@ -10,10 +10,11 @@ from dataclasses import replace
 import cv2
 import numpy as np
 import pytest
+
 from ballplate.calibration.color import calibrate_color, hsv_mask
 from ballplate.calibration.file import default_calibration
-from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
-from ballplate.deploy.tracker import BallLocator, RadiusModel, detect_ball
+from ballplate.calibration.tracker import BallLocator, RadiusModel, detect_ball
+from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene
 
 from ._scenes import ball_on_plate
 

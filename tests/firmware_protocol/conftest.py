@@ -5,7 +5,8 @@ to install, where the AVR toolchain or simavr is missing)."""
 from __future__ import annotations
 
 import pytest
-from ballplate.firmware_protocol.avr import missing_tools
+
+from ballplate.simulated.avr import missing_tools
 
 _MISSING = missing_tools()
 

@@ -14,8 +14,11 @@ import time
 from pathlib import Path
 
 import pytest
+
 from ballplate.firmware_protocol import codec
-from ballplate.firmware_protocol.avr import (
+from ballplate.firmware_protocol.client import LinkConfig
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
+from ballplate.simulated.avr import (
     FIRMWARE_DIR,
     AvrMcu,
     PulseMap,
@@ -24,8 +27,6 @@ from ballplate.firmware_protocol.avr import (
     missing_tools,
     servo_header,
 )
-from ballplate.firmware_protocol.client import LinkConfig
-from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 
 _MISSING = missing_tools()
 needs_avr = pytest.mark.skipif(_MISSING is not None, reason=_MISSING or "")
@@ -33,9 +34,8 @@ needs_avr = pytest.mark.skipif(_MISSING is not None, reason=_MISSING or "")
 
 def test_one_baud_rate_default_for_the_firmware_and_every_tool() -> None:
     from ballplate.deploy import cli as deploy_cli
-    from ballplate.deploy import demo
-    from ballplate.firmware_protocol import device_sim
-    from ballplate.firmware_protocol.device_sim.__main__ import parse_config
+    from ballplate.simulated import demo, device_sim
+    from ballplate.simulated.device_sim.__main__ import parse_config
 
     header = (FIRMWARE_DIR / "ballplate" / "src" / "bp_protocol.h").read_text()
     firmware = int(re.search(r"#define BP_DEFAULT_BAUD (\d+)UL", header).group(1))
@@ -134,7 +134,7 @@ def test_pulses_run_at_50_hz_from_boot(tmp_path: Path) -> None:
 
 
 def test_bad_input_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    from ballplate.firmware_protocol import device_sim
+    from ballplate.simulated import device_sim
 
     assert main(["servo-header", str(tmp_path / "missing.json")]) == 2
     assert "missing.json" in capsys.readouterr().err
@@ -145,7 +145,7 @@ def test_bad_input_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFix
 
 def test_a_missing_toolchain_is_named_in_one_line(monkeypatch: pytest.MonkeyPatch,
                                                   capsys: pytest.CaptureFixture) -> None:
-    from ballplate.firmware_protocol import avr, device_sim
+    from ballplate.simulated import avr, device_sim
 
     reason = "the avr backend needs avr-gcc: apt-get install " + " ".join(avr.APT_PACKAGES)
     monkeypatch.setattr(avr, "missing_tools", lambda: reason)

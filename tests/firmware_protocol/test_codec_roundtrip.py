@@ -6,10 +6,11 @@ import struct
 from dataclasses import fields
 
 import pytest
-from ballplate.firmware_protocol import codec, vectors
-from ballplate.firmware_protocol.errors import EncodeError, FrameError
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from ballplate.firmware_protocol import codec, vectors
+from ballplate.firmware_protocol.errors import EncodeError, FrameError
 
 _RANGES = {"B": (0, 255), "H": (0, 65535), "I": (0, 2**32 - 1), "h": (-32768, 32767),
            "i": (-(2**31), 2**31 - 1)}

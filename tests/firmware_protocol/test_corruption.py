@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import random
 
-from ballplate.firmware_protocol import codec
-from ballplate.firmware_protocol.errors import FrameError
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from ballplate.firmware_protocol import codec
+from ballplate.firmware_protocol.errors import FrameError
 
 _SAMPLES = [
     codec.Setpoint(1234, -500, 123456), codec.Setpoint(0, 0, 0), codec.Hello(1, 0, 99),

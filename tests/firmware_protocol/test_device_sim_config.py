@@ -6,13 +6,14 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-from ballplate.firmware_protocol.device_sim import (
+
+from ballplate.simulated.device_sim import (
     DeviceSimConfig,
     DeviceSimError,
     FaultConfig,
     start_device_sim,
 )
-from ballplate.firmware_protocol.device_sim.__main__ import _parser, parse_config
+from ballplate.simulated.device_sim.__main__ import _parser, parse_config
 
 
 def test_the_json_form_round_trips_every_field() -> None:

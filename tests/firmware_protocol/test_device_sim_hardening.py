@@ -12,15 +12,16 @@ import sys
 import time
 
 import pytest
+
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink
-from ballplate.firmware_protocol.device_sim import (
+from ballplate.simulated.device_sim import (
     CONTROL_LINE_BYTES,
     RX_BACKLOG_BYTES,
     DeviceSimConfig,
     main,
     start_device_sim,
 )
-from ballplate.firmware_protocol.device_sim.testing import flood_pty, rss_kib
+from ballplate.simulated.device_sim.testing import flood_pty, rss_kib
 
 pytestmark = pytest.mark.hil
 
@@ -50,7 +51,7 @@ def test_bad_protocol_major_baud_and_calibration_are_one_line_errors(tmp_path) -
     for args in (["--no-physics", "--protocol-major", "300"], ["--no-physics", "--baud", "0"],
                  ["--calibration", str(bad)], ["--calibration", str(tmp_path / "missing.json")],
                  ["--no-physics", "--garbage-bytes", "100000000"]):
-        r = subprocess.run([sys.executable, "-m", "ballplate.firmware_protocol.device_sim",
+        r = subprocess.run([sys.executable, "-m", "ballplate.simulated.device_sim",
                             *args], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (args, r.stderr)
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -6,8 +6,9 @@ from __future__ import annotations
 import random
 
 import pytest
-from ballplate.firmware_protocol.device_sim import RX_BACKLOG_BYTES, FaultConfig
-from ballplate.firmware_protocol.device_sim.line import Line
+
+from ballplate.simulated.device_sim import RX_BACKLOG_BYTES, FaultConfig
+from ballplate.simulated.device_sim.line import Line
 
 COUNTERS = ("uart_overflow_bytes", "dropped_bytes", "flipped_bytes", "garbage_bytes",
             "rx_overrun_bytes")

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from ballplate.firmware_protocol import codec
-from ballplate.firmware_protocol.codec import ErrorCode, Fault, State
-from ballplate.firmware_protocol.device_core import DeviceCore
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from ballplate.firmware_protocol import codec
+from ballplate.firmware_protocol.codec import ErrorCode, Fault, State
+from ballplate.simulated.device_core import DeviceCore
 
 BOOT_ID = 0xABCD1234
 LEVEL = (150, -250)

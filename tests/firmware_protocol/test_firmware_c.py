@@ -13,9 +13,10 @@ import subprocess
 from pathlib import Path
 
 import pytest
+
 from ballplate.firmware_protocol import codec
-from ballplate.firmware_protocol.device_core import DeviceCore
 from ballplate.firmware_protocol.vectors import VECTORS_PATH
+from ballplate.simulated.device_core import DeviceCore
 
 FIRMWARE = Path(__file__).resolve().parents[2] / "firmware_protocol" / "firmware"
 SOURCES = [FIRMWARE / "ballplate" / "src" / "bp_protocol.c",

@@ -14,15 +14,16 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink, TelemetrySample
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE, Capability, Fault, State
-from ballplate.firmware_protocol.device_sim import (
+from ballplate.firmware_protocol.errors import LinkLostError, VersionMismatchError
+from ballplate.simulated.device_sim import (
     DeviceSimError,
     DeviceSimHandle,
     FaultConfig,
     start_device_sim,
 )
-from ballplate.firmware_protocol.errors import LinkLostError, VersionMismatchError
 
 pytestmark = pytest.mark.hil
 
@@ -248,7 +249,7 @@ def test_spy_url_takes_the_same_path(device: DeviceSimHandle, tmp_path: Path) ->
 
 def test_ball_drop_world_state_and_fall_off(tmp_path: Path, backend: str) -> None:
     pytest.importorskip("pybullet")
-    from ballplate.firmware_protocol.world_state import WorldStateReader
+    from ballplate.simulated.world_state import WorldStateReader
 
     world = tmp_path / "world"
     handle = start_device_sim(physics=True, world_state_path=world, backend=backend)
@@ -323,7 +324,7 @@ def test_socket_url_through_a_tcp_to_pty_bridge(device: DeviceSimHandle) -> None
 def test_link_symlink_and_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     import os
 
-    from ballplate.firmware_protocol.device_sim import main
+    from ballplate.simulated.device_sim import main
 
     link_path = tmp_path / "ballplate-tty"
     handle = start_device_sim(physics=False, link_path=str(link_path))
@@ -376,7 +377,7 @@ def test_drop_replays_a_simulator_episode_physics_and_linkage_error(tmp_path: Pa
 
 def test_a_held_ball_waits_at_its_release_point_until_let_go(tmp_path: Path) -> None:
     pytest.importorskip("pybullet")
-    from ballplate.firmware_protocol.world_state import WorldStateReader
+    from ballplate.simulated.world_state import WorldStateReader
 
     world = tmp_path / "world"
     handle = start_device_sim(physics=True, world_state_path=world)

@@ -9,6 +9,9 @@ from pathlib import Path
 
 import pytest
 import serial
+from serial.tools import list_ports
+from serial.tools.list_ports_common import ListPortInfo
+
 from ballplate.firmware_protocol import ports
 from ballplate.firmware_protocol.ports import (
     PortNotFoundError,
@@ -17,8 +20,6 @@ from ballplate.firmware_protocol.ports import (
     resolve_port,
     set_low_latency,
 )
-from serial.tools import list_ports
-from serial.tools.list_ports_common import ListPortInfo
 
 
 def port(device: str, vid: int | None = None, pid: int | None = None,

@@ -8,7 +8,7 @@ import struct
 
 from ballplate.firmware_protocol import codec
 from ballplate.firmware_protocol.codec import ConfigKey, ErrorCode, State
-from ballplate.firmware_protocol.device_core import DeviceCore
+from ballplate.simulated.device_core import DeviceCore
 
 
 class Bench:

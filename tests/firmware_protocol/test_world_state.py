@@ -7,7 +7,8 @@ import os
 from pathlib import Path
 
 import pytest
-from ballplate.firmware_protocol.world_state import (
+
+from ballplate.simulated.world_state import (
     WorldState,
     WorldStateError,
     WorldStateReader,

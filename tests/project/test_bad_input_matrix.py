@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from ballplate.calibration.file import default_calibration, save_calibration
 from ballplate.deploy.policy import default_policy_path
 
@@ -129,7 +130,7 @@ EVAL_CASES = ([["--controller", p] for p in BROKEN_POLICIES + ["garbage.pth"]]
 @pytest.mark.parametrize("argv", EVAL_CASES, ids=[" ".join(Path(a).name for a in c)
                                                   for c in EVAL_CASES])
 def test_eval_bad_input(argv, files, tmp_path, capsys) -> None:
-    from ballplate.sim.evaluate import main
+    from ballplate.training.evaluate import main
 
     argv = [str(files[a]) if a in files else a for a in argv]
     if "--out" not in argv:
@@ -149,7 +150,7 @@ DEMO_CASES = ([["--controller", p] for p in BROKEN_POLICIES]
 @pytest.mark.parametrize("argv", DEMO_CASES, ids=[" ".join(Path(a).name for a in c)
                                                   for c in DEMO_CASES])
 def test_demo_bad_input(argv, files, tmp_path, capsys) -> None:
-    from ballplate.deploy.demo import main
+    from ballplate.simulated.demo import main
 
     argv = [str(files[a]) if a in files else a for a in argv]
     if "--out" not in argv:
@@ -162,7 +163,7 @@ def test_demo_bad_input(argv, files, tmp_path, capsys) -> None:
                                   ["--tick-hz", "0"], ["--uart-buffer", "99999999"],
                                   ["--garbage-bytes", "-5"], ["--flip-rate", "2"]])
 def test_device_sim_bad_input(argv, capsys) -> None:
-    from ballplate.firmware_protocol.device_sim import main
+    from ballplate.simulated.device_sim import main
 
     code, err = _run(main, ["--no-physics", *argv], capsys)
     _assert_clean_usage_error(code, err, argv)
@@ -175,6 +176,7 @@ def test_device_sim_bad_input(argv, capsys) -> None:
 ])
 def test_calibrate_plate_refuses_degenerate_corners(corners, files, tmp_path, capsys) -> None:
     import cv2
+
     from ballplate.calibration.cli import main
 
     rig = tmp_path / "rig.json"

@@ -10,7 +10,7 @@ import pytest
 
 
 def test_eval_runs_the_shipped_policy_by_name(tmp_path: Path, capsys) -> None:
-    from ballplate.sim.evaluate import main
+    from ballplate.training.evaluate import main
 
     assert main(["--policy", "default", "--scenarios", "nominal", "--episodes", "1",
                  "--out", str(tmp_path), "--no-progress", "--no-figures"]) == 0
@@ -19,7 +19,7 @@ def test_eval_runs_the_shipped_policy_by_name(tmp_path: Path, capsys) -> None:
 
 
 def test_eval_keeps_the_old_spelling_as_a_hidden_alias(tmp_path: Path, capsys) -> None:
-    from ballplate.sim.evaluate import main
+    from ballplate.training.evaluate import main
 
     assert main(["--controller", "pid", "--episodes", "1", "--out", str(tmp_path),
                  "--no-progress", "--no-figures"]) == 0
@@ -30,7 +30,7 @@ def test_eval_keeps_the_old_spelling_as_a_hidden_alias(tmp_path: Path, capsys) -
     assert "--policy" in text and "--controller" not in text
 
 
-@pytest.mark.parametrize("module", ["ballplate.deploy.demo", "ballplate.deploy.cli"])
+@pytest.mark.parametrize("module", ["ballplate.simulated.demo", "ballplate.deploy.cli"])
 def test_deploy_commands_take_policy_default(module: str) -> None:
     import importlib
 
@@ -42,6 +42,6 @@ def test_deploy_commands_take_policy_default(module: str) -> None:
 
 
 def test_demo_keeps_the_old_spelling() -> None:
-    from ballplate.deploy.demo import _parser
+    from ballplate.simulated.demo import _parser
 
     assert _parser().parse_args(["--controller", "pid"]).policy == "pid"

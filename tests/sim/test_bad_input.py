@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from ballplate.sim.config import RandomizationConfig, make_config
 from ballplate.sim.env import BallPlateEnv
 from ballplate.sim.physics import PhysicsParams

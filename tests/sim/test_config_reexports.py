@@ -6,10 +6,11 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 import ballplate.sim.config as config
 import ballplate.sim.presets as presets
 import ballplate.sim.randomization as randomization
-import pytest
 
 
 @pytest.mark.parametrize("name", ["RandomizationConfig", "EpisodeParams", "sample_episode_params",

@@ -7,7 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-from ballplate.sim.controllers import LQRConfig, lqr_gain, lqr_model, make_controller
+
+from ballplate.controllers import LQRConfig, lqr_gain, lqr_model, make_controller
 from ballplate.sim.evaluate import evaluate
 
 
@@ -52,14 +53,15 @@ def test_controllers_act_within_the_bound() -> None:
 
 
 def test_controllers_import_without_pybullet() -> None:
-    code = ("import sys; import sim.controllers; "
+    code = ("import sys; import ballplate.controllers; "
             "assert 'pybullet' not in sys.modules, 'pybullet imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_riccati_iteration_matches_scipy() -> None:
-    from ballplate.sim.controllers import riccati_iteration
     from scipy.linalg import solve_discrete_are
+
+    from ballplate.controllers import riccati_iteration
 
     config = LQRConfig(delay_steps=3)
     A, B = lqr_model(config)
@@ -72,7 +74,7 @@ def test_riccati_iteration_matches_scipy() -> None:
 def test_lqr_works_without_scipy() -> None:
     code = ("import sys; sys.modules['scipy'] = None; sys.modules['scipy.linalg'] = None\n"
             "import numpy as np\n"
-            "from sim.controllers import LQRController\n"
+            "from ballplate.controllers import LQRController\n"
             "c = LQRController(); c.reset()\n"
             "a = c.act(np.array([0.05, 0, 0.02, 0, 0, 0, 0, 0], dtype=np.float32))\n"
             "assert a[1] < 0, a\n"

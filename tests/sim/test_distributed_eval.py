@@ -6,8 +6,11 @@ import json
 import sys
 
 import pytest
-from ballplate.sim.evaluate import evaluate, load_controller, main
+
+from ballplate.sim.evaluate import evaluate
 from ballplate.sim.scenarios import make_scenarios
+from ballplate.training.evaluate import main
+from ballplate.training.loading import load_controller
 
 from .._ray import local_ray as _local_ray
 
@@ -40,7 +43,7 @@ def test_two_workers_match_one_worker_episode_by_episode(local_ray, tmp_path, ca
 
 def test_a_policy_file_is_sent_to_the_workers(local_ray) -> None:
     from ballplate.deploy.policy import default_policy_path
-    from ballplate.sim.distributed import EvalPool
+    from ballplate.training.distributed import EvalPool
 
     path = str(default_policy_path())
     scenario_set = make_scenarios("hard", 6, seed=1)
@@ -68,7 +71,7 @@ def test_worker_errors_are_one_line(local_ray, tmp_path, capsys) -> None:
 
 
 def test_missing_ray_names_the_extra(monkeypatch) -> None:
-    from ballplate.sim.distributed import ScaleError, import_ray
+    from ballplate.training.distributed import ScaleError, import_ray
 
     monkeypatch.setitem(sys.modules, "ray", None)  # what an install without the extra sees
     with pytest.raises(ScaleError, match=r"install the 'scale' extra"):

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import json
 
-from ballplate.sim.evaluate import main, settle_time
+from ballplate.sim.evaluate import settle_time
+from ballplate.training.evaluate import main
 
 
 def testsettle_time_definition() -> None:

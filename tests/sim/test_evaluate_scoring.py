@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from ballplate.sim.scoring import (
     FINE_RADIUS_M,
     SUCCESS_RADIUS_M,

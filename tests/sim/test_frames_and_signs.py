@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from ballplate.deploy.observation import plate_rotation, rolling_acceleration
+
+from ballplate.observation import plate_rotation, rolling_acceleration
 from ballplate.sim.physics import PhysicsParams, PlatePhysics
 
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from ballplate.deploy.observation import ObservationBuilder, plate_rotation
+
+from ballplate.observation import ObservationBuilder, plate_rotation
 from ballplate.sim.env import BallPlateEnv
 
 

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+
 from ballplate.sim.config import (
     RandomizationConfig,
     make_config,

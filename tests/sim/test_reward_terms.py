@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from ballplate.sim.env import BallPlateEnv
 
 TERMS = ("reward_distance", "reward_velocity", "reward_angle", "reward_bonus", "reward_precision")

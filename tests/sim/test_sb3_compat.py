@@ -8,13 +8,13 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
-from ballplate.deploy.policy import OnnxPolicy, default_policy_path
 from stable_baselines3.common.env_checker import check_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from ballplate import sim
+from ballplate.deploy.policy import OnnxPolicy, default_policy_path
 
 
 def _checker_warnings(**kwargs) -> list[str]:

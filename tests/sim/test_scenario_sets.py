@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
+
 from ballplate.sim.scenarios import SCENARIO_SETS, brake_feasible, make_scenarios
 
 

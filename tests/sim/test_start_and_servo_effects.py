@@ -9,6 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
 from ballplate.sim.config import RandomizationConfig, make_config, sample_episode_params
 from ballplate.sim.env import BallPlateEnv
 

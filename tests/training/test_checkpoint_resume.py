@@ -11,6 +11,7 @@ import signal
 import numpy as np
 import pytest
 import torch
+
 from ballplate.training.checkpoint import (
     CheckpointCorruptError,
     CheckpointMismatchError,
@@ -20,7 +21,6 @@ from ballplate.training.checkpoint import (
 )
 from ballplate.training.policy import load_checkpoint_policy
 from ballplate.training.train import Trainer, main
-
 from tests.training.conftest import tiny_config
 
 

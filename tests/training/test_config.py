@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
 from ballplate.training.config import SACConfig, load_config_file
 
 

@@ -9,8 +9,9 @@ import numpy as np
 import onnx
 import pytest
 import torch
-from ballplate.deploy.observation import OBS_NAMES, OBS_UNITS
+
 from ballplate.deploy.policy import OnnxPolicy
+from ballplate.observation import OBS_NAMES, OBS_UNITS
 from ballplate.training.checkpoint import CheckpointNotFoundError, load_checkpoint, save_checkpoint
 from ballplate.training.export import PARITY_TOLERANCE, export_policy, main
 from ballplate.training.policy import load_checkpoint_policy

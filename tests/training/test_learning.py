@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from ballplate.training.policy import TorchPolicy
 from ballplate.training.train import SUCCESS_RADIUS_M, Trainer, make_env
-
 from tests.training.conftest import tiny_config
 
 # Ideal servos too: with the nominal rig's deadband (1.5 mrad) and pulse-width resolution

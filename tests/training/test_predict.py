@@ -5,12 +5,12 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from ballplate.training.policy import load_checkpoint_policy
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from ballplate import sim
+from ballplate.training.policy import load_checkpoint_policy
 
 
 def test_evaluate_policy_runs_a_checkpoint(tiny_run) -> None:

@@ -9,9 +9,10 @@ import json
 import numpy as np
 import pytest
 import torch
-from ballplate.deploy.observation import CONTRACT_V2, OBS2_NAMES, ObservationMemory
+
+from ballplate.controllers import make_controller
 from ballplate.deploy.policy import OnnxPolicy, PolicyMismatchError
-from ballplate.sim.controllers import make_controller
+from ballplate.observation import CONTRACT_V2, OBS2_NAMES, ObservationMemory
 from ballplate.sim.env import BallPlateEnv
 from ballplate.sim.scenarios import make_scenarios
 from ballplate.training.checkpoint import load_checkpoint, save_checkpoint
@@ -19,7 +20,6 @@ from ballplate.training.export import export_policy
 from ballplate.training.policy import load_checkpoint_policy
 from ballplate.training.symmetry import mirror_group
 from ballplate.training.train import Trainer, resolve_device
-
 from tests.training.conftest import tiny_config
 
 RESIDUAL = dict(env_preset="rig", obs_contract=CONTRACT_V2, lqr_residual=True,

@@ -9,6 +9,8 @@ import math
 import pytest
 import torch
 import torch.nn.functional as F  # noqa: N812
+from torch.distributions import Normal, TanhTransform, TransformedDistribution
+
 from ballplate.training.sac import (
     Actor,
     Critic,
@@ -18,7 +20,6 @@ from ballplate.training.sac import (
     mlp,
     sac_update,
 )
-from torch.distributions import Normal, TanhTransform, TransformedDistribution
 
 OBS_DIM, ACT_DIM, HIDDEN, BATCH = 8, 2, (32, 32), 64
 

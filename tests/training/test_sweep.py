@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from ballplate.training.sweep import main, parse_assignment, split_values
 
 from .._ray import local_ray as _local_ray

@@ -5,15 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from ballplate.sim.controllers import make_controller
+
 from ballplate.sim.env import BallPlateEnv
+from ballplate.sim.presets import preset_controller
 from ballplate.training.symmetry import mirror_batch, mirror_signs
 
 
 def _rollout(env: BallPlateEnv, start: tuple[float, float], velocity: tuple[float, float],
              actions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Observations, rewards and actions of 150 steps: the given actions, or the LQR's."""
-    controller = make_controller("lqr", preset="nominal")
+    controller = preset_controller("lqr", preset="nominal")
     obs, _ = env.reset(seed=0, options={"ball_xy_m": start, "ball_velocity_mps": velocity})
     observations, rewards, taken = [obs], [], []
     for k in range(150):
@@ -110,6 +111,7 @@ def test_symmetric_actor_is_exactly_mirror_equivariant(tiny_run, tmp_path) -> No
 
 def test_symmetric_actor_exports_with_parity_and_says_so(tiny_run, tmp_path) -> None:
     import onnx
+
     from ballplate.deploy.policy import OnnxPolicy
     from ballplate.training.export import PARITY_TOLERANCE, export_policy
     from ballplate.training.policy import load_checkpoint_policy

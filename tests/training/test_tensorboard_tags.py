@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from ballplate.training.train import METRIC_FIELDS, TENSORBOARD_TAGS
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from ballplate.training.train import METRIC_FIELDS, TENSORBOARD_TAGS
 
 
 def test_every_metric_has_an_sb3_style_tag() -> None:

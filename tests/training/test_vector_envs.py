@@ -5,9 +5,9 @@ curriculum stage reaches every environment."""
 from __future__ import annotations
 
 import numpy as np
+
 from ballplate.training.envs import curriculum_at, make_env
 from ballplate.training.train import Trainer
-
 from tests.training.conftest import tiny_config
 
 

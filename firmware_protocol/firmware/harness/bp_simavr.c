@@ -1,6 +1,6 @@
 /* bp_simavr: the ballplate firmware ELF on a simulated ATmega328P (simavr), in real time.
  *
- * The simulated device (firmware_protocol/avr.py, `ballplate-device-sim --backend avr`) starts
+ * The simulated device (simulated/avr.py, `ballplate-device-sim --backend avr`) starts
  * this program with pipes on stdin and stdout and keeps the pty, the line faults and the plate
  * itself. This program only runs the MCU:
  *

@@ -1,4 +1,4 @@
-/* ballplate device logic (see bp_device.h). Keep in step with firmware_protocol/device_core.py. */
+/* ballplate device logic (see bp_device.h). Keep in step with simulated/device_core.py. */
 #include "bp_device.h"
 
 #include "bp_hal.h"

@@ -1,5 +1,5 @@
 /* ballplate device logic: frame receiver, state machine (boot/idle/armed/failsafe), watchdog,
- * clamping and slew limiting. firmware_protocol/device_core.py is a line-by-line Python port; the
+ * clamping and slew limiting. simulated/device_core.py is a line-by-line Python port; the
  * test suite runs both on the same event traces and compares every output byte. */
 #ifndef BP_DEVICE_H
 #define BP_DEVICE_H

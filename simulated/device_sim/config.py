@@ -1,0 +1,219 @@
+"""The one declaration of the simulated device's configuration: :class:`DeviceSimConfig` and its
+:class:`FaultConfig`, their limits, and their JSON form (how a child process receives them).
+
+Each field's docstring is its ``--help`` text; a field's ``metadata`` may name its command-line
+flag (``"flag"``) and argparse extras (``"metavar"``, ``"choices"``) where the flag is not the
+field's name (see :mod:`ballplate.simulated.device_sim.__main__`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import numbers
+import typing
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE, PROTOCOL_MAJOR
+from ballplate.validation import check_field_types
+
+__all__ = ["BACKENDS", "MAX_GARBAGE_BYTES", "RX_BACKLOG_BYTES", "DeviceSimConfig",
+           "DeviceSimError", "FaultConfig"]
+
+BACKENDS = ("python", "avr")
+"""What can run behind the pty: the Python port of the device logic, or the firmware on simavr."""
+RX_BACKLOG_BYTES = 4096
+"""Bytes on their way into the device (the host's USB-serial FIFO plus the wire); a host that
+writes faster than the baud rate overruns it, and what does not fit is dropped, as a real UART
+drops an overrun (``rx_overrun_bytes``)."""
+MAX_GARBAGE_BYTES = 65536
+"""Largest garbage burst (bytes each way)."""
+
+
+class DeviceSimError(RuntimeError):
+    """The simulated device could not start or does not answer its control socket."""
+
+
+def _flag(name: str, **argparse_extras: Any) -> dict[str, Any]:
+    """Field metadata: the command-line flag of a field whose flag is not its name."""
+    return {"flag": name, **argparse_extras}
+
+
+@dataclass
+class FaultConfig:
+    """Faults injected on the simulated line and device."""
+
+    drop_rate: float = 0.0
+    """Probability that a byte (either direction) is lost."""
+    flip_rate: float = 0.0
+    """Probability that a byte (either direction) gets one random bit flipped."""
+    garbage_period_s: float = 0.0
+    """Every this many seconds a burst of random bytes goes each way (0: never)."""
+    garbage_bytes: int = 32
+    """Length of each garbage burst."""
+    latency_ms: float = 0.0
+    """Extra one-way delay of every byte, each direction (ms)."""
+    stall_at_s: float | None = None
+    """Seconds after start when the device stalls (None: never)."""
+    stall_for_s: float = 0.2
+    """How long a stall lasts."""
+    reset_at_s: float | None = None
+    """Seconds after start when the device resets (None: never)."""
+    seed: int | None = None
+    """Seed of the fault random generator (None: from os.urandom)."""
+
+    def __post_init__(self) -> None:
+        check_field_types(self)
+        _floats_as_float(self)
+        for name in ("drop_rate", "flip_rate"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"FaultConfig.{name} must lie in [0, 1], got {v!r}")
+        for name in ("garbage_period_s", "latency_ms", "stall_for_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"FaultConfig.{name} must be a finite number >= 0, got {v!r}")
+        if not 0 <= self.garbage_bytes <= MAX_GARBAGE_BYTES:
+            raise ValueError(f"FaultConfig.garbage_bytes must lie in 0..{MAX_GARBAGE_BYTES}, "
+                             f"got {self.garbage_bytes!r}")
+        for name in ("stall_at_s", "reset_at_s"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"FaultConfig.{name} must be None or >= 0, got {v!r}")
+
+
+@dataclass
+class DeviceSimConfig:
+    """The simulated device, its line and its plate."""
+
+    baudrate: int = field(default=DEFAULT_BAUDRATE, metadata=_flag("--baud"))
+    """Line speed whose wire time (10 bits per byte) the simulation adds (the avr backend:
+    the baud rate the firmware is built for; its simulated UART paces the bytes)."""
+    backend: str = field(default="python", metadata=_flag("--backend", choices=BACKENDS))
+    """The device behind the pty: "python" (DeviceCore, the port of the firmware's logic) or
+    "avr" (the firmware ELF on a simulated ATmega328P, :mod:`~ballplate.simulated.avr`)."""
+    tick_hz: float = 1000.0
+    """Device tick rate (the firmware ticks at least every millisecond)."""
+    servo_speed_deg_per_s: float = field(default=400.0, metadata=_flag("--servo-speed"))
+    """The servos' own top speed (a hobby servo: 0.15 s per 60° is 400 °/s)."""
+    boot_time_s: float = 0.05
+    """How long the device is gone during a reset before it boots again."""
+    uart_rx_buffer_bytes: int = field(default=64, metadata=_flag("--uart-buffer"))
+    """Bytes the UART holds while the device stalls (0: RX_BACKLOG_BYTES); the rest are lost."""
+    physics: bool = field(default=True, metadata=_flag("--no-physics"))
+    """Simulate the plate and ball (needs pybullet); False: protocol only."""
+    calibration_path: str | None = field(default=None, metadata=_flag("--calibration"))
+    """Calibration file whose servo map turns servo angles into tilt (None: simulated rig)."""
+    world_state_path: str | None = field(default=None, metadata=_flag("--world-state"))
+    """Where to publish the world state for the synthetic camera (None: not published)."""
+    control_path: str | None = field(default=None, metadata=_flag("--control"))
+    """Unix socket for ball drops, status and faults (None: no control socket); a stale socket
+    nobody listens on is replaced, anything else there is an error, never deleted."""
+    link_path: str | None = field(default=None, metadata=_flag("--link"))
+    """Create a symlink to the pty device here; an existing symlink to a pty (a previous run's)
+    is replaced, anything else there is an error, never deleted."""
+    initial_ball: tuple[float, float, float, float] | None = field(
+        default=None, metadata=_flag("--ball", metavar=("X_M", "Y_M", "VX_MPS", "VY_MPS")))
+    """Drop a ball at start: (x_m, y_m, vx_mps, vy_mps), plate frame."""
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    """Injected faults."""
+    protocol_major: int = PROTOCOL_MAJOR
+    """Major protocol version the device claims (another value emulates a foreign firmware)."""
+    servo_frame_ms: float = 0.0
+    """python backend: pass the servo command on only at the start of each frame this long
+    (20: a hobby servo's 50 Hz pulse, as the avr backend's Timer1 does); 0: at once."""
+
+    def __post_init__(self) -> None:
+        check_field_types(self)
+        _floats_as_float(self)
+        if not isinstance(self.faults, FaultConfig):
+            raise ValueError(f"DeviceSimConfig.faults must be a FaultConfig, "
+                             f"got {self.faults!r}")
+        if self.initial_ball is not None:
+            self.initial_ball = tuple(float(v) for v in self.initial_ball)
+        if not 50 <= self.baudrate <= 4_000_000:
+            raise ValueError(f"DeviceSimConfig.baudrate must lie in 50..4000000 (e.g. 115200), "
+                             f"got {self.baudrate!r}")
+        if not 0 <= self.protocol_major <= 255:
+            raise ValueError(f"DeviceSimConfig.protocol_major is one byte on the wire: 0..255, "
+                             f"got {self.protocol_major!r}")
+        if not 0 <= self.uart_rx_buffer_bytes <= RX_BACKLOG_BYTES:
+            raise ValueError(f"DeviceSimConfig.uart_rx_buffer_bytes must lie in "
+                             f"0..{RX_BACKLOG_BYTES}, got {self.uart_rx_buffer_bytes!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"DeviceSimConfig.backend must be one of {BACKENDS}, "
+                             f"got {self.backend!r}")
+        if self.backend == "avr" and self.protocol_major != PROTOCOL_MAJOR:
+            raise ValueError("DeviceSimConfig.protocol_major: the avr backend runs the real "
+                             "firmware, which cannot claim another version; use the python "
+                             "backend to emulate a foreign firmware")
+        if not (math.isfinite(self.tick_hz) and 50 <= self.tick_hz <= 20000):
+            raise ValueError(f"DeviceSimConfig.tick_hz must lie in 50..20000, got "
+                             f"{self.tick_hz!r}")
+        if not self.servo_speed_deg_per_s > 0:
+            raise ValueError("DeviceSimConfig.servo_speed_deg_per_s must be > 0, got "
+                             f"{self.servo_speed_deg_per_s!r}")
+        if not self.boot_time_s >= 0:
+            raise ValueError(f"DeviceSimConfig.boot_time_s must be >= 0, got "
+                             f"{self.boot_time_s!r}")
+
+    def to_json(self) -> str:
+        """The whole configuration, faults nested, as one line of JSON (:meth:`from_json`)."""
+        return json.dumps(asdict(self), default=_plain_number)
+
+    @classmethod
+    def from_json(cls, text: str) -> DeviceSimConfig:
+        """The configuration :meth:`to_json` wrote; absent fields keep their defaults.
+
+        Raises:
+            ValueError: not a JSON object, an unknown field, or a field of the wrong type or
+                out of range (named).
+        """
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"the device sim config is not valid JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"the device sim config must be a JSON object, got {text[:60]!r}")
+        faults = data.get("faults", {})
+        if not isinstance(faults, dict):
+            raise ValueError(f"DeviceSimConfig.faults must be a JSON object, got {faults!r}")
+        return cls(**{**_known_fields(cls, data), "faults": FaultConfig(
+            **_known_fields(FaultConfig, faults))})
+
+
+def _floats_as_float(obj: Any) -> None:
+    """Make the ``float`` fields of the dataclass ``obj`` Python floats (a whole number given
+    for one stays a float, as the command line's ``type=float`` makes it)."""
+    for name, hint in typing.get_type_hints(type(obj)).items():
+        value = getattr(obj, name)
+        if hint in (float, float | None) and value is not None:
+            setattr(obj, name, float(value))
+
+
+def _plain_number(value: Any) -> int | float:
+    """A number of another library (numpy's) as JSON's int or float.
+
+    Raises:
+        TypeError: ``value`` is not a number.
+    """
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, numbers.Real):
+        return float(value)
+    raise TypeError(f"{value!r} ({type(value).__name__}) cannot be written as JSON")
+
+
+def _known_fields(cls: type, data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` checked for names that are not fields of the dataclass ``cls``.
+
+    Raises:
+        ValueError: naming the unknown fields and the known ones.
+    """
+    known = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} field(s) {unknown}; known: {known}")
+    return data

@@ -1,0 +1,470 @@
+"""The device process: :class:`DeviceSim` owns the pseudo-terminal, runs the device backend behind
+the simulated :class:`~ballplate.simulated.device_sim.line.Line`, adds the servos' own
+speed limit (and the python backend's servo pulse frame), stalls and resets the device on cue,
+steps the :class:`~ballplate.simulated.device_sim.plate.Plate`, publishes the world state
+and serves the control socket (one JSON object per line each way; the commands are listed in
+:mod:`ballplate.simulated.device_sim`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import os
+import random
+import select
+import socket
+import stat
+import time
+import tty
+from dataclasses import asdict
+from typing import Any
+
+from ballplate.simulated.device_sim.backend import make_backend
+from ballplate.simulated.device_sim.config import DeviceSimConfig
+from ballplate.simulated.device_sim.line import Line
+from ballplate.simulated.device_sim.plate import (
+    Plate,
+    direct_servo_to_tilt,
+    load_servo_to_tilt,
+)
+
+__all__ = ["CONTROL_LINE_BYTES", "CONTROL_OUT_BYTES", "DeviceSim"]
+
+logger = logging.getLogger(__name__)
+
+CONTROL_LINE_BYTES = 1 << 16
+"""Longest control command line; a client that sends more without a newline is disconnected."""
+CONTROL_OUT_BYTES = 1 << 20
+"""Replies a control client may leave unread before it is disconnected (the device never
+waits for a client)."""
+
+
+class DeviceSim:
+    """The simulated device in this process; :meth:`run` serves it until :meth:`stop`."""
+
+    def __init__(self, config: DeviceSimConfig) -> None:
+        self.config = config
+        self.faults = config.faults
+        self._rng = random.Random(config.faults.seed if config.faults.seed is not None
+                                  else int.from_bytes(os.urandom(8), "little"))
+        self.master_fd, self.slave_fd = os.openpty()
+        # Raw at once: a cooked pty mangles bytes (CR/LF, echo) written before the host opens it.
+        tty.setraw(self.slave_fd)
+        tty.setraw(self.master_fd)
+        os.set_blocking(self.master_fd, False)
+        self.device_path = os.ttyname(self.slave_fd)
+        self._link_made = False
+        if config.link_path:
+            _check_link_path(config.link_path)
+            tmp = f"{config.link_path}.{os.getpid()}.{os.urandom(4).hex()}.tmp"
+            os.symlink(self.device_path, tmp)
+            os.replace(tmp, config.link_path)
+            self._link_made = True
+        self.t0 = time.monotonic()
+        self.backend = make_backend(config, self._rng, self._device_write, self._device_servo)
+        self.counters = {"tx_overflow_bytes": 0, "uart_overflow_bytes": 0, "dropped_bytes": 0,
+                         "flipped_bytes": 0, "garbage_bytes": 0, "resets": 0, "stalls": 0,
+                         "rx_overrun_bytes": 0, "control_clients_dropped": 0}
+        # 10 bits per byte, unless the backend's own UART paces the bytes
+        self.line = Line(self.faults, self._rng,
+                         0.0 if self.backend.models_wire_time else 10.0 / config.baudrate,
+                         config.uart_rx_buffer_bytes, self.counters)
+        self._servo_cmd = [0.0, 0.0]   # what the firmware writes (deg)
+        self._servo_written = [0.0, 0.0]  # ... before a pulse frame passes it on
+        self._servo_frame = -1
+        self._servo_pos = [0.0, 0.0]   # where the horns are (deg)
+        self._last_servo_s = 0.0
+        self._down_until = 0.0          # reset in progress until then
+        self._stall_until = 0.0
+        self._stall_pending = self.faults.stall_at_s
+        self._reset_pending = self.faults.reset_at_s
+        self._next_garbage = self.faults.garbage_period_s or math.inf
+        self._running = False
+        self._boot(0.0)
+        self.plate: Plate | None = None
+        if config.physics:
+            try:
+                servo_to_tilt = load_servo_to_tilt(config.calibration_path)
+            except ImportError:
+                servo_to_tilt = direct_servo_to_tilt
+            self.plate = Plate(servo_to_tilt)
+            if config.initial_ball is not None:
+                x, y, vx, vy = config.initial_ball
+                self.plate.drop(x, y, vx, vy, 0.0)
+        self.world = None
+        if config.world_state_path:
+            from ballplate.simulated.world_state import WorldStateWriter
+
+            self.world = WorldStateWriter(config.world_state_path)
+        self._listener: socket.socket | None = None
+        self._listener_inode: tuple[int, int] | None = None
+        self._clients: dict[socket.socket, bytearray] = {}
+        self._outgoing: dict[socket.socket, bytearray] = {}
+        if config.control_path:
+            _clear_stale_socket(config.control_path)
+            self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            self._listener.bind(config.control_path)
+            st = os.stat(config.control_path)
+            self._listener_inode = (st.st_dev, st.st_ino)
+            self._listener.listen(4)
+            self._listener.setblocking(False)
+
+    # ---------------------------------------------------------------------------- device
+    @property
+    def boot_ids(self) -> list[int]:
+        """Boot id of every boot so far."""
+        return self.backend.boot_ids
+
+    def _boot(self, now: float) -> None:
+        self.backend.boot(now)
+
+    def _device_write(self, data: bytes) -> None:
+        self.line.send_to_host(data, time.monotonic() - self.t0)
+
+    def _device_servo(self, channel: int, deg: float) -> None:
+        self._servo_written[channel] = deg
+        if not self.config.servo_frame_ms or self.backend.models_wire_time:
+            self._servo_cmd[channel] = deg
+
+    def _pulse_frame(self, now: float) -> None:
+        frame = int(now * 1000.0 / self.config.servo_frame_ms)
+        if frame != self._servo_frame:
+            self._servo_frame = frame
+            self._servo_cmd = list(self._servo_written)
+
+    def stall(self, seconds: float) -> None:
+        """Stall the device now for ``seconds`` (no reception, ticks or transmission)."""
+        now = time.monotonic() - self.t0
+        self._stall_until = max(self._stall_until, now + seconds)
+        self.counters["stalls"] += 1
+
+    def reset(self) -> None:
+        """Reset the device now: gone for boot_time_s, then a new boot id."""
+        now = time.monotonic() - self.t0
+        self.backend.power_off(now, self.config.boot_time_s)
+        self.line.reset()
+        self._down_until = now + self.config.boot_time_s
+        self.counters["resets"] += 1
+
+    def garbage(self, n: int) -> None:
+        """Send ``n`` random bytes each way now.
+
+        Raises:
+            ValueError: ``n`` outside 0..MAX_GARBAGE_BYTES.
+        """
+        self.line.garbage(n, time.monotonic() - self.t0)
+
+    # ---------------------------------------------------------------------------- loop
+    def _read_host(self, now: float) -> None:
+        try:
+            data = os.read(self.master_fd, 65536)
+        except BlockingIOError:
+            return
+        except OSError:
+            return  # no host has the slave open; nothing to read
+        self.line.receive_from_host(data, now)
+
+    def _flush_tx(self, now: float) -> None:
+        for data in self.line.due_to_host(now):
+            try:
+                os.write(self.master_fd, data)
+            except (BlockingIOError, OSError):
+                # the host is not reading (pty buffer full): bytes are lost, like a UART's
+                self.counters["tx_overflow_bytes"] += len(data)
+
+    def _deliver_rx(self, now: float) -> None:
+        if not self.backend.up:
+            return
+        batch = self.line.deliver(now)
+        if batch:
+            self.backend.receive(batch, now)
+
+    def _move_servos(self, now: float) -> None:
+        dt = now - self._last_servo_s
+        self._last_servo_s = now
+        step = self.config.servo_speed_deg_per_s * dt
+        for i in (0, 1):
+            d = self._servo_cmd[i] - self._servo_pos[i]
+            self._servo_pos[i] += max(-step, min(step, d))
+
+    def _publish(self, now_mono: float) -> None:
+        if self.world is None:
+            return
+        from ballplate.simulated.world_state import WorldState
+
+        if self.plate is None:
+            self.world.write(WorldState(now_mono, (0.0, 0.0, 0.0), 0.02,
+                                        tuple(math.radians(v) for v in self._servo_pos), 0.15,
+                                        False, 0, False))
+            return
+        p = self.plate.physics
+        b = p.ball_state()
+        pos = tuple(float(v) for v in b.position_world_m)
+        visible = self.plate.ball_present and pos[2] > -0.2
+        self.world.write(WorldState(now_mono, pos, self.plate.params.ball_radius_m, p.tilt(),
+                                    self.plate.params.plate_half_size_m, visible,
+                                    self.plate.episode, self.plate.off_plate))
+
+    def _scheduled_faults(self, now: float) -> None:
+        if self._stall_pending is not None and now >= self._stall_pending:
+            self._stall_pending = None
+            self.stall(self.faults.stall_for_s)
+        if self._reset_pending is not None and now >= self._reset_pending:
+            self._reset_pending = None
+            self.reset()
+        if now >= self._next_garbage:
+            self._next_garbage = now + self.faults.garbage_period_s
+            self.garbage(self.faults.garbage_bytes)
+
+    def step(self) -> float:
+        """One pass of the loop; returns how long to wait for the next one (s)."""
+        now = time.monotonic() - self.t0
+        self._scheduled_faults(now)
+        stalled = now < self._stall_until
+        if not self.backend.up and now >= self._down_until:
+            self._boot(now)
+        self._read_host(now)
+        if not self.backend.up:
+            self.line.discard_rx()  # nobody listens while the device boots
+        elif stalled:
+            self.line.hold(now)
+        else:
+            self._deliver_rx(now)
+        self.backend.run(now, stalled)
+        self._flush_tx(now)
+        if self.config.servo_frame_ms and not self.backend.models_wire_time:
+            self._pulse_frame(now)
+        self._move_servos(now)
+        if self.plate is not None:
+            self.plate.set_servos((self._servo_pos[0], self._servo_pos[1]))
+            if self.plate.advance_to(now):
+                self._publish(self.t0 + now)
+        elif self.world is not None:
+            self._publish(self.t0 + now)
+        return self.line.wait_s(now, 1.0 / self.config.tick_hz, stalled)
+
+    def run(self) -> None:
+        """Serve until stop() or a quit command."""
+        self._running = True
+        while self._running:
+            timeout = self.step()
+            fds = [self.master_fd]
+            device_fd = self.backend.fileno()
+            if device_fd is not None:
+                fds.append(device_fd)
+            if self._listener is not None:
+                fds.append(self._listener.fileno())
+                fds.extend(s.fileno() for s in self._clients)
+            pending = [s.fileno() for s, out in self._outgoing.items() if out]
+            readable, writable, _ = select.select(fds, pending, [], timeout)
+            if self._listener is not None and readable:
+                self._serve_control(readable)
+            if writable:
+                self._flush_control(writable)
+            if device_fd is not None and not self.backend_alive():
+                logger.error("the device backend exited; stopping")
+                self.stop()
+
+    def backend_alive(self) -> bool:
+        """False once a backend with a process of its own (avr) has lost it."""
+        return bool(getattr(self.backend, "alive", True))
+
+    def stop(self) -> None:
+        """Make run() return."""
+        self._running = False
+
+    def close(self) -> None:
+        """Release the pty, the socket, the physics and the world-state file."""
+        for s in list(self._clients):
+            s.close()
+        if self._listener is not None:
+            self._listener.close()
+            path = self.config.control_path
+            assert path is not None
+            with contextlib.suppress(FileNotFoundError):  # only our own socket, not a newer one
+                st = os.lstat(path)
+                if (st.st_dev, st.st_ino) == self._listener_inode:
+                    os.unlink(path)
+        if self._link_made and self.config.link_path:
+            with contextlib.suppress(OSError):  # only our own link, not a newer run's
+                if os.readlink(self.config.link_path) == self.device_path:
+                    os.unlink(self.config.link_path)
+        if self.plate is not None:
+            self.plate.close()
+        if self.world is not None:
+            self.world.close()
+        self.backend.close()
+        for fd in (self.master_fd, self.slave_fd):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    # ---------------------------------------------------------------------------- control
+    def _serve_control(self, readable: list[int]) -> None:
+        assert self._listener is not None
+        if self._listener.fileno() in readable:
+            with contextlib.suppress(BlockingIOError):
+                conn, _ = self._listener.accept()
+                conn.setblocking(False)
+                self._clients[conn] = bytearray()
+                self._outgoing[conn] = bytearray()
+        for conn in [s for s in self._clients if s.fileno() in readable]:
+            try:
+                data = conn.recv(65536)
+            except BlockingIOError:
+                continue
+            except OSError:
+                data = b""
+            if not data:
+                self._drop_client(conn)
+                continue
+            buf = self._clients[conn]
+            buf += data
+            while b"\n" in buf:
+                line, _, rest = bytes(buf).partition(b"\n")
+                buf[:] = rest
+                self._reply(conn, self.command(line))
+            if len(buf) > CONTROL_LINE_BYTES:
+                self._reply(conn, {"ok": False, "error": f"command line longer than "
+                                                         f"{CONTROL_LINE_BYTES} bytes"})
+                self._flush_control([conn.fileno()])
+                self._drop_client(conn)
+
+    def _reply(self, conn: socket.socket, reply: dict[str, Any]) -> None:
+        """Queue a reply; a client that leaves too much unread is dropped (never waited for)."""
+        out = self._outgoing.get(conn)
+        if out is None:
+            return
+        out += json.dumps(reply).encode() + b"\n"
+        self._flush_control([conn.fileno()])
+        if conn in self._outgoing and len(out) > CONTROL_OUT_BYTES:
+            self._drop_client(conn)
+
+    def _flush_control(self, writable: list[int]) -> None:
+        for conn, out in list(self._outgoing.items()):
+            if not out or conn.fileno() not in writable:
+                continue
+            try:
+                n = conn.send(out)
+            except BlockingIOError:
+                continue
+            except OSError:
+                self._drop_client(conn)
+                continue
+            del out[:n]
+
+    def _drop_client(self, conn: socket.socket) -> None:
+        if self._clients.pop(conn, None) is not None:
+            self.counters["control_clients_dropped"] += 1
+        self._outgoing.pop(conn, None)
+        with contextlib.suppress(OSError):
+            conn.close()
+
+    def command(self, line: bytes | str | dict) -> dict[str, Any]:
+        """Carry out one control command (JSON text or a dict); never raises."""
+        try:
+            cmd = line if isinstance(line, dict) else json.loads(line)
+            name = cmd.get("cmd")
+            if name == "drop":
+                if self.plate is None:
+                    return {"ok": False, "error": "the device runs without physics (--no-physics)"}
+                episode = self.plate.drop(float(cmd.get("x_m", 0.0)), float(cmd.get("y_m", 0.0)),
+                                          float(cmd.get("vx_mps", 0.0)),
+                                          float(cmd.get("vy_mps", 0.0)),
+                                          float(cmd.get("height_m", 0.0)),
+                                          cmd.get("physics"),
+                                          tuple(cmd.get("servo_gain", (1.0, 1.0))),
+                                          tuple(cmd.get("servo_offset_rad", (0.0, 0.0))),
+                                          bool(cmd.get("hold", False)))
+                return {"ok": True, "episode": episode}
+            if name == "release":
+                if self.plate is None:
+                    return {"ok": False, "error": "the device runs without physics (--no-physics)"}
+                return {"ok": True, "released": self.plate.release()}
+            if name == "remove":
+                if self.plate is not None:
+                    self.plate.remove()
+                return {"ok": True}
+            if name == "status":
+                return {"ok": True, **self.status()}
+            if name == "fault":
+                if cmd.get("stall_s"):
+                    stall_s = float(cmd["stall_s"])
+                    if not (math.isfinite(stall_s) and 0 <= stall_s <= 3600):
+                        raise ValueError(f"stall_s must lie in 0..3600 s, got {stall_s!r}")
+                    self.stall(stall_s)
+                if cmd.get("reset"):
+                    self.reset()
+                if cmd.get("garbage_bytes"):
+                    self.garbage(int(cmd["garbage_bytes"]))
+                for key in ("drop_rate", "flip_rate", "latency_ms"):
+                    if key in cmd:
+                        setattr(self.faults, key, float(cmd[key]))
+                self.faults.__post_init__()
+                return {"ok": True}
+            if name == "quit":
+                self.stop()
+                return {"ok": True}
+            return {"ok": False, "error": f"unknown cmd {name!r}; expected drop, release, "
+                                          "remove, status, fault or quit"}
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+
+    def status(self) -> dict[str, Any]:
+        """The device and the scene, for tests and the demo."""
+        now = time.monotonic() - self.t0
+        out: dict[str, Any] = {
+            "t_s": now, "backend": self.config.backend, "device_up": self.backend.up,
+            "stalled": now < self._stall_until, "boot_count": len(self.boot_ids),
+            **self.backend.status(),
+            "servo_cmd_deg": list(self._servo_cmd), "servo_pos_deg": list(self._servo_pos),
+            "counters": dict(self.counters), "faults": asdict(self.faults),
+        }
+        if self.plate is not None:
+            out.update({"episode": self.plate.episode, "ball_present": self.plate.ball_present,
+                        "off_plate": self.plate.off_plate, **self.plate.snapshot(),
+                        "physics": self.plate.params.to_dict(),
+                        "servo_gain": list(self.plate.servo_gain),
+                        "servo_offset_rad": list(self.plate.servo_offset_rad),
+                        "held": self.plate.held})
+        return out
+
+
+def _check_link_path(path: str) -> None:
+    """Refuse a --link path holding anything but a symlink to a pty (a previous run's link)."""
+    try:
+        target = os.readlink(path)
+    except FileNotFoundError:
+        return
+    except OSError:
+        raise ValueError(f"--link {path} exists and is not a symlink; it is not deleted: "
+                         f"remove it yourself or choose another path") from None
+    if not target.startswith("/dev/pts/"):
+        raise ValueError(f"--link {path} is a symlink to {target}, not to a pseudo-terminal; "
+                         f"it is not replaced: remove it yourself or choose another path")
+
+
+def _clear_stale_socket(path: str) -> None:
+    """Remove a socket at ``path`` that nobody listens on (a previous run's); refuse anything
+    else (a file, a live socket)."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if not stat.S_ISSOCK(st.st_mode):
+        raise ValueError(f"--control {path} exists and is not a socket; it is not deleted: "
+                         f"remove it yourself or choose another path")
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        probe.connect(path)
+    except ConnectionRefusedError:
+        os.unlink(path)  # a dead run's socket
+        return
+    except OSError as exc:
+        raise ValueError(f"--control {path}: cannot check the socket there ({exc})") from exc
+    finally:
+        probe.close()
+    raise ValueError(f"--control {path} is the live control socket of another device sim; "
+                     f"stop it or choose another path")

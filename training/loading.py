@@ -1,0 +1,70 @@
+"""What ``ballplate-eval``, the Ray workers and the comparison evaluate, from its name.
+
+:func:`load_controller` takes ``default``, ``pid``, ``lqr``, an ONNX policy (through the deploy
+loader, so a policy deploy would refuse is refused here too) or a training checkpoint.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ballplate.sim.evaluate import EvaluationError
+
+__all__ = ["load_controller"]
+
+
+def load_controller(spec: str, preset: str = "rig", check_preset: bool = False) -> Any:
+    """``"default"`` (the shipped policy), ``"pid"``, ``"lqr"``, an ``.onnx`` policy or a
+    ``.pth``/``.pt`` training checkpoint.
+
+    An ONNX policy goes through deploy's loader (its metadata checks); with ``check_preset`` its
+    ``env_preset`` must be ``preset``.
+
+    Raises:
+        EvaluationError: the controller cannot be loaded, or does not fit.
+    """
+    from ballplate.sim.presets import preset_controller
+
+    if spec in ("pid", "lqr"):
+        return preset_controller(spec, preset=preset)
+    if spec == "default":
+        from ballplate.deploy.policy import default_policy_path
+
+        spec = str(default_policy_path())
+    path = Path(spec)
+    suffix = path.suffix.lower()
+    if suffix not in (".onnx", ".pth", ".pt"):
+        raise EvaluationError(f"policy must be 'default', 'pid', 'lqr' or a policy file "
+                              f"(.onnx, .pth, .pt), got {spec!r}")
+    if not path.is_file():
+        raise EvaluationError(f"policy file {spec!r} does not exist")
+    if suffix == ".onnx":
+        try:
+            from ballplate.deploy.policy import PolicyError
+            from ballplate.deploy.runtime import load_policy
+        except ImportError as exc:
+            raise EvaluationError(f"cannot load {spec!r}: deploy.policy.OnnxPolicy is not "
+                                  f"available ({exc}); is onnxruntime installed?") from exc
+        try:
+            # The deploy loader: a policy deploy would refuse is refused here too.
+            policy = load_policy(str(path)).controller
+        except PolicyError as exc:
+            raise EvaluationError(str(exc)) from exc
+        trained_on = policy.metadata.get("env_preset")
+        if check_preset and trained_on is not None and trained_on != preset:
+            raise EvaluationError(f"{spec} was trained on preset {trained_on!r}, not "
+                                  f"{preset!r}: evaluate it with --preset {trained_on} (or pass "
+                                  f"--any-preset to cross-evaluate on purpose)")
+        return policy
+    try:
+        from ballplate.training.policy import load_checkpoint_policy
+    except ImportError as exc:
+        raise EvaluationError(f"cannot load {spec!r}: training.policy.load_checkpoint_policy "
+                              f"is not available ({exc}); install the 'train' extra") from exc
+    try:
+        return load_checkpoint_policy(str(path))
+    except Exception as exc:  # noqa: BLE001 - torch/pickle raise many types for a bad file
+        raise EvaluationError(f"{spec} is not a loadable training checkpoint "
+                              f"({type(exc).__name__}: {exc}); point --policy at a "
+                              f"checkpoint written by ballplate-train") from exc
