@@ -1,9 +1,8 @@
-"""The host <-> microcontroller servo link.
+"""The host <-> microcontroller servo link (floor 1).
 
 Holds the wire spec (``PROTOCOL.md``), the pure codec (COBS, CRC-16/CCITT-FALSE, message packing),
-the incremental stream decoder, the pyserial host client, the reference C firmware and the
-simulated device on a pseudo-terminal. The codec and client import only the standard library,
-numpy and pyserial; the simulated device (the ``device_sim`` package) may import ``sim``
-(lazily) and the config helpers ``deploy.fielddoc`` and ``deploy.validation`` (standard library
-only).
+the incremental stream decoder, the pyserial host client, port discovery, the test vectors and the
+reference C firmware (``firmware/``). Imports only the ground floor, the standard library, numpy
+and pyserial. The simulated device that speaks this protocol lives in
+:mod:`ballplate.simulated.device_sim`.
 """

@@ -1,11 +1,9 @@
-"""The simulated ball-and-plate world.
+"""The simulated ball-and-plate world (floor 3, beside ``deploy``).
 
 Holds the PyBullet environment ``ballplate/BallPlate-v0`` (registered on import), its presets and
-domain
-randomisation, the seeded scenario sets, and the classical PID and LQR baselines with the
-evaluation harness. May import ``ballplate.observation`` and ``ballplate.estimator``
-(the shared
-observation contract), never ``training``. PyBullet is imported lazily, when an environment is
+domain randomisation, the seeded scenario sets, scoring and the evaluation harness. May import the
+ground floor (the observation contract, estimator and classical controllers are there); never
+``deploy``, ``training`` or the rooms above. PyBullet is imported lazily, when an environment is
 built.
 """
 
