@@ -112,7 +112,9 @@ def device_servo_angles(rig: Rig, theta_x: float, theta_y: float) -> np.ndarray:
     ``servos.resolution_deg`` is the servo's own doing and left to whoever models it.)
 
     Raises:
-        OutOfReachError: the tilt is out of reach (and the device does not clip).
+        OutOfReachError: the tilt is out of the exact mechanism's reach, or needs a command
+            beyond ``servos.range_deg`` on a device that does not clip (moabian's mapping
+            never raises: it caps and clips).
     """
     mech = rig.mechanism
     clip = isinstance(mech, ThreeServoMechanism) and mech.servo_clip

@@ -182,10 +182,9 @@ class Kinematics:
         for _ in range(60):
             if np.max(np.abs(r)) < 1e-12:
                 return self._pose(x)
-            jac = self._jacobian(f, x, r)
             try:
-                step = np.linalg.solve(jac, r)
-            except np.linalg.LinAlgError:
+                step = np.linalg.solve(self._jacobian(f, x, r), r)
+            except (np.linalg.LinAlgError, OutOfReachError):
                 break
             scale = 1.0
             while scale > 1e-6:
