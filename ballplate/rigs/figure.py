@@ -62,7 +62,7 @@ def rig_figure(rig: Rig, report: RigReport):  # noqa: ANN201 - matplotlib Figure
 
     kin = kinematics(rig.mechanism, rig.servos)
     tilt = min(rig.control.tilt_limit_rad, report.reach_rad)
-    fig = Figure(figsize=(11, 5))
+    fig = Figure(figsize=(11, 5.8), layout="constrained")
     top, side = fig.subplots(1, 2)
     mm = 1000.0
 
@@ -101,7 +101,7 @@ def rig_figure(rig: Rig, report: RigReport):  # noqa: ANN201 - matplotlib Figure
     top.set_xlabel("x (mm)")
     top.set_ylabel("y (mm)")
     top.set_title("from above")
-    top.legend(loc="upper right", fontsize=7)
+    top.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=7)
     top.grid(alpha=0.3)
 
     # Side view, looking along -x: the plate and arms at level and tilted by θx (y-z plane).
@@ -124,13 +124,12 @@ def rig_figure(rig: Rig, report: RigReport):  # noqa: ANN201 - matplotlib Figure
     side.set_xlabel("y (mm)")
     side.set_ylabel("z (mm)")
     side.set_title("from the side (along x)")
-    side.legend(loc="lower right", fontsize=7)
+    side.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=7)
     side.grid(alpha=0.3)
     fig.suptitle(f"{rig.name}: {rig.plate.shape} plate, {rig.mechanism.kind}; tilt limit "
                  f"{math.degrees(rig.control.tilt_limit_rad):.1f}°, reach "
                  f"{math.degrees(report.reach_rad):.1f}° (hash {report.content_hash})",
                  fontsize=10)
-    fig.tight_layout()
     return fig
 
 
