@@ -85,7 +85,10 @@ def _cmd_list() -> None:
 
 def _cmd_check(args: argparse.Namespace) -> None:
     rig = load_rig(args.rig)
-    report = check_rig(rig)
+    try:
+        report = check_rig(rig)
+    except RigError as exc:
+        raise RigError(f"{args.rig}: {exc}") from None
     if args.png:
         from ballplate.rigs.figure import save_rig_figure
 
