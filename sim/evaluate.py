@@ -25,7 +25,10 @@ Set figures: success and drop rate over all episodes; median settle times over t
 they are defined (with the fraction that settled); mean steady-state RMS; mean effort; return mean
 and standard deviation. For the ``edge`` and ``hard`` sets the harness also counts the starts a
 braking oracle can save (:func:`ballplate.sim.scenarios.brake_feasible`) and the success rate on
-those.
+those: a start is *savable* when the honest oracle saves it, one that waits like every controller
+for the first camera frame (:func:`ballplate.sim.scenarios.first_action_s`); the optimistic
+oracle's count (acting from t = 0, the definition before issue 24) is kept beside it as
+``feasible_optimistic``.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ from ballplate.sim.scenarios import (
     Scenario,
     ScenarioSet,
     brake_feasible,
+    first_action_s,
     make_scenarios,
 )
 from ballplate.sim.scoring import (
@@ -77,7 +81,8 @@ class EpisodeResult:
     edge: bool
     """Edge start."""
     feasible: bool | None
-    """The braking oracle saves this start (None: not checked)."""
+    """The honest braking oracle saves this start: it waits, like every controller, for the
+    first camera frame (:func:`~ballplate.sim.scenarios.first_action_s`) (None: not checked)."""
     steps: int
     """Control steps run."""
     dropped: bool
@@ -94,6 +99,9 @@ class EpisodeResult:
     """Mean commanded tilt rate (rad/s)."""
     episode_return: float
     """Sum of rewards."""
+    feasible_optimistic: bool | None = None
+    """The optimistic braking oracle (acting from t = 0, before any frame) saves this start: the
+    definition of "savable" before issue 24, kept for comparison (None: not checked)."""
 
 
 @dataclass
@@ -131,9 +139,14 @@ class EvalResult:
     return_std: float
     """Standard deviation of the return."""
     feasible: int | None
-    """Starts the braking oracle saves (None: not checked)."""
+    """Savable starts: those the honest braking oracle saves, waiting like every controller for
+    the first camera frame (None: not checked)."""
     success_rate_feasible: float | None
-    """Success rate on those starts."""
+    """Success rate on the savable starts."""
+    feasible_optimistic: int | None = None
+    """Starts the optimistic oracle (acting from t = 0) saves: the old definition of savable."""
+    success_rate_feasible_optimistic: float | None = None
+    """Success rate on those starts (the old ``success_rate_feasible``)."""
     episode_results: list[EpisodeResult] = field(default_factory=list, repr=False)
     """Per-episode figures."""
     trajectories: list[dict[str, list[float]]] = field(default_factory=list, repr=False)
@@ -172,14 +185,24 @@ def _fmt(value: float | None, scale: float = 1.0, digits: int = 2) -> str:
 
 
 def format_table(results: list[EvalResult]) -> str:
-    """A Markdown table, one row per result."""
+    """A Markdown table, one row per result.
+
+    "savable" counts the starts the honest braking oracle saves (it waits for the first camera
+    frame, as every controller does); the last column is the optimistic oracle's (acting from
+    t = 0), the definition before issue 24, for comparison."""
     head = ("| controller | set | success | drop | settle 2 cm (s) | settle 5 mm (s) | "
-            "steady RMS (mm) | effort (rad/s) | return mean ± std | oracle-savable: success |")
-    rule = "|" + "---|" * 10
+            "steady RMS (mm) | effort (rad/s) | return mean ± std | savable: success | "
+            "optimistic-oracle savable: success |")
+    rule = "|" + "---|" * 11
     rows = [head, rule]
+
+    def savable(count: int | None, rate: float | None, episodes: int) -> str:
+        return "—" if count is None else f"{count}/{episodes}: {_fmt(rate, 100, 0)} %"
+
     for r in results:
-        feasible = "—" if r.feasible is None else (
-            f"{r.feasible}/{r.episodes}: {_fmt(r.success_rate_feasible, 100, 0)} %")
+        feasible = (savable(r.feasible, r.success_rate_feasible, r.episodes) + " | "
+                    + savable(r.feasible_optimistic, r.success_rate_feasible_optimistic,
+                              r.episodes))
         rows.append(
             f"| {r.controller} | {r.scenario_set} | {r.success_rate * 100:.0f} % | "
             f"{r.drop_rate * 100:.0f} % | {_fmt(r.median_settle_2cm_s)} "
@@ -248,7 +271,8 @@ def run_episodes(controller: Any, config: EnvConfig, scenarios: Sequence[Scenari
     trajectories: list[dict[str, Any]] = []
     try:
         for sc in scenarios:
-            feasible = _feasible(sc, config) if check_feasibility else None
+            feasible = _feasible(sc, config, honest=True) if check_feasibility else None
+            optimistic = _feasible(sc, config, honest=False) if check_feasibility else None
             obs, info = env.reset(seed=sc.seed, options=sc.options)
             controller.reset()
             d = np.empty(max_steps)
@@ -275,7 +299,8 @@ def run_episodes(controller: Any, config: EnvConfig, scenarios: Sequence[Scenari
                 index=sc.index, seed=sc.seed, edge=sc.edge, feasible=feasible, steps=n,
                 dropped=dropped, success=score.success, settle_2cm_s=score.settle_2cm_s,
                 settle_5mm_s=score.settle_5mm_s, steady_rms_m=score.steady_rms_m,
-                effort_radps=effort / (n * period), episode_return=float(total)))
+                effort_radps=effort / (n * period), episode_return=float(total),
+                feasible_optimistic=optimistic))
             if keep:
                 t = (np.arange(1, n + 1) * period).round(4).tolist()
                 trajectories.append({"index": sc.index, "t_s": t, "x_m": xs, "y_m": ys,
@@ -287,14 +312,17 @@ def run_episodes(controller: Any, config: EnvConfig, scenarios: Sequence[Scenari
     return results, trajectories
 
 
-_FEASIBLE_CACHE: dict[tuple[str, str], bool] = {}
+_FEASIBLE_CACHE: dict[tuple[str, str, bool], bool] = {}
 
 
-def _feasible(scenario: Scenario, config: EnvConfig) -> bool:
-    """brake_feasible, remembered per configuration and start (repeated evaluations reuse it)."""
-    key = (config.config_hash(), json.dumps(scenario.options, sort_keys=True))
+def _feasible(scenario: Scenario, config: EnvConfig, honest: bool) -> bool:
+    """brake_feasible, honest (waiting for the first frame, :func:`first_action_s`) or
+    optimistic (from t = 0), remembered per configuration and start (repeated evaluations reuse
+    it)."""
+    key = (config.config_hash(), json.dumps(scenario.options, sort_keys=True), honest)
     if key not in _FEASIBLE_CACHE:
-        _FEASIBLE_CACHE[key] = brake_feasible(scenario, config)
+        delay = first_action_s(scenario, config) if honest else 0.0
+        _FEASIBLE_CACHE[key] = brake_feasible(scenario, config, start_delay_s=delay)
     return _FEASIBLE_CACHE[key]
 
 
@@ -315,6 +343,7 @@ def aggregate(label: str, scenario_set: ScenarioSet, results: list[EpisodeResult
     rms = [r.steady_rms_m for r in results if r.steady_rms_m is not None]
     checked = [r for r in results if r.feasible is not None]
     feasible = [r for r in checked if r.feasible]
+    optimistic = [r for r in results if r.feasible_optimistic]
     return EvalResult(
         controller=label, scenario_set=scenario_set.name, preset=scenario_set.preset,
         seed=scenario_set.seed, episodes=n,
@@ -328,6 +357,9 @@ def aggregate(label: str, scenario_set: ScenarioSet, results: list[EpisodeResult
         feasible=len(feasible) if checked else None,
         success_rate_feasible=(sum(r.success for r in feasible) / len(feasible)
                                if feasible else None),
+        feasible_optimistic=len(optimistic) if checked else None,
+        success_rate_feasible_optimistic=(sum(r.success for r in optimistic) / len(optimistic)
+                                          if optimistic else None),
         episode_results=results, trajectories=trajectories)
 
 

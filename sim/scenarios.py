@@ -126,7 +126,7 @@ def first_action_s(scenario: Scenario, config: EnvConfig) -> float:
 def brake_feasible(scenario: Scenario, config: EnvConfig, horizon_s: float = 1.5,
                    slew_radps: tuple[float, ...] = (1.0, 2.0, 4.0, math.inf),
                    start_delay_s: float = 0.0) -> bool:
-    """Whether a strong braking response keeps the ball on the plate (an optimistic oracle).
+    """Whether a strong braking response keeps the ball on the plate (a braking oracle).
 
     The oracle knows the true state, has no sensor and no command delay, and tilts each axis
     towards the tilt limit against the ball's motion towards the nearer edge until that motion
@@ -137,7 +137,9 @@ def brake_feasible(scenario: Scenario, config: EnvConfig, horizon_s: float = 1.5
     of them saves it. A start that fails all of them is, for practical purposes, lost for every
     controller within these limits. ``start_delay_s`` keeps the plate level for that long first
     (e.g. :func:`first_action_s`: an oracle that, like every controller, sees the ball only once
-    the camera's first frame has arrived); the evaluation's figure uses 0. Uses PyBullet.
+    the camera's first frame has arrived): the evaluation's *savable* starts are this honest
+    oracle's, its ``feasible_optimistic`` count uses 0 (the definition before issue 24). Uses
+    PyBullet.
     """
     from ballplate.sim.physics import PlatePhysics
 

@@ -55,3 +55,22 @@ def test_scoring_imports_without_the_simulator() -> None:
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 0, result.stderr
+
+
+def test_savable_starts_are_the_honest_oracles_and_the_optimistic_count_is_kept() -> None:
+    # Issue 24: a start is savable when the braking oracle that waits for the first camera frame
+    # saves it; the old (optimistic, from t = 0) count stays beside it. No controller keeps a
+    # ball the honest oracle calls lost, and the table shows both columns.
+    from ballplate.controllers import make_controller
+    from ballplate.sim.evaluate import evaluate
+
+    result = evaluate(make_controller("lqr"), "edge", episodes=8, seed=3, progress=False)
+    assert result.feasible is not None and result.feasible_optimistic is not None
+    assert result.feasible <= result.feasible_optimistic
+    for episode in result.episode_results:
+        assert episode.feasible is not None and episode.feasible_optimistic is not None
+        if episode.success:
+            assert episode.feasible, f"edge start {episode.index} kept but called lost"
+    table = result.table()
+    assert "| savable: success | optimistic-oracle savable: success |" in table
+    assert f"{result.feasible}/8:" in table and f"{result.feasible_optimistic}/8:" in table
