@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ballplate.atomic import write_atomic
+from ballplate.command import run_command
 from ballplate.deploy.telemetry import load_telemetry
 
 __all__ = ["MissingExtraError", "TelemetryExportError", "export_mcap", "main"]
@@ -200,13 +201,15 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``ballplate-telemetry``."""
+    """Entry point of ``ballplate-telemetry`` (exit codes: 0 written, 2 bad input, 130
+    interrupted; :mod:`ballplate.command`)."""
+    return run_command("ballplate-telemetry", lambda: _run(argv),
+                       usage_errors=(TelemetryExportError, OSError))
+
+
+def _run(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
-    try:
-        path = export_mcap(args.run_dir, args.output)
-    except (TelemetryExportError, OSError, ValueError) as exc:
-        print(f"ballplate-telemetry: {exc}", file=sys.stderr)
-        return 2
+    path = export_mcap(args.run_dir, args.output)
     print(f"wrote {path}")
     return 0
 

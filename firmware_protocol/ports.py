@@ -212,7 +212,14 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``ballplate-ports``: 0 with at least one known board, 1 without."""
+    """Entry point of ``ballplate-ports``: 0 with at least one known board, 1 without (2 bad
+    input, 130 interrupted; :mod:`ballplate.command`)."""
+    from ballplate.command import run_command
+
+    return run_command("ballplate-ports", lambda: _run(argv))
+
+
+def _run(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     ports = find_ports()
     shown = ports if args.all else [c for c in ports if c.board is not None]

@@ -16,7 +16,6 @@ alters the wire format cannot go unnoticed.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import fields
 from pathlib import Path
 
@@ -132,9 +131,23 @@ def parse(text: str) -> dict[str, list[list[str]]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Rewrite ``vectors.txt`` atomically (or to the path given as the only argument)."""
-    args = sys.argv[1:] if argv is None else argv
-    path = Path(args[0]) if args else VECTORS_PATH
+    """Rewrite ``vectors.txt`` atomically (or to the path given as the only argument; exit
+    codes: 0 written, 2 bad input, 130 interrupted: :mod:`ballplate.command`)."""
+    from ballplate.command import run_command
+
+    return run_command("python -m ballplate.firmware_protocol.vectors", lambda: _run(argv))
+
+
+def _run(argv: list[str] | None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        prog="python -m ballplate.firmware_protocol.vectors",
+        description="Rewrite the shared wire vectors (the file the Python codec and the C "
+                    "firmware are checked against) from the codec.")
+    parser.add_argument("path", nargs="?", type=Path, default=VECTORS_PATH,
+                        help=f"file to write (default: {VECTORS_PATH.name} beside the codec)")
+    path = parser.parse_args(argv).path
     write_text_atomic(path, generate())
     print(f"wrote {path}")
     return 0

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from ballplate import firmware_protocol
+from ballplate.atomic import write_text_atomic
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 
 __all__ = ["AvrBuild", "AvrEvent", "AvrMcu", "AvrToolchainError", "MCU_HZ", "PULSE_TICK_US",
@@ -359,9 +360,21 @@ class AvrMcu:
 
 
 # ------------------------------------------------------------------------------ CLI
+_PROG = "python -m ballplate.simulated.avr"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m ballplate.simulated.avr``: ``build`` or ``servo-header``."""
-    p = argparse.ArgumentParser(prog="python -m ballplate.simulated.avr",
+    """``python -m ballplate.simulated.avr``: ``build`` or ``servo-header`` (exit codes: 0 done,
+    2 bad input or no toolchain, 130 interrupted; :mod:`ballplate.command`)."""
+    from ballplate.calibration.errors import CalibrationError
+    from ballplate.command import run_command
+
+    return run_command(_PROG, lambda: _run(argv),
+                       usage_errors=(AvrToolchainError, CalibrationError, OSError))
+
+
+def _run(argv: list[str] | None) -> int:
+    p = argparse.ArgumentParser(prog=_PROG,
                                 description="Build the ballplate firmware for an AVR, or write "
                                             "a calibration's servo pulse mapping as C.")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -373,24 +386,15 @@ def main(argv: list[str] | None = None) -> int:
     h.add_argument("calibration", help="calibration file")
     h.add_argument("-o", "--output", help="write here (atomically) instead of stdout")
     a = p.parse_args(argv)
-    from ballplate.calibration.errors import CalibrationError
+    if a.cmd == "build":
+        built = build_firmware(a.baud, a.calibration, a.out)
+        print(f"{built.elf}\n{built.hex}\n{built.harness}")
+        return 0
+    from ballplate.calibration.file import load_calibration
 
-    try:
-        if a.cmd == "build":
-            built = build_firmware(a.baud, a.calibration, a.out)
-            print(f"{built.elf}\n{built.hex}\n{built.harness}")
-            return 0
-        from ballplate.calibration.file import load_calibration
-
-        text = servo_header(load_calibration(a.calibration).servo)
-    except (AvrToolchainError, CalibrationError, ValueError, OSError) as exc:
-        print(f"{p.prog}: {exc}", file=sys.stderr)
-        return 2
+    text = servo_header(load_calibration(a.calibration).servo)
     if a.output:
-        tmp = f"{a.output}.{os.getpid()}.tmp"
-        with open(tmp, "w") as f:
-            f.write(text)
-        os.replace(tmp, a.output)
+        write_text_atomic(a.output, text)
     else:
         sys.stdout.write(text)
     return 0

@@ -30,36 +30,19 @@ from pathlib import Path
 from typing import Any
 
 from ballplate.atomic import prepare_output_dir, write_text_atomic
-from ballplate.fielddoc import field_help
+from ballplate.command import UsageError, run_command
+from ballplate.options import add_options, given_values
 from ballplate.training.config import SACConfig, load_config_file
 
 __all__ = ["add_config_flags", "config_from_args", "main", "train_seeds_main"]
 
 
 # ----------------------------------------------------------------------------- the flags
-def _flag_type(f: dataclasses.Field) -> Any:
-    annotation = str(f.type)
-    if annotation.startswith("tuple"):
-        return lambda s: tuple(int(x) for x in s.split(",") if x)
-    if annotation.startswith("dict"):
-        return json.loads
-    if annotation == "float | None":
-        return lambda s: None if s.lower() in ("none", "") else float(s)
-    return {"int": int, "float": float, "str": str}[annotation]
-
-
 def add_config_flags(parser: argparse.ArgumentParser) -> None:
-    """Add one ``--field-name`` flag per SACConfig field (default: not given), its help text
-    the field's docstring."""
+    """Add one ``--field-name`` flag per SACConfig field (in the namespace only when given), its
+    help text the field's docstring (:mod:`ballplate.options`)."""
     group = parser.add_argument_group("SAC configuration (override the config file)")
-    for f in dataclasses.fields(SACConfig):
-        flag = "--" + f.name.replace("_", "-")
-        if str(f.type) == "bool":
-            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
-                               default=None, help=field_help(SACConfig, f.name))
-        else:
-            group.add_argument(flag, dest=f.name, type=_flag_type(f), default=None,
-                               metavar=f.name.upper(), help=field_help(SACConfig, f.name))
+    add_options(group, SACConfig, every_field=True, only_given=True)
 
 
 def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None) -> SACConfig:
@@ -68,20 +51,14 @@ def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = Non
     Raises:
         ValueError: an unknown field in ``base``, or a value SACConfig refuses.
     """
-    values = dict(base or {})
-    for f in dataclasses.fields(SACConfig):
-        value = getattr(args, f.name, None)
-        if value is not None:
-            values[f.name] = value
-    return SACConfig.from_dict(values)
+    return SACConfig.from_dict({**(base or {}),
+                                **given_values(SACConfig, args, every_field=True)})
 
 
 # ----------------------------------------------------------------------------- the command
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``ballplate-train`` (exit codes: 0 done, 1 failed, 2 bad input, 130
     interrupted; see :mod:`ballplate.command`)."""
-    from ballplate.command import run_command
-
     return run_command("ballplate-train", lambda: _run(argv))
 
 
@@ -104,45 +81,35 @@ def _run(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     # The trainer reports through logging (it is library code); the command shows it.
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    try:
-        if args.resume:
-            run_dir = Path(args.resume)
-            if not (run_dir / "checkpoint.pth").is_file():
-                print(f"error: {run_dir} holds no checkpoint.pth; give a run folder written by "
-                      f"ballplate-train", file=sys.stderr)
-                return 2
-            base = json.loads((run_dir / "config.json").read_text())
-            if args.config:
-                base.update(load_config_file(args.config))
-            cfg = config_from_args(args, base)
-        else:
-            cfg = config_from_args(args, load_config_file(args.config) if args.config else {})
-            if args.env_params:
-                from ballplate.identify.fitted import fitted_env_kwargs
+    if args.resume:
+        run_dir = Path(args.resume)
+        if not (run_dir / "checkpoint.pth").is_file():
+            raise UsageError(f"{run_dir} holds no checkpoint.pth; give a run folder written by "
+                             f"ballplate-train")
+        base = json.loads((run_dir / "config.json").read_text())
+        if args.config:
+            base.update(load_config_file(args.config))
+        cfg = config_from_args(args, base)
+    else:
+        cfg = config_from_args(args, load_config_file(args.config) if args.config else {})
+        if args.env_params:
+            from ballplate.identify.fitted import fitted_env_kwargs
 
-                cfg = dataclasses.replace(cfg, env_kwargs={
-                    **fitted_env_kwargs(args.env_params), **cfg.env_kwargs})
-            name = cfg.run_name or (f"{cfg.env_preset}_s{cfg.seed}_"
-                                    f"{datetime.now(timezone.utc):%Y%m%d-%H%M%S}")
-            run_dir = Path(cfg.runs_dir) / name
-            if (run_dir / "checkpoint.pth").exists():
-                print(f"error: {run_dir} already holds a run; continue it with --resume "
-                      f"{run_dir} or choose another --run-name", file=sys.stderr)
-                return 2
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+            cfg = dataclasses.replace(cfg, env_kwargs={
+                **fitted_env_kwargs(args.env_params), **cfg.env_kwargs})
+        name = cfg.run_name or (f"{cfg.env_preset}_s{cfg.seed}_"
+                                f"{datetime.now(timezone.utc):%Y%m%d-%H%M%S}")
+        run_dir = Path(cfg.runs_dir) / name
+        if (run_dir / "checkpoint.pth").exists():
+            raise UsageError(f"{run_dir} already holds a run; continue it with --resume "
+                             f"{run_dir} or choose another --run-name")
     if cfg.seeds and not args.resume:
         return train_seeds_main(cfg, run_dir)
     # torch, PyBullet and Gymnasium load here, not for --help or a bad flag.
     from ballplate.training.trainer import Trainer
 
-    try:
-        prepare_output_dir(run_dir, "the run folder")  # not a file, ours, writable
-        trainer = Trainer(cfg, run_dir)
-    except ValueError as exc:  # e.g. an unknown environment option in env_kwargs
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    prepare_output_dir(run_dir, "the run folder")  # not a file, ours, writable
+    trainer = Trainer(cfg, run_dir)  # a ValueError (an unknown env_kwargs option): bad input
     if args.resume:
         trainer.load_checkpoint(run_dir / "checkpoint.pth")
         print(f"resuming {run_dir} at step {trainer.env_step}", file=sys.stderr)
@@ -166,8 +133,12 @@ def _train_one(cfg_dict: dict[str, Any], run_dir: str, log_path: str) -> int:
 def train_seeds_main(cfg: SACConfig, run_dir: Path) -> int:
     """Train ``cfg.seeds`` in parallel processes (each gets its config as a dict); the best
     seed's actor becomes ``run_dir/best_model.pth`` and ``run_dir/seeds.json`` lists every
-    seed's outcome. Returns the exit status: 0 all seeds done, 1 one failed, 2 a seed's folder
-    holds a run already, 130 interrupted."""
+    seed's outcome. Returns the exit status: 0 all seeds done, 1 one failed.
+
+    Raises:
+        UsageError: a seed's folder holds a run already.
+        KeyboardInterrupt: Ctrl-C (after the seeds' processes stopped).
+    """
     import multiprocessing as mp
     import shutil
 
@@ -176,9 +147,7 @@ def train_seeds_main(cfg: SACConfig, run_dir: Path) -> int:
     for seed in cfg.seeds:
         child_dir = run_dir.parent / f"{run_dir.name}_s{seed}"
         if (child_dir / "checkpoint.pth").exists():
-            print(f"error: {child_dir} already holds a run; choose another --run-name",
-                  file=sys.stderr)
-            return 2
+            raise UsageError(f"{child_dir} already holds a run; choose another --run-name")
     run_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     ctx = mp.get_context("spawn")
@@ -208,7 +177,7 @@ def train_seeds_main(cfg: SACConfig, run_dir: Path) -> int:
             proc.terminate()
         for _, _, proc in jobs:
             proc.join()
-        return 130
+        raise
     wall = time.perf_counter() - start
     done = [o for o in outcomes if o["eval_score"] is not None]
     summary = {"seeds": outcomes, "wall_s": round(wall, 1)}

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ballplate.atomic import write_json_atomic, write_text_atomic
+from ballplate.command import bounded_int, run_command
 from ballplate.sim.evaluate import (
     EvalResult,
     EvaluationError,
@@ -120,8 +121,7 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(parts)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point."""
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m ballplate.training.compare",
         description="A policy, LQR and PID side by side on seeded scenario sets, with the "
@@ -131,19 +131,18 @@ def main(argv: list[str] | None = None) -> int:
                         help="scenario seeds (one table each)")
     parser.add_argument("--sets", nargs="+", default=["randomized", "edge", "hard"],
                         help="scenario sets")
-    parser.add_argument("--episodes", type=int, default=100, help="episodes per set")
+    parser.add_argument("--episodes", type=bounded_int(1), default=100,
+                        help="episodes per set (>= 1)")
     parser.add_argument("--preset", default="rig", help="environment preset")
     parser.add_argument("--out", default=None, help="folder for compare.json and compare.md")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    try:
-        report = compare(args.policy, args.seeds, args.sets, args.episodes, args.preset,
-                         progress=not args.no_progress)
-    except (EvaluationError, ValueError) as exc:
-        print(f"compare: error: {exc}", file=sys.stderr)
-        return 2
+    return parser
+
+
+def _run(argv: list[str] | None) -> int:
+    args = _parser().parse_args(argv)
+    report = compare(args.policy, args.seeds, args.sets, args.episodes, args.preset,
+                     progress=not args.no_progress)
     text = markdown(report)
     print(text)
     if args.out:
@@ -152,6 +151,13 @@ def main(argv: list[str] | None = None) -> int:
         write_text_atomic(out / "compare.md", text + "\n")
         print(f"written to {out}/")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point (exit codes: 0 done, 2 bad input, 130 interrupted;
+    :mod:`ballplate.command`)."""
+    return run_command("python -m ballplate.training.compare", lambda: _run(argv),
+                       usage_errors=(EvaluationError,))
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ import torch
 from torch import nn
 
 from ballplate.atomic import write_bytes_atomic
+from ballplate.command import run_command
 from ballplate.training.checkpoint import CheckpointError
 from ballplate.training.policy import load_checkpoint_policy
 from ballplate.training.sac import Actor
@@ -213,22 +214,27 @@ def export_policy(checkpoint: str | Path, out: str | Path, verify_samples: int =
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point ``ballplate-export``."""
+    """Console entry point ``ballplate-export`` (exit codes: 0 done, 1 the export failed its
+    parity check, 2 bad input, 130 interrupted; :mod:`ballplate.command`)."""
+    return run_command("ballplate-export", lambda: _run(argv),
+                       usage_errors=(CheckpointError, OSError), failures=(RuntimeError,))
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ballplate-export",
                                      description="Export a SAC checkpoint's deterministic actor "
                                                  "to a self-describing ONNX model.")
     parser.add_argument("checkpoint", help="a .pth written by ballplate-train "
                                            "(best_model.pth, final_model.pth or checkpoint.pth)")
     parser.add_argument("-o", "--output", required=True, help="ONNX file to write")
-    args = parser.parse_args(argv)
-    try:
-        result = export_policy(args.checkpoint, args.output)
-    except (CheckpointError, ValueError, OSError) as exc:  # the user's file or path: bad input
-        print(f"ballplate-export: error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
-    except RuntimeError as exc:  # parity failure: the export itself failed
-        print(f"ballplate-export: {exc}", file=sys.stderr)
-        return 1
+    return parser
+
+
+def _run(argv: list[str] | None) -> int:
+    args = _parser().parse_args(argv)
+    # a CheckpointError, ValueError or OSError is the user's file or path: bad input (exit 2);
+    # a RuntimeError (parity failure) is the export itself failing (exit 1)
+    result = export_policy(args.checkpoint, args.output)
     meta = result["metadata"]
     print(f"wrote {result['path']} ({result['bytes']} bytes); parity vs torch: max |diff| "
           f"{result['parity_max_abs_diff']:.2e} rad; preset {meta['env_preset']}, randomisation "

@@ -186,26 +186,35 @@ def blend_from_onnx(onnx_path: str, gate_radius_m: float, gate_speed_mps: float,
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m ballplate.training.residual POLICY.onnx -o BLEND.pth``: wrap an exported
-    contract-v1 policy into the LQR blend (then ``ballplate-export BLEND.pth -o X.onnx``)."""
-    import argparse
-    import sys
+    contract-v1 policy into the LQR blend (then ``ballplate-export BLEND.pth -o X.onnx``; exit
+    codes: 0 done, 2 bad input, 130 interrupted)."""
+    from ballplate.command import run_command
 
+    return run_command("python -m ballplate.training.residual", lambda: _run(argv))
+
+
+def _run(argv: list[str] | None) -> int:
+    import argparse
+
+    from ballplate.command import UsageError, bounded_float
     from ballplate.training.checkpoint import save_checkpoint
 
     parser = argparse.ArgumentParser(prog="python -m ballplate.training.residual",
                                      description=main.__doc__.splitlines()[0])
     parser.add_argument("policy", help="an exported contract-v1 .onnx policy")
     parser.add_argument("-o", "--output", required=True, help="blend checkpoint (.pth) to write")
-    parser.add_argument("--gate-radius-m", type=float, default=0.03)
-    parser.add_argument("--gate-speed-mps", type=float, default=0.15)
-    parser.add_argument("--train-wall-s", type=float, default=None,
+    parser.add_argument("--gate-radius-m", type=bounded_float(0.0, lo_open=True), default=0.03,
+                        help="the learned policy hands over to the LQR inside this distance "
+                             "from the centre (default: 0.03)")
+    parser.add_argument("--gate-speed-mps", type=bounded_float(0.0, lo_open=True), default=0.15,
+                        help="... and below this ball speed (default: 0.15)")
+    parser.add_argument("--train-wall-s", type=bounded_float(0.0), default=None,
                         help="training wall time of the wrapped policy (for the metadata)")
     args = parser.parse_args(argv)
     try:
         payload = blend_from_onnx(args.policy, args.gate_radius_m, args.gate_speed_mps)
     except (OSError, ValueError, KeyError) as exc:
-        print(f"error: {args.policy}: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{args.policy}: {exc}") from exc
     if args.train_wall_s is not None:
         payload["policy"]["train_wall_s"] = args.train_wall_s
     save_checkpoint(args.output, payload)

@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from ballplate.atomic import save_figure_atomic, write_text_atomic
+from ballplate.command import UsageError, run_command
 from ballplate.training.config import SACConfig, load_config_file
 
 __all__ = ["SweepError", "SweepSpec", "Trial", "main", "parse_assignment", "run_trial",
@@ -457,7 +458,13 @@ def _tune_trial_name(trial: Any) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point ``ballplate-sweep``."""
+    """Console entry point ``ballplate-sweep`` (exit codes: 0 every trial finished, 1 some did
+    not (run it again to resume), 2 bad input, 130 interrupted before the sweep started;
+    :mod:`ballplate.command`)."""
+    return run_command("ballplate-sweep", lambda: _run(argv), usage_errors=(SweepError,))
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ballplate-sweep",
         description="Run a grid of training runs (every value combination x every seed) on "
@@ -484,21 +491,21 @@ def main(argv: list[str] | None = None) -> int:
                         help="times a trial is retried after its node or process died")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="sweep folder (trials/, tune/, results.csv, results.png)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _run(argv: list[str] | None) -> int:
+    args = _parser().parse_args(argv)
     out = Path(args.out)
-    try:
-        if args.max_concurrent is not None and args.max_concurrent < 1:
-            raise SweepError(f"--max-concurrent must be >= 1, got {args.max_concurrent}")
-        if not (math.isfinite(args.gpus_per_trial) and args.gpus_per_trial >= 0):
-            raise SweepError(f"--gpus-per-trial must be >= 0, got {args.gpus_per_trial}")
-        if args.max_failures < 0:
-            raise SweepError(f"--max-failures must be >= 0, got {args.max_failures}")
-        spec = build_spec(args)
-        trials = spec.trials(out)
-        resumed = check_output_folder(out, spec)
-    except (SweepError, ValueError, FileNotFoundError) as exc:
-        print(f"ballplate-sweep: error: {exc}", file=sys.stderr)
-        return 2
+    if args.max_concurrent is not None and args.max_concurrent < 1:
+        raise SweepError(f"--max-concurrent must be >= 1, got {args.max_concurrent}")
+    if not (math.isfinite(args.gpus_per_trial) and args.gpus_per_trial >= 0):
+        raise SweepError(f"--gpus-per-trial must be >= 0, got {args.gpus_per_trial}")
+    if args.max_failures < 0:
+        raise SweepError(f"--max-failures must be >= 0, got {args.max_failures}")
+    spec = build_spec(args)
+    trials = spec.trials(out)
+    resumed = check_output_folder(out, spec)
     from ballplate.training.distributed import ScaleError, ray_session
 
     threads = max(int(t.config["threads"]) for t in trials)
@@ -508,9 +515,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with ray_session(args.address):
             run_sweep(out, trials, resources, args.max_concurrent, args.max_failures)
-    except ScaleError as exc:
-        print(f"ballplate-sweep: error: {exc}", file=sys.stderr)
-        return 2
+    except ScaleError as exc:  # Ray or its Tune part missing: the user's install to fix
+        raise UsageError(str(exc)) from exc
     except KeyboardInterrupt:
         pass
     rows = write_results(out, trials, list(spec.grid))

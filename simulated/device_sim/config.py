@@ -1,9 +1,9 @@
 """The one declaration of the simulated device's configuration: :class:`DeviceSimConfig` and its
 :class:`FaultConfig`, their limits, and their JSON form (how a child process receives them).
 
-Each field's docstring is its ``--help`` text; a field's ``metadata`` may name its command-line
-flag (``"flag"``) and argparse extras (``"metavar"``, ``"choices"``) where the flag is not the
-field's name (see :mod:`ballplate.simulated.device_sim.__main__`).
+Each field's docstring is its ``--help`` text; a field whose flag is not its name says how it
+is spelled in its ``metadata`` (:func:`ballplate.options.option`; see
+:mod:`ballplate.simulated.device_sim.__main__`).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE, PROTOCOL_MAJOR
+from ballplate.options import option
 from ballplate.validation import check_field_types
 
 __all__ = ["BACKENDS", "MAX_GARBAGE_BYTES", "RX_BACKLOG_BYTES", "DeviceSimConfig",
@@ -34,11 +35,6 @@ MAX_GARBAGE_BYTES = 65536
 
 class DeviceSimError(RuntimeError):
     """The simulated device could not start or does not answer its control socket."""
-
-
-def _flag(name: str, **argparse_extras: Any) -> dict[str, Any]:
-    """Field metadata: the command-line flag of a field whose flag is not its name."""
-    return {"flag": name, **argparse_extras}
 
 
 @dataclass
@@ -88,34 +84,34 @@ class FaultConfig:
 class DeviceSimConfig:
     """The simulated device, its line and its plate."""
 
-    baudrate: int = field(default=DEFAULT_BAUDRATE, metadata=_flag("--baud"))
+    baudrate: int = field(default=DEFAULT_BAUDRATE, metadata=option("--baud"))
     """Line speed whose wire time (10 bits per byte) the simulation adds (the avr backend:
     the baud rate the firmware is built for; its simulated UART paces the bytes)."""
-    backend: str = field(default="python", metadata=_flag("--backend", choices=BACKENDS))
+    backend: str = field(default="python", metadata=option("--backend", choices=BACKENDS))
     """The device behind the pty: "python" (DeviceCore, the port of the firmware's logic) or
     "avr" (the firmware ELF on a simulated ATmega328P, :mod:`~ballplate.simulated.avr`)."""
     tick_hz: float = 1000.0
     """Device tick rate (the firmware ticks at least every millisecond)."""
-    servo_speed_deg_per_s: float = field(default=400.0, metadata=_flag("--servo-speed"))
+    servo_speed_deg_per_s: float = field(default=400.0, metadata=option("--servo-speed"))
     """The servos' own top speed (a hobby servo: 0.15 s per 60° is 400 °/s)."""
     boot_time_s: float = 0.05
     """How long the device is gone during a reset before it boots again."""
-    uart_rx_buffer_bytes: int = field(default=64, metadata=_flag("--uart-buffer"))
+    uart_rx_buffer_bytes: int = field(default=64, metadata=option("--uart-buffer"))
     """Bytes the UART holds while the device stalls (0: RX_BACKLOG_BYTES); the rest are lost."""
-    physics: bool = field(default=True, metadata=_flag("--no-physics"))
+    physics: bool = field(default=True, metadata=option("--no-physics", negate=True))
     """Simulate the plate and ball (needs pybullet); False: protocol only."""
-    calibration_path: str | None = field(default=None, metadata=_flag("--calibration"))
+    calibration_path: str | None = field(default=None, metadata=option("--calibration"))
     """Calibration file whose servo map turns servo angles into tilt (None: simulated rig)."""
-    world_state_path: str | None = field(default=None, metadata=_flag("--world-state"))
+    world_state_path: str | None = field(default=None, metadata=option("--world-state"))
     """Where to publish the world state for the synthetic camera (None: not published)."""
-    control_path: str | None = field(default=None, metadata=_flag("--control"))
+    control_path: str | None = field(default=None, metadata=option("--control"))
     """Unix socket for ball drops, status and faults (None: no control socket); a stale socket
     nobody listens on is replaced, anything else there is an error, never deleted."""
-    link_path: str | None = field(default=None, metadata=_flag("--link"))
+    link_path: str | None = field(default=None, metadata=option("--link"))
     """Create a symlink to the pty device here; an existing symlink to a pty (a previous run's)
     is replaced, anything else there is an error, never deleted."""
     initial_ball: tuple[float, float, float, float] | None = field(
-        default=None, metadata=_flag("--ball", metavar=("X_M", "Y_M", "VX_MPS", "VY_MPS")))
+        default=None, metadata=option("--ball", metavar=("X_M", "Y_M", "VX_MPS", "VY_MPS")))
     """Drop a ball at start: (x_m, y_m, vx_mps, vy_mps), plate frame."""
     faults: FaultConfig = field(default_factory=FaultConfig)
     """Injected faults."""

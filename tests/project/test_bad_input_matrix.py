@@ -228,3 +228,49 @@ def test_numbers_refused_at_the_command_line_say_why() -> None:
         with pytest.raises(argparse.ArgumentTypeError):
             parse(text)
     assert bounded_float(0, 1)("0.5") == 0.5 and not math.isnan(bounded_int(1)("3"))
+
+
+# Issue 20: every command's main goes through ballplate.command.run_command.
+OTHER_COMMANDS = {
+    "train --seeds": ("ballplate.training.train", ["--seeds", "1,x"]),
+    "train --target-entropy": ("ballplate.training.train", ["--target-entropy", "nan"]),
+    "train --hidden-sizes": ("ballplate.training.train", ["--hidden-sizes", "0", "--run-name",
+                                                          "{tmp}/r"]),
+    "train --env-kwargs": ("ballplate.training.train", ["--env-kwargs", "[1]"]),
+    "train --resume": ("ballplate.training.train", ["--resume", "{tmp}"]),
+    "compare --episodes": ("ballplate.training.compare", ["lqr", "--episodes", "0"]),
+    "compare policy": ("ballplate.training.compare", ["{missing}/p.onnx", "--episodes", "1",
+                                                      "--sets", "edge", "--seeds", "0",
+                                                      "--no-progress"]),
+    "residual policy": ("ballplate.training.residual", ["{missing}/p.onnx", "-o", "{tmp}/b.pth"]),
+    "residual --gate-radius-m": ("ballplate.training.residual", ["p.onnx", "-o", "b.pth",
+                                                                 "--gate-radius-m", "0"]),
+    "telemetry run": ("ballplate.deploy.telemetry_export", ["export", "{missing}", "--mcap"]),
+    "ports --json=x": ("ballplate.firmware_protocol.ports", ["--json=x"]),
+    "vectors into a file": ("ballplate.firmware_protocol.vectors", ["{a_file}/vectors.txt"]),
+    "avr servo-header": ("ballplate.simulated.avr", ["servo-header", "{missing}/rig.json"]),
+    "avr bad calibration": ("ballplate.simulated.avr", ["servo-header", "bool_gain.json"]),
+    "sweep --max-concurrent": ("ballplate.training.sweep", ["--out", "{tmp}/s",
+                                                           "--max-concurrent", "0"]),
+    "sweep --grid": ("ballplate.training.sweep", ["--out", "{tmp}/s", "--grid", "nofield=1,2"]),
+    "device-sim --stall-at-s": ("ballplate.simulated.device_sim", ["--no-physics",
+                                                                   "--stall-at-s", "x"]),
+    "device-sim --config-json": ("ballplate.simulated.device_sim", ["--config-json", "[1]"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(OTHER_COMMANDS))
+def test_other_commands_bad_input(case, files, tmp_path, capsys) -> None:
+    import importlib
+
+    module, argv = OTHER_COMMANDS[case]
+    if module.startswith("ballplate.training"):
+        pytest.importorskip("torch")
+    main = importlib.import_module(module).main
+    argv = [str(files[a]) if a in files else
+            a.format(tmp=tmp_path, missing=tmp_path / "missing", a_file=files["a_file"])
+            for a in argv]
+    code, err = _run(main, argv, capsys)
+    _assert_clean_usage_error(code, err, case)
+    assert not (tmp_path / "missing").exists()
+    assert not list(tmp_path.glob("*.pth")) and not (tmp_path / "s").exists()
