@@ -36,8 +36,12 @@ Two ways to read a command line:
 
 With ``every_field`` a field without :func:`option` metadata is an option too, spelled
 ``--field-name``; without it only the fields that carry one are. An option's ``dest`` is its
-field's name (``--baud`` → ``args.baudrate``), a nested config's fields' too (so their names
-must not repeat). A child process gets a config as JSON, not as a command line.
+flag's name (``--baud`` → ``args.baud``), so a namespace reads the same as one of a
+hand-written parser; with ``only_given`` it is the field's name (``args.baudrate``), so that
+what was given reads as the part of a config it changes. The dests of a nested config's fields
+are theirs too, so the names must not repeat. The functions that read a namespace take the same
+``every_field`` and ``only_given`` as :func:`add_options` was given. A child process gets a
+config as JSON, not as a command line.
 """
 
 from __future__ import annotations
@@ -122,10 +126,10 @@ class _Entry:
     group: str | None
     """Help section of a nested config (its path, dotted)."""
 
-    @property
-    def dest(self) -> str:
-        """The namespace attribute the option is parsed into: the field's name."""
-        return self.field.name
+    def dest(self, only_given: bool) -> str:
+        """The namespace attribute the option is parsed into: the flag's name, or with
+        ``only_given`` the field's."""
+        return self.field.name if only_given else self.opt.flag.lstrip("-").replace("-", "_")
 
 
 def _walk(cls: type, every_field: bool, path: tuple[str, ...] = ()) -> Iterator[_Entry]:
@@ -276,7 +280,8 @@ def _add(target: Parser, e: _Entry, only_given: bool) -> None:
     default = _default(f)
     origin = typing.get_origin(kind)
     fixed_tuple = origin is tuple and Ellipsis not in typing.get_args(kind)
-    kwargs: dict[str, Any] = {"dest": e.dest, "help": _help(e, default, fixed_tuple, only_given)}
+    kwargs: dict[str, Any] = {"dest": e.dest(only_given),
+                              "help": _help(e, default, fixed_tuple, only_given)}
     if only_given:
         kwargs["default"] = argparse.SUPPRESS
     if kind is bool:
@@ -324,7 +329,7 @@ def _add(target: Parser, e: _Entry, only_given: bool) -> None:
         kwargs["default"] = default
     target.add_argument(opt.flag, **parse, **kwargs)
     if opt.alias is not None:
-        target.add_argument(opt.alias, dest=e.dest, default=argparse.SUPPRESS,
+        target.add_argument(opt.alias, dest=e.dest(only_given), default=argparse.SUPPRESS,
                             help=argparse.SUPPRESS, **parse)
 
 
@@ -344,10 +349,11 @@ def add_options(parser: Parser, cls: type, *, every_field: bool = False,
     seen: dict[str, str] = {}
     for e in _walk(cls, every_field):
         where = f"{e.owner.__name__}.{e.field.name}"
-        if e.dest in seen:
-            raise TypeError(f"{where}: {e.opt.flag} would be parsed into {e.dest!r}, "
-                            f"which is {seen[e.dest]}'s (nested fields' names must differ)")
-        seen[e.dest] = where
+        dest = e.dest(only_given)
+        if dest in seen:
+            raise TypeError(f"{where}: {e.opt.flag} would be parsed into {dest!r}, "
+                            f"which is {seen[dest]}'s (nested fields' names must differ)")
+        seen[dest] = where
         title = e.opt.group or e.group
         target = parser
         if title is not None:
@@ -366,8 +372,8 @@ def _nested_doc(cls: type, path: tuple[str, ...]) -> str | None:
     return field_docs(owner).get(path[-1])
 
 
-def _value(e: _Entry, args: argparse.Namespace) -> Any:
-    value = getattr(args, e.dest)
+def _value(e: _Entry, args: argparse.Namespace, only_given: bool) -> Any:
+    value = getattr(args, e.dest(only_given))
     if isinstance(value, list):  # the values of a fixed-length tuple (nargs=N)
         value = tuple(value)
     if e.opt.negate:
@@ -377,18 +383,19 @@ def _value(e: _Entry, args: argparse.Namespace) -> Any:
     return value
 
 
-def given_values(cls: type, args: argparse.Namespace, *,
-                 every_field: bool = False) -> dict[str, Any]:
+def given_values(cls: type, args: argparse.Namespace, *, every_field: bool = False,
+                 only_given: bool = False) -> dict[str, Any]:
     """``{field name: value}`` of the options of ``cls`` that ``args`` holds (with
-    ``only_given``: those given), a nested config's as a dict of its own."""
+    ``only_given``: those given), a nested config's as a dict of its own; ``every_field`` and
+    ``only_given`` as :func:`add_options` was given them."""
     values: dict[str, Any] = {}
     for e in _walk(cls, every_field):
-        if not hasattr(args, e.dest):
+        if not hasattr(args, e.dest(only_given)):
             continue
         inner = values
         for name in e.path:
             inner = inner.setdefault(name, {})
-        inner[e.field.name] = _value(e, args)
+        inner[e.field.name] = _value(e, args, only_given)
     return values
 
 
@@ -407,15 +414,16 @@ def _build(cls: type[T], base: T | None, values: dict[str, Any]) -> T:
 
 
 def config_from_args(cls: type[T], args: argparse.Namespace, *, base: T | None = None,
-                     every_field: bool = False, **given: Any) -> T:
+                     every_field: bool = False, only_given: bool = False, **given: Any) -> T:
     """The config ``cls`` from a namespace parsed with :func:`add_options` (the same
-    ``every_field``): ``base`` (None: the defaults) with the options' values in place; ``given``
-    sets fields directly (those without an option, or ones a command decides itself).
+    ``every_field`` and ``only_given``): ``base`` (None: the defaults) with the options' values
+    in place; ``given`` sets fields directly (those without an option, or ones a command decides
+    itself).
 
     Raises:
         ValueError: the config refuses the values (its own checks).
     """
-    values = given_values(cls, args, every_field=every_field)
+    values = given_values(cls, args, every_field=every_field, only_given=only_given)
     for name in given:
         values.pop(name, None)
     return _build(cls, base, {**values, **given})

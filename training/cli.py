@@ -38,11 +38,16 @@ __all__ = ["add_config_flags", "config_from_args", "main", "train_seeds_main"]
 
 
 # ----------------------------------------------------------------------------- the flags
+_SPELLING = {"every_field": True, "only_given": True}
+"""Every SACConfig field is a flag; those given override the config file
+(:func:`ballplate.options.add_options`)."""
+
+
 def add_config_flags(parser: argparse.ArgumentParser) -> None:
     """Add one ``--field-name`` flag per SACConfig field (in the namespace only when given), its
     help text the field's docstring (:mod:`ballplate.options`)."""
     group = parser.add_argument_group("SAC configuration (override the config file)")
-    add_options(group, SACConfig, every_field=True, only_given=True)
+    add_options(group, SACConfig, **_SPELLING)
 
 
 def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None) -> SACConfig:
@@ -52,7 +57,7 @@ def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = Non
         ValueError: an unknown field in ``base``, or a value SACConfig refuses.
     """
     return SACConfig.from_dict({**(base or {}),
-                                **given_values(SACConfig, args, every_field=True)})
+                                **given_values(SACConfig, args, **_SPELLING)})
 
 
 # ----------------------------------------------------------------------------- the command

@@ -24,6 +24,10 @@ from ballplate.simulated.device_sim.server import DeviceSim
 
 __all__ = ["main", "parse_config"]
 
+_SPELLING = {"every_field": True, "only_given": True}
+"""Every field is an option; those given change ``--config-json``
+(:func:`ballplate.options.add_options`)."""
+
 
 def _parser() -> argparse.ArgumentParser:
     """The command's options: ``--config-json``, the device's fields, then a group per nested
@@ -37,7 +41,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="the whole configuration as one JSON object (the fields of "
                         "DeviceSimConfig, faults nested, absent ones at their defaults; what "
                         "start_device_sim passes); the other options given change it")
-    add_options(p, DeviceSimConfig, every_field=True, only_given=True)
+    add_options(p, DeviceSimConfig, **_SPELLING)
     return p
 
 
@@ -51,7 +55,7 @@ def parse_config(argv: list[str] | None) -> DeviceSimConfig:
     args = _parser().parse_args(argv)
     base = (DeviceSimConfig.from_json(args.config_json) if args.config_json is not None
             else DeviceSimConfig())
-    return config_from_args(DeviceSimConfig, args, base=base, every_field=True)
+    return config_from_args(DeviceSimConfig, args, base=base, **_SPELLING)
 
 
 def _serve(argv: list[str] | None) -> int:

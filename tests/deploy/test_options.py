@@ -108,7 +108,7 @@ def test_the_deploy_config_from_the_command_line() -> None:
     cfg = config_from_args(DeployConfig, args)
     assert cfg == DeployConfig(port="/dev/ttyUSB0", calibration="rig.json", period_s=0.01,
                                tilt_limit_rad=math.radians(10), duration_s=5.0, view_port=8765)
-    assert args.baudrate == cfg.baudrate and args.out_dir == cfg.out_dir == "runs/deploy"
+    assert args.baud == cfg.baudrate and args.out == cfg.out_dir == "runs/deploy"
 
 
 def test_the_demo_config_from_the_command_line() -> None:
@@ -181,14 +181,15 @@ def test_only_given_options_override_a_base_and_may_unset_an_optional_number() -
     base = _Whole(sizes=(1,), fast=True, inner=_Inner(rate=0.5, limit_m=3.0))
     args = _whole(["--no-fast", "--limit-m", "none", "--count", "3"], only_given=True)
     assert sorted(vars(args)) == ["count", "fast", "limit_m"]
-    assert config_from_args(_Whole, args, base=base, every_field=True) == _Whole(
-        sizes=(1,), fast=False, count=3, inner=_Inner(rate=0.5, limit_m=None))
+    changed = _Whole(sizes=(1,), fast=False, count=3, inner=_Inner(rate=0.5, limit_m=None))
+    assert config_from_args(_Whole, args, base=base, every_field=True,
+                            only_given=True) == changed
     from ballplate.options import given_values
 
-    assert given_values(_Whole, args, every_field=True) == {
+    assert given_values(_Whole, args, every_field=True, only_given=True) == {
         "fast": False, "count": 3, "inner": {"limit_m": None}}
     assert config_from_args(_Whole, _whole([], only_given=True), base=base,
-                            every_field=True) == base
+                            every_field=True, only_given=True) == base
 
 
 def test_every_field_help_names_the_nested_section_the_ranges_and_the_defaults() -> None:
