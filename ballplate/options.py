@@ -133,7 +133,7 @@ class _Entry:
 
 
 def _walk(cls: type, every_field: bool, path: tuple[str, ...] = ()) -> Iterator[_Entry]:
-    """The options of ``cls`` in the order of its fields, nested configs' where they stand.
+    """The options of ``cls`` in the order of its fields, then its nested configs'.
 
     Raises:
         TypeError: ``cls`` is not a dataclass.
@@ -141,6 +141,7 @@ def _walk(cls: type, every_field: bool, path: tuple[str, ...] = ()) -> Iterator[
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls!r} is not a dataclass")
     hints = typing.get_type_hints(cls)
+    nested = []
     for f in dataclasses.fields(cls):
         hint = hints[f.name]
         if "option" in f.metadata:
@@ -148,11 +149,13 @@ def _walk(cls: type, every_field: bool, path: tuple[str, ...] = ()) -> Iterator[
                          ".".join(path) if path else None)
         elif dataclasses.is_dataclass(hint) and isinstance(hint, type):
             if every_field or any(_walk(hint, False)):
-                yield from _walk(hint, every_field, (*path, f.name))
+                nested.append((f.name, hint))
         elif every_field:
             yield _Entry(cls, f, hint, Option("--" + f.name.replace("_", "-"),
                                               pair=_scalar(hint) is bool), path,
                          ".".join(path) if path else None)
+    for name, hint in nested:  # after the config's own fields, as their help sections come
+        yield from _walk(hint, every_field, (*path, name))
 
 
 def _scalar(hint: Any) -> Any:
