@@ -67,3 +67,24 @@ def test_help_prints(script: str, capsys: pytest.CaptureFixture[str]) -> None:
         main(["--help"])
     assert exit_.value.code == 0
     assert "usage:" in capsys.readouterr().out
+
+
+# The ``python -m`` commands that are no console script (issue 20: they end through
+# ``ballplate.command.run_command`` too).
+MODULE_COMMANDS = ["ballplate.training.compare:main", "ballplate.training.residual:main",
+                   "ballplate.simulated.avr:main", "ballplate.firmware_protocol.vectors:main"]
+
+
+@pytest.mark.parametrize("entry_point", MODULE_COMMANDS)
+def test_every_option_of_the_module_commands_has_help_text(
+        entry_point: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    parser = _parser_of(entry_point, monkeypatch)
+    assert parser.description, f"{entry_point} has no description"
+    assert _undocumented(parser, entry_point) == []
+    monkeypatch.undo()
+    module_name, func_name = entry_point.split(":")
+    with pytest.raises(SystemExit) as exit_:
+        getattr(importlib.import_module(module_name), func_name)(["--help"])
+    assert exit_.value.code == 0
+    assert "usage: python -m ballplate." in capsys.readouterr().out
