@@ -4,8 +4,7 @@ The plate calibration is the pose of the camera relative to the level plate (the
 at the centre of the plate's top surface, z up), found with ``cv2.solvePnP`` from the four plate
 corners (given or clicked) or from ArUco markers at known places on the plate. With the tilt
 ``(θx, θy)`` the plate's pose in the camera follows from the joint model of
-:func:`ballplate.observation.plate_rotation` (rotation about a pivot ``pivot_height_m``
-above the
+:func:`ballplate.observation.plate_rotation` (rotation about a pivot ``pivot_height_m`` above the
 surface centre; 0 when the joint axes lie in the top surface); with ArUco markers the pose can
 instead be measured in every frame.
 
@@ -28,17 +27,11 @@ import numpy as np
 from ballplate.calibration.camera import CameraCalibration
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 from ballplate.calibration.values import number, numbers
+from ballplate.observation import plate_rotation
 
 __all__ = ["ArucoLayout", "ArucoMarker", "PlateCalibration", "PlatePose", "calibrate_plate_aruco",
            "calibrate_plate_corners", "detect_plate_pose_aruco", "look_at_pose",
            "pixel_to_plate", "plate_rotation", "plate_to_pixel"]
-
-
-def plate_rotation(theta_x: float, theta_y: float) -> np.ndarray:
-    """Rotation plate -> world ``Rx(θx) @ Ry(θy)`` (same as deploy.observation.plate_rotation)."""
-    cx, sx = math.cos(theta_x), math.sin(theta_x)
-    cy, sy = math.cos(theta_y), math.sin(theta_y)
-    return np.array([[cy, 0.0, sy], [sx * sy, cx, -sx * cy], [-cx * sy, sx, cx * cy]])
 
 
 @dataclass(frozen=True)

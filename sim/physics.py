@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from ballplate.observation import GRAVITY_MPS2
+from ballplate.observation import GRAVITY_MPS2, plate_rotation
 from ballplate.validation import check_field_types
 
 __all__ = ["BallState", "PhysicsError", "PhysicsParams", "PlatePhysics", "display_available"]
@@ -299,7 +299,7 @@ class PlatePhysics:
         for j, q in zip(self._joints, (qx, qy), strict=True):
             p.resetJointState(self._plate, j, q, 0.0, physicsClientId=cid)
         self.set_tilt(float(tilt_rad[0]), float(tilt_rad[1]))
-        R = _rotation(qx, qy)
+        R = plate_rotation(qx, qy)
         r = prm.ball_radius_m
         # Tiny gap so the ball does not start in penetration.
         centre = R @ np.array([x, y, r + drop_height_m + 1e-5])
@@ -400,9 +400,3 @@ class PlatePhysics:
     def __del__(self) -> None:
         with contextlib.suppress(Exception):  # interpreter shutdown
             self.close()
-
-
-def _rotation(theta_x: float, theta_y: float) -> np.ndarray:
-    cx, sx = math.cos(theta_x), math.sin(theta_x)
-    cy, sy = math.cos(theta_y), math.sin(theta_y)
-    return np.array([[cy, 0.0, sy], [sx * sy, cx, -sx * cy], [-cx * sy, sx, cx * cy]])

@@ -30,9 +30,20 @@ coords = st.floats(-0.15, 0.15)
 
 
 def test_rotation_is_the_observation_contracts() -> None:
-    for tx, ty in ((0.1, -0.2), (-0.3, 0.25), (0.0, 0.4)):
-        np.testing.assert_allclose(plate_rotation(tx, ty), observation_rotation(tx, ty),
-                                   atol=1e-15)
+    """One ``plate_rotation`` (the ground floor's), bit for bit the three copies it replaced."""
+    from ballplate.sim import physics
+
+    assert plate_rotation is observation_rotation
+    assert physics.plate_rotation is observation_rotation
+    for tx, ty in ((0.1, -0.2), (-0.3, 0.25), (0.0, 0.4), (0.7853981633974483, -1e-9)):
+        cx, sx, cy, sy = math.cos(tx), math.sin(tx), math.cos(ty), math.sin(ty)
+        written_out = np.array([[cy, 0.0, sy], [sx * sy, cx, -sx * cy],
+                                [-cx * sy, sx, cx * cy]])
+        assert np.array_equal(plate_rotation(tx, ty), written_out)
+        # Rx(θx) @ Ry(θy), the convention of every frame in the tree.
+        rx = np.array([[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]])
+        ry = np.array([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]])
+        np.testing.assert_allclose(plate_rotation(tx, ty), rx @ ry, atol=1e-15)
 
 
 @settings(max_examples=200, deadline=None)
