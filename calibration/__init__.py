@@ -14,8 +14,8 @@ OpenCV, so the deploy path can load a calibration on a small board.
   ``default_calibration`` (the simulated rig).
 - :mod:`ballplate.calibration.guided_servo`: the interactive levelling, sign and gain procedure
   of the servos, and its wiring to a device over a serial link.
-- :mod:`ballplate.calibration.markers`: the printable ArUco sheet, a synthetic frame of a rig,
-  clicking the plate corners.
+- :mod:`ballplate.calibration.markers`: the printable ArUco sheet, clicking the plate
+  corners.
 - :mod:`ballplate.calibration.cli`: ``ballplate-calibrate`` (parses and prints).
 - :mod:`ballplate.calibration.errors`: ``CalibrationError`` and its subclasses.
 """

@@ -10,7 +10,7 @@
     ballplate-calibrate export-camera -c rig.json -o camera.yaml --format ros|opencv
     ballplate-calibrate markers -o plate.png           (printable ArUco plate template)
     ballplate-calibrate default -o sim.json            (the simulated rig)
-    ballplate-calibrate synthetic-frame -o frame.png   (a rendered frame of the simulated rig)
+    ballplate-calibrate synthetic-frame ...            (deprecated: ballplate-render ...)
 
 Every step validates its inputs and refuses with a message saying what to do; the file is
 replaced atomically after each step.
@@ -44,6 +44,9 @@ if TYPE_CHECKING:
     from ballplate.calibration.camera import CameraCalibration
 
 __all__ = ["guided_servo_over_link", "guided_servo_procedure", "main"]
+
+SYNTHETIC_FRAME_COMMAND = "ballplate.simulated.frames"
+"""What ``synthetic-frame`` hands over to (``ballplate-render``), named and never imported."""
 
 
 def _floats(text: str, n: int | None = None) -> list[float]:
@@ -335,21 +338,16 @@ def _cmd_markers(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_synthetic_frame(args: argparse.Namespace) -> int:
-    from ballplate.calibration.file import default_calibration, load_calibration
-    from ballplate.calibration.markers import synthetic_frame
+def _hand_over_synthetic_frame(argv: Sequence[str]) -> int:
+    """The old spelling of ``ballplate-render``, kept for one release: warn in one line and run
+    the simulated room's command with the same arguments (calibration never imports that
+    room, not even lazily; docs/architecture.md)."""
+    import subprocess
 
-    cal = load_calibration(args.calibration) if args.calibration else default_calibration()
-    tilt_x, tilt_y = _floats(args.tilt_rad, 2)
-    image, truth = synthetic_frame(cal, (tilt_x, tilt_y), (args.ball_x_m, args.ball_y_m),
-                                   ball=not args.no_ball, seed=args.seed,
-                                   realistic=args.realistic, gain=args.gain)
-    write_image_atomic(args.output, image)
-    if truth.ball_visible:
-        print(f"ball centre at pixel ({truth.ball_center_px[0]:.1f}, "
-              f"{truth.ball_center_px[1]:.1f}), radius {truth.ball_radius_px:.1f} px")
-    print(f"frame written to {args.output}")
-    return 0
+    print("ballplate-calibrate synthetic-frame is deprecated and will be removed in the next "
+          "release: run ballplate-render (the same options)", file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    return subprocess.run([sys.executable, "-m", SYNTHETIC_FRAME_COMMAND, *argv]).returncode
 
 
 def _default(function: Callable[..., Any], name: str) -> Any:
@@ -512,26 +510,18 @@ def _parser() -> argparse.ArgumentParser:
                    help="print resolution: dots per inch of the PNG at true size")
     q.set_defaults(func=_cmd_markers)
 
-    q = sub.add_parser("synthetic-frame", help="render a frame of the simulated rig (PNG)")
-    q.add_argument("-o", "--output", required=True, help="PNG to write")
-    q.add_argument("--calibration", "-c", default=None, help="rig (default: the simulated one)")
-    q.add_argument("--ball-x-m", type=float, default=0.0, help="ball position on the plate, x (m)")
-    q.add_argument("--ball-y-m", type=float, default=0.0, help="ball position on the plate, y (m)")
-    q.add_argument("--tilt-rad", default="0,0", help="plate tilt θx,θy (rad)")
-    q.add_argument("--no-ball", action="store_true", help="the plate alone, without the ball")
-    q.add_argument("--seed", type=int, default=0,
-                   help="seed of the renderer (noise, lighting, distractors)")
-    q.add_argument("--realistic", action="store_true",
-                   help="shading, highlight, shadow, noise, uneven light, JPEG (RenderConfig."
-                        "realistic)")
-    q.add_argument("--gain", type=float, default=None,
-                   help="lighting gain (e.g. 0.6 for a dimmer room)")
-    q.set_defaults(func=_cmd_synthetic_frame)
+    q = sub.add_parser("synthetic-frame", add_help=False,
+                       help="deprecated: hands over to ballplate-render (a rendered frame of "
+                            "the simulated rig), with the same options")
+    q.add_argument("options", nargs=argparse.REMAINDER, help="ballplate-render's options")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ballplate-calibrate``; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["synthetic-frame"]:
+        return _hand_over_synthetic_frame(argv[1:])
     args = _parser().parse_args(argv)
     if getattr(args, "command", None) == "camera":
         args.square_mm_given = args.square_mm is not None

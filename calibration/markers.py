@@ -1,33 +1,26 @@
-"""Images for the plate step: the printable ArUco sheet, a synthetic frame, clicked corners.
+"""Images for the plate step: the printable ArUco sheet and clicked corners.
 
 - :func:`aruco_sheet`: the printable plate template with the corner markers of an
   :class:`~ballplate.calibration.plate.ArucoLayout` (``ballplate-calibrate markers``).
-- :func:`synthetic_frame`: a rendered camera frame of a rig (``ballplate-calibrate
-  synthetic-frame``), to run the plate and colour steps without one.
 - :func:`click_corners`: the four plate corners clicked by a person in an OpenCV window
   (``ballplate-calibrate plate --click``).
 
-Each returns its image or points; the command writes and prints. The renderer of the synthetic
-frame lives in ``ballplate.simulated.render`` and is imported only when a frame is drawn (the
-calibration package itself never imports ``deploy``, which imports it).
+Each returns its image or points; the command writes and prints. A rendered frame of a rig (to
+run the plate and colour steps without one) is the simulated room's:
+``ballplate.simulated.frames.synthetic_frame`` and ``ballplate-render``.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import replace
-from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 
 from ballplate.calibration.errors import CalibrationError
-from ballplate.calibration.plate import ArucoLayout, plate_rotation
+from ballplate.calibration.plate import ArucoLayout
 
-if TYPE_CHECKING:
-    from ballplate.calibration.file import Calibration
-
-__all__ = ["CORNER_ORDER", "aruco_sheet", "click_corners", "synthetic_frame"]
+__all__ = ["CORNER_ORDER", "aruco_sheet", "click_corners"]
 
 logger = logging.getLogger(__name__)
 
@@ -55,36 +48,6 @@ def aruco_sheet(layout: ArucoLayout, plate_half_size_m: float, dpi: int) -> np.n
     cv2.rectangle(sheet, (0, 0), (side - 1, side - 1), 160, 1)
     logger.debug("ArUco sheet %dx%d px, %d markers", side, side, len(layout.markers))
     return sheet
-
-
-def synthetic_frame(calibration: Calibration, tilt_rad: tuple[float, float],
-                    ball_xy_m: tuple[float, float], ball: bool = True, seed: int = 0,
-                    realistic: bool = False, gain: float | None = None
-                    ) -> tuple[np.ndarray, Any]:
-    """A rendered BGR frame of the rig of ``calibration`` and its ground truth.
-
-    The plate tilted by ``tilt_rad`` (θx, θy), the ball (unless ``ball`` is false) resting at
-    ``ball_xy_m`` on it (plate frame); ``realistic`` adds shading, highlight, shadow, noise,
-    uneven light and JPEG (``RenderConfig.realistic``), ``gain`` fixes the lighting gain. The
-    truth (``ballplate.simulated.render``'s) says where the ball's centre is in the image.
-
-    Raises:
-        CalibrationError: a ``gain`` the renderer refuses (named as the command's ``--gain``).
-    """
-    from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene
-
-    r = calibration.plate.ball_radius_m
-    position = plate_rotation(*tilt_rad) @ np.array([ball_xy_m[0], ball_xy_m[1], r])
-    scene = Scene(position, r, (tilt_rad[0], tilt_rad[1]), calibration.plate.plate_half_size_m,
-                  ball)
-    config = (RenderConfig.realistic(seed=seed, hand_probability=0.0)
-              if realistic else RenderConfig(seed=seed))
-    if gain is not None:
-        try:
-            config = replace(config, gain_range=(gain, gain))
-        except ValueError as exc:
-            raise CalibrationError(f"--gain {gain}: {exc}") from exc
-    return FrameRenderer(calibration, config).render(scene)
 
 
 def click_corners(image: np.ndarray) -> list[list[float]]:

@@ -9,6 +9,7 @@ import pytest
 from ballplate.calibration.cli import main
 from ballplate.calibration.file import load_calibration
 from ballplate.calibration.plate import pixel_to_plate
+from ballplate.simulated.frames import main as render
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "chessboard_9x6"
 
@@ -17,9 +18,8 @@ def test_whole_procedure_on_the_simulated_rig(tmp_path: Path, capsys) -> None:
     rig, sim = tmp_path / "rig.json", tmp_path / "sim.json"
     level, ball = tmp_path / "level.png", tmp_path / "ball.png"
     assert main(["default", "-o", str(sim)]) == 0
-    assert main(["synthetic-frame", "-o", str(level), "--no-ball"]) == 0
-    assert main(["synthetic-frame", "-o", str(ball), "--ball-x-m", "0.05",
-                 "--ball-y-m", "-0.04"]) == 0
+    assert render(["-o", str(level), "--no-ball"]) == 0
+    assert render(["-o", str(ball), "--ball-x-m", "0.05", "--ball-y-m", "-0.04"]) == 0
     out = capsys.readouterr().out
     centre = out.split("ball centre at pixel (")[1].split(")")[0]
     # Start a real rig's file from the simulated camera, then calibrate the other sections.

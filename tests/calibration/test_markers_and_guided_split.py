@@ -9,8 +9,7 @@ import pytest
 
 from ballplate.calibration import cli, guided_servo
 from ballplate.calibration.errors import CalibrationError
-from ballplate.calibration.file import default_calibration
-from ballplate.calibration.markers import aruco_sheet, click_corners, synthetic_frame
+from ballplate.calibration.markers import aruco_sheet, click_corners
 from ballplate.calibration.plate import ArucoLayout
 
 
@@ -30,24 +29,6 @@ def test_the_sheet_holds_each_marker_at_its_layout_position() -> None:
         assert centre_px == pytest.approx(expected, abs=1.5)  # +x right, +y up on the sheet
         side_px = np.linalg.norm(quad.reshape(4, 2)[0] - quad.reshape(4, 2)[1])
         assert side_px == pytest.approx(0.04 * px_per_m, rel=0.03)
-
-
-def test_the_synthetic_frame_shows_the_ball_where_its_truth_says() -> None:
-    cal = default_calibration()
-    image, truth = synthetic_frame(cal, (0.0, 0.0), (0.05, -0.03))
-    assert image.shape[:2] == (cal.camera.image_size[1], cal.camera.image_size[0])
-    assert truth.ball_visible
-    u, v = (int(round(c)) for c in truth.ball_center_px)
-    hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
-    assert cal.color.hsv_lower[0] <= hsv[v, u, 0] <= cal.color.hsv_upper[0]
-    plate_only, none = synthetic_frame(cal, (0.0, 0.0), (0.05, -0.03), ball=False)
-    assert not none.ball_visible
-    assert not np.array_equal(plate_only, image)
-
-
-def test_a_gain_the_renderer_refuses_names_the_flag() -> None:
-    with pytest.raises(CalibrationError, match=r"^--gain -1\.0: "):
-        synthetic_frame(default_calibration(), (0.0, 0.0), (0.0, 0.0), gain=-1.0)
 
 
 def test_clicking_without_a_gui_is_refused_with_the_typed_alternative(
@@ -91,12 +72,12 @@ def test_images_are_written_atomically_with_a_one_line_error_for_a_bad_suffix(tm
     import subprocess
     import sys
 
-    from ballplate.calibration.cli import main
+    from ballplate.simulated.frames import main as render
 
     link_target = tmp_path / "elsewhere.png"
     link = tmp_path / "frame.png"
     link.symlink_to(link_target)
-    assert main(["synthetic-frame", "-o", str(link)]) == 0
+    assert render(["-o", str(link)]) == 0
     assert not link.is_symlink() and link.stat().st_size > 0  # the link replaced, not followed
     assert not link_target.exists()
     assert not list(tmp_path.glob(".*.tmp"))
