@@ -8,10 +8,11 @@ import math
 import numbers
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
-__all__ = ["check_field_types", "describe", "is_number", "require_positive"]
+__all__ = ["check_field_types", "describe", "is_number", "range_text", "require_positive",
+           "require_range"]
 
 
 def is_number(value: Any) -> bool:
@@ -32,9 +33,61 @@ def describe(value: Any) -> str:
 def require_positive(owner: str, **values: float) -> None:
     """Raise ``ValueError`` naming ``owner.field`` for any value that is not a finite number > 0."""
     for name, value in values.items():
-        if not (is_number(value) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{owner}.{name} must be a positive finite number, "
-                             f"got {describe(value)}")
+        require_range(owner, name, value, lo=0, lo_open=True)
+
+
+def range_text(*, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+               hi_open: bool = False, integer: bool = False, unit: str = "") -> str:
+    """What :func:`require_range` asks for, as its messages say it.
+
+    ``"a positive finite number"``, ``"a finite number >= 0"``, ``"a number in (0, 1]"``,
+    ``"an integer in [1, 10]"``, ``"a number in [0, 0.1] s"``: the bounds as written in the
+    code (``repr``-short, ``{:g}``), open ends in round brackets, the unit after the range.
+    """
+    kind = "integer" if integer else "number"
+    article = "an" if integer else "a"
+    finite = "" if integer else "finite "
+    tail = f" {unit}" if unit else ""
+    if lo is not None and hi is not None:
+        return (f"{article} {kind} in {'(' if lo_open else '['}{lo:g}, {hi:g}"
+                f"{')' if hi_open else ']'}{tail}")
+    if lo is not None:
+        if lo == 0 and lo_open:
+            return f"a positive {finite}{kind}{tail}"
+        return f"{article} {finite}{kind} {'>' if lo_open else '>='} {lo:g}{tail}"
+    if hi is not None:
+        return f"{article} {finite}{kind} {'<' if hi_open else '<='} {hi:g}{tail}"
+    return f"{article} {finite}{kind}{tail}"
+
+
+def require_range(owner: str, name: str, value: Any, *, lo: float | None = None,
+                  hi: float | None = None, lo_open: bool = False, hi_open: bool = False,
+                  integer: bool = False, unit: str = "",
+                  error: Callable[[str], Exception] = ValueError) -> None:
+    """Raise ``error`` naming ``owner.name`` (``name`` alone for an empty owner) and the bad value
+    unless ``value`` is a finite number (an integer with ``integer``) within the bounds.
+
+    ``lo``/``hi`` are inclusive unless ``lo_open``/``hi_open``; ``None`` leaves that side open.
+    A boolean or a string is never a number here (:func:`is_number`), NaN and infinities are
+    never in range. The message reads ``"PIDConfig.ki_rad_per_ms must be a finite number >= 0,
+    got -1.0"`` (:func:`range_text`).
+
+    Raises:
+        ValueError: (or ``error``) when ``value`` is out of range or not a number.
+    """
+    if integer:
+        ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    else:
+        ok = is_number(value) and math.isfinite(value)
+    if ok and lo is not None:
+        ok = value > lo if lo_open else value >= lo
+    if ok and hi is not None:
+        ok = value < hi if hi_open else value <= hi
+    if not ok:
+        what = range_text(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, integer=integer,
+                          unit=unit)
+        field = f"{owner}.{name}" if owner else name
+        raise error(f"{field} must be {what}, got {describe(value)}")
 
 
 def check_field_types(obj: Any) -> None:
