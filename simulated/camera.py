@@ -29,8 +29,9 @@ import numpy as np
 from ballplate.calibration.file import Calibration
 from ballplate.command import UsageError
 from ballplate.deploy.camera import Camera, CameraError, CameraNotOpenError, Frame, LatestFrame
-from ballplate.simulated.render import FrameRenderer, GroundTruth, RenderConfig, Scene
+from ballplate.simulated.render import FrameRenderer, GroundTruth, RenderConfig, Scene, SceneState
 from ballplate.simulated.world_state import WorldStateReader
+from ballplate.validation import require_range
 
 __all__ = ["WORLD_STALE_S", "SyntheticCamera", "live_states", "world_state_camera"]
 
@@ -38,14 +39,15 @@ WORLD_STALE_S = 0.5
 """A world state older than this is a scene nobody simulates any more (the device is gone)."""
 
 
-def live_states(source: Callable[[], Any], max_age_s: float = WORLD_STALE_S,
-                clock: Callable[[], float] = time.monotonic) -> Callable[[], Any]:
+def live_states(source: Callable[[], SceneState | None], max_age_s: float = WORLD_STALE_S,
+                clock: Callable[[], float] = time.monotonic
+                ) -> Callable[[], SceneState | None]:
     """Wrap a world-state source so that a state older than ``max_age_s`` reads as None.
 
     The simulated device publishes its scene about every 4 ms; when its process dies the file
     keeps the last one, and a camera rendering it would report a ball forever.
     """
-    def read() -> Any:
+    def read() -> SceneState | None:
         state = source()
         if state is None:
             return None
@@ -88,16 +90,14 @@ class SyntheticCamera(Camera):
 
     stamps_exposure = True
 
-    def __init__(self, calibration: Calibration, state_source: Callable[[], Any | None],
+    def __init__(self, calibration: Calibration, state_source: Callable[[], SceneState | None],
                  fps: float = 100.0, render_config: RenderConfig | None = None,
                  clock: Callable[[], float] = time.monotonic, latency_s: float = 0.0,
                  threaded: bool = False) -> None:
-        if not (math.isfinite(fps) and 0 < fps <= 1000):
-            raise ValueError(f"SyntheticCamera fps must be in (0, 1000], got {fps!r}")
-        if not (math.isfinite(latency_s) and 0 <= latency_s <= 1):
-            raise ValueError(f"SyntheticCamera latency_s must be in [0, 1] s, got {latency_s!r}")
+        require_range("SyntheticCamera", "fps", fps, lo=0, hi=1000, lo_open=True)
+        require_range("SyntheticCamera", "latency_s", latency_s, lo=0, hi=1, unit="s")
         self.latency_s = float(latency_s)
-        self._history: deque[tuple[float, Any]] = deque()
+        self._history: deque[tuple[float, SceneState]] = deque()
         self.calibration = calibration
         self.state_source = state_source
         self.period_s = 1.0 / fps
@@ -152,7 +152,7 @@ class SyntheticCamera(Camera):
         except BaseException as exc:  # surfaced to the caller by read_latest
             self._frames.fail(exc)
 
-    def _sample(self, now: float) -> Any | None:
+    def _sample(self, now: float) -> SceneState | None:
         """The state to show now: the newest one, or the newest at least ``latency_s`` old."""
         state = self.state_source()
         if self.latency_s == 0 or state is None:

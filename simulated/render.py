@@ -31,22 +31,52 @@ The scene comes from any object with the fields of
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Protocol
 
 import cv2
 import numpy as np
 
 from ballplate.calibration.file import SIM_BALL_BGR, Calibration
 from ballplate.calibration.plate import PlatePose, plate_rotation
+from ballplate.validation import require_range
 
-__all__ = ["FrameRenderer", "GroundTruth", "RenderConfig", "Scene"]
+__all__ = ["FrameRenderer", "GroundTruth", "RenderConfig", "Scene", "SceneState"]
 
 _SHIFT = 4  # fixed-point bits for sub-pixel polygon vertices
 _SCALE = 1 << _SHIFT
 
+Colour = float | tuple[float, ...]
+"""A colour as cv2 draws it: one grey level, or a BGR triple."""
+Lit = Callable[[Sequence[float] | np.ndarray], tuple[float, float, float]]
+"""A BGR colour under the frame's lighting gain (clipped to 255)."""
+Shape = (tuple[str, np.ndarray] | tuple[str, np.ndarray, np.ndarray, float]
+         | tuple[str, np.ndarray, tuple[float, float], float])
+"""("poly", points), ("line", p0, p1, width) or ("ellipse", centre, half-axes, angle_deg), px."""
+_RotatedRect = tuple[tuple[float, float], tuple[float, float], float]
+_Circle = tuple[float, float, float]
+DistractorSpec = tuple[_RotatedRect | list[_Circle] | _Circle, np.ndarray]
+"""A rotated rectangle, circles or one circle (px), and its BGR colour."""
+Distractor = tuple[str, DistractorSpec]
+"""(kind, spec) of an object on the table beside the plate."""
 
-def _fill_polygon(img: np.ndarray, points: np.ndarray, color: Any,
+
+class SceneState(Protocol):
+    """What a frame is drawn of: a :class:`Scene`, or any object with the WorldState fields
+    (``ball_visible`` and ``ball_velocity_world_mps`` are read where present)."""
+
+    @property
+    def ball_position_world_m(self) -> Sequence[float] | np.ndarray: ...
+    @property
+    def ball_radius_m(self) -> float: ...
+    @property
+    def tilt_rad(self) -> Sequence[float]: ...
+    @property
+    def plate_half_size_m(self) -> float: ...
+
+
+def _fill_polygon(img: np.ndarray, points: np.ndarray, color: Colour,
                   line_type: int = cv2.LINE_AA) -> None:
     """Fill one polygon with sub-pixel vertices (``points`` in pixels, float)."""
     cv2.fillPoly(img, [np.round(points * _SCALE).astype(np.int32)], color, line_type, _SHIFT)
@@ -75,11 +105,8 @@ class Scene:
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ValueError(f"Scene.ball_position_world_m must be 3 finite numbers, "
                              f"got {self.ball_position_world_m!r}")
-        if not (math.isfinite(self.ball_radius_m) and self.ball_radius_m > 0):
-            raise ValueError(f"Scene.ball_radius_m must be positive, got {self.ball_radius_m!r}")
-        if not (math.isfinite(self.plate_half_size_m) and self.plate_half_size_m > 0):
-            raise ValueError(f"Scene.plate_half_size_m must be positive, "
-                             f"got {self.plate_half_size_m!r}")
+        for name in ("ball_radius_m", "plate_half_size_m"):
+            require_range("Scene", name, getattr(self, name), lo=0, lo_open=True)
         if not all(math.isfinite(t) for t in self.tilt_rad):
             raise ValueError(f"Scene.tilt_rad must be finite, got {self.tilt_rad!r}")
         v = self.ball_velocity_world_mps
@@ -87,7 +114,7 @@ class Scene:
             object.__setattr__(self, "ball_velocity_world_mps", None)
 
     @classmethod
-    def of(cls, state: Any, velocity_world_mps: np.ndarray | None = None) -> Scene:
+    def of(cls, state: SceneState, velocity_world_mps: np.ndarray | None = None) -> Scene:
         """A scene from any object with the WorldState fields."""
         if isinstance(state, Scene) and velocity_world_mps is None:
             return state
@@ -160,21 +187,15 @@ class RenderConfig:
     inside the ball's HSV range of the simulated rig: it is a ball-coloured occluder."""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.noise_std) and 0 <= self.noise_std <= 50):
-            raise ValueError(f"RenderConfig.noise_std must be in [0, 50], got {self.noise_std!r}")
+        own = "RenderConfig"
+        require_range(own, "noise_std", self.noise_std, lo=0, hi=50)
         lo, hi = self.gain_range
         if not (0 < lo <= hi <= 3):
             raise ValueError(f"RenderConfig.gain_range must satisfy 0 < low <= high <= 3, "
                              f"got {self.gain_range!r}")
-        if not (0 <= self.gradient_levels <= 127):
-            raise ValueError(f"RenderConfig.gradient_levels must be in [0, 127], "
-                             f"got {self.gradient_levels!r}")
-        if not (0 <= self.exposure_s <= 0.1):
-            raise ValueError(f"RenderConfig.exposure_s must be in [0, 0.1] s, "
-                             f"got {self.exposure_s!r}")
-        if not (0 <= self.distractors <= 20):
-            raise ValueError(f"RenderConfig.distractors must be in [0, 20], "
-                             f"got {self.distractors!r}")
+        require_range(own, "gradient_levels", self.gradient_levels, lo=0, hi=127)
+        require_range(own, "exposure_s", self.exposure_s, lo=0, hi=0.1, unit="s")
+        require_range(own, "distractors", self.distractors, lo=0, hi=20, integer=True)
         olo, ohi = self.occlusion_fraction
         if not (0 <= olo <= ohi < 1):
             raise ValueError(f"RenderConfig.occlusion_fraction must satisfy 0 <= low <= high < 1, "
@@ -186,30 +207,20 @@ class RenderConfig:
                              f"up (z > 0), got {self.light_direction!r}")
         for name in ("ambient", "specular", "shadow_strength", "vignetting", "uneven_light",
                      "hand_probability"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0 <= value <= 1):
-                raise ValueError(f"RenderConfig.{name} must be in [0, 1], got {value!r}")
-        if not (math.isfinite(self.shininess) and 1 <= self.shininess <= 1000):
-            raise ValueError(f"RenderConfig.shininess must be in [1, 1000], "
-                             f"got {self.shininess!r}")
-        if not (math.isfinite(self.shadow_softness) and 0 <= self.shadow_softness <= 2):
-            raise ValueError(f"RenderConfig.shadow_softness must be in [0, 2], "
-                             f"got {self.shadow_softness!r}")
-        if not (0 <= self.rolling_shutter_s <= 0.1):
-            raise ValueError(f"RenderConfig.rolling_shutter_s must be in [0, 0.1] s, "
-                             f"got {self.rolling_shutter_s!r}")
-        if not (isinstance(self.jpeg_quality, int) and 0 <= self.jpeg_quality <= 100):
-            raise ValueError(f"RenderConfig.jpeg_quality must be an integer in [0, 100], "
-                             f"got {self.jpeg_quality!r}")
+            require_range(own, name, getattr(self, name), lo=0, hi=1)
+        require_range(own, "shininess", self.shininess, lo=1, hi=1000)
+        require_range(own, "shadow_softness", self.shadow_softness, lo=0, hi=2)
+        require_range(own, "rolling_shutter_s", self.rolling_shutter_s, lo=0, hi=0.1, unit="s")
+        require_range(own, "jpeg_quality", self.jpeg_quality, lo=0, hi=100, integer=True)
 
     @classmethod
-    def realistic(cls, **overrides: Any) -> RenderConfig:
+    def realistic(cls, **overrides: object) -> RenderConfig:
         """What a hobby USB camera over a real plate delivers: a shaded ball with a specular
         highlight and a soft shadow, motion blur over an 8 ms exposure, sensor noise, lighting
         that changes from frame to frame, uneven light and vignetting, MJPEG compression, and
         a skin-coloured hand reaching into the view in 10 % of the frames. ``overrides`` replace
         any field (e.g. ``hand_probability=0`` or ``rolling_shutter_s=0.02``)."""
-        settings: dict[str, Any] = {
+        settings: dict[str, object] = {
             "physical_shading": True, "specular": 0.6, "shadow_strength": 0.45,
             "exposure_s": 0.008, "noise_std": 3.0, "gain_range": (0.8, 1.15),
             "vignetting": 0.25, "uneven_light": 0.15, "jpeg_quality": 80,
@@ -337,12 +348,12 @@ class FrameRenderer:
             out.append((grid, bits > 127))
         return out
 
-    def _make_distractors(self, count: int) -> list[tuple[str, Any]]:
+    def _make_distractors(self, count: int) -> list[Distractor]:
         """Static objects on the table beside the plate, in image coordinates."""
         rng = np.random.default_rng(None if self.config.seed is None else self.config.seed + 1)
         corners = self._project_plate_outline(self._world, 1)
         left, right = corners[:, 0].min(), corners[:, 0].max()
-        out = []
+        out: list[Distractor] = []
         ball = np.array(self.config.ball_bgr, dtype=float)
         kinds = ["strip", "specks", "yellow", "red", "blob"]
         # Beside the plate, clear of it at any tilt (the plate outline moves ~10 % when tilted),
@@ -408,7 +419,7 @@ class FrameRenderer:
 
     # ---- drawing --------------------------------------------------------------------------------
 
-    def render(self, state: Any) -> tuple[np.ndarray, GroundTruth]:
+    def render(self, state: SceneState) -> tuple[np.ndarray, GroundTruth]:
         """One BGR frame (height, width, 3) uint8 of the scene, and its ground truth."""
         cfg = self.config
         scene = Scene.of(state)
@@ -416,7 +427,7 @@ class FrameRenderer:
         gain = float(rng.uniform(*cfg.gain_range)) if cfg.gain_range[0] < cfg.gain_range[1] \
             else cfg.gain_range[0]
 
-        def lit(bgr: Any) -> tuple[float, float, float]:
+        def lit(bgr: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
             c = np.minimum(np.asarray(bgr, dtype=float) * gain, 255.0)
             return (float(c[0]), float(c[1]), float(c[2]))
 
@@ -492,7 +503,7 @@ class FrameRenderer:
                             truth_center.copy() if seen_center is None else seen_center)
         return img, truth
 
-    def _draw_markers(self, img: np.ndarray, pose: PlatePose, lit: Any) -> None:
+    def _draw_markers(self, img: np.ndarray, pose: PlatePose, lit: Lit) -> None:
         grids = np.concatenate([g for g, _ in self._marker_cells])
         cam = grids @ pose.rotation.T + pose.translation_m
         pix = np.round(self._project_camera_frame(cam) * _SCALE).astype(np.int32)
@@ -510,7 +521,7 @@ class FrameRenderer:
             cv2.fillPoly(img, white, lit(self.config.plate_bgr), cv2.LINE_AA, _SHIFT)
 
     def _draw_ball(self, img: np.ndarray, outline: np.ndarray, center: np.ndarray,
-                   radius_px: float, lit: Any, gain: float, center_cam: np.ndarray) -> None:
+                   radius_px: float, lit: Lit, gain: float, center_cam: np.ndarray) -> None:
         color = np.asarray(self.config.ball_bgr, dtype=float)
         if self.config.physical_shading:
             self._draw_ball_lit(img, outline, center, radius_px, color * gain, gain, center_cam)
@@ -647,7 +658,7 @@ class FrameRenderer:
         return float(row_time(center_px[1]))
 
     def _draw_occluder(self, img: np.ndarray, center: np.ndarray, radius_px: float,
-                       fraction: float, lit: Any, cover: _Cover | None = None) -> None:
+                       fraction: float, lit: Lit, cover: _Cover | None = None) -> None:
         """A dark bar covering ``fraction`` of the ball's diameter from a random side."""
         angle = float(self._rng.uniform(0, 2 * math.pi))
         n = np.array([math.cos(angle), math.sin(angle)])
@@ -661,7 +672,7 @@ class FrameRenderer:
         if cover is not None:
             cover.add(shape)
 
-    def _draw_hand(self, img: np.ndarray, center: np.ndarray, radius_px: float, lit: Any,
+    def _draw_hand(self, img: np.ndarray, center: np.ndarray, radius_px: float, lit: Lit,
                    cover: _Cover | None) -> None:
         """A skin-coloured hand reaching towards the ball: an arm, a palm and one to four
         fingers; in half of the frames the fingertips lie over the ball."""
@@ -677,7 +688,7 @@ class FrameRenderer:
         lateral = float(rng.uniform(-0.8, 0.8)) * r
         offsets = lateral + (np.arange(fingers) - (fingers - 1) / 2) * width * 1.1
         base = np.asarray(self.config.hand_bgr, dtype=float)
-        shapes: list[tuple[Any, ...]] = []
+        shapes: list[Shape] = []
         colors = []
         for off in offsets:
             t0 = center + u * (tip + float(rng.uniform(-0.3, 0.3))) * r + v * off
@@ -695,7 +706,7 @@ class FrameRenderer:
             cover.add(shapes)
 
     @staticmethod
-    def _draw_distractor(img: np.ndarray, kind: str, spec: Any, lit: Any) -> None:
+    def _draw_distractor(img: np.ndarray, kind: str, spec: DistractorSpec, lit: Lit) -> None:
         if kind == "strip":
             rect, color = spec
             box = cv2.boxPoints(rect)
@@ -711,7 +722,7 @@ class FrameRenderer:
                        cv2.LINE_AA, _SHIFT)
 
 
-def _draw_shapes(target: np.ndarray, shapes: list[tuple[Any, ...]], color: Any,
+def _draw_shapes(target: np.ndarray, shapes: Sequence[Shape], color: Colour,
                  offset: np.ndarray | None = None, line_type: int = cv2.LINE_AA) -> None:
     """Draw polygons ("poly", points), round-capped thick lines ("line", p0, p1, width) and
     filled ellipses ("ellipse", centre, half-axes, angle_deg) in pixel coordinates, shifted by
@@ -740,7 +751,7 @@ class _Cover:
         _draw_shapes(self.ball, [("poly", outline)], 1, self.origin, cv2.LINE_8)
         self.hidden = np.zeros_like(self.ball)
 
-    def add(self, shapes: list[tuple[Any, ...]]) -> None:
+    def add(self, shapes: Sequence[Shape]) -> None:
         _draw_shapes(self.hidden, shapes, 1, self.origin, cv2.LINE_8)
 
     def fraction(self) -> float:

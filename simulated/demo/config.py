@@ -12,6 +12,7 @@ from typing import Any
 
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.options import ms_to_s, option
+from ballplate.validation import require_range
 
 __all__ = ["DIAGNOSTICS", "DemoConfig"]
 
@@ -107,26 +108,18 @@ class DemoConfig:
     """Free-form notes copied into the summary."""
 
     def __post_init__(self) -> None:
-        if self.episodes < 1:
-            raise ValueError(f"DemoConfig.episodes must be >= 1, got {self.episodes!r}")
+        require_range("DemoConfig", "episodes", self.episodes, lo=1, integer=True)
         if not (math.isfinite(self.episode_s) and self.episode_s >= 2.0):
             raise ValueError(f"DemoConfig.episode_s must be >= 2 s (success is judged over the "
                              f"final second), got {self.episode_s!r}")
-        if not 0.0 <= self.corrupt_rate <= 1.0:
-            raise ValueError(f"DemoConfig.corrupt_rate must lie in [0, 1], "
-                             f"got {self.corrupt_rate!r}")
+        require_range("DemoConfig", "corrupt_rate", self.corrupt_rate, lo=0, hi=1)
         if self.device not in ("python", "avr"):
             raise ValueError(f"DemoConfig.device must be 'python' or 'avr', got {self.device!r}")
-        if self.baudrate <= 0:
-            raise ValueError(f"DemoConfig.baudrate must be > 0, got {self.baudrate!r}")
+        require_range("DemoConfig", "baudrate", self.baudrate, lo=0, lo_open=True, integer=True)
         if self.start not in ("held", "dropped"):
             raise ValueError(f"DemoConfig.start must be 'held' or 'dropped', got {self.start!r}")
-        if not (math.isfinite(self.hold_timeout_s) and self.hold_timeout_s > 0):
-            raise ValueError(f"DemoConfig.hold_timeout_s must be positive, "
-                             f"got {self.hold_timeout_s!r}")
+        require_range("DemoConfig", "hold_timeout_s", self.hold_timeout_s, lo=0, lo_open=True)
         if self.frames not in ("realistic", "plain"):
             raise ValueError(f"DemoConfig.frames must be 'realistic' or 'plain', "
                              f"got {self.frames!r}")
-        if not (math.isfinite(self.line_latency_ms) and self.line_latency_ms >= 0):
-            raise ValueError(f"DemoConfig.line_latency_ms must be >= 0, "
-                             f"got {self.line_latency_ms!r}")
+        require_range("DemoConfig", "line_latency_ms", self.line_latency_ms, lo=0)
