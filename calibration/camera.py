@@ -8,7 +8,6 @@ simulated rig and of a real camera are interchangeable.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +18,7 @@ import numpy as np
 
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 from ballplate.calibration.values import number, numbers
+from ballplate.validation import require_range
 
 __all__ = ["CameraCalibration", "CameraCalibrationReport", "calibrate_camera",
            "find_chessboard", "parse_pattern"]
@@ -64,9 +64,7 @@ class CameraCalibration:
         if d.size not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(d)):
             raise CalibrationError(f"camera.dist_coeffs must hold 4, 5, 8, 12 or 14 finite "
                                    f"numbers, got {d.tolist()!r}")
-        if not (math.isfinite(self.rms_px) and self.rms_px >= 0):
-            raise CalibrationError(f"camera.rms_px must be a finite number >= 0, "
-                                   f"got {self.rms_px!r}")
+        require_range("camera", "rms_px", self.rms_px, lo=0, error=CalibrationError)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form of this section."""
@@ -179,8 +177,7 @@ def calibrate_camera(images: Path | Sequence[Path | str], pattern: tuple[int, in
     than ``min_images`` are usable, when the images differ in size, or when the RMS reprojection
     error exceeds ``max_rms_px``.
     """
-    if not (math.isfinite(square_size) and square_size > 0):
-        raise CalibrationError(f"square size must be positive, got {square_size!r}")
+    require_range("", "square_size", square_size, lo=0, lo_open=True, error=CalibrationError)
     cols, rows = pattern
     board = np.zeros((cols * rows, 3), np.float32)
     board[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * square_size

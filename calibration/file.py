@@ -16,7 +16,6 @@ simulated rig, so the hardware-in-the-loop demo runs without a calibration step.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from ballplate.calibration.color import ColorCalibration
 from ballplate.calibration.errors import CalibrationError, CalibrationFileError
 from ballplate.calibration.plate import ArucoLayout, PlateCalibration, look_at_pose
 from ballplate.calibration.servo import ServoCalibration, ServoMap
+from ballplate.validation import require_range
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "SECTIONS", "Calibration", "default_calibration",
            "load_calibration", "read_sections", "save_calibration", "update_calibration_file",
@@ -253,8 +253,8 @@ def default_calibration(plate_half_size_m: float = SIM_PLATE_HALF_SIZE_M,
     K = np.array([[SIM_FOCAL_PX, 0.0, w / 2], [0.0, SIM_FOCAL_PX, h / 2], [0.0, 0.0, 1.0]])
     camera = CameraCalibration(K, np.array(SIM_DIST_COEFFS), SIM_IMAGE_SIZE, 0.0)
     pose = look_at_pose(SIM_CAMERA_POSITION_M)
-    if not (math.isfinite(plate_half_size_m) and plate_half_size_m > 0):
-        raise CalibrationError(f"plate_half_size_m must be positive, got {plate_half_size_m!r}")
+    require_range("", "plate_half_size_m", plate_half_size_m, lo=0, lo_open=True,
+                  error=CalibrationError)
     plate = PlateCalibration(pose.rvec, pose.translation_m, plate_half_size_m, ball_radius_m,
                              0.0, "synthetic",
                              ArucoLayout.corners_of_plate(plate_half_size_m), False, 0.0,

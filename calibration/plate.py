@@ -28,6 +28,7 @@ from ballplate.calibration.camera import CameraCalibration
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 from ballplate.calibration.values import number, numbers
 from ballplate.observation import plate_rotation
+from ballplate.validation import require_range
 
 __all__ = ["ArucoLayout", "ArucoMarker", "PlateCalibration", "PlatePose", "calibrate_plate_aruco",
            "calibrate_plate_corners", "detect_plate_pose_aruco", "look_at_pose",
@@ -189,16 +190,14 @@ class PlateCalibration:
         if tvec.shape != (3,) or not np.all(np.isfinite(tvec)):
             raise CalibrationError(f"plate.tvec_m must be 3 finite numbers, "
                                    f"got {tvec.tolist()!r}")
-        if not (math.isfinite(self.plate_half_size_m) and 0 < self.plate_half_size_m < 5):
-            raise CalibrationError(f"plate.plate_half_size_m must be in (0, 5) m, "
-                                   f"got {self.plate_half_size_m!r}")
+        require_range("plate", "plate_half_size_m", self.plate_half_size_m, lo=0, hi=5,
+                      lo_open=True, hi_open=True, unit="m", error=CalibrationError)
         if not (math.isfinite(self.ball_radius_m)
                 and 0 < self.ball_radius_m < self.plate_half_size_m):
             raise CalibrationError(f"plate.ball_radius_m must be positive and smaller than the "
                                    f"plate half size, got {self.ball_radius_m!r}")
-        if not (math.isfinite(self.pivot_height_m) and abs(self.pivot_height_m) < 1):
-            raise CalibrationError(f"plate.pivot_height_m must be within ±1 m, "
-                                   f"got {self.pivot_height_m!r}")
+        require_range("plate", "pivot_height_m", self.pivot_height_m, lo=-1, hi=1, lo_open=True,
+                      hi_open=True, unit="m", error=CalibrationError)
         if self.method not in ("corners", "aruco", "synthetic"):
             raise CalibrationError(f"plate.method must be corners, aruco or synthetic, "
                                    f"got {self.method!r}")

@@ -27,6 +27,7 @@ from typing import Any
 
 from ballplate.calibration.errors import CalibrationError, ServoRangeError
 from ballplate.calibration.values import number, numbers
+from ballplate.validation import require_range
 
 __all__ = ["LinkageGeometry", "ServoCalibration", "ServoMap"]
 
@@ -52,10 +53,8 @@ class LinkageGeometry:
             raise CalibrationError(f"servo.linkage attachment_m must be 3 finite numbers, "
                                    f"got {self.attachment_m!r}")
         for name in ("horn_length_m", "rod_length_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0 < value < 2):
-                raise CalibrationError(f"servo.linkage {name} must be in (0, 2) m, "
-                                       f"got {value!r}")
+            require_range("servo.linkage", name, getattr(self, name), lo=0, hi=2, lo_open=True,
+                          hi_open=True, unit="m", error=CalibrationError)
         if not math.isfinite(self.horn_azimuth_rad):
             raise CalibrationError(f"servo.linkage horn_azimuth_rad must be finite, "
                                    f"got {self.horn_azimuth_rad!r}")
@@ -122,8 +121,8 @@ class ServoCalibration:
         if self.mechanism not in MECHANISMS:
             raise CalibrationError(f"servo.mechanism must be one of {MECHANISMS}, "
                                    f"got {self.mechanism!r}")
-        if not (math.isfinite(self.limit_deg) and 0 < self.limit_deg <= 180):
-            raise CalibrationError(f"servo.limit_deg must be in (0, 180], got {self.limit_deg!r}")
+        require_range("servo", "limit_deg", self.limit_deg, lo=0, hi=180, lo_open=True,
+                      error=CalibrationError)
         if len(self.zero_offset_deg) != 2 or not all(
                 math.isfinite(v) and abs(v) < self.limit_deg for v in self.zero_offset_deg):
             raise CalibrationError(f"servo.zero_offset_deg must be 2 angles within "
@@ -137,9 +136,8 @@ class ServoCalibration:
         if not (math.isfinite(self.max_tilt_rad) and 0 < self.max_tilt_rad < math.pi / 3):
             raise CalibrationError(f"servo.max_tilt_rad must be in (0, π/3), "
                                    f"got {self.max_tilt_rad!r}")
-        if not (math.isfinite(self.pivot_height_m) and abs(self.pivot_height_m) < 1):
-            raise CalibrationError(f"servo.pivot_height_m must be within ±1 m, "
-                                   f"got {self.pivot_height_m!r}")
+        require_range("servo", "pivot_height_m", self.pivot_height_m, lo=-1, hi=1, lo_open=True,
+                      hi_open=True, unit="m", error=CalibrationError)
         if self.mechanism == "linkage":
             if self.linkage is None or len(self.linkage) != 2:
                 raise CalibrationError("servo.mechanism 'linkage' needs servo.linkage: the horn "

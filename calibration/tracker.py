@@ -38,6 +38,7 @@ import numpy as np
 from ballplate.calibration.color import ColorCalibration, hsv_mask
 from ballplate.calibration.file import Calibration
 from ballplate.calibration.plate import detect_plate_pose_aruco, pixel_to_plate, plate_to_pixel
+from ballplate.validation import require_range
 
 __all__ = ["BallLocator", "BallMeasurement", "Detection", "FrameError", "RadiusModel",
            "TrackerConfig", "detect_ball", "validate_frame"]
@@ -95,12 +96,8 @@ class TrackerConfig:
                 self.min_radius_px <= self.expected_radius_px <= self.max_radius_px):
             raise ValueError(f"TrackerConfig.expected_radius_px {self.expected_radius_px!r} lies "
                              f"outside [min_radius_px, max_radius_px]")
-        if not (0 < self.min_circularity <= 1):
-            raise ValueError(f"TrackerConfig.min_circularity must be in (0, 1], "
-                             f"got {self.min_circularity!r}")
-        if not (0 < self.min_visible_fraction <= 1):
-            raise ValueError(f"TrackerConfig.min_visible_fraction must be in (0, 1], "
-                             f"got {self.min_visible_fraction!r}")
+        for name in ("min_circularity", "min_visible_fraction"):
+            require_range("TrackerConfig", name, getattr(self, name), lo=0, hi=1, lo_open=True)
         if self.roi_half_size_px < 2 * self.min_radius_px:
             raise ValueError(f"TrackerConfig.roi_half_size_px must be at least twice "
                              f"min_radius_px, got {self.roi_half_size_px!r}")
@@ -113,15 +110,11 @@ class TrackerConfig:
         if self.radius_model is not None and not isinstance(self.radius_model, RadiusModel):
             raise ValueError(f"TrackerConfig.radius_model must be a RadiusModel or None, "
                              f"got {type(self.radius_model).__name__}")
-        if not (0 < self.radius_tolerance < 1):
-            raise ValueError(f"TrackerConfig.radius_tolerance must be in (0, 1), "
-                             f"got {self.radius_tolerance!r}")
-        if not (0.2 <= self.edge_tolerance_px <= 5):
-            raise ValueError(f"TrackerConfig.edge_tolerance_px must be in [0.2, 5], "
-                             f"got {self.edge_tolerance_px!r}")
-        if not (0 <= self.min_confidence < 1):
-            raise ValueError(f"TrackerConfig.min_confidence must be in [0, 1), "
-                             f"got {self.min_confidence!r}")
+        require_range("TrackerConfig", "radius_tolerance", self.radius_tolerance, lo=0, hi=1,
+                      lo_open=True, hi_open=True)
+        require_range("TrackerConfig", "edge_tolerance_px", self.edge_tolerance_px, lo=0.2, hi=5)
+        require_range("TrackerConfig", "min_confidence", self.min_confidence, lo=0, hi=1,
+                      hi_open=True)
 
 
 @dataclass(frozen=True)
@@ -342,23 +335,34 @@ def _ransac_circle(pts: np.ndarray, curved: np.ndarray, r_lo: float, r_hi: float
     return centre, radius, mask
 
 
+class _Blob(NamedTuple):
+    """One outline of the colour mask, as the candidate tests read it (window pixels)."""
+
+    contour: np.ndarray
+    points: np.ndarray
+    """The outline's pixel centres, float (n, 2)."""
+    area: float
+    rect: tuple[int, int, int, int]
+    """Bounding box x, y, width, height."""
+
+
 def _best_blob(bgr: np.ndarray, cfg: TrackerConfig, scale: float, origin: np.ndarray,
                radius_model: RadiusModel | None, prefer_px: np.ndarray | None) -> _Circle | None:
     """Best ball candidate in a BGR window at ``scale`` (1 = full resolution) whose top-left
-    corner is full-resolution pixel ``origin``; positions in window pixels of this scale."""
-    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
-    mask = hsv_mask(hsv, cfg.color)
-    if cfg.morph_kernel_px > 1 and scale >= 1:
-        k = _kernel(cfg.morph_kernel_px)
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
+    corner is full-resolution pixel ``origin``; positions in window pixels of this scale.
+
+    Each outline of the colour mask is first tried as a whole ball of the expected size
+    (:func:`_whole_ball`, the common case, no fit), else fitted as a circle through the curved
+    parts of its edge (:func:`_fitted_ball`); the best score wins (confidence, less a penalty
+    for the distance from ``prefer_px``).
+    """
+    mask = _ball_mask(bgr, cfg, scale)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    r_min, r_max = cfg.min_radius_px * scale, cfg.max_radius_px * scale
+    r_min = cfg.min_radius_px * scale
     # The smallest visible arc of the smallest ball still spans a chord of ~r·1.2.
     area_min = 0.2 * math.pi * r_min**2
     best: _Circle | None = None
     best_score = -math.inf
-    tol = cfg.edge_tolerance_px * max(scale, 0.5)
     for contour in contours:
         area = cv2.contourArea(contour)
         if area < area_min or len(contour) < 10:
@@ -366,91 +370,136 @@ def _best_blob(bgr: np.ndarray, cfg: TrackerConfig, scale: float, origin: np.nda
         x, y, w, h = cv2.boundingRect(contour)
         if max(w, h) < 1.2 * r_min:
             continue
-        r_lo, r_hi = r_min, r_max
-        expected = None
-        if radius_model is not None or cfg.expected_radius_px is not None:
-            bx, by = origin + (np.array([x + w / 2, y + h / 2]) / scale)
-            expected = (radius_model.radius_px(float(bx), float(by)) if radius_model is not None
-                        else cfg.expected_radius_px)
-            if expected is None or not math.isfinite(expected):
-                continue
-            expected *= scale
-            r_lo = max(r_lo, expected * (1 - cfg.radius_tolerance))
-            r_hi = min(r_hi, expected * (1 + cfg.radius_tolerance))
-            if r_lo > r_hi:
-                continue
+        band = _radius_band(cfg, scale, origin, radius_model, (x, y, w, h))
+        if band is None:
+            continue
+        r_lo, r_hi, expected = band
         if max(w, h) < 1.2 * r_lo:
             continue
-        pts = contour.reshape(-1, 2).astype(np.float64)
+        blob = _Blob(contour, contour.reshape(-1, 2).astype(np.float64), area, (x, y, w, h))
+        found = None
         if expected is not None and max(w, h) <= 3.2 * expected:
-            hull = cv2.contourArea(cv2.convexHull(contour))
-            whole = _whole_ball_centre(mask[y:y + h, x:x + w], pts - (x, y), expected) \
-                if hull > 0 and area / hull > 0.95 else None
-            if whole is not None:
-                # Fast path: a whole ball of the expected size (the common case) needs no fit.
-                centre = whole + (x, y)
-                perimeter = cv2.arcLength(contour, True)
-                circularity = min(1.0, 4 * math.pi * area / (perimeter * perimeter))
-                score = 1.0 if prefer_px is None else 1.0 - 0.2 * float(
-                    np.hypot(*(centre - prefer_px))) / (cfg.roi_half_size_px * scale)
-                if score > best_score:
-                    best_score = score
-                    best = _Circle(1.0, centre, expected, circularity, 1.0)
-                continue
-        # Pixel-centre contours run half a pixel inside the blob's edge.
-        curved = _curved_like_ball(pts, r_lo, r_hi, cv2.contourArea(contour, True))
-        if curved.sum() < 8:
+            found = _whole_ball(blob, mask, expected)
+        if found is None:
+            found = _fitted_ball(bgr, mask, blob, cfg, scale, r_lo, r_hi, expected)
+        if found is None:
             continue
-        fit = _ransac_circle(pts, curved, r_lo - 0.5 * min(scale, 1), r_hi, tol)
-        if fit is None:
-            continue
-        centre, radius, inliers = fit
-        arc = _arc_fraction(pts[inliers], centre)
-        # An outline reaching well beyond the circle is the ball merged with something of its
-        # colour (a hand): there a short arc may be part of that thing's own outline, so more
-        # of the ball's edge must be seen.
-        merged = bool(np.any(np.hypot(*(pts - centre).T) > 1.5 * radius))
-        if arc < (cfg.min_merged_fraction if merged else cfg.min_visible_fraction):
-            continue
-        radius += 0.5 * min(scale, 1)
-        if scale >= 1 and arc < 0.75:
-            # A short arc trades radius against centre, so its points are moved onto the
-            # ball's true edge (the threshold's edge sits up to 2 px off it where JPEG's
-            # half-resolution colour bleeds into a white plate, or a dark table darkens it)...
-            edge = _subpixel_edge(bgr, cfg.color, pts[inliers], centre)
-            if len(edge) >= 8:
-                if expected is not None:
-                    # ... and with the radius known from the geometry only the centre is fitted.
-                    centre, radius = _fixed_radius_centre(edge, centre, expected), expected
-                else:
-                    refit = _kasa(edge)
-                    if refit is not None and r_lo <= refit[1] <= r_hi:
-                        centre, radius = refit
-        perimeter = cv2.arcLength(contour, True)
-        circularity = min(1.0, 4 * math.pi * area / (perimeter * perimeter)) \
-            if perimeter > 0 else 0.0
-        residual = np.hypot(*(pts - centre).T) - (radius - 0.5 * min(scale, 1))
-        cut = float(np.mean(residual < -2 * tol))
-        hull = cv2.contourArea(cv2.convexHull(contour))
-        solidity = area / hull if hull > 0 else 0.0
-        if scale >= 1 and cut < 0.03 and solidity > 0.95 and \
-                circularity >= cfg.min_circularity:
-            whole = _whole_ball_centre(mask[y:y + h, x:x + w], pts - (x, y), radius)
-            if whole is not None:
-                # A whole (possibly motion-blurred) ball: the centroid of its pixels is the most
-                # precise centre, and the middle of the blur streak.
-                centre = whole + (x, y)
-        confidence = min(1.0, arc / 0.9)
-        if expected is not None:
-            ratio = radius / expected
-            confidence *= min(ratio, 1 / ratio) ** 0.5
-        score = confidence
+        score = found.confidence
         if prefer_px is not None:
-            score -= 0.2 * float(np.hypot(*(centre - prefer_px))) / (cfg.roi_half_size_px * scale)
+            score -= 0.2 * float(np.hypot(*(found.centre - prefer_px))) / (
+                cfg.roi_half_size_px * scale)
         if score > best_score:
             best_score = score
-            best = _Circle(confidence, centre, radius, circularity, arc)
+            best = found
     return best
+
+
+def _ball_mask(bgr: np.ndarray, cfg: TrackerConfig, scale: float) -> np.ndarray:
+    """The ball-colour mask of a window, opened and closed at full resolution."""
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    mask = hsv_mask(hsv, cfg.color)
+    if cfg.morph_kernel_px > 1 and scale >= 1:
+        k = _kernel(cfg.morph_kernel_px)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
+    return mask
+
+
+def _radius_band(cfg: TrackerConfig, scale: float, origin: np.ndarray,
+                 radius_model: RadiusModel | None, rect: tuple[int, int, int, int]
+                 ) -> tuple[float, float, float | None] | None:
+    """``(r_lo, r_hi, expected)`` radius of a ball at the box ``rect`` (window pixels of this
+    scale): the gates, narrowed around the expected radius where the geometry gives one;
+    None where no ball fits there."""
+    r_lo, r_hi = cfg.min_radius_px * scale, cfg.max_radius_px * scale
+    if radius_model is None and cfg.expected_radius_px is None:
+        return r_lo, r_hi, None
+    x, y, w, h = rect
+    bx, by = origin + (np.array([x + w / 2, y + h / 2]) / scale)
+    expected = (radius_model.radius_px(float(bx), float(by)) if radius_model is not None
+                else cfg.expected_radius_px)
+    if expected is None or not math.isfinite(expected):
+        return None
+    expected *= scale
+    r_lo = max(r_lo, expected * (1 - cfg.radius_tolerance))
+    r_hi = min(r_hi, expected * (1 + cfg.radius_tolerance))
+    if r_lo > r_hi:
+        return None
+    return r_lo, r_hi, expected
+
+
+def _whole_ball(blob: _Blob, mask: np.ndarray, expected: float) -> _Circle | None:
+    """The fast path: a solid blob whose pixels form a whole ball of the ``expected`` radius
+    needs no fit (its centroid is the centre); None where it is not one."""
+    x, y, w, h = blob.rect
+    hull = cv2.contourArea(cv2.convexHull(blob.contour))
+    if not (hull > 0 and blob.area / hull > 0.95):
+        return None
+    whole = _whole_ball_centre(mask[y:y + h, x:x + w], blob.points - (x, y), expected)
+    if whole is None:
+        return None
+    centre = whole + (x, y)
+    perimeter = cv2.arcLength(blob.contour, True)
+    circularity = min(1.0, 4 * math.pi * blob.area / (perimeter * perimeter))
+    return _Circle(1.0, centre, expected, circularity, 1.0)
+
+
+def _fitted_ball(bgr: np.ndarray, mask: np.ndarray, blob: _Blob, cfg: TrackerConfig,
+                 scale: float, r_lo: float, r_hi: float, expected: float | None
+                 ) -> _Circle | None:
+    """The slow path: a circle fitted (RANSAC) through the curved parts of the blob's edge, its
+    short arcs refined on the sub-pixel edge; None where too little of a ball's edge is seen."""
+    contour, pts, area = blob.contour, blob.points, blob.area
+    x, y, w, h = blob.rect
+    tol = cfg.edge_tolerance_px * max(scale, 0.5)
+    # Pixel-centre contours run half a pixel inside the blob's edge.
+    curved = _curved_like_ball(pts, r_lo, r_hi, cv2.contourArea(contour, True))
+    if curved.sum() < 8:
+        return None
+    fit = _ransac_circle(pts, curved, r_lo - 0.5 * min(scale, 1), r_hi, tol)
+    if fit is None:
+        return None
+    centre, radius, inliers = fit
+    arc = _arc_fraction(pts[inliers], centre)
+    # An outline reaching well beyond the circle is the ball merged with something of its
+    # colour (a hand): there a short arc may be part of that thing's own outline, so more
+    # of the ball's edge must be seen.
+    merged = bool(np.any(np.hypot(*(pts - centre).T) > 1.5 * radius))
+    if arc < (cfg.min_merged_fraction if merged else cfg.min_visible_fraction):
+        return None
+    radius += 0.5 * min(scale, 1)
+    if scale >= 1 and arc < 0.75:
+        # A short arc trades radius against centre, so its points are moved onto the
+        # ball's true edge (the threshold's edge sits up to 2 px off it where JPEG's
+        # half-resolution colour bleeds into a white plate, or a dark table darkens it)...
+        edge = _subpixel_edge(bgr, cfg.color, pts[inliers], centre)
+        if len(edge) >= 8:
+            if expected is not None:
+                # ... and with the radius known from the geometry only the centre is fitted.
+                centre, radius = _fixed_radius_centre(edge, centre, expected), expected
+            else:
+                refit = _kasa(edge)
+                if refit is not None and r_lo <= refit[1] <= r_hi:
+                    centre, radius = refit
+    perimeter = cv2.arcLength(contour, True)
+    circularity = min(1.0, 4 * math.pi * area / (perimeter * perimeter)) \
+        if perimeter > 0 else 0.0
+    residual = np.hypot(*(pts - centre).T) - (radius - 0.5 * min(scale, 1))
+    cut = float(np.mean(residual < -2 * tol))
+    hull = cv2.contourArea(cv2.convexHull(contour))
+    solidity = area / hull if hull > 0 else 0.0
+    if scale >= 1 and cut < 0.03 and solidity > 0.95 and \
+            circularity >= cfg.min_circularity:
+        whole = _whole_ball_centre(mask[y:y + h, x:x + w], pts - (x, y), radius)
+        if whole is not None:
+            # A whole (possibly motion-blurred) ball: the centroid of its pixels is the most
+            # precise centre, and the middle of the blur streak.
+            centre = whole + (x, y)
+    confidence = min(1.0, arc / 0.9)
+    if expected is not None:
+        ratio = radius / expected
+        confidence *= min(ratio, 1 / ratio) ** 0.5
+    return _Circle(confidence, centre, radius, circularity, arc)
 
 
 def _whole_ball_centre(mask: np.ndarray, outline: np.ndarray, radius: float
