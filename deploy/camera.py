@@ -20,7 +20,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 from typing import Any, Generic, TypeVar
 
 import cv2
@@ -189,7 +189,7 @@ class OpenCVCamera(Camera):
         self.first_frame_timeout_s = first_frame_timeout_s
         self.backend = backend
         self.clock = clock
-        self._cap: Any = None
+        self._cap: cv2.VideoCapture | None = None
         self._thread: threading.Thread | None = None
         self._running = False
         self._frames: LatestFrame[Frame] = LatestFrame(f"camera {source!r} reader",
@@ -284,7 +284,7 @@ CameraPlugin = Callable[[Calibration, Mapping[str, Any]], Camera]
 the command's camera options, e.g. ``world_state``)."""
 
 
-def camera_plugins() -> dict[str, Any]:
+def camera_plugins() -> dict[str, EntryPoint]:
     """The camera sources installed under :data:`CAMERA_PLUGIN_GROUP`, by name (not loaded)."""
     return {ep.name: ep for ep in entry_points(group=CAMERA_PLUGIN_GROUP)}
 

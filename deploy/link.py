@@ -23,11 +23,15 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink, TelemetrySample
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.errors import ProtocolError
+from ballplate.validation import require_range
+
+if TYPE_CHECKING:
+    from ballplate.calibration.servo import ServoMap
 
 __all__ = ["LinkStatus", "SupervisedLink", "link_config_for"]
 
@@ -37,7 +41,8 @@ _LIMIT_MARGIN_DEG = 0.5
 """Slack of the servo box around the tilt limit's servo angles (rounding, the slew's overshoot)."""
 
 
-def link_config_for(servo_map: Any, tilt_limit_rad: float, **overrides: Any) -> LinkConfig:
+def link_config_for(servo_map: ServoMap, tilt_limit_rad: float, **overrides: object
+                    ) -> LinkConfig:
     """The link configuration of a calibrated rig: level pose and servo limits for the device.
 
     ``level_deg`` is ``servo_map.tilt_to_servo(0, 0)``, so the device's watchdog failsafe and
@@ -50,8 +55,7 @@ def link_config_for(servo_map: Any, tilt_limit_rad: float, **overrides: Any) -> 
     """
     from ballplate.calibration.errors import ServoRangeError
 
-    if not (math.isfinite(tilt_limit_rad) and tilt_limit_rad > 0):
-        raise ValueError(f"tilt_limit_rad must be positive, got {tilt_limit_rad!r}")
+    require_range("", "tilt_limit_rad", tilt_limit_rad, lo=0, lo_open=True)
     level = servo_map.tilt_to_servo(0.0, 0.0)
     limit = min(float(servo_map.calibration.limit_deg), 90.0)
     lo, hi = [level[0], level[1]], [level[0], level[1]]
@@ -104,8 +108,7 @@ class SupervisedLink:
         """``can_reopen`` (optional) is asked before every reopening attempt: a pseudo-terminal
         whose device process died can be handed to another process under the same path, which
         must not be armed (the demo passes "is my device process alive")."""
-        if not (math.isfinite(telemetry_timeout_s) and telemetry_timeout_s > 0):
-            raise ValueError(f"telemetry_timeout_s must be positive, got {telemetry_timeout_s!r}")
+        require_range("", "telemetry_timeout_s", telemetry_timeout_s, lo=0, lo_open=True)
         if isinstance(baudrate, bool) or not isinstance(baudrate, int) or baudrate <= 0:
             raise ValueError(f"the baud rate must be a positive integer (e.g. 115200), "
                              f"got {baudrate!r}")

@@ -8,7 +8,6 @@ never imports torch, pybullet or ``training``.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ from ballplate.deploy.scheduler import DeadlineScheduler
 from ballplate.deploy.supervisor import Mode, SafetySupervisor
 from ballplate.deploy.telemetry import TelemetryLog
 from ballplate.observation import ObservationBuilder
+from ballplate.validation import require_range
 
 if TYPE_CHECKING:
     from ballplate.calibration.tracker import BallMeasurement
@@ -74,12 +74,9 @@ class LoopConfig:
     """Time from exposure to the frame's timestamp, subtracted to date the measurement."""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.period_s) and self.period_s > 0):
-            raise ValueError(f"LoopConfig.period_s must be positive, got {self.period_s!r}")
+        require_range("LoopConfig", "period_s", self.period_s, lo=0, lo_open=True)
         for name in ("predict_ahead_s", "camera_latency_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"LoopConfig.{name} must be >= 0, got {value!r}")
+            require_range("LoopConfig", name, getattr(self, name), lo=0)
 
 
 @dataclass

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+
+from ballplate.validation import require_range
 
 __all__ = ["DeadlineScheduler", "SchedulerStats"]
 
@@ -35,8 +36,7 @@ class DeadlineScheduler:
     def __init__(self, period_s: float, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep,
                  spin_s: float = 0.0005) -> None:
-        if not (math.isfinite(period_s) and period_s > 0):
-            raise ValueError(f"period_s must be a positive number of seconds, got {period_s!r}")
+        require_range("", "period_s", period_s, lo=0, lo_open=True, unit="s")
         self.period_s = float(period_s)
         self._clock = clock
         self._sleep = sleep

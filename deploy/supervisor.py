@@ -14,7 +14,7 @@ from enum import Enum
 
 import numpy as np
 
-from ballplate.validation import require_positive
+from ballplate.validation import require_positive, require_range
 
 __all__ = ["Mode", "SafetyConfig", "SafetySupervisor", "SupervisorDecision"]
 
@@ -55,9 +55,8 @@ class SafetyConfig:
         if self.tilt_limit_rad > math.radians(45):
             raise ValueError(f"SafetyConfig.tilt_limit_rad must be at most 45° (0.785 rad), "
                              f"got {self.tilt_limit_rad!r}")
-        if self.ball_lost_cycles < 1:
-            raise ValueError(f"SafetyConfig.ball_lost_cycles must be >= 1, "
-                             f"got {self.ball_lost_cycles!r}")
+        require_range("SafetyConfig", "ball_lost_cycles", self.ball_lost_cycles, lo=1,
+                      integer=True)
 
 
 @dataclass(frozen=True)
@@ -74,8 +73,7 @@ class SafetySupervisor:
     """Integrates the policy's tilt increments under limits and fault handling."""
 
     def __init__(self, config: SafetyConfig, period_s: float) -> None:
-        if not (math.isfinite(period_s) and period_s > 0):
-            raise ValueError(f"period_s must be positive, got {period_s!r}")
+        require_range("", "period_s", period_s, lo=0, lo_open=True)
         self.config = config
         self.period_s = float(period_s)
         self.reset()

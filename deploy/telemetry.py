@@ -16,11 +16,14 @@ import os
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
 from ballplate.atomic import save_figure_atomic
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["STAGES", "TELEMETRY_COLUMNS", "TelemetryLog", "load_telemetry", "plot_telemetry",
            "summarize"]
@@ -48,7 +51,7 @@ class TelemetryLog:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
-        self._file: Any = None
+        self._file: IO[str] | None = None
         self._writer: csv.DictWriter | None = None
         self._partial: Path | None = None
         self._closed = False
@@ -245,6 +248,6 @@ def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike
     return paths
 
 
-def _save_tight(fig: Any, path: Path) -> Path:
+def _save_tight(fig: Figure, path: Path) -> Path:
     fig.tight_layout()
     return save_figure_atomic(fig, path)

@@ -26,13 +26,19 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from multiprocessing import shared_memory
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
+
+from ballplate.validation import require_range
+
+if TYPE_CHECKING:
+    from ballplate.calibration.tracker import BallMeasurement
+    from ballplate.deploy.loop import CycleResult, Locator
 
 __all__ = ["LiveView", "ViewError", "ViewLocator"]
 
@@ -112,8 +118,8 @@ class LiveView:
                             f"({', '.join(LOOPBACK)}), got {host!r}")
         if not (isinstance(port, int) and 0 <= port <= 65535):
             raise ViewError(f"--view port must be in 0..65535, got {port!r}")
-        if not (math.isfinite(frame_rate_hz) and 0 < frame_rate_hz <= 60):
-            raise ViewError(f"frame_rate_hz must be in (0, 60], got {frame_rate_hz!r}")
+        require_range("", "frame_rate_hz", frame_rate_hz, lo=0, hi=60, lo_open=True,
+                      error=ViewError)
         self.frame_period_s = 1.0 / frame_rate_hz
         self._shm = shared_memory.SharedMemory(create=True, size=_layout()[3])
         self._shared = _Shared(self._shm)
@@ -178,9 +184,10 @@ class LiveView:
         s.rows[int(s.header[4]) % RING] = values
         s.header[4] += 1
 
-    def wrap(self, on_cycle: Callable[[Any], None] | None) -> Callable[[Any], None]:
+    def wrap(self, on_cycle: Callable[[CycleResult], None] | None
+             ) -> Callable[[CycleResult], None]:
         """An ``on_cycle`` callback that publishes each cycle, then calls ``on_cycle``."""
-        def publish(result: Any) -> None:
+        def publish(result: CycleResult) -> None:
             self.publish_cycle(result.row)
             if on_cycle is not None:
                 on_cycle(result)
@@ -217,12 +224,13 @@ class LiveView:
 class ViewLocator:
     """A locator that passes each frame and its detection to the live view."""
 
-    def __init__(self, locator: Any, view: LiveView) -> None:
+    def __init__(self, locator: Locator, view: LiveView) -> None:
         self.locator = locator
         self.view = view
         self._frames = 0
 
-    def locate(self, image: np.ndarray, tilt_rad: Any = None) -> Any:
+    def locate(self, image: np.ndarray, tilt_rad: Sequence[float] | None = None
+               ) -> BallMeasurement:
         m = self.locator.locate(image, tilt_rad)
         d = getattr(m, "detection", None)
         self._frames += 1
