@@ -31,7 +31,9 @@ from ballplate.simulated.demo.starts import demo_starts, device_episode
 from ballplate.simulated.demo.truth import TruthLocator, WorldTruth
 
 if TYPE_CHECKING:
+    from ballplate.calibration.file import Calibration
     from ballplate.deploy.loop import CycleResult
+    from ballplate.deploy.runtime import PolicySpec
     from ballplate.deploy.session import DeploySession
     from ballplate.sim.scenarios import Scenario, ScenarioSet
     from ballplate.simulated.device_sim import DeviceSimHandle
@@ -133,20 +135,9 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         ballplate.deploy.policy.PolicyError: the policy cannot be loaded.
         ballplate.firmware_protocol.errors.ProtocolError: the device never answered.
     """
-    from tqdm import tqdm
-
     from ballplate.calibration.file import default_calibration
-    from ballplate.deploy.link import SupervisedLink
     from ballplate.deploy.runtime import load_policy
-    from ballplate.deploy.session import DeploySession
-    from ballplate.firmware_protocol.client import LinkConfig
-    from ballplate.simulated.camera import SyntheticCamera, live_states
-    from ballplate.simulated.device_sim import (
-        DeviceSimError,
-        FaultConfig,
-        start_device_sim,
-    )
-    from ballplate.simulated.render import RenderConfig
+    from ballplate.simulated.device_sim import FaultConfig, start_device_sim
     from ballplate.simulated.world_state import WorldStateReader
 
     if cfg.device == "avr":
@@ -167,8 +158,6 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
                          latency_ms=cfg.line_latency_ms, seed=cfg.faults_seed)
     tmp = tempfile.TemporaryDirectory(prefix="ballplate-demo-")
     world_path = str(Path(tmp.name) / "world.bin")
-    episodes: list[dict[str, Any]] = []
-    device_error: str | None = None
     t_wall = time.monotonic()
     device = start_device_sim(cfg.baudrate, world_state_path=world_path, faults=faults,
                               backend=cfg.device,
@@ -181,60 +170,101 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         killer.start()
     try:
         world = WorldTruth(WorldStateReader(world_path).read)
-        # A USB camera of a hobby rig: 60 fps, frames reaching the host 30 ms after exposure
-        # (inside the 20-60 ms the policy was trained with).
-        camera = SyntheticCamera(calibration, live_states(world.read), fps=cfg.camera_fps,
-                                 latency_s=cfg.camera_latency_s,
-                                 render_config=RenderConfig.realistic(seed=cfg.seed)
-                                 if cfg.frames == "realistic" else None,
-                                 # A realistic frame takes ~4 ms to draw: drawn in the loop's
-                                 # thread it would delay the cycle as no real camera does.
-                                 threaded=cfg.frames == "realistic")
-        # Never reopen the pty of a dead device process: the system may have handed its path
-        # to another program (seen on a shared machine: another user's simulated device).
-        link = SupervisedLink(device.device_path, cfg.baudrate,
-                              LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True),
-                              can_reopen=lambda: device.process.poll() is None)
-        view = None
-        if cfg.view_port is not None:
-            from ballplate.deploy.view import LiveView
-
-            view = LiveView(cfg.view_port, plate_half_size_m=calibration.plate.plate_half_size_m)
-            # Logged at warning level so that it shows without any logging set-up: the user must
-            # see where to point the browser.
-            logger.warning("ballplate-demo: live view at %s", view.url)
-        session = DeploySession(policy, calibration, camera, link, out, truth=world.ball_xy,
-                                locator=TruthLocator(camera) if cfg.truth_measurements
-                                else None, view=view)
-        device_status: dict[str, Any] = {}
+        session = _session(cfg, policy, calibration, out, device, world)
         with session:
-            bar = tqdm(starts.scenarios, desc="demo", unit="ball", disable=not progress)
-            try:
-                for scenario in bar:
-                    episodes.append(_run_ball(cfg, session, device, scenario, starts, world))
-                    bar.set_postfix(success=f"{sum(e['success'] for e in episodes)}/"
-                                            f"{len(episodes)}")
-                device_status = device.status()
-            except DeviceSimError as exc:
-                # The device process died: the run ends here, and its summary says so.
-                device_error = str(exc)
+            run = _run_balls(cfg, session, device, starts, world, progress)
     finally:
         if killer is not None:
             killer.cancel()
         device.stop()
         tmp.cleanup()
+    summary = _summary(cfg, session, run, sim, time.monotonic() - t_wall)
+    write_json_atomic(out / "summary.json", summary)
+    return summary
 
+
+def _session(cfg: DemoConfig, policy: PolicySpec, calibration: Calibration, out: Path,
+             device: DeviceSimHandle, world: WorldTruth) -> DeploySession:
+    """The deploy loop on the simulated device: its synthetic camera, the supervised link, the
+    live view where asked."""
+    from ballplate.deploy.link import SupervisedLink
+    from ballplate.deploy.session import DeploySession
+    from ballplate.firmware_protocol.client import LinkConfig
+    from ballplate.simulated.camera import SyntheticCamera, live_states
+    from ballplate.simulated.render import RenderConfig
+
+    # A USB camera of a hobby rig: 60 fps, frames reaching the host 30 ms after exposure
+    # (inside the 20-60 ms the policy was trained with).
+    camera = SyntheticCamera(calibration, live_states(world.read), fps=cfg.camera_fps,
+                             latency_s=cfg.camera_latency_s,
+                             render_config=RenderConfig.realistic(seed=cfg.seed)
+                             if cfg.frames == "realistic" else None,
+                             # A realistic frame takes ~4 ms to draw: drawn in the loop's
+                             # thread it would delay the cycle as no real camera does.
+                             threaded=cfg.frames == "realistic")
+    # Never reopen the pty of a dead device process: the system may have handed its path
+    # to another program (seen on a shared machine: another user's simulated device).
+    link = SupervisedLink(device.device_path, cfg.baudrate,
+                          LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True),
+                          can_reopen=lambda: device.process.poll() is None)
+    view = None
+    if cfg.view_port is not None:
+        from ballplate.deploy.view import LiveView
+
+        view = LiveView(cfg.view_port, plate_half_size_m=calibration.plate.plate_half_size_m)
+        # Logged at warning level so that it shows without any logging set-up: the user must
+        # see where to point the browser.
+        logger.warning("ballplate-demo: live view at %s", view.url)
+    return DeploySession(policy, calibration, camera, link, out, truth=world.ball_xy,
+                         locator=TruthLocator(camera) if cfg.truth_measurements else None,
+                         view=view)
+
+
+@dataclass
+class _Run:
+    """The balls a run got through, and how it ended."""
+
+    episodes: list[dict[str, Any]]
+    device_status: dict[str, Any]
+    device_error: str | None
+
+
+def _run_balls(cfg: DemoConfig, session: DeploySession, device: DeviceSimHandle,
+               starts: ScenarioSet, world: WorldTruth, progress: bool) -> _Run:
+    """One ball per start of the scenario set, until the set ends or the device dies."""
+    from tqdm import tqdm
+
+    from ballplate.simulated.device_sim import DeviceSimError
+
+    run = _Run([], {}, None)
+    bar = tqdm(starts.scenarios, desc="demo", unit="ball", disable=not progress)
+    try:
+        for scenario in bar:
+            run.episodes.append(_run_ball(cfg, session, device, scenario, starts, world))
+            bar.set_postfix(success=f"{sum(e['success'] for e in run.episodes)}/"
+                                    f"{len(run.episodes)}")
+        run.device_status = device.status()
+    except DeviceSimError as exc:
+        # The device process died: the run ends here, and its summary says so.
+        run.device_error = str(exc)
+    return run
+
+
+def _summary(cfg: DemoConfig, session: DeploySession, run: _Run,
+             sim: list[dict[str, Any]] | None, wall_s: float) -> dict[str, Any]:
+    """The session's summary with the demo's figures and, where run, the paired simulation."""
+    episodes, device_status = run.episodes, run.device_status
     settle = [e["settle_2cm_s"] for e in episodes if e["settle_2cm_s"] is not None]
     summary = dict(session.summary or {})
     summary.update({
         "controller": cfg.controller,
         "episodes": len(episodes),
         "episodes_planned": cfg.episodes,
-        "device_error": device_error,
+        "device_error": run.device_error,
         "success_rate": sum(e["success"] for e in episodes) / max(1, len(episodes)),
         "drop_rate": sum(e["dropped"] for e in episodes) / max(1, len(episodes)),
         "settle_time_s_median": statistics.median(settle) if settle else None,
-        "wall_s": time.monotonic() - t_wall,
+        "wall_s": wall_s,
         "episode_results": episodes,
         "config": {k: v for k, v in asdict(cfg).items() if k != "extra"},
         "device": {k: device_status.get(k) for k in ("backend", "counters", "state", "boot_id",
@@ -248,5 +278,4 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         summary["sim_success_rate"] = sum(e["success"] for e in sim) / len(sim)
         summary["sim_episode_results"] = sim
         summary["paired"] = paired_outcomes(episodes, sim)
-    write_json_atomic(out / "summary.json", summary)
     return summary
