@@ -405,29 +405,37 @@ def _servo_args(q: argparse.ArgumentParser) -> None:
                         f"{_default(preset, 'max_tilt_rad')} linkage)")
 
 
+def _calib_arg(q: argparse.ArgumentParser) -> None:
+    q.add_argument("-c", "-o", "--calibration", type=Path, required=True,
+                   help="calibration file to create or update (JSON)")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ballplate-calibrate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
+    _camera_commands(sub)
+    _plate_and_colour_commands(sub)
+    _servo_and_file_commands(sub)
+    return p
 
-    def calib_arg(q: argparse.ArgumentParser) -> None:
-        q.add_argument("-c", "-o", "--calibration", type=Path, required=True,
-                       help="calibration file to create or update (JSON)")
 
+def _camera_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``camera``, ``import-camera``, ``export-camera``: the intrinsics."""
     q = sub.add_parser("camera", help="intrinsics and distortion from chessboard photos")
     q.add_argument("--images", required=True, help="folder of chessboard photos")
     q.add_argument("--pattern", default="9x6", help="inner corners, columns x rows (9x6)")
     q.add_argument("--square-mm", type=float, default=None, help="side of one square (mm)")
     q.add_argument("--min-images", type=int, default=5, help="refuse with fewer usable images")
     q.add_argument("--max-rms-px", type=float, default=1.0, help="refuse above this RMS error")
-    calib_arg(q)
+    _calib_arg(q)
     q.set_defaults(func=_cmd_camera)
 
     q = sub.add_parser("import-camera",
                        help="camera section from a ROS camera_info YAML or an OpenCV "
                             "FileStorage file (YAML, XML, JSON)")
     q.add_argument("file", type=Path, help="the ROS or OpenCV calibration file to read")
-    calib_arg(q)
+    _calib_arg(q)
     q.set_defaults(func=_cmd_import_camera)
 
     q = sub.add_parser("export-camera",
@@ -443,6 +451,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="camera_name of the ROS file")
     q.set_defaults(func=_cmd_export_camera)
 
+
+def _plate_and_colour_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``plate`` (the camera's pose over the level plate) and ``color`` (the ball's range)."""
     q = sub.add_parser("plate", help="camera pose relative to the level plate")
     q.add_argument("--image", required=True, help="photo of the level plate")
     how = q.add_mutually_exclusive_group()
@@ -456,7 +467,7 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--pivot-height-m", type=float, default=PlateCalibration.pivot_height_m,
                    help=field_help(PlateCalibration, "pivot_height_m"))
     _aruco_args(q)
-    calib_arg(q)
+    _calib_arg(q)
     q.set_defaults(func=_cmd_plate)
 
     q = sub.add_parser("color", help="the ball's HSV range from one or several sample frames, "
@@ -475,9 +486,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="images, folders or glob patterns of frames (e.g. under other light) "
                         "to report how many the tracker finds the ball in; alone, checks the "
                         "file's colour")
-    calib_arg(q)
+    _calib_arg(q)
     q.set_defaults(func=_cmd_color)
 
+
+def _servo_and_file_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``servo``, ``show``, ``default``, ``markers`` and the deprecated ``synthetic-frame``."""
     q = sub.add_parser("servo", help="tilt <-> servo angle mapping, guided levelling")
     _servo_args(q)
     q.add_argument("--guided", action="store_true",
@@ -488,7 +502,7 @@ def _parser() -> argparse.ArgumentParser:
                         "without it the angles are printed")
     q.add_argument("--baud", type=int, default=None,
                    help="with --port: serial line speed (default: the firmware's, 250000)")
-    calib_arg(q)
+    _calib_arg(q)
     q.set_defaults(func=_cmd_servo)
 
     q = sub.add_parser("show", help="validate a calibration file and summarise it")
@@ -514,7 +528,6 @@ def _parser() -> argparse.ArgumentParser:
                        help="deprecated: hands over to ballplate-render (a rendered frame of "
                             "the simulated rig), with the same options")
     q.add_argument("options", nargs=argparse.REMAINDER, help="ballplate-render's options")
-    return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
