@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ballplate.validation import check_field_types, require_positive
+from ballplate.validation import check_field_types, require_positive, require_range
 
 __all__ = ["BallStateEstimator", "EstimatorConfig", "EstimatorState"]
 
@@ -48,9 +48,8 @@ class EstimatorConfig:
                          accel_noise_mps2=self.accel_noise_mps2,
                          initial_velocity_std_mps=self.initial_velocity_std_mps,
                          gate_sigma=self.gate_sigma, max_dropout_s=self.max_dropout_s)
-        if self.reacquire_after < 1:
-            raise ValueError(f"EstimatorConfig.reacquire_after must be >= 1, "
-                             f"got {self.reacquire_after!r}")
+        require_range("EstimatorConfig", "reacquire_after", self.reacquire_after, lo=1,
+                      integer=True)
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ import math
 import numpy as np
 
 from ballplate.estimator import BallStateEstimator, EstimatorConfig, EstimatorState
+from ballplate.validation import require_positive, require_range
 
 __all__ = [
     "CONTRACT_V1",
@@ -118,11 +119,8 @@ class ObservationBuilder:
     def __init__(self, ball_radius_m: float, estimator_config: EstimatorConfig | None = None,
                  velocity_limit_mps: float = 1.0,
                  rolling_factor: float = ROLLING_FACTOR_SOLID) -> None:
-        if not (math.isfinite(ball_radius_m) and ball_radius_m > 0):
-            raise ValueError(f"ball_radius_m must be a positive finite number, "
-                             f"got {ball_radius_m!r}")
-        if not (math.isfinite(velocity_limit_mps) and velocity_limit_mps > 0):
-            raise ValueError(f"velocity_limit_mps must be positive, got {velocity_limit_mps!r}")
+        require_range("", "ball_radius_m", ball_radius_m, lo=0, lo_open=True)
+        require_range("", "velocity_limit_mps", velocity_limit_mps, lo=0, lo_open=True)
         self.ball_radius_m = float(ball_radius_m)
         self.velocity_limit_mps = float(velocity_limit_mps)
         self.rolling_factor = float(rolling_factor)
@@ -228,12 +226,8 @@ class ObservationMemory:
 
     def __init__(self, period_s: float, integral_zone_m: float = 0.03,
                  integral_limit_ms: float = 0.05, tilt_limit_rad: float = 0.25) -> None:
-        for name, value in (("period_s", period_s), ("integral_zone_m", integral_zone_m),
-                            ("integral_limit_ms", integral_limit_ms),
-                            ("tilt_limit_rad", tilt_limit_rad)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"ObservationMemory.{name} must be a positive finite number, "
-                                 f"got {value!r}")
+        require_positive("ObservationMemory", period_s=period_s, integral_zone_m=integral_zone_m,
+                         integral_limit_ms=integral_limit_ms, tilt_limit_rad=tilt_limit_rad)
         self.period_s = float(period_s)
         self.integral_zone_m = float(integral_zone_m)
         self.integral_limit_ms = float(integral_limit_ms)
