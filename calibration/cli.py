@@ -10,7 +10,7 @@
     ballplate-calibrate export-camera -c rig.json -o camera.yaml --format ros|opencv
     ballplate-calibrate markers -o plate.png           (printable ArUco plate template)
     ballplate-calibrate default -o sim.json            (the simulated rig)
-    ballplate-calibrate synthetic-frame -o frame.png   (a rendered frame of the simulated rig)
+    ballplate-calibrate synthetic-frame ...            (deprecated: ballplate-render ...)
 
 Every step validates its inputs and refuses with a message saying what to do; the file is
 replaced atomically after each step.
@@ -44,6 +44,9 @@ if TYPE_CHECKING:
     from ballplate.calibration.camera import CameraCalibration
 
 __all__ = ["guided_servo_over_link", "guided_servo_procedure", "main"]
+
+SYNTHETIC_FRAME_COMMAND = "ballplate.simulated.frames"
+"""What ``synthetic-frame`` hands over to (``ballplate-render``), named and never imported."""
 
 
 def _floats(text: str, n: int | None = None) -> list[float]:
@@ -335,21 +338,16 @@ def _cmd_markers(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_synthetic_frame(args: argparse.Namespace) -> int:
-    from ballplate.calibration.file import default_calibration, load_calibration
-    from ballplate.calibration.markers import synthetic_frame
+def _hand_over_synthetic_frame(argv: Sequence[str]) -> int:
+    """The old spelling of ``ballplate-render``, kept for one release: warn in one line and run
+    the simulated room's command with the same arguments (calibration never imports that
+    room, not even lazily; docs/architecture.md)."""
+    import subprocess
 
-    cal = load_calibration(args.calibration) if args.calibration else default_calibration()
-    tilt_x, tilt_y = _floats(args.tilt_rad, 2)
-    image, truth = synthetic_frame(cal, (tilt_x, tilt_y), (args.ball_x_m, args.ball_y_m),
-                                   ball=not args.no_ball, seed=args.seed,
-                                   realistic=args.realistic, gain=args.gain)
-    write_image_atomic(args.output, image)
-    if truth.ball_visible:
-        print(f"ball centre at pixel ({truth.ball_center_px[0]:.1f}, "
-              f"{truth.ball_center_px[1]:.1f}), radius {truth.ball_radius_px:.1f} px")
-    print(f"frame written to {args.output}")
-    return 0
+    print("ballplate-calibrate synthetic-frame is deprecated and will be removed in the next "
+          "release: run ballplate-render (the same options)", file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    return subprocess.run([sys.executable, "-m", SYNTHETIC_FRAME_COMMAND, *argv]).returncode
 
 
 def _default(function: Callable[..., Any], name: str) -> Any:
@@ -407,29 +405,37 @@ def _servo_args(q: argparse.ArgumentParser) -> None:
                         f"{_default(preset, 'max_tilt_rad')} linkage)")
 
 
+def _calib_arg(q: argparse.ArgumentParser) -> None:
+    q.add_argument("-c", "-o", "--calibration", type=Path, required=True,
+                   help="calibration file to create or update (JSON)")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ballplate-calibrate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
+    _camera_commands(sub)
+    _plate_and_colour_commands(sub)
+    _servo_and_file_commands(sub)
+    return p
 
-    def calib_arg(q: argparse.ArgumentParser) -> None:
-        q.add_argument("-c", "-o", "--calibration", type=Path, required=True,
-                       help="calibration file to create or update (JSON)")
 
+def _camera_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``camera``, ``import-camera``, ``export-camera``: the intrinsics."""
     q = sub.add_parser("camera", help="intrinsics and distortion from chessboard photos")
     q.add_argument("--images", required=True, help="folder of chessboard photos")
     q.add_argument("--pattern", default="9x6", help="inner corners, columns x rows (9x6)")
     q.add_argument("--square-mm", type=float, default=None, help="side of one square (mm)")
     q.add_argument("--min-images", type=int, default=5, help="refuse with fewer usable images")
     q.add_argument("--max-rms-px", type=float, default=1.0, help="refuse above this RMS error")
-    calib_arg(q)
+    _calib_arg(q)
     q.set_defaults(func=_cmd_camera)
 
     q = sub.add_parser("import-camera",
                        help="camera section from a ROS camera_info YAML or an OpenCV "
                             "FileStorage file (YAML, XML, JSON)")
     q.add_argument("file", type=Path, help="the ROS or OpenCV calibration file to read")
-    calib_arg(q)
+    _calib_arg(q)
     q.set_defaults(func=_cmd_import_camera)
 
     q = sub.add_parser("export-camera",
@@ -445,6 +451,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="camera_name of the ROS file")
     q.set_defaults(func=_cmd_export_camera)
 
+
+def _plate_and_colour_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``plate`` (the camera's pose over the level plate) and ``color`` (the ball's range)."""
     q = sub.add_parser("plate", help="camera pose relative to the level plate")
     q.add_argument("--image", required=True, help="photo of the level plate")
     how = q.add_mutually_exclusive_group()
@@ -458,7 +467,7 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--pivot-height-m", type=float, default=PlateCalibration.pivot_height_m,
                    help=field_help(PlateCalibration, "pivot_height_m"))
     _aruco_args(q)
-    calib_arg(q)
+    _calib_arg(q)
     q.set_defaults(func=_cmd_plate)
 
     q = sub.add_parser("color", help="the ball's HSV range from one or several sample frames, "
@@ -477,9 +486,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="images, folders or glob patterns of frames (e.g. under other light) "
                         "to report how many the tracker finds the ball in; alone, checks the "
                         "file's colour")
-    calib_arg(q)
+    _calib_arg(q)
     q.set_defaults(func=_cmd_color)
 
+
+def _servo_and_file_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``servo``, ``show``, ``default``, ``markers`` and the deprecated ``synthetic-frame``."""
     q = sub.add_parser("servo", help="tilt <-> servo angle mapping, guided levelling")
     _servo_args(q)
     q.add_argument("--guided", action="store_true",
@@ -490,7 +502,7 @@ def _parser() -> argparse.ArgumentParser:
                         "without it the angles are printed")
     q.add_argument("--baud", type=int, default=None,
                    help="with --port: serial line speed (default: the firmware's, 250000)")
-    calib_arg(q)
+    _calib_arg(q)
     q.set_defaults(func=_cmd_servo)
 
     q = sub.add_parser("show", help="validate a calibration file and summarise it")
@@ -512,26 +524,17 @@ def _parser() -> argparse.ArgumentParser:
                    help="print resolution: dots per inch of the PNG at true size")
     q.set_defaults(func=_cmd_markers)
 
-    q = sub.add_parser("synthetic-frame", help="render a frame of the simulated rig (PNG)")
-    q.add_argument("-o", "--output", required=True, help="PNG to write")
-    q.add_argument("--calibration", "-c", default=None, help="rig (default: the simulated one)")
-    q.add_argument("--ball-x-m", type=float, default=0.0, help="ball position on the plate, x (m)")
-    q.add_argument("--ball-y-m", type=float, default=0.0, help="ball position on the plate, y (m)")
-    q.add_argument("--tilt-rad", default="0,0", help="plate tilt θx,θy (rad)")
-    q.add_argument("--no-ball", action="store_true", help="the plate alone, without the ball")
-    q.add_argument("--seed", type=int, default=0,
-                   help="seed of the renderer (noise, lighting, distractors)")
-    q.add_argument("--realistic", action="store_true",
-                   help="shading, highlight, shadow, noise, uneven light, JPEG (RenderConfig."
-                        "realistic)")
-    q.add_argument("--gain", type=float, default=None,
-                   help="lighting gain (e.g. 0.6 for a dimmer room)")
-    q.set_defaults(func=_cmd_synthetic_frame)
-    return p
+    q = sub.add_parser("synthetic-frame", add_help=False,
+                       help="deprecated: hands over to ballplate-render (a rendered frame of "
+                            "the simulated rig), with the same options")
+    q.add_argument("options", nargs=argparse.REMAINDER, help="ballplate-render's options")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ballplate-calibrate``; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["synthetic-frame"]:
+        return _hand_over_synthetic_frame(argv[1:])
     args = _parser().parse_args(argv)
     if getattr(args, "command", None) == "camera":
         args.square_mm_given = args.square_mm is not None

@@ -4,8 +4,7 @@ The plate calibration is the pose of the camera relative to the level plate (the
 at the centre of the plate's top surface, z up), found with ``cv2.solvePnP`` from the four plate
 corners (given or clicked) or from ArUco markers at known places on the plate. With the tilt
 ``(θx, θy)`` the plate's pose in the camera follows from the joint model of
-:func:`ballplate.observation.plate_rotation` (rotation about a pivot ``pivot_height_m``
-above the
+:func:`ballplate.observation.plate_rotation` (rotation about a pivot ``pivot_height_m`` above the
 surface centre; 0 when the joint axes lie in the top surface); with ArUco markers the pose can
 instead be measured in every frame.
 
@@ -28,17 +27,12 @@ import numpy as np
 from ballplate.calibration.camera import CameraCalibration
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 from ballplate.calibration.values import number, numbers
+from ballplate.observation import plate_rotation
+from ballplate.validation import require_range
 
 __all__ = ["ArucoLayout", "ArucoMarker", "PlateCalibration", "PlatePose", "calibrate_plate_aruco",
            "calibrate_plate_corners", "detect_plate_pose_aruco", "look_at_pose",
            "pixel_to_plate", "plate_rotation", "plate_to_pixel"]
-
-
-def plate_rotation(theta_x: float, theta_y: float) -> np.ndarray:
-    """Rotation plate -> world ``Rx(θx) @ Ry(θy)`` (same as deploy.observation.plate_rotation)."""
-    cx, sx = math.cos(theta_x), math.sin(theta_x)
-    cy, sy = math.cos(theta_y), math.sin(theta_y)
-    return np.array([[cy, 0.0, sy], [sx * sy, cx, -sx * cy], [-cx * sy, sx, cx * cy]])
 
 
 @dataclass(frozen=True)
@@ -196,16 +190,14 @@ class PlateCalibration:
         if tvec.shape != (3,) or not np.all(np.isfinite(tvec)):
             raise CalibrationError(f"plate.tvec_m must be 3 finite numbers, "
                                    f"got {tvec.tolist()!r}")
-        if not (math.isfinite(self.plate_half_size_m) and 0 < self.plate_half_size_m < 5):
-            raise CalibrationError(f"plate.plate_half_size_m must be in (0, 5) m, "
-                                   f"got {self.plate_half_size_m!r}")
+        require_range("plate", "plate_half_size_m", self.plate_half_size_m, lo=0, hi=5,
+                      lo_open=True, hi_open=True, unit="m", error=CalibrationError)
         if not (math.isfinite(self.ball_radius_m)
                 and 0 < self.ball_radius_m < self.plate_half_size_m):
             raise CalibrationError(f"plate.ball_radius_m must be positive and smaller than the "
                                    f"plate half size, got {self.ball_radius_m!r}")
-        if not (math.isfinite(self.pivot_height_m) and abs(self.pivot_height_m) < 1):
-            raise CalibrationError(f"plate.pivot_height_m must be within ±1 m, "
-                                   f"got {self.pivot_height_m!r}")
+        require_range("plate", "pivot_height_m", self.pivot_height_m, lo=-1, hi=1, lo_open=True,
+                      hi_open=True, unit="m", error=CalibrationError)
         if self.method not in ("corners", "aruco", "synthetic"):
             raise CalibrationError(f"plate.method must be corners, aruco or synthetic, "
                                    f"got {self.method!r}")
