@@ -31,9 +31,17 @@ from ballplate.observation import (
 from ballplate.observation import plate_state as _plate_state
 from ballplate.validation import require_positive
 
-__all__ = ["SMALL_ANGLE_TILT_RAD", "ControlContract", "Controller", "LQRConfig", "LQRController",
-           "PIDConfig", "PIDController", "lqr_gain", "lqr_model", "make_controller", "plate_state",
-           "riccati_iteration"]
+__all__ = ["CONTROLLERS", "SMALL_ANGLE_TILT_RAD", "ControlContract", "Controller", "LQRConfig",
+           "LQRController", "MoabPIDConfig", "MoabPIDController", "PIDConfig", "PIDController",
+           "RigMismatchError", "check_controller_rig", "contract_for_rig", "lqr_gain",
+           "lqr_model", "make_controller", "plate_state", "riccati_iteration"]
+
+CONTROLLERS = ("pid", "lqr", "moab-pid")
+"""The classical controllers by name (:func:`make_controller`)."""
+
+
+class RigMismatchError(ValueError):
+    """A controller or policy made for one rig, asked to run another."""
 
 
 class Controller:
@@ -362,6 +370,10 @@ class ControlContract:
     """Exposure-to-estimator latency the observation builder dates frames back by (seconds)."""
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     """Kalman filter settings of the observation builder."""
+    rig_name: str = "rig"
+    """The rig the contract is for (:mod:`ballplate.rigs`; default: the ``rig`` rig)."""
+    rig_hash: str = ""
+    """Its :meth:`~ballplate.rigs.Rig.content_hash` ("": the ``rig`` rig's)."""
 
     def __post_init__(self) -> None:
         _check_hold("ControlContract", self.start_hold_s)
@@ -372,10 +384,52 @@ class ControlContract:
                          velocity_limit_mps=self.velocity_limit_mps)
 
 
+def contract_for_rig(rig: object) -> ControlContract:
+    """The contract of a :class:`ballplate.rigs.Rig` without the simulator (deploy on a small
+    board): its control rate, tilt limit, ball and camera latency, and its name and hash. The
+    simulator's :func:`ballplate.sim.presets.controller_contract` gives the same rate, limits
+    and ball, and adds the start hold and the action bound of the rig's plate speed.
+    """
+    from ballplate.rigs import Rig, check_rig
+
+    if not isinstance(rig, Rig):
+        raise TypeError(f"contract_for_rig needs a ballplate.rigs.Rig, got {type(rig).__name__}")
+    shell = 2.0 / 3.0 if rig.ball.hollow else 2.0 / 5.0
+    if rig.mechanism.kind == "two-servo-direct":
+        speed = rig.servos.speed_rad_per_s
+    else:
+        speed = check_rig(rig).plate_speed_rad_per_s
+    return ControlContract(control_hz=rig.control.rate_hz,
+                           tilt_limit_rad=rig.control.tilt_limit_rad,
+                           action_bound_rad=max(0.1, speed / rig.control.rate_hz),
+                           rolling_factor=1.0 / (1.0 + shell),
+                           assumed_latency_s=rig.sensor.latency_s, rig_name=rig.name,
+                           rig_hash=rig.content_hash())
+
+
+def check_controller_rig(controller: object, rig_name: str, rig_hash: str) -> None:
+    """Refuse a classical controller made for another rig (its ``made_for`` attribute, set by
+    :func:`make_controller`); a controller without one passes.
+
+    Raises:
+        RigMismatchError: one line naming both rigs.
+    """
+    made_for = getattr(controller, "made_for", None)
+    if made_for is None:
+        return
+    name, digest = made_for
+    if digest and rig_hash and digest != rig_hash:
+        label = getattr(controller, "name", type(controller).__name__)
+        raise RigMismatchError(f"{label} was made for rig {name!r} ({digest}), not rig "
+                               f"{rig_name!r} ({rig_hash}): make it with --rig {rig_name}")
+
+
 def make_controller(name: str, contract: ControlContract | None = None,
                     **overrides: object) -> Controller:
-    """``"pid"`` or ``"lqr"`` for a contract's rate, limits and ball (default: the ``rig``
-    preset's); ``overrides`` are fields of :class:`PIDConfig` or :class:`LQRConfig`.
+    """``"pid"``, ``"lqr"`` or ``"moab-pid"`` for a contract's rate, limits and ball (default:
+    the ``rig`` preset's); ``overrides`` are fields of :class:`PIDConfig`, :class:`LQRConfig` or
+    :class:`MoabPIDConfig`. The controller's ``made_for`` is ``(rig_name, rig_hash)`` of the
+    contract (:func:`check_controller_rig`).
 
     Raises:
         ValueError: an unknown name, or a value the controller's config refuses.
@@ -385,9 +439,100 @@ def make_controller(name: str, contract: ControlContract | None = None,
                                  "action_bound_rad": c.action_bound_rad,
                                  "tilt_limit_rad": min(c.tilt_limit_rad, SMALL_ANGLE_TILT_RAD),
                                  "start_hold_s": c.start_hold_s}
+    controller: Controller
     if name == "pid":
-        return PIDController(PIDConfig(**{**common, **overrides}))
-    if name == "lqr":
+        controller = PIDController(PIDConfig(**{**common, **overrides}))
+    elif name == "lqr":
         common["rolling_factor"] = c.rolling_factor
-        return LQRController(LQRConfig(**{**common, **overrides}))
-    raise ValueError(f"unknown controller {name!r}; choose 'pid' or 'lqr' (or give a policy path)")
+        controller = LQRController(LQRConfig(**{**common, **overrides}))
+    elif name == "moab-pid":
+        controller = MoabPIDController(MoabPIDConfig(**{
+            "control_hz": c.control_hz, "action_bound_rad": c.action_bound_rad,
+            "tilt_limit_rad": c.tilt_limit_rad, **overrides}))
+    else:
+        raise ValueError(f"unknown controller {name!r}; choose one of "
+                         f"{', '.join(CONTROLLERS)} (or give a policy path)")
+    controller.name = name  # type: ignore[attr-defined]
+    controller.made_for = (c.rig_name, c.rig_hash)  # type: ignore[attr-defined]
+    return controller
+
+
+@dataclass(frozen=True)
+class MoabPIDConfig:
+    """Project Moab's stock PID (microsoft/moabian ``sw/controllers.py`` ``pid_controller`` at
+    4298a6b4, with ``sw/env.py``'s state): gains in degrees of plate angle per metre."""
+
+    kp_deg_per_m: float = 75.0
+    """Proportional gain (moabian ``Kp``)."""
+    ki_deg_per_m: float = 0.5
+    """Gain on the running sum of positions (moabian ``Ki``; per metre of summed samples, not
+    per metre-second)."""
+    kd_deg_per_mps: float = 45.0
+    """Gain on the finite-difference velocity (moabian ``Kd``)."""
+    max_angle_deg: float = 22.0
+    """Each plate angle is clipped to ± this (moabian ``max_angle``)."""
+    control_hz: float = 30.0
+    """Rate of the finite difference, ``(x - x_prev) · frequency`` (moabian ``MoabEnv``'s 30)."""
+    action_bound_rad: float = 0.1745
+    """Largest tilt change per step the loop accepts (the environment's action bound): the
+    controller commands absolute angles, so a larger jump is made over several steps."""
+    tilt_limit_rad: float = math.radians(22.0)
+    """The rig's tilt limit (the angle is also clipped to it)."""
+
+    def __post_init__(self) -> None:
+        require_positive("MoabPIDConfig", kp_deg_per_m=self.kp_deg_per_m,
+                         kd_deg_per_mps=self.kd_deg_per_mps, max_angle_deg=self.max_angle_deg,
+                         control_hz=self.control_hz, action_bound_rad=self.action_bound_rad,
+                         tilt_limit_rad=self.tilt_limit_rad)
+        if not (math.isfinite(self.ki_deg_per_m) and self.ki_deg_per_m >= 0):
+            raise ValueError(f"MoabPIDConfig.ki_deg_per_m must be >= 0, "
+                             f"got {self.ki_deg_per_m!r}")
+
+
+class MoabPIDController(Controller):
+    """Project Moab's stock PID on the toolkit's observation (written anew from its formula).
+
+    Per step, with ``(x, y)`` the ball position in the plate frame (metres): the velocity is the
+    finite difference ``(x - x_prev) · control_hz`` (``x_prev`` is 0 after a reset, as
+    moabian's ``derivative`` starts), the integral the running sum of positions including this
+    one (``sum_x += x``), and ``pitch = clip(Kp x + Ki sum_x + Kd vel_x, ±max_angle)``,
+    ``roll = clip(Kp y + Ki sum_y + Kd vel_y, ±max_angle)`` in degrees. In moabian a positive
+    pitch raises the plate's +x side and a positive roll its +y side, which is the toolkit's
+    ``θy = -pitch``, ``θx = roll`` (:func:`ballplate.rigs.moabian_to_tilt`). The action is the
+    step from the commanded tilt to that angle, clipped to the action bound.
+    """
+
+    def __init__(self, config: MoabPIDConfig | None = None) -> None:
+        self.config = config or MoabPIDConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """moabian's ``MoabEnv.reset``: a new derivative (previous position 0) and sums of 0."""
+        self._prev = [0.0, 0.0]
+        self._sum = [0.0, 0.0]
+
+    def angles_deg(self, x: float, y: float) -> tuple[float, float]:
+        """moabian's ``(pitch, roll)`` in degrees for this step's position (updates the
+        finite difference and the sums)."""
+        c = self.config
+        vel_x = (x - self._prev[0]) * c.control_hz
+        vel_y = (y - self._prev[1]) * c.control_hz
+        self._prev = [x, y]
+        self._sum[0] += x
+        self._sum[1] += y
+        pitch = c.kp_deg_per_m * x + c.ki_deg_per_m * self._sum[0] + c.kd_deg_per_mps * vel_x
+        roll = c.kp_deg_per_m * y + c.ki_deg_per_m * self._sum[1] + c.kd_deg_per_mps * vel_y
+        limit = c.max_angle_deg
+        return min(max(pitch, -limit), limit), min(max(roll, -limit), limit)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """One step: action ``[Δθx, Δθy]``."""
+        c = self.config
+        x, y, _, _, theta_x, theta_y = plate_state(obs)
+        pitch, roll = self.angles_deg(x, y)
+        limit = c.tilt_limit_rad
+        goal_x = min(max(math.radians(roll), -limit), limit)
+        goal_y = min(max(-math.radians(pitch), -limit), limit)
+        bound = c.action_bound_rad
+        return np.array([min(max(goal_x - theta_x, -bound), bound),
+                         min(max(goal_y - theta_y, -bound), bound)], dtype=np.float32)

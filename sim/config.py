@@ -20,7 +20,8 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
 from ballplate.estimator import EstimatorConfig
-from ballplate.sim.physics import PhysicsParams
+from ballplate.rigs import Rig, ThreeServoMechanism
+from ballplate.sim.physics import SQUARE, PhysicsParams, PlateGeometry
 from ballplate.sim.randomization import (
     EpisodeParams,
     RandomizationConfig,
@@ -106,9 +107,18 @@ class EnvConfig:
     """Kalman filter settings of the observation builder (part of the observation contract)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
     """Reward weights."""
+    rig: Rig | None = None
+    """The rig, where the simulation needs more of it than a square plate on two servos with
+    the camera above (a round plate, three servos, a camera below, a ball lost elsewhere than at
+    the edge): :func:`ballplate.sim.presets.config_for_rig` sets it then, and leaves it None
+    for a rig that today's simulation already is (so ``config_for_rig(load_rig("rig"))``
+    equals ``make_config("rig")``, hash included). Left out of :meth:`to_dict` when None."""
 
     def __post_init__(self) -> None:
         check_field_types(self)
+        if self.rig is not None and not isinstance(self.rig, Rig):
+            raise ValueError(f"EnvConfig.rig must be a ballplate.rigs.Rig or None, "
+                             f"got {type(self.rig).__name__}")
         for name in ("control_hz", "episode_s", "action_bound_rad", "tilt_limit_rad",
                      "velocity_limit_mps"):
             value = getattr(self, name)
@@ -144,11 +154,29 @@ class EnvConfig:
             return self.randomization
         return self.randomization.scaled(self.curriculum)
 
+    @property
+    def three_servo(self) -> bool:
+        """True when the rig's three servos drive the plate (:mod:`ballplate.sim.mechanism`)."""
+        return self.rig is not None and isinstance(self.rig.mechanism, ThreeServoMechanism)
+
+    @property
+    def plate_geometry(self) -> PlateGeometry:
+        """The plate's outline, where the ball is lost and whether it lifts (the physics')."""
+        if self.rig is None:
+            return SQUARE
+        plate, mech = self.rig.plate, self.rig.mechanism
+        three = isinstance(mech, ThreeServoMechanism)
+        return PlateGeometry(shape=plate.shape, lost_beyond_m=plate.ball_lost_beyond_m,
+                             lifts=three,
+                             pivot_below_surface_m=mech.surface_above_joints_m if three else 0.0)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (JSON-ready)."""
         out: dict[str, Any] = {}
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "rig" and value is None:
+                continue  # today's configurations keep their hash
             out[f.name] = value.to_dict() if hasattr(value, "to_dict") else (
                 asdict(value) if hasattr(value, "__dataclass_fields__") else value)
         return out

@@ -13,6 +13,7 @@ from gymnasium import spaces
 
 from ballplate.observation import ObservationBuilder, observation_bounds
 from ballplate.sim.config import EnvConfig
+from ballplate.sim.mechanism import ServoDrive, ServoState
 from ballplate.sim.physics import PlatePhysics, display_available
 from ballplate.sim.presets import make_config
 from ballplate.sim.randomization import EpisodeParams, sample_episode_params, sample_start
@@ -136,7 +137,16 @@ class BallPlateEnv(gym.Env):
             warnings.warn("render_mode='human' but no display is available: running headless",
                           RuntimeWarning, stacklevel=2)
             gui = False
-        self._physics = PlatePhysics(config.physics, gui=gui)
+        self._geometry = config.plate_geometry
+        self._round = self._geometry.shape == "round"
+        self._physics = PlatePhysics(config.physics, gui=gui, geometry=self._geometry)
+        # Three servos: each servo's own dynamics and the plate pose by forward kinematics
+        # (ballplate.sim.mechanism); two servos keep the per-axis servo model below.
+        self._drive = ServoDrive(config.rig) if config.three_servo else None
+        sensor = config.rig.sensor if config.rig is not None else None
+        self._camera_below = sensor is not None and sensor.mount == "below"
+        self._camera_position = (sensor.position_m if sensor is not None
+                                 and sensor.position_m is not None else None)
         self._builder = ObservationBuilder(config.physics.ball_radius_m, config.estimator,
                                            config.velocity_limit_mps,
                                            config.physics.rolling_factor)
@@ -166,7 +176,8 @@ class BallPlateEnv(gym.Env):
 
     def sample_start(self) -> tuple[tuple[float, float], tuple[float, float], bool]:
         """Draw a start position and velocity on the plate: ``(xy_m, velocity_mps, is_edge)``."""
-        return sample_start(self.np_random, self._rand, self._half)
+        return sample_start(self.np_random, self._rand, self._half,
+                            shape=self._geometry.shape)
 
     def set_curriculum(self, curriculum: float) -> None:
         """Scale the randomisation ranges by ``curriculum`` (``EnvConfig.curriculum``) from the
@@ -199,15 +210,15 @@ class BallPlateEnv(gym.Env):
             params = params.with_overrides(dict(options["params"]))
         if "ball_xy_m" in options:
             xy = _pair("ball_xy_m", options["ball_xy_m"])
-            edge = max(abs(xy[0]), abs(xy[1])) >= self._rand.edge_band_fraction[0] * self._half
+            edge = self._extent(xy) >= self._rand.edge_band_fraction[0] * self._half
         if "ball_velocity_mps" in options:
             velocity = _pair("ball_velocity_mps", options["ball_velocity_mps"])
         tilt = _pair("tilt_rad", options.get("tilt_rad", (0.0, 0.0)))
         limit = self.config.tilt_limit_rad
         tilt = (min(max(tilt[0], -limit), limit), min(max(tilt[1], -limit), limit))
-        if max(abs(xy[0]), abs(xy[1])) >= self._half:
+        if self._extent(xy) >= self._half:
             raise ValueError(f"ball_xy_m {xy!r} lies outside the plate "
-                             f"(half size {self._half} m)")
+                             f"({'radius' if self._round else 'half size'} {self._half} m)")
 
         self.params = params
         self._reset_state()
@@ -226,8 +237,14 @@ class BallPlateEnv(gym.Env):
         physics.configure(params.physics(self.config.physics))
         self._target = [tilt[0], tilt[1]]
         self._held = (0.0, 0.0)
-        self._held = self._servo_tilt(tilt[0], tilt[1], force=True)
-        physics.reset(xy, params.drop_height_m, velocity, self._held)
+        drive = self._drive
+        if drive is None:
+            self._held = self._servo_tilt(tilt[0], tilt[1], force=True)
+            physics.reset(xy, params.drop_height_m, velocity, self._held)
+        else:
+            drive.configure(params.servo_speed_radps, self._deadband, self._quantum)
+            px, py, lift = drive.reset(*self._plate_tilt(tilt[0], tilt[1]))
+            physics.reset(xy, params.drop_height_m, velocity, (px, py), lift_m=lift)
         builder = self._builder
         builder.ball_radius_m = params.ball_radius_m
         builder.reset()
@@ -318,6 +335,23 @@ class BallPlateEnv(gym.Env):
         ceil = math.ceil
         k = self._steps_done
         frame_k = ceil(self._next_frame_t / dt - 1e-9)
+        drive = self._drive
+        if drive is not None:
+            # Three servos: every physics step moves the servos and puts the plate at their
+            # forward kinematics.
+            drive_pose, advance = physics.drive_pose, drive.advance
+            while k < n_end:
+                if queue and queue[0][0] <= k * dt + eps:
+                    _, qx, qy = queue.pop(0)
+                    while queue and queue[0][0] <= k * dt + eps:
+                        _, qx, qy = queue.pop(0)
+                    drive.command(*self._plate_tilt(qx, qy))
+                px, py, lift = advance(dt)
+                drive_pose(lift, px, py, dt)
+                step_simulation(cid)
+                k += 1
+                if self._next_frame_t <= k * dt + eps:
+                    self._capture(k * dt)
         while k < n_end:
             if queue and queue[0][0] <= k * dt + eps:
                 _, qx, qy = queue.pop(0)
@@ -345,6 +379,18 @@ class BallPlateEnv(gym.Env):
             stamp = max(arrival - cfg.assumed_latency_s, 0.0)
             builder.update_xy(stamp, u if seen else None, v, (tx, ty))
         return t_end
+
+    def _plate_tilt(self, theta_x: float, theta_y: float) -> tuple[float, float]:
+        """Three servos: the tilt the device's servo commands are computed for, with this
+        episode's gain and trim errors (per axis, at the plate, as on two servos); the servos'
+        resolution and deadband act on the servo angles (:class:`ServoDrive`)."""
+        return (self._gain[0] * theta_x + self._offset[0],
+                self._gain[1] * theta_y + self._offset[1])
+
+    def _extent(self, xy: tuple[float, float]) -> float:
+        """How far out a plate point is: its radius on a round plate, max(|x|, |y|) on a
+        square one (what the plate's size and the edge band are measured in)."""
+        return math.hypot(xy[0], xy[1]) if self._round else max(abs(xy[0]), abs(xy[1]))
 
     def _servo_tilt(self, theta_x: float, theta_y: float, force: bool = False
                     ) -> tuple[float, float]:
@@ -381,9 +427,16 @@ class BallPlateEnv(gym.Env):
         u, v, w = physics.ball_position_plate()
         half = self._half
         # The camera cannot see a ball that has fallen off the plate.
-        visible = -half <= u <= half and -half <= v <= half and w >= 0.0
+        if self._round:
+            visible = u * u + v * v <= half * half and w >= 0.0
+        else:
+            visible = -half <= u <= half and -half <= v <= half and w >= 0.0
         lift = w - self.params.ball_radius_m
-        if lift > 1e-4:
+        if lift > 1e-4 and self._camera_position is not None and self._camera_below:
+            # A camera below the plate looks up through it from its own position: the tracker
+            # reports where the line from the lens to the ball meets the rolling-ball plane.
+            u, v = self._seen_from(u, v, w)
+        elif lift > 1e-4:
             # A ball in the air is seen from above, along the world vertical: the tracker
             # reports where that line meets the rolling-ball plane of the plate.
             qx, qy = physics.tilt()
@@ -396,6 +449,27 @@ class BallPlateEnv(gym.Env):
             seen = visible and not (dropout > 0.0 and rng.random() < dropout)
             self._frames.append((self._next_frame_t + self._latency, mu, mv, seen))
             self._next_frame_t += self._frame_dt
+
+    def _seen_from(self, u: float, v: float, w: float) -> tuple[float, float]:
+        """Plate-frame point where the ray from the camera (``sensor.position_m``, world) to
+        the ball centre ``(u, v, w)`` (plate frame) meets the plane ``w = radius``."""
+        physics = self._physics
+        qx, qy = physics.tilt()
+        rot = _rotation_t(qx, qy)
+        cam = np.asarray(self._camera_position, dtype=float)
+        # The camera in the plate frame: R^T (c - origin), the origin at the surface centre.
+        origin = np.array([0.0, 0.0, physics.lift()])
+        s = self._geometry.pivot_below_surface_m
+        if s:
+            pivot = np.array([0.0, 0.0, physics.lift() - s])
+            c = rot @ (cam - pivot) - np.array([0.0, 0.0, s])
+        else:
+            c = rot @ (cam - origin)
+        r = self.params.ball_radius_m
+        if abs(w - c[2]) < 1e-9:
+            return u, v
+        k = (r - c[2]) / (w - c[2])
+        return float(c[0] + k * (u - c[0])), float(c[1] + k * (v - c[1]))
 
     def _observation(self, t_s: float) -> np.ndarray:
         obs = self._builder.observation(t_s, (self._target[0], self._target[1]))
@@ -431,6 +505,12 @@ class BallPlateEnv(gym.Env):
         """The plate's true tilt now (joint angles, radians)."""
         return self._physics.tilt()
 
+    def servo_state(self) -> ServoState | None:
+        """Three servos: what each servo was sent, holds and is at (degrees) and the plate
+        pose they give (tilt, height, the arms' shift and turn); None on two servos. What the
+        simulated device reports per step (:mod:`ballplate.sim.mechanism`)."""
+        return None if self._drive is None else self._drive.state()
+
     @property
     def physics(self) -> PlatePhysics:
         """The underlying PyBullet scene."""
@@ -455,6 +535,13 @@ class BallPlateEnv(gym.Env):
         physics = getattr(self, "_physics", None)
         if physics is not None:
             physics.close()
+
+
+def _rotation_t(theta_x: float, theta_y: float) -> np.ndarray:
+    """``(Rx(θx) Ry(θy))^T``: world to plate frame."""
+    cx, sx = math.cos(theta_x), math.sin(theta_x)
+    cy, sy = math.cos(theta_y), math.sin(theta_y)
+    return np.array([[cy, 0.0, sy], [sx * sy, cx, -sx * cy], [-cx * sy, sx, cx * cy]]).T
 
 
 def _pair(name: str, value: Any) -> tuple[float, float]:

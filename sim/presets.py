@@ -5,6 +5,12 @@ Presets (:data:`PRESETS`, :func:`make_config`): ``rig`` (default; a 0.30 m hobby
 randomisation) and ``seed`` (the original report's environment: 0.5 m plate, drop from 0.5 m
 above most of the plate, ±45° tilt).
 
+Rigs (:mod:`ballplate.rigs`): :func:`config_for_rig` builds the configuration of any rig (a
+built-in name or a rig file); ``make_config(NAME)`` takes a built-in rig's name or a rig file's
+path wherever it takes a preset (a preset's name comes first: ``rig`` and ``seed`` are both),
+and ``make_config(rig=...)`` a :class:`~ballplate.rigs.Rig`. :func:`rig_for_preset` is the rig a
+preset or name stands for (``nominal``: the ``rig`` rig), what policies are checked against.
+
 :func:`make_config` routes each override (``gym.make`` keywords, ``SACConfig.env_kwargs`` and
 so the sweeps' ``--set env_kwargs.…``, the fitted ranges of ``--env-params``) to the config
 that declares it: a field of :class:`~ballplate.sim.config.EnvConfig`, a field of
@@ -23,11 +29,20 @@ from typing import Any
 from ballplate.controllers import ControlContract, Controller, make_controller
 from ballplate.estimator import EstimatorConfig
 from ballplate.observation import GRAVITY_MPS2
+from ballplate.rigs import (
+    BUILTIN_RIGS,
+    DirectMechanism,
+    Rig,
+    ThreeServoMechanism,
+    check_rig,
+    load_rig,
+)
 from ballplate.sim.config import EnvConfig
 from ballplate.sim.physics import PhysicsParams
 from ballplate.sim.randomization import RandomizationConfig
 
-__all__ = ["PRESETS", "controller_contract", "make_config", "preset_controller"]
+__all__ = ["PRESETS", "PRESET_RIGS", "config_for_rig", "controller_contract", "make_config",
+           "preset_controller", "resolve_rig", "rig_for_preset"]
 
 
 def _rig() -> EnvConfig:
@@ -64,21 +79,120 @@ def _seed() -> EnvConfig:
 PRESETS: dict[str, Callable[[], EnvConfig]] = {"rig": _rig, "nominal": _nominal, "seed": _seed}
 """The presets by name: each builds its :class:`~ballplate.sim.config.EnvConfig`."""
 
+PRESET_RIGS: dict[str, str] = {"rig": "rig", "nominal": "rig", "seed": "seed"}
+"""The built-in rig each preset simulates (``nominal`` is the ``rig`` rig without
+randomisation)."""
 
-def make_config(preset: str = "rig", **overrides: Any) -> EnvConfig:
+
+def resolve_rig(rig: Rig | str | None) -> Rig | None:
+    """A :class:`Rig` from a rig, a preset name, a built-in rig name or a rig file path (None
+    stays None).
+
+    Raises:
+        RigError: an unknown name and no such file, or an invalid rig file.
+    """
+    if rig is None or isinstance(rig, Rig):
+        return rig
+    return load_rig(PRESET_RIGS.get(rig, rig))
+
+
+def rig_for_preset(preset: str) -> Rig:
+    """The rig a preset, built-in rig name or rig file stands for (what a policy made for it
+    is checked against).
+
+    Raises:
+        RigError: as :func:`resolve_rig`.
+    """
+    rig = resolve_rig(preset)
+    assert rig is not None
+    return rig
+
+
+def _needs_rig(rig: Rig) -> bool:
+    """Whether the simulation needs the rig itself (anything today's square two-servo scene
+    with a camera above is not)."""
+    return (rig.plate.shape != "square" or rig.plate.ball_lost_beyond_m != rig.plate.size_m
+            or rig.servo_count != 2 or rig.sensor.mount != "above")
+
+
+def config_for_rig(rig: Rig | str) -> EnvConfig:
+    """The environment configuration of a rig (a :class:`Rig`, a built-in rig's name or a rig
+    file's path).
+
+    From the rig: the plate, ball and contact (:class:`PhysicsParams`), the control rate and
+    tilt limit, the camera's latency (``assumed_latency_s``), and the randomisation ranges of its
+    ``[randomization]`` table. Ranges the rig leaves out come from what it says about itself
+    where it says it: the camera's rate (``camera_hz`` at ``sensor.rate_hz``), its latency (±50 %
+    around ``sensor.latency_s``), and for three servos the servo speed (±10 % around
+    ``servos.speed_rad_per_s``, at the horn), deadband and resolution (``deadband_deg``,
+    ``resolution_deg``, at the servo: whole degrees stay whole); the rest are the simulator's
+    defaults. The action bound is what the plate can move in one control period (its top tilt
+    speed, ``ballplate-rig check``'s figure), at least 0.1 rad. ``config_for_rig("rig")``
+    equals ``make_config("rig")`` (every field, the hash included).
+
+    Raises:
+        RigError: an unknown rig or an invalid rig file.
+        ValueError: a rig whose values the simulator's configs refuse.
+    """
+    rig = resolve_rig(rig)
+    assert rig is not None
+    plate, ball, contact, servos = rig.plate, rig.ball, rig.contact, rig.servos
+    three = isinstance(rig.mechanism, ThreeServoMechanism)
+    if isinstance(rig.mechanism, DirectMechanism):
+        plate_speed = servos.speed_rad_per_s
+    else:
+        plate_speed = check_rig(rig).plate_speed_rad_per_s
+    physics = PhysicsParams(
+        plate_half_size_m=plate.size_m, plate_thickness_m=plate.thickness_m,
+        plate_mass_kg=plate.mass_kg, ball_radius_m=ball.radius_m, ball_mass_kg=ball.mass_kg,
+        ball_hollow=ball.hollow, lateral_friction=contact.lateral_friction,
+        rolling_friction=contact.rolling_friction_m,
+        spinning_friction=contact.spinning_friction_m, restitution=contact.restitution,
+        joint_max_speed_radps=servos.speed_rad_per_s if three else plate_speed)
+    sensor = rig.sensor
+    derived: dict[str, Any] = {
+        "camera_hz": (sensor.rate_hz, sensor.rate_hz),
+        "observation_latency_s": (0.5 * sensor.latency_s, 1.5 * sensor.latency_s),
+    }
+    if three:
+        derived.update(
+            servo_speed_radps=(0.9 * servos.speed_rad_per_s, 1.1 * servos.speed_rad_per_s),
+            servo_deadband_rad=(math.radians(servos.deadband_deg),) * 2,
+            servo_quantum_rad=(math.radians(servos.resolution_deg),) * 2)
+    ranges = {**derived, **dict(rig.randomization)}
+    randomization = RandomizationConfig(**ranges)
+    control = rig.control
+    bound = max(0.1, plate_speed / control.rate_hz)
+    return EnvConfig(preset=rig.name, physics=physics, randomization=randomization,
+                     control_hz=control.rate_hz, tilt_limit_rad=control.tilt_limit_rad,
+                     action_bound_rad=bound, assumed_latency_s=sensor.latency_s,
+                     rig=rig if _needs_rig(rig) else None)
+
+
+def make_config(preset: str = "rig", rig: Rig | str | None = None,
+                **overrides: Any) -> EnvConfig:
     """The configuration of a preset, with fields of EnvConfig or RandomizationConfig overridden.
 
     ``make_config("rig", control_hz=100, edge_start_probability=0.3, curriculum=0.5)``. Physics
-    fields can be given as ``physics=PhysicsParams(...)`` or as a dict of changes.
+    fields can be given as ``physics=PhysicsParams(...)`` or as a dict of changes. ``preset``
+    may also be a built-in rig's name (``"moab"``) or a rig file's path; ``rig`` (a
+    :class:`~ballplate.rigs.Rig`, a name or a path) replaces the preset by
+    :func:`config_for_rig` of that rig.
 
     Raises:
         ValueError: an unknown preset or option (the message lists the known ones), or a value
-            the config's checks refuse.
+            the config's checks refuse; :class:`~ballplate.rigs.RigError` (a ValueError) for a
+            rig file that is not valid.
     """
-    try:
+    if rig is not None:
+        base = config_for_rig(rig)
+    elif preset in PRESETS:
         base = PRESETS[preset]()
-    except KeyError:
-        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}") from None
+    elif preset in BUILTIN_RIGS or preset.endswith(".toml") or "/" in preset:
+        base = config_for_rig(preset)
+    else:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}, a "
+                         f"built-in rig ({', '.join(BUILTIN_RIGS)}) or a rig file (.toml)")
     env_fields = {f.name for f in fields(EnvConfig)}
     rand_fields = {f.name for f in fields(RandomizationConfig)}
     env_changes: dict[str, Any] = {}
@@ -111,15 +225,19 @@ def _replace_known(section: Any, name: str, changes: dict[str, Any]) -> Any:
     return replace(section, **changes)
 
 
-def controller_contract(preset: str = "rig", **overrides: Any) -> ControlContract:
-    """The :class:`~ballplate.controllers.ControlContract` of a preset (``make_config``'s
-    overrides apply): its rate, limits, ball and observation settings, and, where balls are
-    dropped from high up, a start hold for the fall and the bounces.
+def controller_contract(preset: str = "rig", rig: Rig | str | None = None,
+                        **overrides: Any) -> ControlContract:
+    """The :class:`~ballplate.controllers.ControlContract` of a preset or rig (``make_config``'s
+    overrides apply): its rate, limits, ball and observation settings, where balls are
+    dropped from high up a start hold for the fall and the bounces, and the rig's name and
+    hash (a controller made from it is refused on another rig).
 
     Raises:
         ValueError: as :func:`make_config`.
     """
-    env = make_config(preset, **overrides)
+    env = make_config(preset, rig=rig, **overrides)
+    made_for = resolve_rig(rig) if rig is not None else rig_for_preset(preset)
+    assert made_for is not None
     ranges = env.randomization
     hold = 0.0
     drop = max(ranges.drop_height_m)
@@ -132,15 +250,17 @@ def controller_contract(preset: str = "rig", **overrides: Any) -> ControlContrac
                            action_bound_rad=env.action_bound_rad,
                            rolling_factor=env.physics.rolling_factor, start_hold_s=hold,
                            velocity_limit_mps=env.velocity_limit_mps,
-                           assumed_latency_s=env.assumed_latency_s, estimator=env.estimator)
+                           assumed_latency_s=env.assumed_latency_s, estimator=env.estimator,
+                           rig_name=made_for.name, rig_hash=made_for.content_hash())
 
 
-def preset_controller(name: str, preset: str = "rig", **overrides: object) -> Controller:
-    """``"pid"`` or ``"lqr"`` configured for a preset (:func:`controller_contract`);
-    ``overrides`` are fields of the controller's config.
+def preset_controller(name: str, preset: str = "rig", rig: Rig | str | None = None,
+                      **overrides: object) -> Controller:
+    """``"pid"``, ``"lqr"`` or ``"moab-pid"`` configured for a preset or rig
+    (:func:`controller_contract`); ``overrides`` are fields of the controller's config.
 
     Raises:
         ValueError: an unknown preset or controller, or a value a config refuses.
     """
-    return make_controller(name, controller_contract(preset), **overrides)
+    return make_controller(name, controller_contract(preset, rig=rig), **overrides)
 

@@ -337,16 +337,35 @@ def sample_episode_params(rng: np.random.Generator, ranges: RandomizationConfig,
 
 
 def sample_start(rng: np.random.Generator, ranges: RandomizationConfig, half_size_m: float,
-                 edge: bool | None = None
+                 edge: bool | None = None, shape: str = "square"
                  ) -> tuple[tuple[float, float], tuple[float, float], bool]:
     """Draw a start ``(xy_m, velocity_mps, is_edge)`` on the plate (plate frame).
 
     ``edge=None`` draws whether it is an edge start from ``edge_start_probability`` (the draw is
-    made either way, so forcing it keeps the rest of the stream unchanged).
+    made either way, so forcing it keeps the rest of the stream unchanged). On a round plate
+    (``shape="round"``, ``half_size_m`` its radius) the fractions are of the radius: ordinary
+    starts are uniform over the disc of ``start_fraction`` of it, edge starts over the ring
+    ``edge_band_fraction`` of it (the outer quarter by default).
     """
     r = ranges
     coin = bool(rng.random() < r.edge_start_probability)
     edge = coin if edge is None else edge
+    if shape == "round":
+        if edge:
+            lo, hi = r.edge_band_fraction[0] * half_size_m, r.edge_band_fraction[1] * half_size_m
+            speeds = r.edge_start_speed_mps
+        else:
+            lo, hi = 0.0, r.start_fraction * half_size_m
+            speeds = r.start_speed_mps
+        # Uniform over the ring (or disc) lo <= |(x, y)| <= hi, by rejection from its square.
+        while True:
+            x, y = rng.uniform(-hi, hi, size=2)
+            if lo * lo <= x * x + y * y <= hi * hi:
+                break
+        speed = rng.uniform(*speeds)
+        heading = rng.uniform(-math.pi, math.pi)
+        velocity = (float(speed * math.cos(heading)), float(speed * math.sin(heading)))
+        return (float(x), float(y)), velocity, edge
     if edge:
         lo, hi = r.edge_band_fraction[0] * half_size_m, r.edge_band_fraction[1] * half_size_m
         # Uniform over the square ring lo <= max(|x|, |y|) <= hi, by rejection.
