@@ -8,21 +8,24 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from ballplate.calibration.file import Calibration
-from ballplate.controllers import ControlContract, make_controller
+from ballplate.controllers import ControlContract, contract_for_rig, make_controller
 from ballplate.deploy.loop import Controller
 from ballplate.deploy.policy import OnnxPolicy, PolicyMismatchError, default_policy_path
 from ballplate.deploy.supervisor import SafetyConfig
 from ballplate.estimator import EstimatorConfig
 from ballplate.observation import ObservationBuilder
 
-__all__ = ["PolicySpec", "check_contract", "load_policy", "make_builder",
+__all__ = ["PolicySpec", "check_contract", "check_policy_rig", "load_policy", "make_builder",
            "safety_config"]
 
-CLASSICAL = ("pid", "lqr")
+CLASSICAL = ("pid", "lqr", "moab-pid")
+
+DEFAULT_RIG = "rig"
+"""The rig a policy without rig metadata was made for (every policy before rigs existed)."""
 
 
 @dataclass
@@ -61,15 +64,62 @@ def _estimator_from_json(text: str, where: str) -> EstimatorConfig:
                                   f"configuration ({exc})") from exc
 
 
-def load_policy(spec: str, period_s: float | None = None) -> PolicySpec:
-    """Load 'default', an ONNX path, or 'pid'/'lqr' (at ``period_s``, default 0.02 s).
+def _rig(rig: object) -> object:
+    from ballplate.rigs import Rig, RigError, load_rig
 
-    Classical controllers take the observation contract of the ``rig`` preset; they import
-    ``ballplate.controllers`` (numpy and scipy only) when asked for.
+    if rig is None or isinstance(rig, Rig):
+        return rig
+    try:
+        return load_rig(str(rig))
+    except RigError as exc:
+        raise PolicyMismatchError(str(exc)) from exc
+
+
+def check_policy_rig(meta: dict[str, str], rig: object, where: str) -> None:
+    """Refuse a policy made for another rig: its metadata's ``rig_hash`` (a policy without one
+    was made for the ``rig`` rig) against ``rig``'s :meth:`~ballplate.rigs.Rig.content_hash`.
+
+    Raises:
+        PolicyMismatchError: one line naming both rigs.
     """
+    from ballplate.rigs import load_rig
+
+    made_name = meta.get("rig_name", DEFAULT_RIG)
+    made_hash = meta.get("rig_hash") or load_rig(DEFAULT_RIG).content_hash()
+    digest = rig.content_hash()  # type: ignore[attr-defined]
+    if made_hash != digest:
+        name = rig.name  # type: ignore[attr-defined]
+        raise PolicyMismatchError(f"{where}: the policy was made for rig {made_name!r} "
+                                  f"({made_hash}), not rig {name!r} ({digest}); use a policy "
+                                  f"trained with --rig {name}")
+
+
+def load_policy(spec: str, period_s: float | None = None,
+                rig: object = DEFAULT_RIG) -> PolicySpec:
+    """Load 'default', an ONNX path, or 'pid'/'lqr'/'moab-pid' (at ``period_s``, default the
+    rig's control period) for ``rig`` (a :class:`ballplate.rigs.Rig`, a built-in rig's name or
+    a rig file; default the ``rig`` rig; None: no rig check).
+
+    An ONNX policy made for another rig is refused (:func:`check_policy_rig`). Classical
+    controllers take the observation contract of the rig (for ``rig``, the ``rig`` preset's,
+    :class:`~ballplate.controllers.ControlContract`'s defaults); they import
+    ``ballplate.controllers`` (numpy and scipy only) when asked for.
+
+    Raises:
+        PolicyError: the policy cannot be loaded or does not fit (PolicyMismatchError for
+            another rig's, one line).
+    """
+    target = _rig(rig)
     if spec in CLASSICAL:
-        period = 0.02 if period_s is None else float(period_s)
-        contract = ControlContract(control_hz=1.0 / period)
+        default_hash = _rig(DEFAULT_RIG).content_hash()  # type: ignore[attr-defined]
+        if target is None or target.content_hash() == default_hash:  # type: ignore[attr-defined]
+            period = 0.02 if period_s is None else float(period_s)
+            contract = ControlContract(control_hz=1.0 / period)
+        else:
+            contract = contract_for_rig(target)
+            if period_s is not None:
+                contract = replace(contract, control_hz=1.0 / float(period_s))
+            period = 1.0 / contract.control_hz
         return PolicySpec(spec, make_controller(spec, contract), period, contract.estimator,
                           contract.assumed_latency_s, contract.velocity_limit_mps,
                           contract.rolling_factor, contract.tilt_limit_rad,
@@ -77,6 +127,8 @@ def load_policy(spec: str, period_s: float | None = None) -> PolicySpec:
     path = default_policy_path() if spec == "default" else Path(spec)
     policy = OnnxPolicy(path)
     meta = policy.metadata
+    if target is not None:
+        check_policy_rig(meta, target, str(path))
     if period_s is not None and not math.isclose(period_s, policy.control_period_s,
                                                   rel_tol=1e-6):
         raise PolicyMismatchError(f"{path}: the policy was trained for a control period of "

@@ -202,6 +202,7 @@ def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 1
     """
     if isinstance(scenario_set, str):
         scenario_set = make_scenarios(scenario_set, episodes, seed, preset)
+    _check_rig(controller, scenario_set)
     if check_feasibility is None:
         check_feasibility = default_feasibility(scenario_set)
     label = name or getattr(controller, "name", None) or type(controller).__name__
@@ -220,6 +221,36 @@ def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 1
         if bar is not None:
             bar.close()
     return aggregate(label, scenario_set, results, trajectories)
+
+
+def _check_rig(controller: Any, scenario_set: ScenarioSet) -> None:
+    """Refuse a classical controller made for another rig than the set's (an LQR's gain is the
+    rig's rate, ball and limits).
+
+    Raises:
+        EvaluationError: one line naming both rigs.
+    """
+    from ballplate.controllers import RigMismatchError, check_controller_rig
+    from ballplate.rigs import RigError
+    from ballplate.sim.presets import PRESET_RIGS, resolve_rig
+
+    config = scenario_set.config
+    try:
+        rig = config.rig or resolve_rig(PRESET_RIGS.get(config.preset, config.preset))
+    except RigError:
+        return  # a square two-servo rig file's config keeps no rig: nothing to compare
+    if rig is None:
+        return
+    # The moab-task set loses the ball nearer the centre than the rig does: the same rig.
+    plate = rig.plate
+    if scenario_set.name == "moab-task":
+        from dataclasses import replace
+
+        rig = replace(rig, plate=replace(plate, ball_lost_beyond_m=plate.size_m))
+    try:
+        check_controller_rig(controller, rig.name, rig.content_hash())
+    except RigMismatchError as exc:
+        raise EvaluationError(str(exc)) from exc
 
 
 def default_feasibility(scenario_set: ScenarioSet) -> bool:

@@ -12,6 +12,14 @@ Sets (built on a preset's nominal physics and ranges, ``rig`` by default):
   (0.75 ≤ max(|x|, |y|) / half size ≤ 0.95) with a speed up to 0.3 m/s in any direction.
 * ``hard``: full randomisation, edge starts, and the largest observation latency and noise of
   the ranges.
+* ``moab-task``: Project Moab's own domain-randomised task (its Bonsai tutorial 2's last lesson,
+  microsoft/moab ``_site/tutorials/2-robustness.md``): the ball anywhere with ``|x|, |y|`` up
+  to 0.6 of the plate's radius, up to 0.4 m/s along each axis, the plate pre-tilted up to 0.2
+  of the tilt limit about each axis (0.2 of 22° on the Moab), the ball's radius and shell
+  (its mass here) ±20 %, the rig's other ranges; the ball is lost beyond 0.9 of the radius.
+
+On a round plate the fractions are of the radius (:func:`~ballplate.sim.randomization.sample_start`:
+edge starts in the ring of 0.75 to 0.95 of it); every distance scales with the plate's size.
 
 Some edge starts cannot be saved by any controller: a ball 2 cm from the edge rolling outward at
 0.3 m/s crosses it before the plate can tilt back far enough. :func:`brake_feasible` checks a
@@ -29,13 +37,21 @@ from typing import Any
 import numpy as np
 
 from ballplate.sim.config import EnvConfig
-from ballplate.sim.presets import make_config
+from ballplate.sim.presets import PRESET_RIGS, make_config, resolve_rig
 from ballplate.sim.randomization import EpisodeParams, sample_episode_params, sample_start
 
-__all__ = ["SCENARIO_SETS", "Scenario", "ScenarioSet", "brake_feasible", "first_action_s",
-           "make_scenarios"]
+__all__ = ["MOAB_TASK", "SCENARIO_SETS", "USUAL_SETS", "Scenario", "ScenarioSet",
+           "brake_feasible", "first_action_s", "make_scenarios", "moab_task_config"]
 
-SCENARIO_SETS = ("nominal", "randomized", "edge", "hard")
+SCENARIO_SETS = ("nominal", "randomized", "edge", "hard", "moab-task")
+USUAL_SETS = SCENARIO_SETS[:4]
+"""The sets every table shows (``ballplate-eval --scenarios all``)."""
+
+MOAB_TASK = {"start_fraction": 0.6, "speed_mps": 0.4, "pre_tilt_fraction": 0.2,
+             "ball_scale": (0.8, 1.2), "lost_fraction": 0.9}
+"""The ``moab-task`` set's numbers: the lesson's ``initial_x/y`` (±0.6 of the radius),
+``initial_vel_x/y`` (±0.4 m/s), ``initial_pitch/roll`` (±0.2 of the tilt limit),
+``ball_radius`` and ``ball_shell`` (0.8-1.2 of the ping-pong ball's), and its loss radius."""
 
 
 @dataclass(frozen=True)
@@ -89,6 +105,8 @@ def make_scenarios(name: str, episodes: int = 100, seed: int = 0, preset: str = 
     if not (isinstance(episodes, int) and episodes >= 1):
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
     config = config or make_config(preset)
+    if name == "moab-task":
+        config = moab_task_config(config)
     ranges = config.randomization
     if name in ("nominal", "edge"):
         ranges = ranges.fixed()
@@ -101,17 +119,43 @@ def make_scenarios(name: str, episodes: int = 100, seed: int = 0, preset: str = 
     root = np.random.default_rng([seed, SCENARIO_SETS.index(name)])
     episode_seeds = root.integers(0, 2**31 - 1, size=episodes)
     half = config.physics.plate_half_size_m
+    shape = config.plate_geometry.shape
     scenarios = []
     for i in range(episodes):
         rng = np.random.default_rng([seed, SCENARIO_SETS.index(name), i])
         params = sample_episode_params(rng, ranges, config.physics)
         if nominal_params and name in ("nominal", "edge"):
             params = params.with_overrides(nominal_params)
-        xy, velocity, is_edge = sample_start(rng, ranges, half, edge=edge)
+        if name == "moab-task":
+            task = MOAB_TASK
+            extent = task["start_fraction"] * half
+            xy = tuple(float(v) for v in rng.uniform(-extent, extent, size=2))
+            velocity = tuple(float(v) for v in rng.uniform(-task["speed_mps"],
+                                                           task["speed_mps"], size=2))
+            tilt = task["pre_tilt_fraction"] * config.tilt_limit_rad
+            options = {"ball_xy_m": list(xy), "ball_velocity_mps": list(velocity),
+                       "tilt_rad": [float(v) for v in rng.uniform(-tilt, tilt, size=2)],
+                       "params": params.to_dict()}
+            scenarios.append(Scenario(i, int(episode_seeds[i]), options, False))
+            continue
+        xy, velocity, is_edge = sample_start(rng, ranges, half, edge=edge, shape=shape)
         options = {"ball_xy_m": list(xy), "ball_velocity_mps": list(velocity),
                    "params": params.to_dict()}
         scenarios.append(Scenario(i, int(episode_seeds[i]), options, is_edge))
     return ScenarioSet(name, preset, seed, config, tuple(scenarios))
+
+
+def moab_task_config(config: EnvConfig) -> EnvConfig:
+    """The ``moab-task`` set's configuration on a rig: the ball's radius and mass (its shell)
+    drawn within ±20 %, and the ball lost beyond 0.9 of the plate's radius (half size on a
+    square plate); everything else the rig's."""
+    rig = config.rig or resolve_rig(PRESET_RIGS.get(config.preset, config.preset))
+    assert rig is not None
+    task = MOAB_TASK
+    plate = replace(rig.plate, ball_lost_beyond_m=task["lost_fraction"] * rig.plate.size_m)
+    randomization = replace(config.randomization, ball_radius_scale=task["ball_scale"],
+                            ball_mass_scale=task["ball_scale"])
+    return replace(config, rig=replace(rig, plate=plate), randomization=randomization)
 
 
 def first_action_s(scenario: Scenario, config: EnvConfig) -> float:
@@ -144,7 +188,9 @@ def brake_feasible(scenario: Scenario, config: EnvConfig, horizon_s: float = 1.5
     params = EpisodeParams(**{k: tuple(v) if isinstance(v, list) else v
                               for k, v in scenario.options["params"].items()})
     physics_params = replace(params.physics(config.physics), mount_offset_rad=(0.0, 0.0))
-    physics = PlatePhysics(physics_params)
+    # Any rig: its plate's outline and loss radius; a three-servo plate is tilted through its
+    # gimbal joints at the level height (the oracle's commands are tilts, not servo angles).
+    physics = PlatePhysics(physics_params, geometry=config.plate_geometry)
     try:
         return any(_brake(physics, scenario, params, config.tilt_limit_rad, rate, horizon_s,
                           level_in_air, start_delay_s)

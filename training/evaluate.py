@@ -27,7 +27,7 @@ from ballplate.sim.evaluate import (
     save_figures,
     slug,
 )
-from ballplate.sim.scenarios import SCENARIO_SETS, ScenarioSet, make_scenarios
+from ballplate.sim.scenarios import SCENARIO_SETS, USUAL_SETS, ScenarioSet, make_scenarios
 from ballplate.training.loading import load_controller
 
 __all__ = ["main"]
@@ -45,18 +45,23 @@ def _run(argv: list[str] | None) -> int:
         description="Evaluate a controller (pid, lqr) or a policy file (.onnx, .pth, .pt) on "
                     "seeded scenario sets of the ball-and-plate simulator.")
     parser.add_argument("--policy", default="lqr",
-                        help="'default' (the shipped policy), 'pid', 'lqr', or a path to an "
-                             ".onnx policy or a .pth/.pt checkpoint (default: lqr)")
+                        help="'default' (the shipped policy), 'pid', 'lqr', 'moab-pid' (Project "
+                             "Moab's stock PID), or a path to an .onnx policy or a .pth/.pt "
+                             "checkpoint (default: lqr)")
     # The old spelling, kept working but not advertised: one word, --policy, across commands.
     parser.add_argument("--controller", dest="policy", default=argparse.SUPPRESS,
                         help=argparse.SUPPRESS)
     parser.add_argument("--scenarios", nargs="+", default=["nominal"],
-                        help=f"scenario set(s): {', '.join(SCENARIO_SETS)} or all")
+                        help=f"scenario set(s): {', '.join(SCENARIO_SETS)} or all (the first "
+                             f"four)")
     parser.add_argument("--episodes", type=bounded_int(1, 1_000_000), default=100,
                         help="episodes per set (1..1000000)")
     parser.add_argument("--seed", type=bounded_int(0, 2**32 - 1), default=0,
                         help="scenario seed")
     parser.add_argument("--preset", default="rig", help="environment preset: rig, nominal, seed")
+    parser.add_argument("--rig", default=None, metavar="NAME|FILE",
+                        help="the rig to simulate: a built-in rig (rig, rig-linkage, seed, "
+                             "moab) or a rig file (docs/rigs.md); replaces --preset")
     parser.add_argument("--any-preset", action="store_true",
                         help="evaluate a policy on a preset other than the one it was trained on")
     parser.add_argument("--env-params", metavar="FITTED.json",
@@ -73,8 +78,18 @@ def _run(argv: list[str] | None) -> int:
                         help="Ray cluster to run the workers on (what 'ray start --head' "
                              "prints); default: a local Ray with --workers CPUs")
     args = parser.parse_args(argv)
+    if args.rig is not None:
+        if args.preset != "rig":
+            parser.error("give --rig or --preset, not both")
+        from ballplate.rigs import RigError, load_rig
 
-    sets = list(SCENARIO_SETS) if args.scenarios == ["all"] else args.scenarios
+        try:
+            load_rig(args.rig)
+        except RigError as exc:
+            parser.error(str(exc))
+        args.preset = args.rig
+
+    sets = list(USUAL_SETS) if args.scenarios == ["all"] else args.scenarios
     for name in sets:
         if name not in SCENARIO_SETS:
             parser.error(f"unknown scenario set {name!r}; choose from "

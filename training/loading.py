@@ -19,14 +19,21 @@ def load_controller(spec: str, preset: str = "rig", check_preset: bool = False) 
     ``.pth``/``.pt`` training checkpoint.
 
     An ONNX policy goes through deploy's loader (its metadata checks); with ``check_preset`` its
-    ``env_preset`` must be ``preset``.
+    ``env_preset`` must be ``preset`` and its rig (metadata ``rig_hash``; none: the ``rig``
+    rig) the rig ``preset`` stands for (a built-in rig's name or a rig file work as presets).
 
     Raises:
         EvaluationError: the controller cannot be loaded, or does not fit.
     """
-    from ballplate.sim.presets import preset_controller
+    from ballplate.controllers import CONTROLLERS
+    from ballplate.rigs import RigError
+    from ballplate.sim.presets import preset_controller, rig_for_preset
 
-    if spec in ("pid", "lqr"):
+    try:
+        rig = rig_for_preset(preset)
+    except RigError as exc:
+        raise EvaluationError(str(exc)) from exc
+    if spec in CONTROLLERS:
         return preset_controller(spec, preset=preset)
     if spec == "default":
         from ballplate.deploy.policy import default_policy_path
@@ -35,8 +42,8 @@ def load_controller(spec: str, preset: str = "rig", check_preset: bool = False) 
     path = Path(spec)
     suffix = path.suffix.lower()
     if suffix not in (".onnx", ".pth", ".pt"):
-        raise EvaluationError(f"policy must be 'default', 'pid', 'lqr' or a policy file "
-                              f"(.onnx, .pth, .pt), got {spec!r}")
+        raise EvaluationError(f"policy must be 'default', 'pid', 'lqr', 'moab-pid' or a policy "
+                              f"file (.onnx, .pth, .pt), got {spec!r}")
     if not path.is_file():
         raise EvaluationError(f"policy file {spec!r} does not exist")
     if suffix == ".onnx":
@@ -47,8 +54,9 @@ def load_controller(spec: str, preset: str = "rig", check_preset: bool = False) 
             raise EvaluationError(f"cannot load {spec!r}: deploy.policy.OnnxPolicy is not "
                                   f"available ({exc}); is onnxruntime installed?") from exc
         try:
-            # The deploy loader: a policy deploy would refuse is refused here too.
-            policy = load_policy(str(path)).controller
+            # The deploy loader: a policy deploy would refuse is refused here too (a policy
+            # made for another rig among them, unless cross-evaluating on purpose).
+            policy = load_policy(str(path), rig=rig if check_preset else None).controller
         except PolicyError as exc:
             raise EvaluationError(str(exc)) from exc
         trained_on = policy.metadata.get("env_preset")
