@@ -48,6 +48,9 @@ class SACConfig:
     """Gymnasium id of the environment (registered by importing ``sim``)."""
     env_preset: str = "rig"
     """Preset of the environment (``seed``, ``rig``, ``nominal``; see ``ballplate.sim.config``)."""
+    rig: str = ""
+    """The rig to train on: a built-in rig (``rig``, ``rig-linkage``, ``seed``, ``moab``) or a
+    rig file (docs/rigs.md); replaces ``env_preset`` (empty: the preset's rig)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Extra keyword arguments for the environment constructor."""
     num_envs: int = 4
@@ -169,6 +172,14 @@ class SACConfig:
         # Types first (a quoted number or ``true`` as a number in a config file is refused with
         # the field's name), then ranges.
         check_field_types(self)
+        if self.rig:
+            if self.env_preset not in ("rig", self.rig):
+                raise ValueError(f"SACConfig: give rig or env_preset, not both (rig = "
+                                 f"{self.rig!r}, env_preset = {self.env_preset!r})")
+            from ballplate.rigs import load_rig
+
+            load_rig(self.rig)  # RigError (a ValueError) for an unknown rig or a bad file
+            self.env_preset = self.rig
         self.hidden_sizes = tuple(int(h) for h in self.hidden_sizes)
         self.seeds = tuple(int(x) for x in self.seeds)
         if len(set(self.seeds)) != len(self.seeds):

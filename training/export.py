@@ -137,11 +137,35 @@ def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
         "git_commit": git_commit(),
         "exported_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
+    values.update(rig_metadata(policy["env_preset"]))
     if contract != CONTRACT_V1:
         values["obs_memory"] = policy["obs_memory"]
     if policy.get("residual"):
         values["lqr_residual"] = policy["residual"]
     return {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()}
+
+
+def rig_metadata(preset: str) -> dict[str, Any]:
+    """What an exported policy says about its rig (the one ``preset`` stands for: a preset, a
+    built-in rig's name or a rig file): ``rig_name``, ``rig_hash`` (its content hash: what
+    ``ballplate-eval`` and ``ballplate-deploy`` compare) and what the loop needs, ``servo_count``,
+    ``plate_shape``, ``plate_size_m``, ``rig_tilt_limit_rad`` and ``control_hz``.
+
+    Raises:
+        CheckpointError: the rig cannot be read (a rig file moved or changed into an invalid
+            one since training).
+    """
+    from ballplate.rigs import RigError
+    from ballplate.sim.presets import rig_for_preset
+
+    try:
+        rig = rig_for_preset(preset)
+    except RigError as exc:
+        raise CheckpointError(f"the checkpoint's rig {preset!r} cannot be read: {exc}") from exc
+    return {"rig_name": rig.name, "rig_hash": rig.content_hash(),
+            "servo_count": rig.servo_count, "plate_shape": rig.plate.shape,
+            "plate_size_m": rig.plate.size_m, "rig_tilt_limit_rad": rig.control.tilt_limit_rad,
+            "control_hz": rig.control.rate_hz}
 
 
 def export_policy(checkpoint: str | Path, out: str | Path, verify_samples: int = 4096,
@@ -212,6 +236,19 @@ def export_policy(checkpoint: str | Path, out: str | Path, verify_samples: int =
             "metadata": meta}
 
 
+def _check_checkpoint_rig(checkpoint: str, rig_spec: str) -> None:
+    """Raises CheckpointError when the checkpoint was trained on another rig than ``rig_spec``
+    (or ValueError, a RigError, for a rig that cannot be read)."""
+    from ballplate.rigs import load_rig
+
+    rig = load_rig(rig_spec)
+    made = rig_metadata(load_checkpoint_policy(checkpoint).info["env_preset"])
+    if made["rig_hash"] != rig.content_hash():
+        raise CheckpointError(f"{checkpoint} was trained on rig {made['rig_name']!r} "
+                              f"({made['rig_hash']}), not rig {rig.name!r} "
+                              f"({rig.content_hash()})")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``ballplate-export``."""
     parser = argparse.ArgumentParser(prog="ballplate-export",
@@ -220,8 +257,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("checkpoint", help="a .pth written by ballplate-train "
                                            "(best_model.pth, final_model.pth or checkpoint.pth)")
     parser.add_argument("-o", "--output", required=True, help="ONNX file to write")
+    parser.add_argument("--rig", default=None, metavar="NAME|FILE",
+                        help="refuse to export unless the checkpoint was trained on this rig "
+                             "(a built-in rig or a rig file)")
     args = parser.parse_args(argv)
     try:
+        if args.rig is not None:
+            _check_checkpoint_rig(args.checkpoint, args.rig)
         result = export_policy(args.checkpoint, args.output)
     except (CheckpointError, ValueError, OSError) as exc:  # the user's file or path: bad input
         print(f"ballplate-export: error: {' '.join(str(exc).split())}", file=sys.stderr)

@@ -378,6 +378,8 @@ def build_spec(args: argparse.Namespace) -> SweepSpec:
         SweepError, ValueError, FileNotFoundError: a bad flag or config file.
     """
     base = load_config_file(args.config) if args.config else {}
+    if getattr(args, "rig", None):
+        base["rig"] = args.rig
     for text in args.set:
         key, (value,) = parse_assignment(text, many=False)
         assign(base, key, value)
@@ -468,6 +470,9 @@ def main(argv: list[str] | None = None) -> int:
                "docs/scale.md has the cluster set-up.")
     parser.add_argument("--config", metavar="FILE", help="JSON or TOML file of SACConfig fields")
     parser.add_argument("--seeds", default="0", help="training seeds, e.g. 0,1,2 (default 0)")
+    parser.add_argument("--rig", default=None, metavar="NAME|FILE",
+                        help="train every trial on this rig (a built-in rig or a rig file; the "
+                             "config's rig = ...)")
     parser.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
                         help="a varied key and its values (repeat for a product grid)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=V",
