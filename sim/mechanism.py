@@ -219,10 +219,12 @@ class FastThreeServo:
         return np.linalg.inv(np.array(cols).T).tolist()
 
     def set_start(self, pose: tuple[float, float, float]) -> None:
-        """Warm-start the next :meth:`pose` from this pose."""
+        """Warm-start the next :meth:`pose` from this pose, forgetting everything else (an
+        episode's poses depend on that episode only)."""
         self._last = list(pose)
         self._prev = list(pose)
         self._jac_inv = None
+        self._shift = (0.0, 0.0, 0.0)
 
     @property
     def shift(self) -> tuple[float, float, float]:

@@ -458,13 +458,17 @@ class PlatePhysics:
         if not self.geometry.lifts:
             raise PhysicsError("drive_pose needs a lifting plate (PlateGeometry(lifts=True))")
         h0, x0, y0 = self._lifted
-        if self._still and h0 == lift_m and x0 == theta_x and y0 == theta_y:
-            return  # at rest, and the motors hold it there
         p, plate, cid = self._p, self._plate, self._cid
         off_x, off_y = self.params.mount_offset_rad
         now = (h0, x0 + off_x, y0 + off_y)
-        rates = ((lift_m - h0) / dt_s, (theta_x - x0) / dt_s, (theta_y - y0) / dt_s)
         reset = p.resetJointState
+        if self._still and h0 == lift_m and x0 == theta_x and y0 == theta_y:
+            # At rest: pinned where it is (the motors alone hold it only to the solver's
+            # precision, and the ball's weight would creep it by 1e-6 rad a second).
+            for j in (0, 1, 2):
+                reset(plate, j, now[j], 0.0, cid)
+            return
+        rates = ((lift_m - h0) / dt_s, (theta_x - x0) / dt_s, (theta_y - y0) / dt_s)
         for j in (0, 1, 2):
             reset(plate, j, now[j], rates[j], cid)
         p.setJointMotorControlArray(plate, self._all_joints, p.VELOCITY_CONTROL,

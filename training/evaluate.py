@@ -80,13 +80,13 @@ def _run(argv: list[str] | None) -> int:
     args = parser.parse_args(argv)
     if args.rig is not None:
         if args.preset != "rig":
-            parser.error("give --rig or --preset, not both")
+            raise EvaluationError("give --rig or --preset, not both")
         from ballplate.rigs import RigError, load_rig
 
         try:
             load_rig(args.rig)
         except RigError as exc:
-            parser.error(str(exc))
+            raise EvaluationError(str(exc)) from exc
         args.preset = args.rig
 
     sets = list(USUAL_SETS) if args.scenarios == ["all"] else args.scenarios
