@@ -18,8 +18,10 @@ goes through :class:`ServoDrive` instead:
    (:meth:`ballplate.sim.physics.PlatePhysics.drive_pose`).
 
 The plate's small sideways shift and turn about its normal that the arms impose are computed
-(:attr:`ServoDrive.pose`) but not applied to the PyBullet plate: on the Moab they stay under
-1.2 mm and 0.2° within ±15° of tilt, against the 9 mm of height change.
+(:meth:`ServoDrive.state`) but not applied to the PyBullet plate: on the Moab they reach 3.3 mm
+and 2.0° at ±15° about both axes at once (the turn about the normal does not move a ball; the
+shift moves the plate under it by a few millimetres), while the height changes by up to 6 mm
+over the ±22° square under moabian's mapping.
 """
 
 from __future__ import annotations

@@ -595,7 +595,9 @@ class Rig:
     """Ball-on-plate contact."""
     randomization: Mapping[str, Any] = field(default_factory=dict)
     """Ranges for the simulator's domain randomisation (see :data:`RANDOMIZATION_KEYS`); keys
-    left out keep the simulator's defaults."""
+    left out come from the rig's own sections where it has them (camera rate and latency, a
+    three-servo rig's servo speed, deadband and resolution) and the simulator's defaults
+    otherwise (:func:`ballplate.sim.presets.config_for_rig`)."""
     description: str = ""
     """Free text: what the rig is and where its numbers come from."""
 
