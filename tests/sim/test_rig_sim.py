@@ -141,7 +141,7 @@ def test_scenario_sets_scale_with_the_plate() -> None:
     # The square rig's edge band is today's: max(|x|, |y|) in the outer quarter of 0.15 m.
     rig = make_scenarios("edge", 60, seed=3, preset="rig")
     ext = [max(abs(v) for v in s.options["ball_xy_m"]) / 0.15 for s in rig]
-    assert 0.75 <= min(ext) and max(ext) <= 0.95
+    assert min(ext) >= 0.75 and max(ext) <= 0.95
     assert max(math.hypot(*s.options["ball_xy_m"]) for s in rig) > 0.15  # corners: square
 
 
