@@ -57,7 +57,7 @@ def test_a_policy_file_is_sent_to_the_workers(local_ray) -> None:
 def test_worker_errors_are_one_line(local_ray, tmp_path, capsys) -> None:
     assert main(["--controller", "mpc", "--workers", "2", "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert "policy must be 'default', 'pid', 'lqr' or a policy file" in err
+    assert "policy must be 'default', 'pid', 'lqr', 'moab-pid' or a policy file" in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert main(["--controller", str(tmp_path / "missing.onnx"), "--workers", "2",
                  "--no-progress"]) == 2
