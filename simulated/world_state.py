@@ -12,19 +12,25 @@ File layout (little-endian, 128 bytes)::
     16  ... payload, see ``_PAYLOAD``
 
 The file is created atomically (temporary file of the full size, then ``os.replace``), so a reader
-never maps a half-created file.
+never maps a half-created file. A writer replaces only a world-state file: one of this user's that
+no other writer holds (a writer keeps a shared ``flock`` on its file while it runs); anything else
+at the path (a text file, a symlink, a FIFO, a live writer's file) is refused and left as it is.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import mmap
 import os
+import stat
 import struct
 import tempfile
 import time
 from dataclasses import dataclass, field
 
-__all__ = ["WorldState", "WorldStateReader", "WorldStateWriter", "WorldStateError"]
+__all__ = ["WorldState", "WorldStatePathError", "WorldStateReader", "WorldStateWriter",
+           "WorldStateError"]
 
 _MAGIC = b"BPWORLD1"
 _HEADER = struct.Struct("<8sQ")
@@ -39,6 +45,47 @@ _READ_TIMEOUT_S = 0.1
 
 class WorldStateError(RuntimeError):
     """The world-state file is missing, foreign or damaged."""
+
+
+class WorldStatePathError(WorldStateError, ValueError):
+    """A writer was given a path that holds something it must not replace (a user's mistake)."""
+
+
+def _check_replaceable(path: str) -> None:
+    """Refuse ``path`` unless it is free or holds a world-state file of this user's that no
+    running writer holds.
+
+    Raises:
+        WorldStatePathError: naming what is there; nothing is changed.
+    """
+    advice = "it is not replaced: remove it yourself or choose another path"
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_NOCTTY)
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise WorldStatePathError(f"world-state path {path} is a symlink; {advice}") from None
+        raise WorldStatePathError(f"world-state path {path}: {exc.strerror}; {advice}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise WorldStatePathError(f"world-state path {path} exists and is not a regular "
+                                      f"file; {advice}")
+        if st.st_uid != os.geteuid():
+            raise WorldStatePathError(f"world-state path {path} belongs to another user; "
+                                      f"{advice}")
+        head = os.read(fd, len(_MAGIC)) if st.st_size == _FILE_SIZE else b""
+        if head != _MAGIC:
+            raise WorldStatePathError(f"world-state path {path} holds a file that is not a "
+                                      f"world-state file ({st.st_size} bytes); {advice}")
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise WorldStatePathError(f"world-state path {path} is the live file of another "
+                                      f"device sim; stop it or choose another path") from None
+    finally:
+        os.close(fd)
 
 
 @dataclass
@@ -67,13 +114,21 @@ class WorldStateWriter:
     """Publishes :class:`WorldState` into a memory-mapped file (one writer per file)."""
 
     def __init__(self, path: str | os.PathLike) -> None:
-        """Create (atomically, replacing any old one) and map the world-state file at ``path``."""
+        """Create (atomically, replacing an old world-state file) and map the world-state file
+        at ``path``; the file is held (a shared ``flock``) until :meth:`close`.
+
+        Raises:
+            WorldStatePathError: something else is at ``path`` (see :func:`_check_replaceable`).
+            OSError: the folder cannot be written.
+        """
         self.path = os.fspath(path)
+        _check_replaceable(self.path)
         directory = os.path.dirname(os.path.abspath(self.path))
         fd, tmp = tempfile.mkstemp(prefix=".world_state.", dir=directory)
         try:
             os.write(fd, _HEADER.pack(_MAGIC, 0) + bytes(_FILE_SIZE - _HEADER.size))
             os.fsync(fd)
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
             self._mm = mmap.mmap(fd, _FILE_SIZE)
             os.replace(tmp, self.path)
         except BaseException:
@@ -81,7 +136,9 @@ class WorldStateWriter:
             if os.path.exists(tmp):
                 os.unlink(tmp)
             raise
-        os.close(fd)
+        # A file object, not the bare descriptor: a writer dropped without close() (or a crashed
+        # process) releases the lock with it.
+        self._file = os.fdopen(fd, "r+b", buffering=0)
         self._seq = 0
 
     def write(self, state: WorldState) -> None:
@@ -98,9 +155,11 @@ class WorldStateWriter:
         mm[_SEQ_OFFSET:_SEQ_OFFSET + 8] = self._seq.to_bytes(8, "little")
 
     def close(self) -> None:
-        """Unmap the file (it stays on disk so late readers still see the last state)."""
+        """Unmap and release the file (it stays on disk so late readers still see the last
+        state)."""
         if not self._mm.closed:
             self._mm.close()
+        self._file.close()
 
     def __enter__(self) -> WorldStateWriter:
         return self

@@ -107,13 +107,17 @@ class DeviceSimConfig:
     calibration_path: str | None = field(default=None, metadata=_flag("--calibration"))
     """Calibration file whose servo map turns servo angles into tilt (None: simulated rig)."""
     world_state_path: str | None = field(default=None, metadata=_flag("--world-state"))
-    """Where to publish the world state for the synthetic camera (None: not published)."""
+    """Where to publish the world state for the synthetic camera (None: not published); a
+    world-state file of this user's that no running device sim holds is replaced, anything else
+    there is an error, never touched."""
     control_path: str | None = field(default=None, metadata=_flag("--control"))
-    """Unix socket for ball drops, status and faults (None: no control socket); a stale socket
-    nobody listens on is replaced, anything else there is an error, never deleted."""
+    """Unix socket for ball drops, status and faults (None: no control socket; at most 107
+    bytes, a Unix socket's limit); a stale socket nobody listens on is replaced, anything else
+    there is an error, never deleted."""
     link_path: str | None = field(default=None, metadata=_flag("--link"))
-    """Create a symlink to the pty device here; an existing symlink to a pty (a previous run's)
-    is replaced, anything else there is an error, never deleted."""
+    """Create a symlink to the pty device here (removed at exit); a stale symlink to a pty (a
+    run that has ended) is replaced; a running device sim's link, or anything else there, is an
+    error, never deleted."""
     initial_ball: tuple[float, float, float, float] | None = field(
         default=None, metadata=_flag("--ball", metavar=("X_M", "Y_M", "VX_MPS", "VY_MPS")))
     """Drop a ball at start: (x_m, y_m, vx_mps, vy_mps), plate frame."""

@@ -29,14 +29,16 @@ class Line:
         """``faults`` is read at every byte (the control socket changes its rates live);
         ``byte_time_s`` is the wire time of one byte (0: the device paces its own bytes);
         ``counters`` is the device's counter table; the line adds to its ``dropped_bytes``,
-        ``flipped_bytes``, ``garbage_bytes``, ``rx_overrun_bytes`` and ``uart_overflow_bytes``."""
+        ``flipped_bytes``, ``garbage_bytes``, ``rx_overrun_bytes``, ``uart_overflow_bytes`` and
+        ``tx_overflow_bytes``."""
         self.faults = faults
         self.byte_time_s = byte_time_s
         self.uart_rx_buffer_bytes = uart_rx_buffer_bytes
         self.counters = counters
         self._rng = rng
         self._rx: deque[tuple[float, int]] = deque()   # (arrival time, byte) host -> device
-        self._tx: deque[tuple[float, bytes]] = deque()  # (release time, bytes) device -> host
+        # (release time, bytes, garbage?) device -> host
+        self._tx: deque[tuple[float, bytes, bool]] = deque()
         self._rx_clock = 0.0
         self._tx_clock = 0.0
         self._uart_buf = bytearray()
@@ -64,7 +66,8 @@ class Line:
         per byte, and reaches the host after the latency."""
         start = max(self._tx_clock, now)
         self._tx_clock = start + len(data) * self.byte_time_s
-        self._tx.append((self._tx_clock + self.faults.latency_ms / 1000.0, self.corrupt(data)))
+        self._tx.append((self._tx_clock + self.faults.latency_ms / 1000.0, self.corrupt(data),
+                         False))
 
     def due_to_host(self, now: float) -> Iterator[bytes]:
         """The transmitted bytes that have reached the host by ``now``, oldest first."""
@@ -114,16 +117,27 @@ class Line:
         self._uart_buf.clear()
 
     def garbage(self, n: int, now: float) -> None:
-        """``n`` random bytes each way now.
+        """``n`` random bytes each way now. Towards the device they share the RX backlog with
+        the host's bytes (what does not fit is an overrun, ``rx_overrun_bytes``); towards the
+        host at most MAX_GARBAGE_BYTES of garbage wait at any time (the rest is lost as the
+        pty would lose it, ``tx_overflow_bytes``), however many bursts come at once.
 
         Raises:
             ValueError: ``n`` outside 0..MAX_GARBAGE_BYTES.
         """
         if not 0 <= n <= MAX_GARBAGE_BYTES:
             raise ValueError(f"garbage_bytes must lie in 0..{MAX_GARBAGE_BYTES}, got {n!r}")
-        self._rx.extend((now, self._rng.randrange(256)) for _ in range(n))
-        self._tx.append((now, bytes(self._rng.randrange(256) for _ in range(n))))
         self.counters["garbage_bytes"] += 2 * n
+        room = max(RX_BACKLOG_BYTES - len(self._rx), 0)
+        self.counters["rx_overrun_bytes"] += max(n - room, 0)
+        self._rx.extend((now, b) for b in self._rng.randbytes(min(n, room)))
+        tx_room = max(MAX_GARBAGE_BYTES - self._tx_garbage_bytes(), 0)
+        self.counters["tx_overflow_bytes"] += max(n - tx_room, 0)
+        if min(n, tx_room):
+            self._tx.append((now, self._rng.randbytes(min(n, tx_room)), True))
+
+    def _tx_garbage_bytes(self) -> int:
+        return sum(len(data) for _, data, garbage in self._tx if garbage)
 
     def wait_s(self, now: float, longest_s: float, stalled: bool) -> float:
         """How long the loop may sleep before a byte is due (at most ``longest_s``; bytes to a

@@ -101,6 +101,9 @@ class Plate:
             raise ValueError(f"servo_gain must be two positive numbers and servo_offset_rad two "
                              f"finite angles, got {servo_gain!r}, {servo_offset_rad!r}")
         half = params.plate_half_size_m
+        if not all(math.isfinite(v) for v in (x_m, y_m, vx_mps, vy_mps, height_m)):
+            raise ValueError(f"the drop point, velocity and height must be finite, got "
+                             f"({x_m}, {y_m}), ({vx_mps}, {vy_mps}), {height_m}")
         if not (abs(x_m) < half and abs(y_m) < half and height_m >= 0):
             raise ValueError(f"drop point ({x_m}, {y_m}) must lie on the plate (|x|,|y| < {half}) "
                              f"and height_m ({height_m}) must be >= 0")

@@ -9,6 +9,9 @@ and serves the control socket (one JSON object per line each way; the commands a
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import errno
+import hashlib
 import json
 import logging
 import math
@@ -17,13 +20,14 @@ import random
 import select
 import socket
 import stat
+import sys
 import time
 import tty
 from dataclasses import asdict
 from typing import Any
 
 from ballplate.simulated.device_sim.backend import make_backend
-from ballplate.simulated.device_sim.config import DeviceSimConfig
+from ballplate.simulated.device_sim.config import MAX_GARBAGE_BYTES, DeviceSimConfig
 from ballplate.simulated.device_sim.line import Line
 from ballplate.simulated.device_sim.plate import (
     Plate,
@@ -41,28 +45,65 @@ CONTROL_OUT_BYTES = 1 << 20
 """Replies a control client may leave unread before it is disconnected (the device never
 waits for a client)."""
 
+_SUN_PATH_BYTES = 107 if sys.platform.startswith("linux") else 103
+"""Longest Unix socket path (``sizeof(sun_path)`` less the terminating NUL: 108 on Linux, 104
+on macOS and the BSDs)."""
+_FAULT_RATES = ("drop_rate", "flip_rate", "latency_ms")
+"""The rates a ``fault`` command may change (FaultConfig fields)."""
+_FAULT_KEYS = ("stall_s", "reset", "garbage_bytes", *_FAULT_RATES)
+"""What a ``fault`` command may hold besides ``cmd``."""
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
 
 class DeviceSim:
     """The simulated device in this process; :meth:`run` serves it until :meth:`stop`."""
 
     def __init__(self, config: DeviceSimConfig) -> None:
+        """Open the pty and everything ``config`` asks for; on failure nothing made is left.
+
+        Raises:
+            ValueError: ``--link`` or ``--control`` holds something that is not ours to
+                replace, or the control path is too long for a Unix socket.
+            WorldStatePathError: so does ``--world-state`` (a ValueError too).
+            CalibrationError: the calibration's servo map cannot be read.
+        """
         self.config = config
         self.faults = config.faults
         self._rng = random.Random(config.faults.seed if config.faults.seed is not None
                                   else int.from_bytes(os.urandom(8), "little"))
-        self.master_fd, self.slave_fd = os.openpty()
+        self._link_claim: socket.socket | None = None
+        self._link_made = False
+        self._listener: socket.socket | None = None
+        self._listener_inode: tuple[int, int] | None = None
+        self._clients: dict[socket.socket, bytearray] = {}
+        self._outgoing: dict[socket.socket, bytearray] = {}
+        self.plate: Plate | None = None
+        self.world = None
+        self.backend = None
+        self.master_fd = self.slave_fd = -1
+        try:
+            # Every path checked before anything is made: a refused one leaves nothing behind.
+            if config.link_path:
+                _check_link_path(config.link_path)
+                self._link_claim = _claim_link(config.link_path)
+            if config.control_path:
+                _check_socket_path(config.control_path)
+                _clear_stale_socket(config.control_path)
+            self.master_fd, self.slave_fd = os.openpty()
+            self._open(config)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self, config: DeviceSimConfig) -> None:
         # Raw at once: a cooked pty mangles bytes (CR/LF, echo) written before the host opens it.
         tty.setraw(self.slave_fd)
         tty.setraw(self.master_fd)
         os.set_blocking(self.master_fd, False)
         self.device_path = os.ttyname(self.slave_fd)
-        self._link_made = False
-        if config.link_path:
-            _check_link_path(config.link_path)
-            tmp = f"{config.link_path}.{os.getpid()}.{os.urandom(4).hex()}.tmp"
-            os.symlink(self.device_path, tmp)
-            os.replace(tmp, config.link_path)
-            self._link_made = True
         self.t0 = time.monotonic()
         self.backend = make_backend(config, self._rng, self._device_write, self._device_servo)
         self.counters = {"tx_overflow_bytes": 0, "uart_overflow_bytes": 0, "dropped_bytes": 0,
@@ -84,7 +125,6 @@ class DeviceSim:
         self._next_garbage = self.faults.garbage_period_s or math.inf
         self._running = False
         self._boot(0.0)
-        self.plate: Plate | None = None
         if config.physics:
             try:
                 servo_to_tilt = load_servo_to_tilt(config.calibration_path)
@@ -94,17 +134,16 @@ class DeviceSim:
             if config.initial_ball is not None:
                 x, y, vx, vy = config.initial_ball
                 self.plate.drop(x, y, vx, vy, 0.0)
-        self.world = None
         if config.world_state_path:
             from ballplate.simulated.world_state import WorldStateWriter
 
             self.world = WorldStateWriter(config.world_state_path)
-        self._listener: socket.socket | None = None
-        self._listener_inode: tuple[int, int] | None = None
-        self._clients: dict[socket.socket, bytearray] = {}
-        self._outgoing: dict[socket.socket, bytearray] = {}
+        if config.link_path:
+            tmp = f"{config.link_path}.{os.getpid()}.{os.urandom(4).hex()}.tmp"
+            os.symlink(self.device_path, tmp)
+            os.replace(tmp, config.link_path)
+            self._link_made = True
         if config.control_path:
-            _clear_stale_socket(config.control_path)
             self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
             self._listener.bind(config.control_path)
             st = os.stat(config.control_path)
@@ -277,7 +316,8 @@ class DeviceSim:
         self._running = False
 
     def close(self) -> None:
-        """Release the pty, the socket, the physics and the world-state file."""
+        """Release the pty, the socket, the physics and the world-state file; remove the link
+        and the socket this process made (only those: never a newer run's)."""
         for s in list(self._clients):
             s.close()
         if self._listener is not None:
@@ -292,11 +332,14 @@ class DeviceSim:
             with contextlib.suppress(OSError):  # only our own link, not a newer run's
                 if os.readlink(self.config.link_path) == self.device_path:
                     os.unlink(self.config.link_path)
+        if self._link_claim is not None:
+            self._link_claim.close()
         if self.plate is not None:
             self.plate.close()
         if self.world is not None:
             self.world.close()
-        self.backend.close()
+        if self.backend is not None:
+            self.backend.close()
         for fd in (self.master_fd, self.slave_fd):
             with contextlib.suppress(OSError):
                 os.close(fd)
@@ -390,27 +433,53 @@ class DeviceSim:
             if name == "status":
                 return {"ok": True, **self.status()}
             if name == "fault":
-                if cmd.get("stall_s"):
-                    stall_s = float(cmd["stall_s"])
-                    if not (math.isfinite(stall_s) and 0 <= stall_s <= 3600):
-                        raise ValueError(f"stall_s must lie in 0..3600 s, got {stall_s!r}")
-                    self.stall(stall_s)
-                if cmd.get("reset"):
-                    self.reset()
-                if cmd.get("garbage_bytes"):
-                    self.garbage(int(cmd["garbage_bytes"]))
-                for key in ("drop_rate", "flip_rate", "latency_ms"):
-                    if key in cmd:
-                        setattr(self.faults, key, float(cmd[key]))
-                self.faults.__post_init__()
-                return {"ok": True}
+                return self._fault(cmd)
             if name == "quit":
                 self.stop()
                 return {"ok": True}
             return {"ok": False, "error": f"unknown cmd {name!r}; expected drop, release, "
                                           "remove, status, fault or quit"}
-        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+        except (ValueError, TypeError, KeyError, AttributeError, OverflowError) as exc:
             return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+        except RecursionError:
+            return {"ok": False, "error": "the command is nested too deeply to be a command"}
+        except Exception as exc:  # noqa: BLE001 - a bad line must never stop the device
+            logger.exception("control command %.200r failed", line)
+            return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+
+    def _fault(self, cmd: dict[str, Any]) -> dict[str, Any]:
+        """A ``fault`` command, checked whole before any of it takes effect.
+
+        Raises:
+            ValueError: an unknown key, or a value of the wrong type or out of range (named);
+                nothing has changed then.
+        """
+        unknown = sorted(set(cmd) - {"cmd", *_FAULT_KEYS})
+        if unknown:
+            raise ValueError(f"unknown fault key(s) {unknown}; known: {list(_FAULT_KEYS)}")
+        stall_s = cmd.get("stall_s", 0.0)
+        if not (_is_number(stall_s) and math.isfinite(stall_s) and 0 <= stall_s <= 3600):
+            raise ValueError(f"stall_s must be a number in 0..3600 s, got {stall_s!r}")
+        reset = cmd.get("reset", False)
+        if not isinstance(reset, bool):
+            raise ValueError(f"reset must be true or false, got {reset!r}")
+        garbage = cmd.get("garbage_bytes", 0)
+        if (isinstance(garbage, bool) or not isinstance(garbage, int)
+                or not 0 <= garbage <= MAX_GARBAGE_BYTES):
+            raise ValueError(f"garbage_bytes must be an integer in 0..{MAX_GARBAGE_BYTES}, "
+                             f"got {garbage!r}")
+        # FaultConfig checks the rates; the line reads this very object, so the checked values
+        # are copied into it only once all of them passed.
+        rates = dataclasses.replace(self.faults, **{k: cmd[k] for k in _FAULT_RATES if k in cmd})
+        if stall_s:
+            self.stall(float(stall_s))
+        if reset:
+            self.reset()
+        if garbage:
+            self.garbage(garbage)
+        for key in _FAULT_RATES:
+            setattr(self.faults, key, getattr(rates, key))
+        return {"ok": True}
 
     def status(self) -> dict[str, Any]:
         """The device and the scene, for tests and the demo."""
@@ -433,7 +502,8 @@ class DeviceSim:
 
 
 def _check_link_path(path: str) -> None:
-    """Refuse a --link path holding anything but a symlink to a pty (a previous run's link)."""
+    """Refuse a --link path holding anything but a stale symlink to a pty (a previous run's,
+    whose pty is gone): a file, a link elsewhere, or the live link of a running device sim."""
     try:
         target = os.readlink(path)
     except FileNotFoundError:
@@ -444,6 +514,51 @@ def _check_link_path(path: str) -> None:
     if not target.startswith("/dev/pts/"):
         raise ValueError(f"--link {path} is a symlink to {target}, not to a pseudo-terminal; "
                          f"it is not replaced: remove it yourself or choose another path")
+    if not sys.platform.startswith("linux") and os.path.exists(target):
+        # Without _claim_link's names: a pty that is still open is taken for a running sim's.
+        raise ValueError(f"--link {path} points to {target}, a pseudo-terminal that is open "
+                         f"(another device sim's?); it is not replaced: stop that one, or "
+                         f"remove the link yourself if it is stale, or choose another path")
+
+
+def _claim_link(path: str) -> socket.socket | None:
+    """Claim ``path`` for this process's link: a socket bound to a name in Linux's abstract
+    Unix namespace derived from the link's full path, which the kernel frees when the process
+    ends however it ends. A pty number tells nothing (a dead run's is soon handed to another
+    program), so this is how a running device sim's link is told from a stale one. None
+    elsewhere than Linux (there _check_link_path asks whether the pty is open).
+
+    Raises:
+        ValueError: another running device sim holds ``path``.
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    where = os.path.join(os.path.realpath(os.path.dirname(os.path.abspath(path))),
+                         os.path.basename(path))
+    name = b"\0ballplate-device-sim-link:" + hashlib.sha256(os.fsencode(where)).hexdigest(
+        ).encode()[:40]
+    claim = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        claim.bind(name)
+    except OSError as exc:
+        claim.close()
+        if exc.errno != errno.EADDRINUSE:
+            raise
+        raise ValueError(f"--link {path} is the link of a running device sim; it is not taken "
+                         f"over: stop that one or choose another path") from None
+    return claim
+
+
+def _check_socket_path(path: str) -> None:
+    """Refuse a --control path longer than a Unix socket address holds (``sun_path``).
+
+    Raises:
+        ValueError: naming the length and the limit.
+    """
+    size = len(os.fsencode(path))
+    if size > _SUN_PATH_BYTES:
+        raise ValueError(f"--control {path[:40]}...: {size} bytes, longer than a Unix socket "
+                         f"path may be ({_SUN_PATH_BYTES} bytes); choose a shorter path")
 
 
 def _clear_stale_socket(path: str) -> None:

@@ -11,7 +11,7 @@ from ballplate.simulated.device_sim import RX_BACKLOG_BYTES, FaultConfig
 from ballplate.simulated.device_sim.line import Line
 
 COUNTERS = ("uart_overflow_bytes", "dropped_bytes", "flipped_bytes", "garbage_bytes",
-            "rx_overrun_bytes")
+            "rx_overrun_bytes", "tx_overflow_bytes")
 
 
 def _line(faults: FaultConfig | None = None, byte_time_s: float = 10 / 115200,
