@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import stat
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -103,8 +105,24 @@ def _parse(raw: Any, path: str) -> dict[str, Any]:
     return sections
 
 
+def _check_regular(path: Path) -> None:
+    """Refuse anything but a regular file before it is opened (a FIFO would block the read
+    forever, a device would stream).
+
+    Raises:
+        CalibrationFileError: ``path`` is a folder, FIFO, socket or device.
+        FileNotFoundError: nothing is there.
+    """
+    st = os.stat(path)
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise CalibrationFileError(f"calibration file {path} is {kind}; give the JSON file "
+                                   f"ballplate-calibrate wrote")
+
+
 def _read_json(path: Path) -> Any:
     try:
+        _check_regular(path)
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError as exc:
         raise CalibrationFileError(f"calibration file {path} does not exist: run "
@@ -205,9 +223,38 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
     atomic.write_bytes_atomic(path, data)
 
 
+def _check_overwritable(path: Path) -> None:
+    """Refuse to replace anything at ``path`` but a ballplate calibration file (the user's
+    notes, a policy, a FIFO given as ``-o`` by mistake stay as they are).
+
+    Raises:
+        CalibrationFileError: something else is there, named; nothing is written.
+    """
+    if not os.path.lexists(path):
+        return
+    try:
+        raw = _read_json(path)
+    except CalibrationFileError as exc:
+        raise CalibrationFileError(f"{path} exists and is not a ballplate calibration file "
+                                   f"({exc}); it is not overwritten: remove it yourself or "
+                                   f"choose another path") from None
+    if not (isinstance(raw, dict) and raw.get("schema") == SCHEMA):
+        raise CalibrationFileError(f"{path} exists and is not a ballplate calibration file "
+                                   f"(no \"schema\": \"{SCHEMA}\"); it is not overwritten: "
+                                   f"remove it yourself or choose another path")
+
+
 def save_calibration(calibration: Calibration, path: str | Path) -> None:
-    """Write a complete calibration atomically."""
-    _write_atomic(Path(path), calibration.to_dict())
+    """Write a complete calibration atomically; an existing calibration file at ``path`` is
+    replaced, anything else there is refused.
+
+    Raises:
+        CalibrationFileError: ``path`` holds something that is not a calibration file, or its
+            folder cannot be written.
+    """
+    path = Path(path)
+    _check_overwritable(path)
+    _write_atomic(path, calibration.to_dict())
 
 
 def update_calibration_file(path: str | Path, **sections: Any) -> dict[str, Any]:

@@ -17,6 +17,7 @@ Exit codes: 0 done, 1 the device was lost and not recovered (or never answered),
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import sys
@@ -32,7 +33,7 @@ from ballplate.deploy.runtime import load_policy
 from ballplate.deploy.session import DeploySession
 from ballplate.deploy.view import LiveView, ViewError
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
-from ballplate.firmware_protocol.errors import ProtocolError
+from ballplate.firmware_protocol.errors import PortOpenError, ProtocolError
 from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
 from ballplate.options import add_options, config_from_args, ms_to_s, option
 
@@ -115,7 +116,11 @@ def _run(argv: list[str] | None) -> int:
         if view is not None:
             view.close()
         raise
-    with session:
+    with contextlib.ExitStack() as stack:
+        try:
+            stack.enter_context(session)
+        except PortOpenError as exc:  # a ProtocolError, but a wrong --port is the user's: exit 2
+            raise UsageError(str(exc)) from exc
         print(f"ballplate-deploy: {policy.name} at {1 / policy.period_s:.0f} Hz on "
               f"{cfg.port}; Ctrl-C to stop", file=sys.stderr)
         try:

@@ -42,6 +42,7 @@ from ballplate.firmware_protocol.errors import (
     DeviceRejectedError,
     HandshakeError,
     LinkLostError,
+    PortOpenError,
     ProtocolError,
     ProtocolTimeoutError,
     VersionMismatchError,
@@ -265,7 +266,14 @@ class ServoLink:
 
     # ---------------------------------------------------------------------------- lifecycle
     def connect(self) -> codec.HelloReply:
-        """Open the port and handshake; raises VersionMismatchError on another major version."""
+        """Open the port and handshake.
+
+        Raises:
+            PortNotFoundError: ``auto`` found no board, or several.
+            PortOpenError: the port cannot be opened (no such device, no permission, busy).
+            HandshakeError: no HELLO_REPLY within ``handshake_timeout_s``.
+            VersionMismatchError: the device speaks another major protocol version.
+        """
         import serial  # pyserial; imported here so the codec stays importable without it
 
         if self._ser is not None:
@@ -277,8 +285,9 @@ class ServoLink:
         except PortNotFoundError:
             raise
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise LinkLostError(f"cannot open {self.port_url!r}: {exc}; is the device "
-                                "plugged in / the simulated device running?") from exc
+            raise PortOpenError(f"cannot open {self.port_url!r}: {exc}; is the device "
+                                "plugged in / the simulated device running? (list the ports "
+                                "with ballplate-ports)") from exc
         self.link_lost = False
         self._fd = _plain_posix_fd(self._ser)
         try:

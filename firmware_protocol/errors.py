@@ -9,6 +9,7 @@ __all__ = [
     "FrameError",
     "HandshakeError",
     "LinkLostError",
+    "PortOpenError",
     "ProtocolError",
     "ProtocolTimeoutError",
     "VersionMismatchError",
@@ -53,6 +54,12 @@ class ProtocolTimeoutError(ProtocolError):
 
 class LinkLostError(ProtocolError):
     """The serial port went away (device unplugged, pty closed, read returned end of file)."""
+
+
+class PortOpenError(LinkLostError):
+    """The serial port could not be opened at all (no such device, no permission, held by
+    another program): most often the user's wrong ``--port``, which commands report as bad
+    input (exit 2)."""
 
 
 class DeviceNotConnectedError(ProtocolError):

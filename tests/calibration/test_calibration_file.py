@@ -135,6 +135,7 @@ def test_write_is_atomic(saved: Path, monkeypatch: pytest.MonkeyPatch) -> None:
 @given(data=st.data())
 def test_corrupted_files_never_crash_or_load_wrong(tmp_path: Path, data) -> None:
     path = tmp_path / "fuzz.json"
+    path.unlink(missing_ok=True)  # the previous example's damaged file: not replaced by a save
     save_calibration(default_calibration(), path)
     raw = bytearray(path.read_bytes())
     for _ in range(data.draw(st.integers(1, 8))):

@@ -79,3 +79,44 @@ def test_printed_marker_template_is_detected_at_the_layout_positions(tmp_path: P
     pose = found[0]
     # Plate +y is up on the sheet, so the camera sees the plate from its +z side at 1 m.
     assert pose.translation_m == pytest.approx([0.0, 0.0, 1.0], abs=2e-3)
+
+
+def test_default_refuses_to_overwrite_a_file_that_is_not_a_calibration(tmp_path: Path,
+                                                                        capsys) -> None:
+    import json
+
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"schema": "something-else"}))
+    for path in (notes, other):
+        before = path.read_bytes()
+        assert main(["default", "-o", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert "not a ballplate calibration file" in err and "Traceback" not in err, err
+        assert len(err.strip().splitlines()) == 1, err
+        assert path.read_bytes() == before
+    rig = tmp_path / "rig.json"  # a calibration file is replaced, as before
+    assert main(["default", "-o", str(rig), "--plate-size-m", "0.2"]) == 0
+    assert main(["default", "-o", str(rig)]) == 0
+    assert load_calibration(rig).plate.plate_half_size_m == pytest.approx(0.15)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "other.json", "rig.json"]
+
+
+@pytest.mark.timeout(20)
+@pytest.mark.parametrize("argv", [["default", "-o", "{fifo}"], ["show", "{fifo}"],
+                                  ["import-camera", "{fifo}", "-c", "{rig}"],
+                                  ["plate", "--image", "{png}", "--aruco", "-c", "{fifo}"]])
+def test_a_fifo_given_as_a_file_is_refused_not_waited_on(tmp_path: Path, capsys,
+                                                         argv) -> None:
+    import os
+
+    fifo, rig, png = tmp_path / "fifo", tmp_path / "rig.json", tmp_path / "level.png"
+    os.mkfifo(fifo)
+    assert main(["default", "-o", str(rig)]) == 0
+    assert main(["synthetic-frame", "-o", str(png), "--no-ball"]) == 0
+    capsys.readouterr()
+    code = main([a.format(fifo=fifo, rig=rig, png=png) for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert fifo.exists() and not fifo.is_file()  # still the FIFO, nothing written over it

@@ -71,7 +71,7 @@ def test_cli_reports_missing_device_and_bad_calibration(tmp_path, capsys) -> Non
     (tmp_path / "w.bin").write_bytes(b"")
     assert main(["--policy", "pid", "--port", str(tmp_path / "no-such-tty"), "--camera", "sim",
                  "--world-state", str(tmp_path / "w.bin"), "--duration", "0.1",
-                 "--calibration", "sim", "--out", str(tmp_path / "o")]) == 1
+                 "--calibration", "sim", "--out", str(tmp_path / "o")]) == 2  # a wrong --port
     assert "cannot open" in capsys.readouterr().err
     # A start-up failure leaves no header-only telemetry behind.
     assert not list((tmp_path / "o").glob("telemetry.csv*"))
