@@ -9,7 +9,8 @@ holds, with JSON message encoding and a JSON Schema per channel (zstd-compressed
 
 - ``/ballplate/telemetry``: one message per control cycle, every column of ``telemetry.csv``
   (:data:`ballplate.deploy.telemetry.TELEMETRY_COLUMNS`; an empty cell is ``null``);
-- ``/ballplate/summary``: ``summary.json`` once, at the start of the run (when the folder has it);
+- ``/ballplate/summary``: ``summary.json`` once, at the start of the run (when the folder has it;
+  one that is there but unreadable stops the export: remove it to export without it);
 - a metadata record ``ballplate`` naming the source folder and the time base.
 
 Time stamps: the cycle times ``t_s`` of the CSV, placed so that the last cycle is at the
@@ -23,6 +24,7 @@ a file is written.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import logging
 import math
@@ -90,19 +92,52 @@ def _schema(columns: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def _read_summary(path: Path) -> dict[str, Any] | None:
-    """``summary.json`` as an object, or None (missing, unreadable or not an object: the
-    telemetry is exported without it, with a warning)."""
-    if not path.is_file():
+    """``summary.json`` as an object, or None when the folder has none.
+
+    Raises:
+        TelemetryExportError: it is there but not a regular file, not JSON, nested too deeply,
+            or not an object (named; remove it to export the telemetry without it).
+    """
+    if not path.exists():
         return None
+    advice = "fix or remove it to export the telemetry without it"
+    if not path.is_file():
+        raise TelemetryExportError(f"{path} is not a regular file; {advice}")
     try:
         summary = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        log.warning("%s is unreadable (%s); exporting the telemetry without it", path, exc)
-        return None
+    except RecursionError:
+        raise TelemetryExportError(f"{path} is nested far too deeply to be a run summary; "
+                                   f"{advice}") from None
+    except (OSError, ValueError) as exc:  # JSONDecodeError, UnicodeDecodeError, 4300+ digits
+        raise TelemetryExportError(f"{path} is unreadable ({' '.join(str(exc).split())}); "
+                                   f"{advice}") from None
     if not isinstance(summary, dict):
-        log.warning("%s is not a JSON object; exporting the telemetry without it", path)
-        return None
+        raise TelemetryExportError(f"{path} is not a JSON object; {advice}")
     return summary
+
+
+def _load_columns(csv_path: Path) -> dict[str, np.ndarray]:
+    """The columns of ``csv_path``, once every row is checked to have the header's fields.
+
+    Raises:
+        TelemetryExportError: a row with more or fewer fields than the header, a field larger
+            than the csv module reads (128 KiB), or a file that is not CSV text.
+    """
+    try:
+        with open(csv_path, newline="") as f:
+            reader = csv.reader(f)
+            header = next(reader, [])
+            for row in reader:
+                if len(row) != len(header):
+                    raise TelemetryExportError(
+                        f"{csv_path}: line {reader.line_num} has {len(row)} fields, the header "
+                        f"{len(header)}; not a telemetry.csv of ballplate-deploy or -demo as "
+                        f"written")
+        return load_telemetry(csv_path)
+    except csv.Error as exc:
+        raise TelemetryExportError(f"{csv_path}: not a telemetry CSV ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise TelemetryExportError(f"{csv_path}: not text ({exc})") from None
 
 
 def _json_type(value: Any) -> str:
@@ -130,7 +165,8 @@ def export_mcap(run_dir: str | Path, output: str | Path | None = None) -> Path:
     (default ``run_dir/telemetry.mcap``). Written to a temporary file and moved into place.
 
     Raises:
-        TelemetryExportError: no ``telemetry.csv`` in ``run_dir``, or it holds no cycles.
+        TelemetryExportError: no ``telemetry.csv`` in ``run_dir``, it holds no cycles or
+            malformed rows, or ``summary.json`` is there but unreadable.
         MissingExtraError: the ``mcap`` extra is not installed.
     """
     run_dir = Path(run_dir)
@@ -142,7 +178,7 @@ def export_mcap(run_dir: str | Path, output: str | Path | None = None) -> Path:
         raise TelemetryExportError(f"{run_dir} holds no telemetry.csv{hint}; give the --out "
                                    f"folder of a ballplate-deploy or ballplate-demo run")
     Writer = _import_mcap_writer()
-    columns = load_telemetry(csv_path)
+    columns = _load_columns(csv_path)
     if "t_s" not in columns or columns["t_s"].size == 0:
         raise TelemetryExportError(f"{csv_path} holds no cycles")
     t = np.asarray(columns["t_s"], dtype=float)

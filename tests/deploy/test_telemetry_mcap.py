@@ -105,3 +105,35 @@ def test_without_the_extra_the_error_names_it(tmp_path: Path, monkeypatch, capsy
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "ballplate[mcap]" in err
     assert not list(run.glob("*.mcap*")) and not list(run.glob(".*tmp"))
+
+
+def _extra_field(run: Path) -> None:
+    lines = (run / "telemetry.csv").read_text().splitlines()
+    lines[5] += ",surplus"
+    (run / "telemetry.csv").write_text("\n".join(lines) + "\n")
+
+
+def _huge_field(run: Path) -> None:
+    lines = (run / "telemetry.csv").read_text().splitlines()
+    lines[5] = "x" * 200_000 + lines[5][lines[5].index(","):]
+    (run / "telemetry.csv").write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize("damage", [
+    _extra_field, _huge_field,
+    lambda run: (run / "summary.json").write_text("[" * 100_000),
+    lambda run: (run / "summary.json").write_text('{"cycles": ' + "9" * 5000 + "}"),
+    lambda run: (run / "summary.json").write_text("[1, 2]"),
+    lambda run: ((run / "summary.json").unlink(), os.mkfifo(run / "summary.json")),
+], ids=["extra_field", "200kB_field", "deep_summary", "5001_digits", "summary_list",
+        "summary_fifo"])
+@pytest.mark.timeout(20)
+def test_a_damaged_run_folder_is_one_line_exit_2_and_writes_nothing(tmp_path: Path, capsys,
+                                                                    damage) -> None:
+    run = tmp_path / "run"
+    write_run(run)
+    damage(run)
+    assert main(["export", str(run), "--mcap"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert not (run / "telemetry.mcap").exists()
