@@ -17,13 +17,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
-from ballplate.atomic import prepare_output_dir, write_json_atomic
+from ballplate.atomic import write_json_atomic
 from ballplate.command import EXIT_FAILURE, UsageError, run_command
 from ballplate.options import add_options, config_from_args
 from ballplate.simulated.demo.config import DemoConfig
-from ballplate.simulated.demo.run import run_demo
+from ballplate.simulated.demo.run import check_json_path, run_demo
 
 __all__ = ["main"]
 
@@ -59,7 +58,7 @@ def _run(argv: list[str] | None) -> int:
         return demo_main(cfg, excite=args.excite, device_physics=args.device_physics,
                          quick=args.excite_quick)
     if args.json:
-        prepare_output_dir(Path(args.json).parent or ".", "--json's folder")
+        check_json_path(args.json)
     summary = run_demo(cfg)
     if args.json:
         write_json_atomic(args.json, summary)

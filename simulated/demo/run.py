@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import stat
 import statistics
 import tempfile
 import threading
@@ -38,7 +40,7 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["run_demo"]
+__all__ = ["check_json_path", "run_demo"]
 
 
 @dataclass
@@ -119,6 +121,29 @@ def _run_ball(cfg: DemoConfig, session: DeploySession, device: DeviceSimHandle,
         "late_cycles": session.loop.scheduler.stats.deadline_misses - misses_before,
         "levelled_cycles": ball.levelled_cycles,
         "failsafe_cycles": ball.failsafe_cycles}
+
+
+def check_json_path(path: str | os.PathLike[str]) -> Path:
+    """Check before the run that the summary can be written to ``path`` (``--json``): a file
+    name in a folder of this user's that can be written, nothing there but a regular file (or
+    a symlink, which is replaced, not followed).
+
+    Raises:
+        OutputPathError: ``path`` is a folder, a FIFO or device (``/dev/null`` would be
+            replaced), or its folder cannot be created or written.
+    """
+    from ballplate.atomic import OutputPathError
+
+    path = Path(path)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        st = None
+    if st is not None and not (stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode)):
+        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise OutputPathError(f"--json {path} is {kind}; give the name of a file to write")
+    prepare_output_dir(path.parent, "--json's folder")
+    return path
 
 
 def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:

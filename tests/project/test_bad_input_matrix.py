@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,14 @@ def files(tmp_path_factory) -> dict[str, Path]:
     out["garbage.pth"].write_bytes(b"PK\x03\x04 not a checkpoint")
     out["a_file"] = d / "a_file"
     out["a_file"].write_text("x")
+    out["notes.txt"] = d / "notes.txt"
+    out["notes.txt"].write_text("a user's notes\n")
+    out["fifo"] = d / "fifo"
+    os.mkfifo(out["fifo"])
+    out["a_folder"] = d / "a_folder"
+    out["a_folder"].mkdir()
+    out["empty.bin"] = d / "empty.bin"
+    out["empty.bin"].write_bytes(b"")
     good = d / "good.json"
     save_calibration(default_calibration(), good)
     out["good.json"] = good
@@ -103,9 +112,14 @@ DEPLOY_CASES = (
        {"--duration": "nan"}, {"--tilt-limit-deg": "90"}, {"--tilt-limit-deg": "inf"},
        {"--out": "a_file"}, {"--out": "/proc/ballplate"},
        {"--camera": "sim", "--world-state": "missing.bin"},
-       {"--calibration": "missing.json"}])
+       {"--calibration": "missing.json"},
+       # issue 21: a FIFO or a folder is not read (a FIFO hung the read), a port that cannot be
+       # opened is the user's wrong --port
+       {"--calibration": "fifo"}, {"--calibration": "a_folder"},
+       {"--calibration": "sim", "--camera": "sim", "--world-state": "empty.bin"}])
 
 
+@pytest.mark.timeout(60)
 @pytest.mark.parametrize("case", DEPLOY_CASES, ids=[",".join(f"{k}={v}" for k, v in c.items())
                                                     for c in DEPLOY_CASES])
 def test_deploy_bad_input(case, files, tmp_path, capsys) -> None:
@@ -144,7 +158,10 @@ def test_eval_bad_input(argv, files, tmp_path, capsys) -> None:
 DEMO_CASES = ([["--controller", p] for p in BROKEN_POLICIES]
               + [["--episodes", "1e12"], ["--episodes", "1000000000000"],
                  ["--corrupt-rate", "2"], ["--period-ms", "0"], ["--episode-s", "nan"],
-                 ["--out", "a_file"], ["--out", "/proc/ballplate"]])
+                 ["--out", "a_file"], ["--out", "/proc/ballplate"],
+                 # issue 21: refused before the run, not after it
+                 ["--json", "a_folder"], ["--json", "fifo"], ["--json", "/proc/ballplate/s.json"],
+                 ["--json", "{a_file}/s.json"]])
 
 
 @pytest.mark.parametrize("argv", DEMO_CASES, ids=[" ".join(Path(a).name for a in c)
@@ -152,21 +169,117 @@ DEMO_CASES = ([["--controller", p] for p in BROKEN_POLICIES]
 def test_demo_bad_input(argv, files, tmp_path, capsys) -> None:
     from ballplate.simulated.demo import main
 
-    argv = [str(files[a]) if a in files else a for a in argv]
+    argv = [str(files[a]) if a in files else a.format(a_file=files["a_file"]) for a in argv]
     if "--out" not in argv:
         argv += ["--out", str(tmp_path / "demo")]
-    code, err = _run(main, [*argv, "--no-compare-sim"], capsys)
+    code, err = _run(main, [*argv, "--no-compare-sim", "--episodes", "1", "--episode-s", "2"]
+                     if "--json" in argv else [*argv, "--no-compare-sim"], capsys)
     _assert_clean_usage_error(code, err, argv)
+    assert not list(tmp_path.glob("demo/telemetry.csv*"))  # refused before the run
+    assert files["fifo"].exists() and not files["fifo"].is_file()
 
 
-@pytest.mark.parametrize("argv", [["--protocol-major", "300"], ["--baud", "0"],
-                                  ["--tick-hz", "0"], ["--uart-buffer", "99999999"],
-                                  ["--garbage-bytes", "-5"], ["--flip-rate", "2"]])
-def test_device_sim_bad_input(argv, capsys) -> None:
+DEVICE_SIM_CASES = [
+    ["--protocol-major", "300"], ["--baud", "0"], ["--tick-hz", "0"],
+    ["--uart-buffer", "99999999"], ["--garbage-bytes", "-5"], ["--flip-rate", "2"],
+    # issue 21: nothing at a path is replaced that is not the simulator's own
+    ["--world-state", "notes.txt"], ["--world-state", "fifo"], ["--world-state", "a_folder"],
+    ["--link", "notes.txt"], ["--control", "notes.txt"], ["--calibration", "fifo"],
+    ["--world-state", "notes.txt", "--link", "{tmp}/tty"],
+    ["--control", "{tmp}/" + "c" * 120 + ".sock"]]
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("argv", DEVICE_SIM_CASES, ids=[" ".join(Path(a).name[:20] for a in c)
+                                                       for c in DEVICE_SIM_CASES])
+def test_device_sim_bad_input(argv, files, tmp_path, capsys) -> None:
     from ballplate.simulated.device_sim import main
 
-    code, err = _run(main, ["--no-physics", *argv], capsys)
+    before = {name: files[name].read_text() for name in ("notes.txt", "good.json")}
+    argv = [str(files[a]) if a in files else a.format(tmp=tmp_path) for a in argv]
+    physics = [] if "--calibration" in argv else ["--no-physics"]  # read with the plate only
+    code, err = _run(main, [*physics, *argv], capsys)
     _assert_clean_usage_error(code, err, argv)
+    assert {name: files[name].read_text() for name in before} == before
+    assert list(tmp_path.iterdir()) == []  # no link, socket or temporary file left
+    assert files["fifo"].exists() and not files["fifo"].is_file()
+
+
+CONTROL_LINES = [
+    '{"cmd": "fault", "garbage_bytes": 1e999}', '{"cmd": "fault", "garbage_bytes": 1.5}',
+    '{"cmd": "fault", "stall_s": 1e999}', '{"cmd": "fault", "drop_rate": 5}',
+    '{"cmd": "fault", "latency_ms": Infinity}', '{"cmd": "fault", "flip_rate": 0.1, "reset": 2}',
+    '{"cmd": "fault", "drop_rate": 0.5, "latency_ms": -1}', '{"cmd": "fault", "nope": 1}',
+    '{"cmd": "fault", "stall_s": ' + "9" * 5001 + "}", "[" * 60_000,  # < CONTROL_LINE_BYTES
+    '{"cmd": ' + '{"a": ' * 5_000 + "1" + "}" * 5_000 + "}", '"status"', "{not json",
+    '{"cmd": "drop", "x_m": NaN}', '{"cmd": "explode"}']
+
+
+def test_device_sim_control_socket_bad_lines(tmp_path) -> None:
+    """Issue 21: every bad control line is answered ok:false, changes nothing, and the device
+    lives on (garbage_bytes 1e999 and deep nesting killed it; drop_rate 5 took effect)."""
+    import socket
+
+    from ballplate.simulated.device_sim import start_device_sim
+
+    with start_device_sim(115200, physics=False) as device:
+        faults = device.status()["faults"]
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.connect(device.control_path)
+        s.settimeout(30)
+        buf = b""
+        for line in CONTROL_LINES:
+            s.sendall(line.encode() + b"\n")
+            while b"\n" not in buf:
+                chunk = s.recv(65536)
+                assert chunk, f"the device closed the socket after {line[:60]!r}"
+                buf += chunk
+            reply, _, buf = buf.partition(b"\n")
+            assert json.loads(reply)["ok"] is False, (line[:60], reply)
+        s.close()
+        status = device.status()
+        assert status["faults"] == faults and status["counters"]["garbage_bytes"] == 0
+        assert device.process.poll() is None
+
+
+def test_telemetry_export_bad_run_folders(files, tmp_path, capsys) -> None:
+    """Issue 21: a malformed telemetry.csv or summary.json is one line, exit 2, no file."""
+    pytest.importorskip("mcap")
+    from ballplate.deploy.telemetry import TELEMETRY_COLUMNS
+    from ballplate.deploy.telemetry_export import main
+
+    header = ",".join(TELEMETRY_COLUMNS)
+    row = ",".join("1" for _ in TELEMETRY_COLUMNS)
+    cases = {"extra_field": (f"{header}\n{row}\n{row},surplus\n", None),
+             "200kB_field": (f"{header}\n{'9' * 200_000}{row[1:]}\n", None),
+             "deep_summary": (f"{header}\n{row}\n", "[" * 100_000),
+             "fifo_summary": (f"{header}\n{row}\n", "fifo")}
+    for name, (csv_text, summary) in cases.items():
+        run = tmp_path / name
+        run.mkdir()
+        (run / "telemetry.csv").write_text(csv_text)
+        if summary == "fifo":
+            os.mkfifo(run / "summary.json")
+        elif summary is not None:
+            (run / "summary.json").write_text(summary)
+        code, err = _run(main, ["export", str(run), "--mcap"], capsys)
+        _assert_clean_usage_error(code, err, name)
+        assert not (run / "telemetry.mcap").exists()
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("argv", [["default", "-o", "notes.txt"], ["default", "-o", "fifo"],
+                                  ["default", "-o", "a_folder"], ["show", "fifo"],
+                                  ["default", "-o", "garbage.onnx"]])
+def test_calibrate_refuses_what_is_not_a_calibration(argv, files, capsys) -> None:
+    """Issue 21: ``default -o notes.txt`` overwrote the notes and exited 0."""
+    from ballplate.calibration.cli import main
+
+    before = {n: files[n].read_bytes() for n in ("notes.txt", "garbage.onnx")}
+    code, err = _run(main, [str(files[a]) if a in files else a for a in argv], capsys)
+    _assert_clean_usage_error(code, err, argv)
+    assert {n: files[n].read_bytes() for n in before} == before
+    assert files["fifo"].exists() and not files["fifo"].is_file()
 
 
 @pytest.mark.parametrize("corners", [
