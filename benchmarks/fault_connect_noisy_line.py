@@ -1,10 +1,12 @@
-"""15 connect+arm tries on a line that flips a bit in 5 % of the bytes, each direction (issue 16).
+"""15 connect+arm tries on a line that flips a bit in 5 % of the bytes, each direction (issue 16;
+``--flip-rate 0.10`` for issue 21's 10 %).
 
-    python benchmarks/fault_connect_noisy_line.py
+    python benchmarks/fault_connect_noisy_line.py [--flip-rate 0.10] [--tries 15]
 """
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import sys
 import time
@@ -14,10 +16,10 @@ from ballplate.firmware_protocol.errors import ProtocolError
 from ballplate.simulated.device_sim import FaultConfig, start_device_sim
 
 
-def main(tries: int = 15) -> None:
+def main(tries: int = 15, flip_rate: float = 0.05) -> None:
     """Print how many of ``tries`` connect+arm attempts succeeded and how long they took."""
     ok, times = 0, []
-    faults = FaultConfig(flip_rate=0.05, seed=11)
+    faults = FaultConfig(flip_rate=flip_rate, seed=11)
     with start_device_sim(115200, physics=False, faults=faults) as dev:
         for _ in range(tries):
             t = time.monotonic()
@@ -33,9 +35,13 @@ def main(tries: int = 15) -> None:
                 with contextlib.suppress(ProtocolError):
                     link.close()
     times.sort()
-    print(f"{ok} of {tries} connect+arm succeeded; median {times[len(times) // 2]:.2f} s, "
-          f"max {times[-1]:.2f} s")
+    print(f"{ok} of {tries} connect+arm succeeded at {flip_rate:.0%} bit flips; median "
+          f"{times[len(times) // 2]:.2f} s, max {times[-1]:.2f} s")
 
 
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--flip-rate", type=float, default=0.05)
+    parser.add_argument("--tries", type=int, default=15)
+    args = parser.parse_args()
+    main(args.tries, args.flip_rate)

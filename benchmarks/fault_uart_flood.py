@@ -27,7 +27,7 @@ def main(seconds: float = 3.0) -> None:
         written = flood_pty(dev.device_path, seconds)
         after = rss_mib(dev.process.pid)
         try:
-            config = LinkConfig(disarm_wait_s=0, request_retries=10)
+            config = LinkConfig(disarm_wait_s=0, request_timeout_s=0.1, request_retries=10)
             with ServoLink(dev.device_path, 115200, config) as link:
                 answer = f"PING answered in {link.ping() * 1e3:.1f} ms"
         except ProtocolError as exc:

@@ -49,13 +49,19 @@ from ballplate.firmware_protocol.errors import (
 )
 from ballplate.firmware_protocol.ports import PortNotFoundError, open_serial
 
-__all__ = ["LinkConfig", "LinkStats", "ServoLink", "TelemetrySample"]
+__all__ = ["HELLO_INTERVAL_S", "LinkConfig", "LinkStats", "ServoLink", "TelemetrySample"]
 
 log = logging.getLogger(__name__)
 _U32 = 0xFFFFFFFF
 _READ_CHUNK = 65536
 _RESET_CODES = (ErrorCode.NO_HELLO, ErrorCode.STALE_BOOT_ID)
 """NAKs of ARM that mean the device reset since the host's HELLO."""
+HELLO_INTERVAL_S = (0.01, 0.03)
+"""connect() sends HELLO again after a pause drawn from this range (s) until the device answers:
+jittered, so the tries cannot stay in step with a periodic disturbance; about 50 a second, the
+control loop's rate, so a line that corrupts 10 % of its bytes (a HELLO and its reply both get
+through about one try in 30) is still answered within the handshake timeout. A HELLO and its
+reply take about 3 ms of wire time at 115200 baud."""
 
 
 def _host_us() -> int:
@@ -84,19 +90,21 @@ class LinkConfig:
     """Period of unsolicited telemetry (5..1000 ms); None keeps the device's value (20)."""
     handshake_timeout_s: float = 3.0
     """How long connect() waits for HELLO_REPLY (a real Arduino boots ~1.5 s after opening).
-    HELLO is sent again every 0.04-0.10 s (jittered) until then, so a noisy line gets about 40
-    tries (a reply to any of them counts: they share the nonce)."""
+    HELLO is sent again every 0.01-0.03 s (HELLO_INTERVAL_S, jittered) until then, so a noisy
+    line gets about 150 tries (a reply to any of them counts: they share the nonce)."""
     open_delay_s: float = 0.0
     """Wait this long after opening the port before the first HELLO: boards that reset when the
     port opens (Uno, Nano) run their bootloader first, and some bootloaders hang on early bytes
     (2.0 is safe for those)."""
-    request_timeout_s: float = 0.1
-    """How long a command waits for its reply before it is sent again (a round trip is a few
-    ms; every command is safe to repeat, and a late reply to an earlier try still counts)."""
-    request_retries: int = 40
-    """How many times a command is sent before ProtocolTimeoutError: with 5 % of the bytes
-    corrupted an ARM and its ACK get through about one try in six (0.95^35), so 40 tries all
-    fail about once in 1400 commands; on a clean line the first try answers."""
+    request_timeout_s: float = 0.02
+    """How long a command waits for its reply before it is sent again: the control loop's
+    period, as set-points are resent (a round trip is a few ms; every command is safe to repeat,
+    and a late reply to an earlier try still counts)."""
+    request_retries: int = 250
+    """How many times a command is sent before ProtocolTimeoutError (with the defaults: after
+    5 s). With 10 % of the bytes corrupted an ARM and its ACK both get through about one try in
+    50 (0.9^37), so 250 tries all fail about once in 160 commands (at 5 %: never seen); on a
+    clean line the first try answers."""
     write_timeout_s: float = 0.005
     """Longest a write may block on ports other than a plain POSIX device/pty (``socket://``,
     ``spy://``); on those a write never blocks. A set-point that does not fit is dropped."""
@@ -311,8 +319,7 @@ class ServoLink:
         while time.monotonic() < deadline:
             if time.monotonic() >= next_send:
                 self._write_frame(codec.Hello(PROTOCOL_MAJOR, PROTOCOL_MINOR, nonce))
-                # jittered, so retries cannot stay in step with a periodic disturbance
-                next_send = time.monotonic() + random.uniform(0.04, 0.10)
+                next_send = time.monotonic() + random.uniform(*HELLO_INTERVAL_S)
             for frame in self._poll_frames():
                 m = frame.message
                 if isinstance(m, codec.HelloReply) and m.nonce == nonce:
@@ -327,8 +334,9 @@ class ServoLink:
                     return m
             time.sleep(0.002)
         raise HandshakeError(
-            f"{self.port_url}: no HELLO_REPLY within {timeout_s:.1f} s (sent HELLO about every "
-            f"0.25 s; decoder drops: {dict(self._decoder.drops)}). Check the baud rate "
+            f"{self.port_url}: no HELLO_REPLY within {timeout_s:.1f} s (sent HELLO every "
+            f"{HELLO_INTERVAL_S[0]:.2f}-{HELLO_INTERVAL_S[1]:.2f} s; decoder drops: "
+            f"{dict(self._decoder.drops)}). Check the baud rate "
             f"({self.config.baudrate}), the cable and that the ballplate firmware is flashed.")
 
     def close(self) -> None:

@@ -196,10 +196,10 @@ def test_noisy_line_keeps_working(backend: str) -> None:
                          garbage_bytes=40, seed=3)
     handle = start_device_sim(physics=False, faults=faults, backend=backend)
     try:
-        # 20 tries: on a loaded machine the avr backend's extra process hop can hold an answer
-        # back past a try's 0.3 s, and 1 % losses each way cost half the tries
-        with ServoLink(handle.device_path, config=LinkConfig(watchdog_ms=CALM,
-                                                              request_retries=20)) as link:
+        # 20 tries of 0.1 s: on a loaded machine the avr backend's extra process hop can hold
+        # an answer back, and 1 % losses each way cost half the tries
+        with ServoLink(handle.device_path, config=LinkConfig(
+                watchdog_ms=CALM, request_timeout_s=0.1, request_retries=20)) as link:
             link.arm()
             samples = _stream(link, 2.0)
             # 1 % lost + 1 % flipped bytes: a 14-byte set-point and its 34-byte answer both get
