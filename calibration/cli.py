@@ -338,7 +338,7 @@ def _cmd_markers(args: argparse.Namespace) -> int:
     return 0
 
 
-def _hand_over_synthetic_frame(argv: Sequence[str]) -> int:
+def _synthetic_frame_hand_over_main(argv: Sequence[str]) -> int:
     """The old spelling of ``ballplate-render``, kept for one release: warn in one line and run
     the simulated room's command with the same arguments (calibration never imports that
     room, not even lazily; docs/architecture.md)."""
@@ -534,7 +534,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ballplate-calibrate``; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["synthetic-frame"]:
-        return _hand_over_synthetic_frame(argv[1:])
+        return _synthetic_frame_hand_over_main(argv[1:])
     args = _parser().parse_args(argv)
     if getattr(args, "command", None) == "camera":
         args.square_mm_given = args.square_mm is not None

@@ -16,7 +16,6 @@ simulated rig, so the hardware-in-the-loop demo runs without a calibration step.
 from __future__ import annotations
 
 import json
-import math
 import os
 import stat
 from dataclasses import dataclass, replace
