@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import subprocess
 import sys
 from dataclasses import dataclass, field
 
@@ -80,8 +81,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ballplate-deploy", description=__doc__.splitlines()[0])
     add_options(p, DeployConfig)
     p.add_argument("--excite", action="store_true",
-                   help="run the identification excitation (LQR with tilt steps and chirps, "
-                        "ball on the plate) instead of a policy; then ballplate-identify --out")
+                   help="deprecated: 'ballplate-identify excite' with the same options")
     p.add_argument("-v", "--verbose", action="store_true", help="log link events")
     return p
 
@@ -92,9 +92,7 @@ def _run(argv: list[str] | None) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     cfg = config_from_args(DeployConfig, args)
     if args.excite:
-        from ballplate.identify.excite import deploy_main
-
-        return deploy_main(cfg)
+        return _excite(args)
     calibration = (default_calibration() if cfg.calibration == "sim"
                    else load_calibration(cfg.calibration))
     policy = load_policy(cfg.policy, cfg.period_s)
@@ -133,6 +131,30 @@ def _run(argv: list[str] | None) -> int:
               f"recovered by the end of the run", file=sys.stderr)
         return EXIT_FAILURE
     return 0
+
+
+_EXCITE_FLAGS = ("port", "calibration", "baud", "camera", "world_state", "period_ms",
+                 "tilt_limit_deg", "out")
+"""The options ``ballplate-identify excite`` shares with this command, by ``dest``."""
+
+
+def _excite(args: argparse.Namespace) -> int:
+    """``--excite`` (deprecated): ``ballplate-identify excite`` with the options it shares, run
+    as a process of its own: identification sits a floor above deploy, which never imports it.
+    """
+    print("ballplate-deploy: deprecated: --excite is now 'ballplate-identify excite' (the same "
+          "options); --excite goes in the next release", file=sys.stderr, flush=True)
+    forwarded = ["-v"] if args.verbose else []
+    for dest in _EXCITE_FLAGS:
+        if getattr(args, dest) is not None:
+            forwarded += [f"--{dest.replace('_', '-')}", str(getattr(args, dest))]
+    child = subprocess.Popen([sys.executable, "-m", "ballplate.identify.cli", "excite",
+                              *forwarded])
+    while True:
+        try:
+            return child.wait()
+        except KeyboardInterrupt:  # the excitation got it too: it levels, disarms, then exits
+            continue
 
 
 def main(argv: list[str] | None = None) -> int:

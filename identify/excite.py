@@ -1,8 +1,9 @@
 """The identification run: a short, safe excitation of the plate with the ball on it.
 
-``ballplate-deploy --excite`` (a rig) and ``ballplate-demo --excite`` (the simulated device) run
-:func:`run_excitation`: the ordinary deploy loop (camera, tracker, estimator, supervisor, servo
-mapping, link) with :class:`ExcitationController` in the policy's place. It
+``ballplate-identify excite`` (a rig: :func:`rig_session`) and ``ballplate-demo --excite`` (the
+simulated device: :mod:`ballplate.simulated.excite`) run :func:`run_excitation`: the ordinary
+deploy loop (camera, tracker, estimator, supervisor, servo mapping, link) with
+:class:`ExcitationController` in the policy's place. It
 
 1. waits for the ball, then runs the LQR alone for ``level_check_s`` (the **plate-level
    check**): the LQR's integral action finds the tilt that holds the ball still; a plate further
@@ -24,7 +25,7 @@ servo angles sent, frame times and ages, detections, device state, round trip), 
 command, the device's reported servo outputs, and, where the plate carries ArUco markers, the
 plate tilt measured from them in that frame. ``excitation.json`` holds the settings, the ball,
 the camera's time stamps (``exposure`` or ``arrival``), the level check and how the run ended.
-``ballplate-identify RUN_DIR`` reads them (:mod:`ballplate.identify.fit`).
+``ballplate-identify fit RUN_DIR`` reads them (:mod:`ballplate.identify.fit`).
 """
 
 from __future__ import annotations
@@ -32,32 +33,37 @@ from __future__ import annotations
 import csv
 import logging
 import math
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from ballplate.atomic import write_json_atomic
+from ballplate.calibration.file import Calibration, default_calibration, load_calibration
+from ballplate.calibration.plate import detect_plate_pose_aruco
+from ballplate.calibration.tracker import BallLocator, BallMeasurement
+from ballplate.controllers import plate_state
+from ballplate.deploy.camera import Camera, open_camera
+from ballplate.deploy.link import SupervisedLink
+from ballplate.deploy.loop import Controller, CycleResult, Locator
+from ballplate.deploy.runtime import PolicySpec, load_policy
+from ballplate.deploy.session import DeploySession
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
+from ballplate.firmware_protocol.ports import resolve_port
 from ballplate.observation import GRAVITY_MPS2, plate_rotation
+from ballplate.options import ms_to_s, option
 
-if TYPE_CHECKING:
-    from ballplate.deploy.cli import DeployConfig
-    from ballplate.simulated.demo.config import DemoConfig
-
-__all__ = ["EXCITATION_COLUMNS", "ExcitationError", "ExcitationConfig",
-           "ExcitationController", "MarkerTiltLocator", "excitation_policy", "run_excitation",
-           "tilt_from_pose"]
+__all__ = ["EXCITATION_COLUMNS", "ExcitationConfig", "ExcitationController", "ExcitationError",
+           "MarkerTiltLocator", "RigExcitationConfig", "excitation_policy", "excitation_session",
+           "rig_session", "run_excitation", "tilt_from_pose"]
 
 log = logging.getLogger(__name__)
 
 EXCITATION_SCHEMA = "ballplate-excitation"
 EXCITATION_VERSION = 1
-
-DEVICE_SERVO_DEG_PER_S = 400.0
-"""The simulated device's servo speed (``DeviceSimConfig.servo_speed_deg_per_s``)."""
 
 EXCITATION_COLUMNS: tuple[str, ...] = (
     "cycle", "phase", "probe", "probe_x_rad", "probe_y_rad", "base_x_rad", "base_y_rad",
@@ -193,11 +199,9 @@ class ExcitationController:
     what the last action was for; ``failure`` is set when the run must stop.
     """
 
-    def __init__(self, lqr: Any, config: ExcitationConfig, period_s: float,
+    def __init__(self, lqr: Controller, config: ExcitationConfig, period_s: float,
                  action_bound_rad: float, tilt_limit_rad: float,
                  clock: Callable[[], float] | None = None) -> None:
-        import time
-
         self.clock = clock or time.monotonic
         self.lqr = lqr
         self.config = config
@@ -254,7 +258,7 @@ class ExcitationController:
         probe = self.probes[self._next]
         self._next += 1
         self.phase, self.probe_name, self._phase_t = probe.kind, probe.name, 0.0
-        self._current = probe
+        self._current: _Probe = probe
 
     def _probe_value(self, probe: _Probe, t: float) -> float | None:
         """The probe's tilt at ``t`` into it, or None once it is over."""
@@ -286,9 +290,6 @@ class ExcitationController:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """One cycle's action ``[Δθx, Δθy]``: the change from the current command."""
-        from ballplate.controllers import plate_state
-
-        cfg = self.config
         # Probe timing follows the clock: a late cycle must not stretch a doublet's half.
         now = self.clock()
         dt = self.period_s if self._last_clock is None else min(now - self._last_clock, 0.5)
@@ -300,52 +301,68 @@ class ExcitationController:
         current = np.asarray(obs[6:8], float)
         if self.phase == "level_check":
             self._lqr_step(obs)
-            if self._phase_t >= cfg.level_check_s / 2:
-                self._level_samples.append(self._base.copy())
-            if self._phase_t >= cfg.level_check_s:
-                level = np.mean(self._level_samples, axis=0)
-                self.level_offset_rad = (float(level[0]), float(level[1]))
-                worst = float(np.max(np.abs(level)))
-                if worst > cfg.max_level_offset_rad:
-                    self.failure = (f"the plate-level check failed: holding the ball still "
-                                    f"needs {worst:.3f} rad of tilt, more than "
-                                    f"{cfg.max_level_offset_rad} rad; level the plate "
-                                    f"(ballplate-calibrate servo --guided) and re-run --excite")
-                else:
-                    self.phase, self._phase_t = "recover", cfg.recover_min_s
+            self._level_check()
         elif self.phase == "recover":
             self._lqr_step(obs)
-            calm = r < cfg.recover_radius_m and speed < cfg.recover_speed_mps
-            self._calm_s = self._calm_s + dt if calm else 0.0
-            if (self._phase_t >= cfg.recover_min_s and self._calm_s >= 0.2) or \
-                    self._phase_t >= cfg.recover_timeout_s:
-                self._start_next()
+            self._recover(dt, r, speed)
         elif self.phase in ("doublet", "chirp"):
-            probe = self._current
             if self.phase == "chirp":
                 self._lqr_step(obs)
-            value = self._probe_value(probe, self._phase_t)
-            if value is not None and r > cfg.safe_radius_m:
-                self.probes_cut.append(probe.name)
-                log.info("probe %s cut short: ball %.3f m from the centre", probe.name, r)
-                value = None
-            if value is None:
-                self._probe[:] = 0.0
-                if probe.name not in self.probes_cut:
-                    self.probes_done.append(probe.name)
-                self.phase, self.probe_name, self._phase_t = "recover", "", 0.0
-                self._calm_s = 0.0
-            else:
-                previous = float(self._probe[probe.axis])
-                if probe.kind == "doublet" and abs(probe.amplitude_rad) <= cfg.fast_above_rad:
-                    step = cfg.ramp_radps * dt
-                    value = previous + min(max(value - previous, -step), step)
-                self._probe[:] = 0.0
-                self._probe[probe.axis] = value
+            self._play(dt, r)
         else:  # done: hold the ball until the loop stops
             self._lqr_step(obs)
         target = np.clip(self._base + self._probe, -self.tilt_limit_rad, self.tilt_limit_rad)
         return (target - current).astype(np.float32)
+
+    def _level_check(self) -> None:
+        """The plate-level check: the LQR's mean tilt over its second half, then recover."""
+        cfg = self.config
+        if self._phase_t >= cfg.level_check_s / 2:
+            self._level_samples.append(self._base.copy())
+        if self._phase_t >= cfg.level_check_s:
+            level = np.mean(self._level_samples, axis=0)
+            self.level_offset_rad = (float(level[0]), float(level[1]))
+            worst = float(np.max(np.abs(level)))
+            if worst > cfg.max_level_offset_rad:
+                self.failure = (f"the plate-level check failed: holding the ball still "
+                                f"needs {worst:.3f} rad of tilt, more than "
+                                f"{cfg.max_level_offset_rad} rad; level the plate "
+                                f"(ballplate-calibrate servo --guided) and re-run the "
+                                f"excitation")
+            else:
+                self.phase, self._phase_t = "recover", cfg.recover_min_s
+
+    def _recover(self, dt: float, r: float, speed: float) -> None:
+        """Between probes: the next one starts once the ball is calm (or after the timeout)."""
+        cfg = self.config
+        calm = r < cfg.recover_radius_m and speed < cfg.recover_speed_mps
+        self._calm_s = self._calm_s + dt if calm else 0.0
+        if (self._phase_t >= cfg.recover_min_s and self._calm_s >= 0.2) or \
+                self._phase_t >= cfg.recover_timeout_s:
+            self._start_next()
+
+    def _play(self, dt: float, r: float) -> None:
+        """The probe's part of the command this cycle; back to recover once it is over."""
+        cfg = self.config
+        probe = self._current
+        value = self._probe_value(probe, self._phase_t)
+        if value is not None and r > cfg.safe_radius_m:
+            self.probes_cut.append(probe.name)
+            log.info("probe %s cut short: ball %.3f m from the centre", probe.name, r)
+            value = None
+        if value is None:
+            self._probe[:] = 0.0
+            if probe.name not in self.probes_cut:
+                self.probes_done.append(probe.name)
+            self.phase, self.probe_name, self._phase_t = "recover", "", 0.0
+            self._calm_s = 0.0
+            return
+        previous = float(self._probe[probe.axis])
+        if probe.kind == "doublet" and abs(probe.amplitude_rad) <= cfg.fast_above_rad:
+            step = cfg.ramp_radps * dt
+            value = previous + min(max(value - previous, -step), step)
+        self._probe[:] = 0.0
+        self._probe[probe.axis] = value
 
 
 def tilt_from_pose(level_rotation: np.ndarray, measured_rotation: np.ndarray
@@ -367,17 +384,21 @@ class MarkerTiltLocator:
     log: the servos' speed, delay, gain and level then show directly, not only through the ball.
     """
 
-    def __init__(self, locator: Any, calibration: Any) -> None:
+    def __init__(self, locator: Locator, calibration: Calibration) -> None:
         self.locator = locator
         self.camera = calibration.camera
-        self.layout = calibration.plate.aruco
+        layout = calibration.plate.aruco
+        if layout is None:
+            raise ValueError("MarkerTiltLocator needs a calibration whose plate has ArUco "
+                             "markers (plate.aruco)")
+        self.layout = layout
         self.level = calibration.plate.level_pose().rotation
         self.last_tilt: tuple[float, float] | None = None
         self.last_error_px = math.nan
 
-    def locate(self, image: np.ndarray, tilt_rad: Any = None) -> Any:
-        from ballplate.calibration.plate import detect_plate_pose_aruco
-
+    def locate(self, image: np.ndarray, tilt_rad: Sequence[float] | None = None
+               ) -> BallMeasurement:
+        """The wrapped locator's measurement; ``last_tilt`` is set from the markers."""
         found = detect_plate_pose_aruco(image, self.camera, self.layout, min_markers=2)
         if found is None:
             self.last_tilt, self.last_error_px = None, math.nan
@@ -386,19 +407,17 @@ class MarkerTiltLocator:
             self.last_error_px = float(found[1])
         return self.locator.locate(image, tilt_rad)
 
-    def __getattr__(self, name: str) -> Any:
+    def __getattr__(self, name: str) -> object:
         return getattr(self.locator, name)
 
 
 def excitation_policy(period_s: float = 0.02, action_bound_rad: float = 0.25,
-                      tilt_limit_rad: float = 0.25) -> Any:
+                      tilt_limit_rad: float = 0.25) -> PolicySpec:
     """The policy spec of the excitation: the LQR's contract, a larger action bound.
 
     The bound is what the supervisor lets through per cycle; 0.25 rad per 20 ms (12.5 rad/s)
     outruns hobby servos (3-7 rad/s at the plate), so their speed limit shows in the data.
     """
-    from ballplate.deploy.runtime import load_policy
-
     spec = load_policy("lqr", period_s)
     return replace(spec, name="excite", action_bound_rad=action_bound_rad,
                    tilt_limit_rad=min(tilt_limit_rad, spec.tilt_limit_rad))
@@ -414,7 +433,7 @@ class _ExcitationLog:
         self._writer = csv.DictWriter(self._file, fieldnames=EXCITATION_COLUMNS)
         self._writer.writeheader()
 
-    def write(self, row: dict[str, Any]) -> None:
+    def write(self, row: Mapping[str, object]) -> None:
         self._writer.writerow(row)
 
     def close(self) -> None:
@@ -424,9 +443,101 @@ class _ExcitationLog:
             Path(self._partial).replace(self.path)
 
 
-def run_excitation(session: Any, config: ExcitationConfig, controller: ExcitationController,
+@dataclass
+class _RunState:
+    """What :func:`run_excitation` follows from cycle to cycle."""
+
+    seen: bool = False
+    t0: float | None = None
+    t_seen: float = 0.0
+    t_prev: float | None = None
+    failure: str | None = None
+    cycles: int = 0
+
+
+class _ExcitationRun:
+    """The per-cycle side of :func:`run_excitation`: log the row, cut probes, spot failures."""
+
+    def __init__(self, session: DeploySession, config: ExcitationConfig,
+                 controller: ExcitationController, xlog: _ExcitationLog,
+                 on_start: Callable[[], None] | None) -> None:
+        self.session = session
+        self.config = config
+        self.controller = controller
+        self.xlog = xlog
+        self.on_start = on_start
+        locator = session.loop.locator
+        self.markers = locator if isinstance(locator, MarkerTiltLocator) else None
+        self.period_s = session.policy.period_s
+        self.lost_after = session.loop.supervisor.config.ball_lost_cycles
+        self.state = _RunState()
+
+    def on_cycle(self, result: CycleResult) -> None:
+        """After each cycle of the loop."""
+        row = result.row
+        state, controller = self.state, self.controller
+        state.cycles += 1
+        if state.t0 is None:
+            state.t0 = row["t_s"]
+        self._log(row)
+        previous = state.t_prev
+        state.t_prev = row["t_s"]
+        if row.get("mode") != "active":
+            controller.interrupt(f"supervisor mode {row.get('mode')}")
+        elif previous is not None and row["t_s"] - previous > 2.5 * self.period_s:
+            controller.interrupt(f"a late cycle ({1000 * (row['t_s'] - previous):.0f} ms)")
+        if not state.seen:
+            self._wait_for_ball(row, state.t0)
+            return
+        if controller.failure:
+            state.failure = controller.failure
+        elif row.get("mode") == "level_ball_lost":
+            state.failure = (f"the ball was lost {row['t_s'] - state.t_seen:.1f} s into the "
+                             f"excitation (unseen for {self.lost_after} cycles, during "
+                             f"{controller.phase} {controller.probe_name}): put the ball back "
+                             f"near the centre and re-run the excitation")
+
+    def _wait_for_ball(self, row: Mapping[str, Any], t0: float) -> None:
+        state = self.state
+        if row.get("ball_found") == 1:
+            state.seen, state.t_seen = True, row["t_s"]
+            if self.on_start is not None:
+                self.on_start()
+        elif row["t_s"] - t0 > self.config.wait_for_ball_s:
+            state.failure = (f"no ball seen within {self.config.wait_for_ball_s:.0f} s: put "
+                             f"the ball near the centre of the plate (check the camera and the "
+                             f"colour calibration) and re-run the excitation")
+
+    def _log(self, row: Mapping[str, Any]) -> None:
+        """One row of ``excitation.csv``."""
+        controller = self.controller
+        sample = self.session.link.read()
+        markers = self.markers
+        tilt = (markers.last_tilt if markers is not None
+                and row.get("frame_index") not in (None, "") else None)
+        probe = controller.probe_rad
+        base = controller.base_rad
+        self.xlog.write({
+            "cycle": row["cycle"], "phase": controller.phase if self.state.seen else "wait",
+            "probe": controller.probe_name, "probe_x_rad": probe[0], "probe_y_rad": probe[1],
+            "base_x_rad": base[0], "base_y_rad": base[1],
+            "device_servo1_deg": sample.servo_deg[0] if sample is not None else "",
+            "device_servo2_deg": sample.servo_deg[1] if sample is not None else "",
+            "device_received_s": sample.received_s if sample is not None else "",
+            "marker_tilt_x_rad": tilt[0] if tilt is not None else "",
+            "marker_tilt_y_rad": tilt[1] if tilt is not None else "",
+            "marker_reprojection_px": markers.last_error_px
+            if tilt is not None and markers is not None else ""})
+
+    def should_stop(self) -> bool:
+        """The loop's stop condition: a failure, or every probe played."""
+        return self.state.failure is not None or self.controller.finished
+
+
+def run_excitation(session: DeploySession, config: ExcitationConfig,
+                   controller: ExcitationController,
                    on_start: Callable[[], None] | None = None,
-                   extra: dict[str, Any] | None = None) -> dict[str, Any]:
+                   extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Run the excitation on an open :class:`ballplate.deploy.session.DeploySession`.
 
     ``session.loop.controller`` must be ``controller``. ``on_start`` is called once the
@@ -439,112 +550,66 @@ def run_excitation(session: Any, config: ExcitationConfig, controller: Excitatio
     """
     out = Path(session.out_dir)
     xlog = _ExcitationLog(out / "excitation.csv")
-    locator = session.loop.locator
-    state: dict[str, Any] = {"seen": False, "t0": None, "failure": None, "t_seen": None,
-                             "cycles": 0}
-    period = session.policy.period_s
-    lost_after = session.loop.supervisor.config.ball_lost_cycles
-
-    def on_cycle(result: Any) -> None:
-        row = result.row
-        state["cycles"] += 1
-        if state["t0"] is None:
-            state["t0"] = row["t_s"]
-        sample = session.link.read()
-        tilt = getattr(locator, "last_tilt", None) if row.get("frame_index") not in (
-            None, "") else None
-        probe = controller.probe_rad
-        base = controller.base_rad
-        xlog.write({
-            "cycle": row["cycle"], "phase": controller.phase if state["seen"] else "wait",
-            "probe": controller.probe_name, "probe_x_rad": probe[0], "probe_y_rad": probe[1],
-            "base_x_rad": base[0], "base_y_rad": base[1],
-            "device_servo1_deg": sample.servo_deg[0] if sample is not None else "",
-            "device_servo2_deg": sample.servo_deg[1] if sample is not None else "",
-            "device_received_s": sample.received_s if sample is not None else "",
-            "marker_tilt_x_rad": tilt[0] if tilt is not None else "",
-            "marker_tilt_y_rad": tilt[1] if tilt is not None else "",
-            "marker_reprojection_px": getattr(locator, "last_error_px", "")
-            if tilt is not None else ""})
-        previous = state.get("t_prev")
-        state["t_prev"] = row["t_s"]
-        if row.get("mode") != "active":
-            controller.interrupt(f"supervisor mode {row.get('mode')}")
-        elif previous is not None and row["t_s"] - previous > 2.5 * period:
-            controller.interrupt(f"a late cycle ({1000 * (row['t_s'] - previous):.0f} ms)")
-        if not state["seen"]:
-            if row.get("ball_found") == 1:
-                state["seen"], state["t_seen"] = True, row["t_s"]
-                if on_start is not None:
-                    on_start()
-            elif row["t_s"] - state["t0"] > config.wait_for_ball_s:
-                state["failure"] = (f"no ball seen within {config.wait_for_ball_s:.0f} s: put "
-                                    f"the ball near the centre of the plate (check the camera "
-                                    f"and the colour calibration) and re-run --excite")
-            return
-        if controller.failure:
-            state["failure"] = controller.failure
-        elif row.get("mode") == "level_ball_lost":
-            state["failure"] = (f"the ball was lost {row['t_s'] - state['t_seen']:.1f} s into "
-                                f"the excitation (unseen for {lost_after} cycles, during "
-                                f"{controller.phase} {controller.probe_name}): put the ball "
-                                f"back near the centre and re-run --excite")
-
-    def should_stop() -> bool:
-        return state["failure"] is not None or controller.finished
-
+    run = _ExcitationRun(session, config, controller, xlog, on_start)
     session.loop.reset_episode()
     try:
-        session.run(None, should_stop, on_cycle)
+        session.run(None, run.should_stop, run.on_cycle)
     finally:
         xlog.close()
+    meta = _record(session, config, controller, run, extra)
+    write_json_atomic(out / "excitation.json", meta)
+    if run.state.failure is not None:
+        raise ExcitationError(run.state.failure)
+    return meta
+
+
+def _record(session: DeploySession, config: ExcitationConfig, controller: ExcitationController,
+            run: _ExcitationRun, extra: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The content of ``excitation.json``."""
     plate = session.calibration.plate
+    state = run.state
     # A synthetic frame carries its exposure time; a real camera's the time it arrived.
     stamps = "exposure" if session.camera.stamps_exposure else "arrival"
-    extra = dict(extra or {})
-    meta = {
+    return {
         "schema": EXCITATION_SCHEMA, "schema_version": EXCITATION_VERSION,
-        "completed": state["failure"] is None and controller.finished,
-        "failure": state["failure"],
+        "completed": state.failure is None and controller.finished,
+        "failure": state.failure,
         "config": config.to_dict(),
-        "period_s": period,
+        "period_s": run.period_s,
         "action_bound_rad": controller.action_bound_rad,
         "tilt_limit_rad": controller.tilt_limit_rad,
         "ball_radius_m": plate.ball_radius_m,
         "plate_half_size_m": plate.plate_half_size_m,
         "rolling_factor": session.policy.rolling_factor,
         "frame_stamps": stamps,
-        "markers": isinstance(locator, MarkerTiltLocator),
-        "command_slew_deg_per_s": getattr(getattr(session.link, "config", None),
-                                          "slew_limit_deg_per_s", None),
+        "markers": run.markers is not None,
+        "command_slew_deg_per_s": session.link.config.slew_limit_deg_per_s,
         "level_offset_rad": (list(controller.level_offset_rad)
                              if controller.level_offset_rad is not None else None),
         "probes_done": controller.probes_done,
         "probes_cut": controller.probes_cut,
-        "cycles": state["cycles"],
-        **extra,
+        "cycles": state.cycles,
+        **dict(extra or {}),
     }
-    write_json_atomic(out / "excitation.json", meta)
-    if state["failure"] is not None:
-        raise ExcitationError(state["failure"])
-    return meta
 
 
-# ------------------------------------------------------------------------ the two commands
-def _session(calibration: Any, camera: Any, link: Any, out_dir: str | Path, period_s: float,
-             config: ExcitationConfig, tilt_limit_rad: float | None = None,
-             truth: Callable[[], tuple[float, float] | None] | None = None
-             ) -> tuple[Any, ExcitationController]:
-    """A deploy session whose controller is the excitation (markers measured where present)."""
-    from ballplate.calibration.tracker import BallLocator
-    from ballplate.deploy.session import DeploySession
+# ------------------------------------------------------------------------ sessions
+def excitation_session(calibration: Calibration, camera: Camera, link: SupervisedLink,
+                       out_dir: str | Path, period_s: float, config: ExcitationConfig,
+                       tilt_limit_rad: float | None = None,
+                       truth: Callable[[], tuple[float, float] | None] | None = None
+                       ) -> tuple[DeploySession, ExcitationController]:
+    """A deploy session whose controller is the excitation (markers measured where present).
 
+    Raises:
+        OutputPathError: ``out_dir`` cannot be written.
+    """
     policy = excitation_policy(period_s, tilt_limit_rad=tilt_limit_rad or 0.25)
     controller = ExcitationController(policy.controller, replace(
         config, rolling_factor=policy.rolling_factor), policy.period_s,
         policy.action_bound_rad, policy.tilt_limit_rad)
     policy = replace(policy, controller=controller)
-    locator: Any = BallLocator(calibration)
+    locator: Locator = BallLocator(calibration)
     aruco = calibration.plate.aruco
     if aruco is not None and len(aruco.markers) >= 2:
         locator = MarkerTiltLocator(locator, calibration)
@@ -553,241 +618,51 @@ def _session(calibration: Any, camera: Any, link: Any, out_dir: str | Path, peri
     return session, controller
 
 
-def device_truth(overrides: dict[str, Any] | None, preset: str = "rig") -> Any:
-    """Episode parameters for the simulated device: the preset's centre, with ``overrides``.
+@dataclass(frozen=True)
+class RigExcitationConfig:
+    """What ``ballplate-identify excite`` runs on a rig: the one declaration of its options."""
 
-    ``overrides`` holds any subset of the keys of an episode's ``info["params"]``
-    (:class:`ballplate.sim.randomization.EpisodeParams`); unknown keys raise ValueError.
-    """
-    from ballplate.sim.presets import make_config
-    from ballplate.sim.randomization import sample_episode_params
-
-    config = make_config(preset)
-    centre = sample_episode_params(np.random.default_rng(0), config.randomization.fixed(),
-                                   config.physics)
-    return centre.with_overrides(dict(overrides or {}))
-
-
-def load_truth_file(path: str | Path) -> dict[str, Any]:
-    """Read a ``--device-physics`` file: a JSON object of episode parameters.
-
-    Raises:
-        ValueError: the file is missing, not JSON, or not an object of known keys.
-    """
-    import json
-
-    try:
-        raw = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ValueError(f"--device-physics {path}: cannot read it ({exc.strerror})") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"--device-physics {path}: not JSON ({exc.msg} at line "
-                         f"{exc.lineno}); give a JSON object of episode parameters") from None
-    if isinstance(raw, dict) and isinstance(raw.get("physics"), dict):
-        raw = raw["physics"]  # a fitted.json works too
-    if not isinstance(raw, dict):
-        raise ValueError(f"--device-physics {path}: expected a JSON object of episode "
-                         f"parameters (the keys of info['params'])")
-    try:
-        device_truth(raw)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"--device-physics {path}: {exc}") from None
-    return raw
+    port: str = field(metadata=option("--port"))
+    """pyserial URL of the device: /dev/ttyUSB0, a pty path, socket://, spy://, or 'auto' (the one
+    Arduino/USB-serial board plugged in; see ballplate-ports)."""
+    calibration: str = field(metadata=option("--calibration"))
+    """Calibration JSON of this rig (ballplate-calibrate), or 'sim' for the simulated rig's (only
+    right for the simulated device)."""
+    baudrate: int = field(default=DEFAULT_BAUDRATE,
+                          metadata=option("--baud", lo=50, hi=4_000_000))
+    """Serial line speed (the firmware's default)."""
+    camera: str = field(default="0", metadata=option("--camera"))
+    """Camera device index, a URL/path for OpenCV, or a plugged-in source: 'sim' (synthetic frames
+    of the simulated device's world state)."""
+    world_state: str | None = field(default=None, metadata=option("--world-state"))
+    """World-state file of the simulated device (--camera sim)."""
+    period_s: float | None = field(default=None, metadata=option(
+        "--period-ms", lo=1.0, hi=1000.0, unit="ms", from_flag=ms_to_s))
+    """Control period (unset: 20 ms)."""
+    tilt_limit_rad: float | None = field(default=None, metadata=option(
+        "--tilt-limit-deg", lo=0.0, hi=45.0, lo_open=True, unit="degrees",
+        from_flag=math.radians))
+    """A tilt limit tighter than the excitation's 0.25 rad (smaller probes)."""
+    out_dir: str = field(default="runs/excite", metadata=option("--out"))
+    """Run folder: telemetry.csv, excitation.csv, excitation.json (then: ballplate-identify fit
+    OUT)."""
 
 
-class DelayedWorld:
-    """The simulated device's world state as a camera with latency ``latency_s`` sees it.
-
-    A thread samples the world-state file every millisecond; a call returns the state nearest
-    to ``latency_s`` old (the device publishes one per physics step, about 4 ms apart). The
-    synthetic camera's own latency samples the states only when a frame is asked for, once a
-    control cycle, which adds up to a cycle to the latency.
-    """
-
-    def __init__(self, read: Callable[[], Any], latency_s: float, clock: Callable[[], float]
-                 | None = None, history_s: float = 2.0) -> None:
-        import threading
-        import time
-        from collections import deque
-
-        self._read = read
-        self.latency_s = float(latency_s)
-        self._clock = clock or time.monotonic
-        self._history: deque[tuple[float, Any]] = deque(maxlen=int(history_s * 1000) + 10)
-        self._lock = threading.Lock()
-        self._running = True
-        self.latest: Any = None
-        self._thread = threading.Thread(target=self._poll, name="delayed-world", daemon=True)
-        self._thread.start()
-
-    def _poll(self) -> None:
-        import time
-
-        last_t = None
-        while self._running:
-            state = self._read()
-            if state is not None and state.t_s != last_t:
-                last_t = state.t_s
-                with self._lock:
-                    self._history.append((float(state.t_s), state))
-                    self.latest = state
-            time.sleep(0.001)
-
-    def __call__(self) -> Any:
-        cutoff = self._clock() - self.latency_s
-        with self._lock:
-            newer = None
-            for t, state in reversed(self._history):
-                if t <= cutoff:
-                    if newer is not None and newer[0] - cutoff < cutoff - t:
-                        return newer[1]
-                    return state
-                newer = (t, state)
-        return None
-
-    def close(self) -> None:
-        """Stop the sampling thread."""
-        self._running = False
-        self._thread.join(timeout=1.0)
-
-
-def demo_excitation(out_dir: str | Path, truth: dict[str, Any] | None = None,
-                    config: ExcitationConfig | None = None, period_s: float = 0.02,
-                    baudrate: int = DEFAULT_BAUDRATE, watchdog_ms: int = 250) -> dict[str, Any]:
-    """The excitation on the simulated device whose plate has the physics ``truth``.
-
-    ``truth``: any subset of an episode's parameters (the rest: the ``rig`` preset's centre).
-    The device gets the ball, contact, servo speed, mount offset and linkage gain and trim;
-    the synthetic camera the frame rate (``camera_hz``) and latency
-    (``observation_latency_s``); the serial line ``action_delay_s`` as extra one-way latency.
-    The camera's noise and dropouts are the tracker's own on the rendered frames. The device's
-    parameters are written to ``device_truth.json`` beside the run (``ballplate-identify`` does
-    not read it). Returns ``excitation.json``'s content.
+def rig_session(cfg: RigExcitationConfig, config: ExcitationConfig
+                ) -> tuple[DeploySession, ExcitationController]:
+    """The excitation's session on a rig: its calibration, camera, port and run folder.
 
     Raises:
-        ExcitationError: as :func:`run_excitation`.
+        CalibrationError: the calibration file is missing or invalid.
+        PortNotFoundError: ``--port auto`` found no board (or several).
+        CameraError: a plugged-in camera source cannot be loaded.
+        OutputPathError: the run folder cannot be written.
+        ValueError: an option the parts refuse.
     """
-    import tempfile
-
-    from ballplate.calibration.file import default_calibration
-    from ballplate.deploy.link import SupervisedLink
-    from ballplate.firmware_protocol.client import LinkConfig
-    from ballplate.sim.presets import make_config
-    from ballplate.simulated.camera import SyntheticCamera
-    from ballplate.simulated.device_sim import FaultConfig, start_device_sim
-    from ballplate.simulated.world_state import WorldStateReader
-
-    config = config or ExcitationConfig()
-    params = device_truth(truth)
-    nominal = make_config("rig").physics
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "device_truth.json", {"physics": params.to_dict(),
-                                                  "given": sorted(truth or {})})
-    calibration = default_calibration()
-    tmp = tempfile.TemporaryDirectory(prefix="ballplate-excite-")
-    world_path = str(Path(tmp.name) / "world.bin")
-    device = start_device_sim(baudrate, world_state_path=world_path,
-                              faults=FaultConfig(latency_ms=1000.0 * params.action_delay_s))
-    closers: list[Callable[[], None]] = []
-    try:
-        world = DelayedWorld(WorldStateReader(world_path).read, params.observation_latency_s)
-        closers.append(world.close)
-
-        def true_xy() -> tuple[float, float] | None:
-            s = world.latest
-            if s is None or not s.ball_visible:
-                return None
-            p = plate_rotation(*s.tilt_rad).T @ np.asarray(s.ball_position_world_m, float)
-            return float(p[0]), float(p[1])
-
-        camera = SyntheticCamera(calibration, world, fps=params.camera_hz)
-        link = SupervisedLink(device.device_path, baudrate,
-                              LinkConfig(watchdog_ms=watchdog_ms, rearm_after_failsafe=True))
-        session, controller = _session(calibration, camera, link, out, period_s, config,
-                                       truth=true_xy)
-        with session:
-            device.drop_ball(0.0, 0.0, 0.0, 0.0, 0.0, hold=True,
-                             physics=params.physics(nominal).to_dict(),
-                             servo_gain=params.servo_gain,
-                             servo_offset_rad=params.servo_offset_rad)
-            # The device's own servos (400 deg/s) slew behind the firmware's limit.
-            slew = min(link.config.slew_limit_deg_per_s, DEVICE_SERVO_DEG_PER_S)
-            return run_excitation(session, config, controller, on_start=device.release_ball,
-                                  extra={"device": "simulated", "command_slew_deg_per_s": slew})
-    finally:
-        for close in closers:
-            close()
-        device.stop()
-        tmp.cleanup()
-
-
-def deploy_main(cfg: DeployConfig) -> int:
-    """``ballplate-deploy --excite``: the excitation on a rig; returns the exit status."""
-    import sys
-
-    from ballplate.calibration.errors import CalibrationError
-    from ballplate.calibration.file import default_calibration, load_calibration
-    from ballplate.deploy.camera import CameraError
-    from ballplate.deploy.link import SupervisedLink
-    from ballplate.deploy.policy import PolicyError
-    from ballplate.deploy.runtime import make_camera
-    from ballplate.firmware_protocol.errors import ProtocolError
-    from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
-
-    try:
-        calibration = (default_calibration() if cfg.calibration == "sim"
-                       else load_calibration(cfg.calibration))
-        period = 0.02 if cfg.period_s is None else cfg.period_s
-        camera = make_camera(cfg.camera, calibration, cfg.world_state)
-        link = SupervisedLink(resolve_port(cfg.port), cfg.baudrate)
-        config = ExcitationConfig()
-        session, controller = _session(calibration, camera, link, cfg.out_dir, period, config,
-                                       tilt_limit_rad=cfg.tilt_limit_rad)
-    except (CalibrationError, PolicyError, CameraError, PortNotFoundError, ValueError) as exc:
-        print(f"ballplate-deploy: error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        with session:
-            print(f"ballplate-deploy: excitation on {cfg.port}: put the ball near the centre "
-                  f"of the plate; Ctrl-C to stop", file=sys.stderr)
-            run_excitation(session, config, controller, extra={"device": cfg.port})
-    except ExcitationError as exc:
-        print(f"ballplate-deploy: excitation aborted: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("ballplate-deploy: excitation stopped: levelling and disarming", file=sys.stderr)
-        return 1
-    except (ProtocolError, CameraError) as exc:
-        print(f"ballplate-deploy: {exc}", file=sys.stderr)
-        return 1
-    print(f"ballplate-deploy: excitation done; identify with: ballplate-identify {cfg.out_dir} "
-          f"-o fitted.json")
-    return 0
-
-
-def demo_main(cfg: DemoConfig, *, excite: bool, device_physics: str | None = None,
-              quick: bool = False) -> int:
-    """``ballplate-demo --excite [--device-physics truth.json] [--excite-quick]``: the
-    excitation on the simulated device, into ``cfg.out_dir`` at ``cfg.period_s``; returns the
-    exit status."""
-    import sys
-
-    if not excite:
-        print("ballplate-demo: --device-physics needs --excite", file=sys.stderr)
-        return 2
-    try:
-        truth = load_truth_file(device_physics) if device_physics else None
-        period = 0.02 if cfg.period_s is None else cfg.period_s
-        config = ExcitationConfig.quick() if quick else ExcitationConfig()
-        meta = demo_excitation(cfg.out_dir, truth, config, period_s=period)
-    except ValueError as exc:
-        print(f"ballplate-demo: {exc}", file=sys.stderr)
-        return 2
-    except ExcitationError as exc:
-        print(f"ballplate-demo: excitation aborted: {exc}", file=sys.stderr)
-        return 1
-    print(f"ballplate-demo: excitation done ({meta['cycles']} cycles, "
-          f"{len(meta['probes_done'])} probes, {len(meta['probes_cut'])} cut short); "
-          f"identify with: ballplate-identify {cfg.out_dir} -o fitted.json")
-    return 0
+    calibration = (default_calibration() if cfg.calibration == "sim"
+                   else load_calibration(cfg.calibration))
+    period = 0.02 if cfg.period_s is None else cfg.period_s
+    camera = open_camera(cfg.camera, calibration, {"world_state": cfg.world_state})
+    link = SupervisedLink(resolve_port(cfg.port), cfg.baudrate)
+    return excitation_session(calibration, camera, link, cfg.out_dir, period, config,
+                              tilt_limit_rad=cfg.tilt_limit_rad)

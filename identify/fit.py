@@ -1,6 +1,6 @@
 """``ballplate-identify``: the simulator's parameters of one plate, fitted to its telemetry.
 
-Reads the run folder of an excitation (``ballplate-deploy --excite`` or ``ballplate-demo
+Reads the run folder of an excitation (``ballplate-identify excite`` or ``ballplate-demo
 --excite``: ``telemetry.csv``, ``excitation.csv``, ``excitation.json``) and fits a model of the
 plate whose equations are those of the simulator (:mod:`ballplate.sim.physics`), in numpy, with
 no PyBullet:
@@ -37,22 +37,23 @@ when it is installed.
 
 from __future__ import annotations
 
-import argparse
+import csv
 import json
 import logging
 import math
-import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ballplate.atomic import save_figure_atomic, write_json_atomic
+from ballplate.atomic import save_figure_atomic
+from ballplate.deploy.telemetry import load_telemetry
 from ballplate.observation import GRAVITY_MPS2
 
-__all__ = ["FIT_SCHEMA", "IdentificationError", "RunData", "fit_run", "load_run", "main",
-           "servo_response"]
+__all__ = ["FIT_SCHEMA", "IdentificationError", "RunData", "fit_run", "fitted_document",
+           "load_run", "plot_fit", "servo_response"]
 
 log = logging.getLogger(__name__)
 
@@ -132,14 +133,16 @@ class RunData:
 
 
 def _csv_columns(path: Path, required: tuple[str, ...], what: str) -> dict[str, np.ndarray]:
-    from ballplate.deploy.telemetry import load_telemetry
-
     try:
         cols = load_telemetry(path)
     except OSError as exc:
         raise IdentificationError(f"cannot read {path} ({exc.strerror}): re-run the "
                                   f"excitation") from None
-    except (ValueError, KeyError, UnicodeDecodeError) as exc:
+    except csv.Error as exc:  # a field beyond the csv module's limit (128 kB), a stray NUL
+        raise IdentificationError(f"{path} is not a readable CSV ({exc}): the file is "
+                                  f"damaged; re-run the excitation") from None
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
+        # TypeError: a row with more fields than the header (csv files them under None)
         raise IdentificationError(f"{path} is not a readable CSV ({exc}): re-run the "
                                   f"excitation") from None
     missing = [c for c in required if c not in cols]
@@ -157,6 +160,70 @@ def _number(cols: dict[str, np.ndarray], name: str) -> np.ndarray:
     return values.astype(float)
 
 
+META_NUMBERS = ("tilt_limit_rad", "rolling_factor", "command_slew_deg_per_s")
+"""Numbers of ``excitation.json`` the fit reads (each may be absent; the slew also null)."""
+
+
+def _read_meta(meta_path: Path) -> dict[str, Any]:
+    """``excitation.json`` of a completed excitation, its numbers checked.
+
+    Raises:
+        IdentificationError: not readable JSON, not an excitation record, a number that is not
+            one, or the run did not complete.
+    """
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise IdentificationError(f"{meta_path} is not readable JSON ({exc}): re-run the "
+                                  f"excitation") from None
+    except RecursionError:
+        raise IdentificationError(f"{meta_path} is nested too deeply to be an excitation "
+                                  f"record: re-run the excitation") from None
+    except ValueError:  # an integer of more digits than Python converts (4300)
+        raise IdentificationError(f"{meta_path} holds a number too long to read: it is not an "
+                                  f"excitation record; re-run the excitation") from None
+    if not isinstance(meta, dict) or meta.get("schema") != "ballplate-excitation":
+        raise IdentificationError(f"{meta_path} is not an excitation record: re-run the "
+                                  f"excitation")
+    for key in META_NUMBERS:
+        value = meta.get(key)
+        if value is None and (key not in meta or key == "command_slew_deg_per_s"):
+            continue
+        least_ok = 0.0 if key == "command_slew_deg_per_s" else math.nextafter(0.0, 1.0)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                math.isfinite(value) and value >= least_ok):
+            raise IdentificationError(f"{meta_path}: {key} must be a positive number, got "
+                                      f"{str(value)[:40]!r}: the file is damaged; re-run the "
+                                      f"excitation")
+    if not meta.get("completed"):
+        reason = meta.get("failure") or "it stopped early"
+        raise IdentificationError(f"the excitation did not complete: {str(reason)[:300]}")
+    return meta
+
+
+def _run_files(run: Path) -> tuple[Path, Path, Path]:
+    """``telemetry.csv``, ``excitation.csv`` and ``excitation.json`` of a run folder.
+
+    Raises:
+        IdentificationError: not a folder, or one of them is missing.
+    """
+    if not run.is_dir():
+        raise IdentificationError(f"{run} is not a folder: give the --out folder of "
+                                  f"ballplate-identify excite (or ballplate-demo --excite)")
+    tel_path, exc_path, meta_path = (run / "telemetry.csv", run / "excitation.csv",
+                                     run / "excitation.json")
+    if not tel_path.exists():
+        partial = " (only telemetry.csv.partial: the run crashed)" if (
+            run / "telemetry.csv.partial").exists() else ""
+        raise IdentificationError(f"{run} holds no telemetry.csv{partial}: run "
+                                  f"ballplate-identify excite --out {run} first")
+    if not meta_path.exists() or not exc_path.exists():
+        raise IdentificationError(f"{run} holds no excitation (excitation.json and "
+                                  f"excitation.csv missing): this is not an identification "
+                                  f"run; record one with ballplate-identify excite")
+    return tel_path, exc_path, meta_path
+
+
 def load_run(run_dir: str | Path) -> RunData:
     """Read and check an excitation run folder.
 
@@ -164,32 +231,8 @@ def load_run(run_dir: str | Path) -> RunData:
         IdentificationError: files missing or damaged, wrong columns, the run aborted (ball
             lost), too short, or no excitation in the commands; the message says what to redo.
     """
-    run = Path(run_dir)
-    if not run.is_dir():
-        raise IdentificationError(f"{run} is not a folder: give the --out folder of "
-                                  f"ballplate-deploy --excite (or ballplate-demo --excite)")
-    tel_path, exc_path, meta_path = (run / "telemetry.csv", run / "excitation.csv",
-                                     run / "excitation.json")
-    if not tel_path.exists():
-        partial = " (only telemetry.csv.partial: the run crashed)" if (
-            run / "telemetry.csv.partial").exists() else ""
-        raise IdentificationError(f"{run} holds no telemetry.csv{partial}: run "
-                                  f"ballplate-deploy --excite --out {run} first")
-    if not meta_path.exists() or not exc_path.exists():
-        raise IdentificationError(f"{run} holds no excitation (excitation.json and "
-                                  f"excitation.csv missing): this is not an identification "
-                                  f"run; record one with ballplate-deploy --excite")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise IdentificationError(f"{meta_path} is not readable JSON ({exc}): re-run the "
-                                  f"excitation") from None
-    if not isinstance(meta, dict) or meta.get("schema") != "ballplate-excitation":
-        raise IdentificationError(f"{meta_path} is not an excitation record: re-run the "
-                                  f"excitation")
-    if not meta.get("completed"):
-        reason = meta.get("failure") or "it stopped early"
-        raise IdentificationError(f"the excitation did not complete: {reason}")
+    tel_path, exc_path, meta_path = _run_files(Path(run_dir))
+    meta = _read_meta(meta_path)
     tel = _csv_columns(tel_path, REQUIRED_TELEMETRY, "the telemetry of ballplate-deploy")
     exc = _csv_columns(exc_path, REQUIRED_EXCITATION, "the log of an excitation")
     cycle = _number(tel, "cycle")
@@ -198,7 +241,7 @@ def load_run(run_dir: str | Path) -> RunData:
                                   f"re-run the excitation and let it finish")
     xcycle = _number(exc, "cycle")
     order = {int(c): i for i, c in enumerate(xcycle) if math.isfinite(c)}
-    rows = np.array([order.get(int(c), -1) for c in cycle])
+    rows = np.array([order.get(int(c), -1) if math.isfinite(c) else -1 for c in cycle])
     if np.mean(rows >= 0) < 0.9:
         raise IdentificationError("telemetry.csv and excitation.csv do not belong to the same "
                                   "run (cycles do not match): re-run the excitation")
@@ -207,7 +250,17 @@ def load_run(run_dir: str | Path) -> RunData:
     lost = np.flatnonzero((modes == "level_ball_lost") & (phase != "wait"))
     if lost.size:
         raise IdentificationError(f"the ball was lost during the excitation (cycle "
-                                  f"{int(cycle[lost[0]])}): put it back and re-run --excite")
+                                  f"{int(cycle[lost[0]])}): put it back and re-run the "
+                                  f"excitation")
+    data = _run_data(tel, exc, rows, phase, meta)
+    _check_excitation(data)
+    return data
+
+
+def _run_data(tel: dict[str, np.ndarray], exc: dict[str, np.ndarray], rows: np.ndarray,
+              phase: np.ndarray, meta: dict[str, Any]) -> RunData:
+    """The fit's view of a run: telemetry rows joined with the excitation log's (``rows``)."""
+    n = rows.size
     t = _number(tel, "t_s")
     stage = sum(_number(tel, f"{s}_ms") for s in ("capture", "track", "estimate", "infer",
                                                  "send")) / 1000.0
@@ -224,31 +277,39 @@ def load_run(run_dir: str | Path) -> RunData:
     ball = np.column_stack([_number(tel, "u_m"), _number(tel, "v_m")])
     ball[~found] = np.nan
     previous = np.vstack([tilt[:1], tilt[:-1]])
-    marker = np.full((cycle.size, 2), np.nan)
+    marker = np.full((n, 2), np.nan)
     ok = rows >= 0
     marker[ok, 0] = _number(exc, "marker_tilt_x_rad")[rows[ok]]
     marker[ok, 1] = _number(exc, "marker_tilt_y_rad")[rows[ok]]
-    device = np.full((cycle.size, 2), np.nan)
+    device = np.full((n, 2), np.nan)
     device[ok, 0] = _number(exc, "device_servo1_deg")[rows[ok]]
     device[ok, 1] = _number(exc, "device_servo2_deg")[rows[ok]]
     capture = _number(tel, "capture_ms") / 1000.0
     rtt = _number(tel, "rtt_ms") / 1000.0
-    data = RunData(cmd_t, cmd, frame_t[new], age[new], capture[new], index[new], ball[new],
+    return RunData(cmd_t, cmd, frame_t[new], age[new], capture[new], index[new], ball[new],
                    previous[new], marker[new], rtt[np.isfinite(rtt)],
                    float(meta.get("tilt_limit_rad", 0.25)), sent[use], device[use], meta)
+
+
+def _check_excitation(data: RunData) -> None:
+    """A run long enough, and excited enough, to fit.
+
+    Raises:
+        IdentificationError: too short, or no excitation in the commands.
+    """
     tracked = np.all(np.isfinite(data.ball), axis=1)
     span = float(np.ptp(data.frame_t[tracked])) if tracked.sum() > 1 else 0.0
     if span < MIN_TRACKED_S or tracked.sum() < 20 * MIN_TRACKED_S:
         raise IdentificationError(f"too short: the ball was tracked in {int(tracked.sum())} "
                                   f"frames over {span:.1f} s, at least {MIN_TRACKED_S:.0f} s "
-                                  f"are needed; re-run --excite and let it finish")
+                                  f"are needed; re-run the excitation and let it finish")
+    cmd = data.cmd
     spread = np.std(cmd, axis=0) if cmd.size else np.zeros(2)
     if cmd.shape[0] < 10 or np.min(spread) < MIN_TILT_STD_RAD:
         raise IdentificationError(f"no excitation: the commanded tilt varies by only "
                                   f"{np.min(spread):.4f} rad (std) on one axis, at least "
-                                  f"{MIN_TILT_STD_RAD} rad is needed; re-run --excite (was a "
-                                  f"policy run given, or the probes cut short?)")
-    return data
+                                  f"{MIN_TILT_STD_RAD} rad is needed; re-run the excitation "
+                                  f"(was a policy run given, or the probes cut short?)")
 
 
 # ----------------------------------------------------------------------------- the model
@@ -287,8 +348,8 @@ def servo_response(grid_t: np.ndarray, cmd_t: np.ndarray, cmd: np.ndarray, gain:
     return np.asarray(out)
 
 
-def _lm(residual: Any, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: np.ndarray,
-        iterations: int = 40) -> tuple[np.ndarray, float]:
+def _lm(residual: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, lo: np.ndarray,
+        hi: np.ndarray, steps: np.ndarray, iterations: int = 40) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt with forward differences and box bounds (few parameters)."""
     x = np.clip(np.asarray(x0, float), lo, hi)
     r = residual(x)
@@ -649,7 +710,7 @@ class _Estimate:
     ball_only: bool
     shifts: np.ndarray | None = None  # (2, n commands): per-probe delay shifts
 
-    def values(self, k_nominal: float) -> dict[str, Any]:
+    def values(self, k_nominal: float) -> Quantities:
         """The derived quantities, per tilt axis where they are per axis."""
         eff_gain, eff_off, k, crr = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
         for axis, fit in zip(AXES, self.ball, strict=True):
@@ -725,10 +786,10 @@ def _gentle(setup: _Setup, theta: np.ndarray, segments: list[np.ndarray],
     return out if len(out) >= min_segments else segments
 
 
-def _jackknife(values: list[dict[str, Any]]) -> dict[str, Any]:
+def _jackknife(values: list[Quantities]) -> Quantities:
     """Jackknife standard errors of every (possibly per-axis) value."""
     n = len(values)
-    out: dict[str, Any] = {}
+    out: Quantities = {}
     for key in values[0]:
         arr = np.array([np.asarray(v[key], float) for v in values])
         out[key] = (np.sqrt((n - 1) / n * np.sum((arr - arr.mean(axis=0)) ** 2, axis=0))
@@ -736,12 +797,46 @@ def _jackknife(values: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def fit_run(data: RunData, blocks: int = 10, progress: bool = False) -> dict[str, Any]:
-    """Fit the plate to one run; returns the estimates, their errors, the score and warnings."""
+Quantities = dict[str, Any]
+"""Fitted quantities by name, each a number or a per-axis list (JSON-ready, as in
+``fitted.json``'s ``estimates``)."""
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit_run` found: the input of :func:`fitted_document` and :func:`plot_fit`."""
+
+    values: Quantities
+    """The estimates (per tilt axis where they are per axis)."""
+    errors: Quantities
+    """Their jackknife standard errors (same keys)."""
+    markers: bool
+    """Whether the plate's tilt came from its ArUco markers (else from the ball alone)."""
+    score: dict[str, float | int | None]
+    """The held-out fit: score, RMS of the fit and of the preset's centre (mm), counts."""
+    camera: dict[str, float | str]
+    """Frame rate and latency of the camera, and how the latency was found."""
+    warnings: list[str]
+    """What the user should know about the run (saturation, slip, too little excitation)."""
+    estimate: _Estimate
+    """The fitted model itself (for the figure)."""
+    setup: _Setup
+    """The run as the fit cut it (grid, segments, smoothed paths)."""
+    k_nominal: float
+    """The rolling factor of the calibrated ball."""
+
+
+def fit_run(data: RunData, blocks: int = 10, progress: bool = False) -> FitResult:
+    """Fit the plate to one run: the estimates, their errors, the score and warnings.
+
+    Raises:
+        IdentificationError: too few stretches of moving, tracked ball to fit.
+    """
     setup = _setup(data)
     if len(setup.train) < 8:
         raise IdentificationError(f"too short: only {len(setup.segments)} stretches of tracked "
-                                  f"ball of about a second; re-run --excite and let it finish")
+                                  f"ball of about a second; re-run the excitation and let it "
+                                  f"finish")
     markers_frac = float(np.mean(np.all(np.isfinite(data.marker_tilt), axis=1)))
     markers = bool(data.meta.get("markers")) and markers_frac > 0.3
     k_nominal = float(data.meta.get("rolling_factor", 0.6))
@@ -769,12 +864,10 @@ def fit_run(data: RunData, blocks: int = 10, progress: bool = False) -> dict[str
     score = _score(setup, full, k_nominal)
     camera = _camera(data, values)
     warnings = _warnings(data, values, errors, markers, k_nominal)
-    return {"values": values, "errors": errors, "markers": markers, "score": score,
-            "camera": camera, "warnings": warnings, "estimate": full, "setup": setup,
-            "k_nominal": k_nominal}
+    return FitResult(values, errors, markers, score, camera, warnings, full, setup, k_nominal)
 
 
-def _rolling_prior(values: dict[str, Any], errors: dict[str, Any], k_nominal: float,
+def _rolling_prior(values: Quantities, errors: Quantities, k_nominal: float,
                    slack: float = SLIP_SLACK) -> None:
     """With markers, the ball's rolling factor is a test of the physics, not a free number.
 
@@ -817,7 +910,7 @@ def _preset_estimate(setup: _Setup, k_nominal: float) -> _Estimate:
     return _Estimate(servo, fits, False)
 
 
-def _score(setup: _Setup, est: _Estimate, k_nominal: float) -> dict[str, Any]:
+def _score(setup: _Setup, est: _Estimate, k_nominal: float) -> dict[str, float | int | None]:
     d = setup.data
     preset = _preset_estimate(setup, k_nominal)
     sse = {"fit": 0.0, "preset": 0.0}
@@ -845,7 +938,7 @@ def _score(setup: _Setup, est: _Estimate, k_nominal: float) -> dict[str, Any]:
             "heldout_segments": len(setup.held), "heldout_frames": count}
 
 
-def _camera(data: RunData, values: dict[str, Any]) -> dict[str, Any]:
+def _camera(data: RunData, values: Quantities) -> dict[str, float | str]:
     """Frame rate from the frame counter, latency from the stamps (see the module doc)."""
     t, idx = data.frame_t, data.frame_index
     halves = np.array_split(np.arange(t.size), 2)
@@ -876,7 +969,7 @@ def _camera(data: RunData, values: dict[str, Any]) -> dict[str, Any]:
             "action_delay_s": action_delay, "rtt_s": rtt}
 
 
-def _warnings(data: RunData, values: dict[str, Any], errors: dict[str, Any], markers: bool,
+def _warnings(data: RunData, values: Quantities, errors: Quantities, markers: bool,
               k_nominal: float) -> list[str]:
     out: list[str] = []
     at_limit = np.mean(np.abs(data.cmd) >= data.tilt_limit_rad - 1e-6, axis=0)
@@ -898,18 +991,19 @@ def _warnings(data: RunData, values: dict[str, Any], errors: dict[str, Any], mar
         if any(u != k_nominal for u in values.get("rolling_factor_used", [k_nominal] * 2)):
             out.append(f"slipping ball: the ball's rolling factor comes out {k.round(3).tolist()}"
                        f" where a ball rolling without slipping has {k_nominal:.3f}: clean the "
-                       f"plate and the ball, or use a plate with more grip, and re-run --excite")
+                       f"plate and the ball, or use a plate with more grip, and re-run the "
+                       f"excitation")
     rel_speed = np.asarray(errors["servo_speed_radps"]) / np.maximum(
         np.asarray(values["servo_speed_radps"]), 1e-9)
     if np.max(rel_speed) > 0.3:
         out.append("too little excitation: the servo speed is uncertain (the servos were "
-                   "rarely slew-limited); it keeps the preset's range: run the full --excite "
+                   "rarely slew-limited); it keeps the preset's range: run the full excitation "
                    "schedule")
     rel_gain = np.asarray(errors["effective_gain"]) / np.maximum(
         np.abs(values["effective_gain"]), 1e-9)
     if np.max(rel_gain) > 0.05:
         out.append(f"too little excitation: the effective gain is uncertain by "
-                   f"{100 * np.max(rel_gain):.0f} %: run the full --excite schedule")
+                   f"{100 * np.max(rel_gain):.0f} %: run the full excitation schedule")
     return out
 
 
@@ -920,10 +1014,15 @@ _FLOORS = {"servo_gain": 0.01, "servo_offset_rad": 0.001, "servo_speed_radps": 0
 """Least half-width of a fitted range (servo speed: relative)."""
 
 
-def fitted_document(result: dict[str, Any], run_dir: str | Path) -> dict[str, Any]:
-    """The content of ``fitted.json`` (see the module docstring)."""
-    v, e, cam = result["values"], result["errors"], result["camera"]
-    k_nom = result["k_nominal"]
+def fitted_document(result: FitResult, run_dir: str | Path) -> dict[str, Any]:
+    """The content of ``fitted.json`` (see the module docstring).
+
+    Raises:
+        IdentificationError: the simulator's parameter names are not installed (no ``train``
+            extra).
+    """
+    v, e, cam = result.values, result.errors, result.camera
+    k_nom = result.k_nominal
     gain = [g / k_nom for g in v["effective_gain"]]
     gain_err = [s / k_nom for s in e["effective_gain"]]
     speed = float(np.mean(v["servo_speed_radps"]))
@@ -953,7 +1052,7 @@ def fitted_document(result: dict[str, Any], run_dir: str | Path) -> dict[str, An
                                  "note": "frames delivered to the loop (at most its rate)"},
         "rolling_resistance": {"value": crr, "std": crr_err, "unit": "1"},
     }
-    if result["markers"]:
+    if result.markers:
         estimates["rolling_factor"] = {"value": v["rolling_factor"],
                                        "std": e["rolling_factor"], "unit": "1",
                                        "nominal": k_nom, "used": v["rolling_factor_used"],
@@ -968,14 +1067,14 @@ def fitted_document(result: dict[str, Any], run_dir: str | Path) -> dict[str, An
         speed_ok, cam, crr, crr_err)
     return {"schema": FIT_SCHEMA, "schema_version": FIT_VERSION, "run": str(run_dir),
             "physics": physics, "ranges": ranges, "estimates": estimates,
-            "identified_from": "markers and ball" if result["markers"] else "ball",
+            "identified_from": "markers and ball" if result.markers else "ball",
             "not_identified": not_identified,
-            "fit": result["score"], "warnings": result["warnings"]}
+            "fit": result.score, "warnings": result.warnings}
 
 
 def _physics_and_ranges(gain: list[float], gain_err: list[float], off: list[float],
                         off_err: list[float], speed: float, speed_err: float, speed_ok: bool,
-                        cam: dict[str, Any], crr: float, crr_err: float
+                        cam: dict[str, float | str], crr: float, crr_err: float
                         ) -> tuple[dict[str, Any], dict[str, Any], dict[str, str]]:
     try:
         from ballplate.sim.presets import make_config
@@ -1033,13 +1132,13 @@ def _physics_and_ranges(gain: list[float], gain_err: list[float], off: list[floa
     return physics, ranges, not_identified
 
 
-def plot_fit(result: dict[str, Any], path: str | Path, segments: int = 6) -> Path:
+def plot_fit(result: FitResult, path: str | Path, segments: int = 6) -> Path:
     """Measured vs simulated ball paths on held-out segments (fitted and preset models)."""
     from matplotlib.figure import Figure
 
-    setup: _Setup = result["setup"]
-    est: _Estimate = result["estimate"]
-    preset = _preset_estimate(setup, result["k_nominal"])
+    setup = result.setup
+    est = result.estimate
+    preset = _preset_estimate(setup, result.k_nominal)
     d = setup.data
     held = sorted(setup.held, key=lambda s: -float(np.ptp(d.ball[s, 0]) + np.ptp(d.ball[s, 1])))
     held = held[:segments]
@@ -1062,67 +1161,9 @@ def plot_fit(result: dict[str, Any], path: str | Path, segments: int = 6) -> Pat
                 ax.set_xlabel("time in held-out segment (s)")
             if row == 0 and col == 0:
                 ax.legend(fontsize=7, loc="best")
-    s = result["score"]
+    s = result.score
     if s.get("score") is not None:
         fig.suptitle(f"Held-out segments: fitted RMS {s['heldout_rms_mm']:.2f} mm, rig preset "
                      f"{s['preset_rms_mm']:.2f} mm; score {s['score']:.3f}")
     fig.tight_layout()
     return save_figure_atomic(fig, path)
-
-
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ballplate-identify",
-                                description="Fit the simulator's parameters of a plate to the "
-                                            "telemetry of an excitation run "
-                                            "(ballplate-deploy --excite).")
-    p.add_argument("run_dir", metavar="RUN_DIR", help="the --out folder of the excitation")
-    p.add_argument("-o", "--output", default="fitted.json", help="where to write the fit")
-    p.add_argument("--plot", help="measured vs simulated paths (default: identify.png next to "
-                                  "the output)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``ballplate-identify``."""
-    args = _parser().parse_args(argv)
-    out = Path(args.output)
-    if out.is_symlink():
-        print(f"ballplate-identify: {out} is a symbolic link; give a plain path",
-              file=sys.stderr)
-        return 2
-    try:
-        data = load_run(args.run_dir)
-        result = fit_run(data, progress=not args.no_progress)
-        doc = fitted_document(result, args.run_dir)
-    except IdentificationError as exc:
-        print(f"ballplate-identify: {exc}", file=sys.stderr)
-        return 2
-    write_json_atomic(out, doc)
-    plot = Path(args.plot) if args.plot else out.with_name(out.stem + "_paths.png")
-    plot_fit(result, plot)
-    e = doc["estimates"]
-    print(f"effective gain     {np.round(e['effective_gain']['value'], 4).tolist()} "
-          f"± {np.round(e['effective_gain']['std'], 4).tolist()}")
-    print(f"effective offset   {np.round(e['effective_offset_rad']['value'], 4).tolist()} rad "
-          f"± {np.round(e['effective_offset_rad']['std'], 4).tolist()}")
-    print(f"servo speed        {e['servo_speed_radps']['value']:.2f} ± "
-          f"{e['servo_speed_radps']['std']:.2f} rad/s")
-    print(f"command delay      {1000 * e['command_delay_s']['value']:.1f} ± "
-          f"{1000 * e['command_delay_s']['std']:.1f} ms")
-    print(f"camera             {e['camera_frame_rate_hz']['value']:.1f} frames/s, latency "
-          f"{1000 * e['camera_latency_s']['value']:.1f} ms")
-    print(f"rolling resistance {e['rolling_resistance']['value']:.4f} ± "
-          f"{e['rolling_resistance']['std']:.4f}")
-    f = doc["fit"]
-    if f.get("score") is not None:
-        print(f"held-out fit       score {f['score']:.3f}, RMS {f['heldout_rms_mm']:.2f} mm "
-              f"(rig preset {f['preset_rms_mm']:.2f} mm)")
-    for w in doc["warnings"]:
-        print(f"warning: {w}", file=sys.stderr)
-    print(f"written {out} and {plot}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -5,7 +5,7 @@ camera at the world state it publishes and runs the real deploy loop with the sh
 policy; each ball is scored from the simulator's ground truth with the definitions of
 ``ballplate-eval``, and the same starts are also run in pure simulation
 (:func:`ballplate.simulated.demo.run.run_demo`). With ``--excite`` it runs the identification
-excitation on the simulated device instead (:mod:`ballplate.identify.excite`).
+excitation on the simulated device instead (:mod:`ballplate.simulated.excite`).
 
 This module only parses the command line (the options of :class:`DemoConfig`'s fields and the
 command's own) and prints; exit codes 0 ok, 1 the device was lost or never answered, 2 bad
@@ -35,7 +35,7 @@ def _parser() -> argparse.ArgumentParser:
     x = p.add_argument_group("identification (docs/identify.md)")
     x.add_argument("--excite", action="store_true",
                    help="run the identification excitation on the simulated device instead of "
-                        "dropping balls; then ballplate-identify OUT -o fitted.json")
+                        "dropping balls; then ballplate-identify fit OUT -o fitted.json")
     x.add_argument("--device-physics", metavar="JSON",
                    help="with --excite: the device's physics (any keys of an episode's "
                         "info['params']; the rest from the rig preset's centre)")
@@ -54,7 +54,7 @@ def _run(argv: list[str] | None) -> int:
                          f"({exc.name} is not installed): pip install 'ballplate[train]'") from exc
     cfg = config_from_args(DemoConfig, args)
     if args.excite or args.device_physics:
-        from ballplate.identify.excite import demo_main
+        from ballplate.simulated.excite import demo_main
 
         return demo_main(cfg, excite=args.excite, device_physics=args.device_physics,
                          quick=args.excite_quick)

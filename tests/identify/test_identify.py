@@ -3,22 +3,16 @@ against hidden truths on the simulated device (``-m hil``, real time)."""
 
 from __future__ import annotations
 
-import csv
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ballplate.deploy.telemetry import TELEMETRY_COLUMNS
-from ballplate.identify.excite import (
-    EXCITATION_COLUMNS,
-    ExcitationConfig,
-    ExcitationController,
-    load_truth_file,
-)
-from ballplate.identify.fit import fit_run, fitted_document, load_run, main, servo_response
+from ballplate.identify.cli import main
+from ballplate.identify.excite import ExcitationConfig, ExcitationController
+from ballplate.identify.fit import fit_run, fitted_document, load_run, servo_response
+from tests.identify._runs import write_run
 
 
 def test_servo_model_is_the_simulators_joint() -> None:
@@ -79,38 +73,6 @@ def test_excitation_keeps_the_ball_on_the_plate_and_plays_every_probe() -> None:
 
 
 # ------------------------------------------------------------------------- bad telemetry
-def _write_run(run: Path, cycles: int = 1500, excite: bool = True, completed: bool = True,
-               drop_column: str | None = None, lost_at: int | None = None) -> Path:
-    """A run folder in the format the excitation writes (synthetic rows)."""
-    run.mkdir(parents=True, exist_ok=True)
-    columns = [c for c in TELEMETRY_COLUMNS if c != drop_column]
-    rng = np.random.default_rng(0)
-    with open(run / "telemetry.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-        w.writeheader()
-        for i in range(cycles):
-            tilt = 0.1 * math.sin(i / 7.0) if excite else 0.0
-            w.writerow({"cycle": i, "t_s": 100 + 0.02 * i, "frame_index": i, "frame_age_ms": 40,
-                        "capture_ms": 1, "track_ms": 1, "estimate_ms": 0.1, "infer_ms": 0.1,
-                        "send_ms": 0.1, "ball_found": 1, "u_m": 0.01 * rng.normal(),
-                        "v_m": 0.01 * rng.normal(), "tilt_x_rad": tilt, "tilt_y_rad": -tilt,
-                        "servo1_deg": math.degrees(tilt), "servo2_deg": -math.degrees(tilt),
-                        "mode": "level_ball_lost" if lost_at is not None and i >= lost_at
-                        else "active", "rtt_ms": 5})
-    with open(run / "excitation.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=EXCITATION_COLUMNS)
-        w.writeheader()
-        for i in range(cycles):
-            w.writerow({"cycle": i, "phase": "doublet", "probe": "p"})
-    (run / "excitation.json").write_text(json.dumps({
-        "schema": "ballplate-excitation", "schema_version": 1, "completed": completed,
-        "failure": None if completed else "the ball was lost 3.0 s into the excitation: put "
-                                          "the ball back near the centre and re-run --excite",
-        "tilt_limit_rad": 0.25, "markers": False, "rolling_factor": 0.6,
-        "frame_stamps": "arrival"}))
-    return run
-
-
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"completed": False}, "ball was lost"),
     ({"lost_at": 700}, "ball was lost"),
@@ -120,9 +82,9 @@ def _write_run(run: Path, cycles: int = 1500, excite: bool = True, completed: bo
 ])
 def test_bad_telemetry_gets_one_line_saying_what_to_redo(tmp_path, capsys, kwargs,
                                                          message) -> None:
-    run = _write_run(tmp_path / "run", **kwargs)
+    run = write_run(tmp_path / "run", **kwargs)
     out = tmp_path / "fitted.json"
-    assert main([str(run), "-o", str(out), "--no-progress"]) == 2
+    assert main(["fit", str(run), "-o", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err and "Traceback" not in err
     assert "re-run" in err or "redo" in err or "record one" in err
@@ -130,16 +92,18 @@ def test_bad_telemetry_gets_one_line_saying_what_to_redo(tmp_path, capsys, kwarg
 
 
 def test_a_policy_run_or_an_empty_folder_is_not_an_identification_run(tmp_path, capsys) -> None:
-    run = _write_run(tmp_path / "run")
+    run = write_run(tmp_path / "run")
     (run / "excitation.json").unlink()
-    assert main([str(run), "--no-progress"]) == 2
+    assert main(["fit", str(run), "--no-progress"]) == 2
     assert "not an identification run" in capsys.readouterr().err
-    assert main([str(tmp_path / "nothing"), "--no-progress"]) == 2
+    assert main(["fit", str(tmp_path / "nothing"), "--no-progress"]) == 2
     assert "not a folder" in capsys.readouterr().err
 
 
 def test_truth_file_errors_name_the_problem(tmp_path) -> None:
     pytest.importorskip("pybullet")
+    from ballplate.simulated.excite import load_truth_file
+
     bad = tmp_path / "t.json"
     bad.write_text('{"servo_gains": [1, 1]}')
     with pytest.raises(ValueError, match="servo_gains"):
@@ -151,8 +115,8 @@ def test_truth_file_errors_name_the_problem(tmp_path) -> None:
 
 # ------------------------------------------------------------------------- the fit feeds sim
 def _fitted_file(path: Path) -> Path:
-    from ballplate.identify.excite import device_truth
     from ballplate.sim.config import RandomizationConfig
+    from ballplate.simulated.excite import device_truth
 
     physics = device_truth({"servo_gain": [0.9, 1.1], "servo_speed_radps": 5.5}).to_dict()
     start = set(RandomizationConfig._START_FIELDS)
@@ -208,7 +172,8 @@ TRUTHS = [
 @pytest.mark.slow
 @pytest.mark.parametrize("truth", TRUTHS, ids=["slow-servo-high-latency", "fast-servo"])
 def test_fit_finds_a_hidden_truth_on_the_simulated_device(tmp_path, truth) -> None:
-    from ballplate.identify.excite import ExcitationError, demo_excitation
+    from ballplate.identify.excite import ExcitationError
+    from ballplate.simulated.excite import demo_excitation
 
     run = tmp_path / "run"
     try:
