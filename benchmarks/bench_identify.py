@@ -1,4 +1,4 @@
-"""Identification against hidden truths: ``ballplate-demo --excite`` + ``ballplate-identify``.
+"""Identification against hidden truths: ``ballplate-demo --excite`` + ``ballplate-identify fit``.
 
 Draws random plates from the ``rig`` preset's ranges (seeded), runs the excitation on the
 simulated device with each as its physics (in real time), fits the run, and checks the fit
@@ -71,8 +71,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="fit the runs already in --out (completed excitations) again instead of "
                         "recording new ones (the same truths: the same --seed)")
     args = p.parse_args(argv)
-    from ballplate.identify.excite import ExcitationConfig, ExcitationError, demo_excitation
-    from ballplate.identify.fit import fit_run, fitted_document, load_run
+    from ballplate.identify.excite import ExcitationConfig, ExcitationError
+    from ballplate.identify.fit import IdentificationError, fit_run, fitted_document, load_run
+    from ballplate.simulated.excite import demo_excitation
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -102,7 +103,12 @@ def main(argv: list[str] | None = None) -> int:
         if aborted is not None:
             rows.append({"truth": i, "attempts": attempts, "ok": False, "aborted": aborted})
             continue
-        result = fit_run(load_run(run))
+        try:
+            result = fit_run(load_run(run))
+        except IdentificationError as exc:  # the fit refuses the run: a failed truth, not a crash
+            print(f"truth {i}: FAIL  the fit refused the run: {exc}", flush=True)
+            rows.append({"truth": i, "attempts": attempts, "ok": False, "refused": str(exc)})
+            continue
         doc = fitted_document(result, run)
         e = doc["estimates"]
         estimate = {"effective_gain": e["effective_gain"]["value"],
@@ -131,9 +137,11 @@ def main(argv: list[str] | None = None) -> int:
     fitted = [r for r in rows if "errors" in r]
     summary = {"truths": len(rows), "passed": passed, "tolerances": TOLERANCES,
                "aborted": sum("aborted" in r for r in rows),
+               "refused": sum("refused" in r for r in rows),
                "load_average": os.getloadavg(), "rows": rows,
-               "worst": {k: max(r["errors"][k] for r in fitted) for k in TOLERANCES},
-               "preset_worst": {k: max(r["preset_errors"][k] for r in fitted)
+               "worst": {k: max((r["errors"][k] for r in fitted), default=math.nan)
+                         for k in TOLERANCES},
+               "preset_worst": {k: max((r["preset_errors"][k] for r in fitted), default=math.nan)
                                 for k in TOLERANCES}}
     ratio = {k: summary["worst"][k] / max(summary["preset_worst"][k], 1e-12) for k in TOLERANCES}
     summary["worst_ratio_fit_to_preset"] = ratio
@@ -150,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def draw_truth_centre() -> dict:
     """The rig preset's centre (what one would assume without identification)."""
-    from ballplate.identify.excite import device_truth
+    from ballplate.simulated.excite import device_truth
 
     return device_truth({}).to_dict()
 
