@@ -92,7 +92,7 @@ def _run(argv: list[str] | None) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     cfg = config_from_args(DeployConfig, args)
     if args.excite:
-        return _excite(args)
+        return _excite_main(args)
     calibration = (default_calibration() if cfg.calibration == "sim"
                    else load_calibration(cfg.calibration))
     policy = load_policy(cfg.policy, cfg.period_s)
@@ -138,7 +138,7 @@ _EXCITE_FLAGS = ("port", "calibration", "baud", "camera", "world_state", "period
 """The options ``ballplate-identify excite`` shares with this command, by ``dest``."""
 
 
-def _excite(args: argparse.Namespace) -> int:
+def _excite_main(args: argparse.Namespace) -> int:
     """``--excite`` (deprecated): ``ballplate-identify excite`` with the options it shares, run
     as a process of its own: identification sits a floor above deploy, which never imports it.
     """

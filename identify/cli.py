@@ -85,7 +85,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _excite(cfg: RigExcitationConfig) -> int:
+def _cmd_excite(cfg: RigExcitationConfig) -> int:
     config = ExcitationConfig()
     try:
         session, controller = rig_session(cfg, config)
@@ -106,7 +106,7 @@ def _excite(cfg: RigExcitationConfig) -> int:
     return 0
 
 
-def _fit(cfg: FitCommandConfig) -> int:
+def _cmd_fit(cfg: FitCommandConfig) -> int:
     out = Path(cfg.output)
     plot = Path(cfg.plot) if cfg.plot else out.with_name(out.stem + "_paths.png")
     # The fit takes a while: a path that cannot be written is refused before it, not after.
@@ -125,12 +125,6 @@ def _fit(cfg: FitCommandConfig) -> int:
     except OSError as exc:  # the disk filled, or the folder changed during the fit
         raise OutputPathError(f"cannot write {exc.filename or out} "
                               f"({exc.strerror or exc})") from exc
-    _print_fit(doc)
-    print(f"written {out} and {plot}")
-    return 0
-
-
-def _print_fit(doc: dict) -> None:
     e = doc["estimates"]
     print(f"effective gain     {np.round(e['effective_gain']['value'], 4).tolist()} "
           f"± {np.round(e['effective_gain']['std'], 4).tolist()}")
@@ -150,6 +144,8 @@ def _print_fit(doc: dict) -> None:
               f"(rig preset {f['preset_rms_mm']:.2f} mm)")
     for w in doc["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
+    print(f"written {out} and {plot}")
+    return 0
 
 
 def _run(argv: list[str]) -> int:
@@ -157,11 +153,11 @@ def _run(argv: list[str]) -> int:
     if args.command == "excite":
         logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                             format="%(levelname)s %(name)s: %(message)s")
-        return _excite(config_from_args(RigExcitationConfig, args))
-    return _fit(config_from_args(FitCommandConfig, args, run_dir=args.run_dir))
+        return _cmd_excite(config_from_args(RigExcitationConfig, args))
+    return _cmd_fit(config_from_args(FitCommandConfig, args, run_dir=args.run_dir))
 
 
-def _upgrade(argv: list[str]) -> list[str]:
+def _upgrade_main(argv: list[str]) -> list[str]:
     """The last release's ``ballplate-identify RUN_DIR [-o ...]`` as ``fit RUN_DIR [-o ...]``,
     with a deprecation line; any other argument list as it is."""
     if not argv or argv[0] in (*COMMANDS, "-h", "--help"):
@@ -173,7 +169,7 @@ def _upgrade(argv: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``ballplate-identify`` (exit codes: see the module docstring)."""
-    given = _upgrade(list(sys.argv[1:] if argv is None else argv))
+    given = _upgrade_main(list(sys.argv[1:] if argv is None else argv))
     return run_command(PROG, lambda: _run(given),
                        usage_errors=(CalibrationError, PolicyError),
                        failures=(ProtocolError, CameraError))
