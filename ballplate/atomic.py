@@ -10,8 +10,9 @@ umask's), not ``mkstemp``'s private 0600.
 The temporary file is created with ``O_EXCL`` under a random name and ``os.replace`` replaces a
 symlink at the destination instead of following it, so nothing is ever written through a link
 another user planted. :func:`prepare_output_dir` refuses an output folder that is a file, cannot
-be written, or belongs to another user (in a shared folder such as ``/tmp`` anybody can create
-``runs/`` first); :func:`open_append` appends to a log without following a symlink.
+be written, belongs to another user (in a shared folder such as ``/tmp`` anybody can create
+``runs/`` first), or is reached through another user's symlink; :func:`open_append` appends to a
+log without following a symlink.
 """
 
 from __future__ import annotations
@@ -45,14 +46,48 @@ class OutputPathError(ValueError):
     """An output path that cannot or must not be written (a user's mistake: exit 2)."""
 
 
+def _check_links(path: Path, what: str) -> None:
+    """Refuse a path that leads through another user's symlink (any component, the last too).
+
+    Raises:
+        OutputPathError: a component of ``path`` is a symlink neither this user nor root owns.
+    """
+    if not hasattr(os, "geteuid"):
+        return
+    trusted = {os.geteuid(), 0}
+    parts = Path(os.path.abspath(path)).parts
+    for i in range(1, len(parts)):
+        prefix = os.path.join(*parts[: i + 1])
+        try:
+            st = os.lstat(prefix)
+        except FileNotFoundError:
+            return  # the rest is created by mkdir: folders, no links
+        except OSError:
+            return  # not reachable: mkdir or the write probe says why
+        if stat.S_ISLNK(st.st_mode) and st.st_uid not in trusted:
+            raise OutputPathError(
+                f"{what} {path}: {prefix} is a symlink of another user (uid {st.st_uid}) to "
+                f"{os.readlink(prefix)}; writing through it lets that user choose where the "
+                f"outputs go: give the real folder, or a folder of your own")
+
+
 def prepare_output_dir(path: str | os.PathLike[str], what: str = "--out") -> Path:
     """Create the output folder ``path`` if needed and check that this user may write there.
 
+    Symlinks: a symlink on the way to the folder (the folder itself or any folder above it) is
+    followed only when it is this user's own (or root's, who may write anywhere anyway): a link
+    the user made to a bigger disk is the user's choice. A link of another user is refused before
+    anything is created, as the kernel's ``fs.protected_symlinks`` would refuse it in a sticky
+    folder such as ``/tmp``; that setting is off on some machines and does not cover other
+    shared folders. The folder the path leads to must be this user's too.
+
     Raises:
         OutputPathError: ``path`` is a file, cannot be created or written (``/proc``, a
-            read-only disk), or is a folder another user made.
+            read-only disk), is a folder another user made, or leads through a symlink of
+            another user.
     """
     path = Path(path)
+    _check_links(path, what)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError as exc:

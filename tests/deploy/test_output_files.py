@@ -89,3 +89,70 @@ def test_a_calibration_is_not_written_into_a_folder_of_another_user(tmp_path) ->
     with pytest.raises(CalibrationFileError, match="another user"):
         save_calibration(default_calibration(), shared / "rig.json")
     assert list(shared.iterdir()) == []
+
+
+def _symlinked_out(tmp_path, owner: int | None):
+    """``tmp_path/shared/out`` -> ``tmp_path/runs/old`` (a run folder of ours with outputs in
+    it), the link owned by ``owner`` (None: ours)."""
+    target = tmp_path / "runs" / "old"
+    target.mkdir(parents=True)
+    (target / "telemetry.csv").write_text("keep me")
+    (target / "summary.json").write_text("{}")
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    link = shared / "out"
+    link.symlink_to(target)
+    if owner is not None:
+        os.lchown(link, owner, owner)
+    return link, target
+
+
+def test_a_symlink_of_our_own_to_our_folder_is_followed(tmp_path) -> None:
+    link, target = _symlinked_out(tmp_path, owner=None)
+    assert prepare_output_dir(link) == link
+    assert prepare_output_dir(link / "sub") == link / "sub"
+    assert (target / "sub").is_dir()
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to make a symlink of another user")
+def test_a_symlink_of_another_user_is_refused_by_every_command(tmp_path) -> None:
+    """Issue 21 item 2: another user's link to a folder of ours, given as --out (or as a folder
+    above it): one line, exit 2, and nothing written or created where it points."""
+    import json
+    import subprocess
+    import sys
+
+    link, target = _symlinked_out(tmp_path, owner=12345)
+    with pytest.raises(OutputPathError, match="symlink of another user"):
+        prepare_output_dir(link)
+    with pytest.raises(OutputPathError, match="symlink of another user"):
+        prepare_output_dir(link / "deeper" / "run")
+    tiny = tmp_path / "tiny.json"
+    tiny.write_text(json.dumps({"env_preset": "nominal", "num_envs": 1, "total_env_steps": 10,
+                                "compile": False}))
+    (tmp_path / "w.bin").write_bytes(b"")
+    commands = {
+        "ballplate-deploy": ["ballplate.deploy.cli", "--policy", "pid", "--port", "x",
+                             "--camera", "sim", "--world-state", str(tmp_path / "w.bin"),
+                             "--calibration", "sim", "--duration", "0.1", "--out", str(link)],
+        "ballplate-demo": ["ballplate.simulated.demo", "--episodes", "1", "--no-compare-sim",
+                           "--out", str(link)],
+        "ballplate-eval": ["ballplate.training.evaluate", "--policy", "pid", "--episodes", "1",
+                           "--out", str(link)],
+        "ballplate-train": ["ballplate.training.train", "--config", str(tiny),
+                            "--runs-dir", str(link), "--run-name", "new"],
+        "ballplate-calibrate": ["ballplate.calibration.cli", "default", "-o",
+                                str(link / "rig.json")],
+    }
+    for name, args in commands.items():
+        done = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
+                              timeout=120)
+        assert done.returncode == 2, (name, done.stderr[-2000:])
+        assert "symlink of another user" in done.stderr and "Traceback" not in done.stderr, (
+            name, done.stderr)
+        # (PyBullet's C code prints its build time on import, to stderr: not ballplate's line)
+        lines = [line for line in done.stderr.strip().splitlines()
+                 if not line.startswith("pybullet build time")]
+        assert len(lines) == 1, (name, done.stderr)
+        assert sorted(p.name for p in target.iterdir()) == ["summary.json", "telemetry.csv"], name
+        assert (target / "telemetry.csv").read_text() == "keep me", name
