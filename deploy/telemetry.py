@@ -5,7 +5,9 @@ telemetry), what was seen, what the policy asked for and what was actually sent.
 written to ``<name>.<random>.partial`` (created with ``O_EXCL``, so never through a planted
 symlink) from the first row on and renamed into place when it is closed, so a complete file is
 never confused with the remains of a crash (which stay readable as ``.partial``), and a run that
-fails before its first cycle leaves no file behind.
+fails before its first cycle leaves no file behind. Rows reach the operating system at least
+every :data:`FLUSH_INTERVAL_S`, so a crashed or killed process loses at most the last half
+second of them.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ import csv
 import math
 import os
 import tempfile
-from collections.abc import Mapping
+import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +25,8 @@ import numpy as np
 
 from ballplate.atomic import save_figure_atomic
 
-__all__ = ["STAGES", "TELEMETRY_COLUMNS", "TelemetryLog", "load_telemetry", "plot_telemetry",
-           "summarize"]
+__all__ = ["FLUSH_INTERVAL_S", "STAGES", "TELEMETRY_COLUMNS", "TelemetryLog", "load_telemetry",
+           "plot_telemetry", "summarize"]
 
 STAGES: tuple[str, ...] = ("capture", "track", "estimate", "infer", "send", "telemetry")
 """Stages of one cycle, in order; each has a ``<stage>_ms`` column."""
@@ -39,6 +42,13 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
 )
 """Columns of the telemetry CSV; ``compute_ms`` runs from frame in hand to set-point written."""
 
+FLUSH_INTERVAL_S = 0.5
+"""The log's buffer goes to the OS at least this often (with the row that finds it due): a
+process that crashes or is killed loses at most this much of its telemetry (issue 21: a 64 KiB
+buffer lost the first 4 s of a killed run). A flush is a ``write`` into the page cache, about
+50 rows at 50 Hz; there is no ``fsync`` before :meth:`TelemetryLog.close`, so a power cut may
+lose more."""
+
 LOST_SILENCE_S = 1.0
 """A device silent (no telemetry) for this long at the end of a run counts as lost."""
 
@@ -46,8 +56,11 @@ LOST_SILENCE_S = 1.0
 class TelemetryLog:
     """Streams telemetry rows to CSV; a context manager that finalises the file on exit."""
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str],
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.path = Path(path)
+        self._clock = clock
+        self._flush_due = -math.inf
         self._file: Any = None
         self._writer: csv.DictWriter | None = None
         self._partial: Path | None = None
@@ -70,6 +83,10 @@ class TelemetryLog:
             raise ValueError(f"{self.path}: the telemetry log is closed")
         (self._writer or self._open()).writerow(row)
         self.rows += 1
+        now = self._clock()
+        if now >= self._flush_due:
+            self._file.flush()
+            self._flush_due = now + FLUSH_INTERVAL_S
 
     def close(self) -> Path:
         """Flush, close and move the file into place (a header-only file when no cycle ran);

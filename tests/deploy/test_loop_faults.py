@@ -83,3 +83,50 @@ def test_cli_reports_missing_device_and_bad_calibration(tmp_path, capsys) -> Non
     assert main(["--policy", str(tmp_path / "missing.onnx"), "--port", "x", "--calibration", "sim",
                  "--out", str(tmp_path / "o3")]) == 2
     assert "missing.onnx" in capsys.readouterr().err
+
+
+def test_a_killed_deploy_leaves_its_telemetry_up_to_the_last_second(tmp_path) -> None:
+    """Issue 21 item 6: ``ballplate-deploy`` killed with SIGKILL (no close, no flush at exit)
+    leaves a ``.partial`` log whose rows reach to within a second of the kill."""
+    import csv
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    handle = start_device_sim(115200, world_state_path=tmp_path / "world.bin")
+    out = tmp_path / "out"
+    try:
+        deploy = subprocess.Popen(
+            [sys.executable, "-m", "ballplate.deploy.cli", "--policy", "pid", "--port",
+             handle.device_path, "--camera", "sim", "--world-state", str(tmp_path / "world.bin"),
+             "--calibration", "sim", "--duration", "60", "--out", str(out)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 60
+            while not list(out.glob("telemetry.csv.*.partial")):  # the loop's first row
+                assert deploy.poll() is None, deploy.stderr.read()
+                assert time.monotonic() < deadline, "ballplate-deploy never started its loop"
+                time.sleep(0.05)
+            # A few seconds of loop: about 200 rows, less than the 64 KiB a buffer would hold.
+            running_until = time.monotonic() + 4.0
+            while time.monotonic() < running_until:
+                assert deploy.poll() is None, deploy.stderr.read()
+                time.sleep(0.05)
+            # The scheduler's clock is CLOCK_MONOTONIC, the same in both processes.
+            killed_at = time.monotonic()
+            deploy.send_signal(signal.SIGKILL)
+            deploy.wait()
+        finally:
+            if deploy.poll() is None:
+                deploy.kill()
+                deploy.wait()
+    finally:
+        handle.stop()
+    (partial,) = out.glob("telemetry.csv.*.partial")
+    with open(partial, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("device_losses")]  # whole rows only
+    assert len(rows) > 100, partial.stat().st_size
+    last = float(rows[-1]["t_s"])
+    assert last >= killed_at - 1.0, (f"the last row is {killed_at - last:.2f} s older than the "
+                                     f"kill ({len(rows)} rows, {partial.stat().st_size} bytes)")
