@@ -49,6 +49,12 @@ buffer lost the first 4 s of a killed run). A flush is a ``write`` into the page
 50 rows at 50 Hz; there is no ``fsync`` before :meth:`TelemetryLog.close`, so a power cut may
 lose more."""
 
+FRESH_DETECTION_S = 0.1
+"""A detection counts for the control cycles up to this long after its frame arrived: a camera
+of 10 fps or more that sees the ball sees it in every cycle of a faster loop, and a camera gone
+blind (no frames: a dead device's stale scene, an unplugged camera) stops counting after this
+long."""
+
 LOST_SILENCE_S = 1.0
 """A device silent (no telemetry) for this long at the end of a run counts as lost."""
 
@@ -139,21 +145,37 @@ def _percentile(values: np.ndarray, q: float) -> float | None:
     return float(np.percentile(values, q)) if values.size else None
 
 
+def _detected_fraction(columns: Mapping[str, np.ndarray]) -> float:
+    """Share of control cycles with a fresh detection: the newest frame found the ball and came
+    at most FRESH_DETECTION_S before the cycle. ``ball_found`` is empty in a cycle without a new
+    frame; counting only the frames that came read a blind camera as a ball seen (issue 21)."""
+    found = np.asarray(columns.get("ball_found", np.zeros(0)), dtype=float)
+    t = np.asarray(columns.get("t_s", np.zeros(found.size)), dtype=float)
+    if not found.size or t.size != found.size:
+        return 0.0
+    came = np.isfinite(found)
+    newest = np.maximum.accumulate(np.where(came, np.arange(found.size), -1))
+    have = newest >= 0
+    last = np.where(have, newest, 0)
+    seen = have & (found[last] == 1) & (t - t[last] <= FRESH_DETECTION_S)
+    return float(seen.mean())
+
+
 def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
               extra: Mapping[str, Any] | None = None, period_s: float = 0.0) -> dict[str, Any]:
     """Summary of a run from its telemetry columns (latency percentiles, faults, modes).
 
-    Faults: ``link_errors``, ``reconnects`` and ``device_losses`` (the newest counters),
-    ``levelled_s`` (time the supervisor levelled the plate instead of obeying the policy),
-    ``link_down_s`` (time the link was not ok), ``final_device_state`` and
-    ``device_lost_at_end`` (the device was gone or silent at the last cycle)."""
+    ``ball_detected_fraction`` is the share of control cycles with a fresh detection (see
+    :data:`FRESH_DETECTION_S`), not of the frames that came. Faults: ``link_errors``,
+    ``reconnects`` and ``device_losses`` (the newest counters), ``levelled_s`` (time the
+    supervisor levelled the plate instead of obeying the policy), ``link_down_s`` (time the link
+    was not ok), ``final_device_state`` and ``device_lost_at_end`` (the device was gone or
+    silent at the last cycle)."""
     compute = np.asarray(columns.get("compute_ms", np.zeros(0)), dtype=float)
     cycles = int(compute.size)
     modes: dict[str, int] = {}
     for m in columns.get("mode", np.zeros(0, dtype=object)):
         modes[str(m)] = modes.get(str(m), 0) + 1
-    found = np.asarray(columns.get("ball_found", np.zeros(0)), dtype=float)
-    found = found[np.isfinite(found)]  # empty where no new frame came that cycle
     summary: dict[str, Any] = {
         "cycles": cycles,
         "deadline_misses": int(deadline_misses),
@@ -165,7 +187,7 @@ def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
                          for s in STAGES},
         "stage_ms_p99": {s: _percentile(np.asarray(columns.get(f"{s}_ms", []), float), 99)
                          for s in STAGES},
-        "ball_detected_fraction": float(found.mean()) if found.size else 0.0,
+        "ball_detected_fraction": _detected_fraction(columns),
         "modes": modes,
     }
     errors = np.asarray(columns.get("link_errors", np.zeros(0)), dtype=float)

@@ -130,3 +130,37 @@ def test_a_killed_deploy_leaves_its_telemetry_up_to_the_last_second(tmp_path) ->
     last = float(rows[-1]["t_s"])
     assert last >= killed_at - 1.0, (f"the last row is {killed_at - last:.2f} s older than the "
                                      f"kill ({len(rows)} rows, {partial.stat().st_size} bytes)")
+
+
+def test_a_camera_gone_blind_with_its_device_is_not_a_ball_seen(tmp_path) -> None:
+    """Issue 21 item 7: the device killed mid-run takes its world state, and with it the sim
+    camera's frames; the cycles without a fresh detection count against
+    ``ball_detected_fraction`` (which counted only the frames that came: 1.0)."""
+    from ballplate.simulated.camera import world_state_camera
+
+    handle = start_device_sim(115200, world_state_path=tmp_path / "world.bin")
+    try:
+        handle.drop_ball(0.0, 0.0)
+        calibration = default_calibration()
+        camera = world_state_camera(calibration, {"world_state": str(tmp_path / "world.bin"),
+                                                  "fps": 60})
+        session = DeploySession(load_policy("lqr"), calibration, camera,
+                                SupervisedLink(handle.device_path, 115200,
+                                               can_reopen=lambda: handle.process.poll() is None),
+                                tmp_path / "out")
+        with session:
+            session.run(1.5)
+            handle.process.kill()
+            handle.process.wait()
+            session.run(2.0)
+    finally:
+        handle.stop()
+    summary = session.summary
+    assert summary is not None and summary["device_losses"] >= 1
+    cols = load_telemetry(tmp_path / "out" / "telemetry.csv")
+    new_frame = np.isfinite(cols["ball_found"])
+    assert np.all(cols["ball_found"][new_frame][3:] == 1)  # every frame that came saw the ball
+    after_last_frame = cols["t_s"] > cols["t_s"][new_frame][-1] + 0.1
+    assert after_last_frame.mean() > 0.25, "the camera never went blind (nothing to check)"
+    assert summary["ball_detected_fraction"] <= 1.0 - after_last_frame.mean()
+    assert summary["ball_detected_fraction"] > 0.2  # the ball was seen before the kill
