@@ -43,4 +43,3 @@ def test_demo_whose_device_dies_exits_1_and_still_writes_its_json(tmp_path, monk
     assert summary["device_error"]
     assert summary["episodes"] < 3
     assert summary["device_losses"] >= 1
-
