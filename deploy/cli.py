@@ -30,6 +30,7 @@ from ballplate.deploy.link import SupervisedLink
 from ballplate.deploy.policy import PolicyError
 from ballplate.deploy.runtime import load_policy
 from ballplate.deploy.session import DeploySession
+from ballplate.deploy.telemetry import summary_table
 from ballplate.deploy.view import LiveView, ViewError
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.errors import ProtocolError
@@ -123,11 +124,9 @@ def _run(argv: list[str] | None) -> int:
         except KeyboardInterrupt:
             print("ballplate-deploy: stopping: levelling and disarming", file=sys.stderr)
     s = session.summary or {}
-    print(f"cycles {s.get('cycles')}, deadline misses {s.get('deadline_misses')}, latency p50 "
-          f"{s.get('latency_ms_p50')} ms p99 {s.get('latency_ms_p99')} ms, link errors "
-          f"{s.get('link_errors')}, device losses {s.get('device_losses')}, reconnects "
-          f"{s.get('reconnects')}, levelled {s.get('levelled_s', 0.0):.2f} s; outputs in "
-          f"{cfg.out_dir}")
+    print(f"ballplate-deploy: {policy.name} on {cfg.port}")
+    print(summary_table(s))
+    print(f"telemetry, summary.json and plots in {cfg.out_dir}")
     if s.get("device_lost_at_end"):
         print(f"ballplate-deploy: the device was lost ({s.get('final_device_state')}) and not "
               f"recovered by the end of the run", file=sys.stderr)

@@ -17,7 +17,7 @@ import math
 import os
 import tempfile
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ import numpy as np
 from ballplate.atomic import save_figure_atomic
 
 __all__ = ["FLUSH_INTERVAL_S", "STAGES", "TELEMETRY_COLUMNS", "TelemetryLog", "load_telemetry",
-           "plot_telemetry", "summarize"]
+           "plot_telemetry", "summarize", "summary_table"]
 
 STAGES: tuple[str, ...] = ("capture", "track", "estimate", "infer", "send", "telemetry")
 """Stages of one cycle, in order; each has a ``<stage>_ms`` column."""
@@ -218,6 +218,34 @@ def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
     if extra:
         summary.update(extra)
     return summary
+
+
+def summary_table(summary: Mapping[str, Any], first: Sequence[tuple[str, str]] = ()) -> str:
+    """The closing summary of a run for a person: one line per figure, name and value in two
+    columns (``summary.json`` holds all of it for programs). ``first``: rows of the command's
+    own to put on top (the demo's balls kept)."""
+    cycles = int(summary.get("cycles") or 0)
+
+    def ms(value: Any) -> str:
+        return "-" if value is None else f"{value:.2f}"
+
+    misses = int(summary.get("deadline_misses") or 0)
+    losses = int(summary.get("device_losses") or 0)
+    lost = " (lost at the end)" if summary.get("device_lost_at_end") else ""
+    rows = [
+        *first,
+        ("ball seen", f"{100 * float(summary.get('ball_detected_fraction') or 0.0):.1f} % of "
+                      f"{cycles} cycles"),
+        ("latency p50 / p99", f"{ms(summary.get('latency_ms_p50'))} / "
+                              f"{ms(summary.get('latency_ms_p99'))} ms"),
+        ("deadline misses", f"{misses} of {cycles} cycles"),
+        ("link errors", str(int(summary.get("link_errors") or 0))),
+        ("reconnects", str(int(summary.get("reconnects") or 0))),
+        ("device losses", f"{losses}{lost}"),
+        ("plate levelled", f"{float(summary.get('levelled_s') or 0.0):.2f} s"),
+    ]
+    width = max(len(name) for name, _ in rows)
+    return "\n".join(f"  {name:<{width}}  {value}" for name, value in rows)
 
 
 def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike[str],

@@ -15,12 +15,13 @@ input, 130 interrupted.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from ballplate.atomic import prepare_output_dir, write_json_atomic
 from ballplate.command import EXIT_FAILURE, UsageError, run_command
+from ballplate.deploy.telemetry import summary_table
 from ballplate.options import add_options, config_from_args
 from ballplate.simulated.demo.config import DemoConfig
 from ballplate.simulated.demo.run import run_demo
@@ -63,17 +64,34 @@ def _run(argv: list[str] | None) -> int:
     summary = run_demo(cfg)
     if args.json:
         write_json_atomic(args.json, summary)
-    keys = ("episodes", "success_rate", "sim_success_rate", "paired", "settle_time_s_median",
-            "latency_ms_p50", "latency_ms_p99", "deadline_misses", "link_errors", "reconnects",
-            "device_losses", "levelled_s", "device_error")
-    print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
-    print(f"telemetry, summary.json and plots in {cfg.out_dir}")
+    print(f"ballplate-demo: {summary.get('controller')} on the simulated device")
+    print(summary_table(summary, _ball_rows(summary)))
+    print(f"telemetry, summary.json and plots in {cfg.out_dir}"
+          + (f"; the summary also in {args.json}" if args.json else ""))
     if summary.get("device_error") or summary.get("device_lost_at_end"):
         print(f"ballplate-demo: the simulated device was lost and not recovered "
               f"({summary.get('device_error') or summary.get('final_device_state')}); "
               f"{summary['episodes']} of {cfg.episodes} balls ran", file=sys.stderr)
         return EXIT_FAILURE
     return 0
+
+
+def _ball_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
+    """The demo's own rows of the closing table: balls kept and centred, beside the simulator."""
+    def counts(results: list[dict[str, Any]]) -> tuple[int, int, int]:
+        return (sum(not r["dropped"] for r in results), sum(bool(r["success"]) for r in results),
+                len(results))
+
+    kept, centred, n = counts(summary.get("episode_results") or [])
+    rows = [("balls kept", f"{kept} of {n}"), ("balls centred", f"{centred} of {n}")]
+    sim = summary.get("sim_episode_results")
+    if sim:
+        sim_kept, sim_centred, sim_n = counts(sim)
+        rows = [("balls kept", f"{kept} of {n} (simulation: {sim_kept} of {sim_n})"),
+                ("balls centred", f"{centred} of {n} (simulation: {sim_centred} of {sim_n})")]
+    settle = summary.get("settle_time_s_median")
+    rows.append(("settle time, median", "-" if settle is None else f"{settle:.2f} s"))
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
