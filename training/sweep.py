@@ -31,12 +31,14 @@ import argparse
 import contextlib
 import copy
 import csv
+import dataclasses
 import io
 import itertools
 import json
 import logging
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -123,7 +125,7 @@ def assign(values: dict[str, Any], key: str, value: Any) -> None:
     if rest and first != "env_kwargs":
         raise SweepError(f"{key!r}: only env_kwargs has entries (env_kwargs.reward.x); "
                          f"{first} is a plain field")
-    if first in ("seed", "runs_dir", "run_name"):
+    if first in ("seed", "seeds", "runs_dir", "run_name"):
         raise SweepError(f"{first} is set by the sweep (--seeds, --out); do not vary or set it")
     if not rest:
         values[key] = value
@@ -185,9 +187,13 @@ class SweepSpec:
                 for key, value in point.items():
                     assign(values, key, value)
                 name = trial_name(seed, point)
-                values.update(seed=seed, runs_dir=str(out.resolve() / "trials"), run_name=name)
+                # A trial is one trainer with the trial's seed: the config's own ``seeds`` (the
+                # shipped config trains three in parallel) would run them all in every trial.
+                values.update(seed=seed, seeds=[], runs_dir=str(out.resolve() / "trials"),
+                              run_name=name)
                 try:
                     cfg = SACConfig.from_dict(values)
+                    check_environment(cfg)
                 except (TypeError, ValueError) as exc:
                     raise SweepError(f"trial {name}: {exc}") from None
                 trials.append(Trial(name, seed, point, cfg.to_dict()))
@@ -198,6 +204,29 @@ class SweepSpec:
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON."""
         return {"base": self.base, "grid": self.grid, "seeds": list(self.seeds)}
+
+
+def check_environment(cfg: SACConfig) -> None:
+    """Build the environment configuration the trainer will build (no PyBullet, no Ray), so
+    that an unknown or bad ``env_kwargs`` entry is refused before any trial starts.
+
+    Raises:
+        ValueError: an option the environment does not know, or a value its checks refuse.
+    """
+    from ballplate.sim.presets import make_config
+
+    if "normalize_actions" in cfg.env_kwargs:
+        raise ValueError("env_kwargs must not set normalize_actions: the trainer scales the "
+                         "actor's [-1, 1] actions by action_bound_rad itself")
+    # The options of ballplate.training.envs.make_env, at the curriculum's full scale.
+    options: dict[str, Any] = {
+        "edge_start_probability": cfg.edge_start_fraction,
+        "start_speed_mps": (0.0, cfg.start_speed_max_mps),
+        "edge_start_speed_mps": (0.0, cfg.edge_start_speed_max_mps),
+        "curriculum": 1.0,
+        **cfg.env_kwargs,
+    }
+    make_config(options.pop("preset", cfg.env_preset), **options)
 
 
 def _metrics_rows(run_dir: Path) -> list[dict[str, str]]:
@@ -231,13 +260,23 @@ def _wait_for_previous(run_dir: Path, timeout_s: float = 120.0) -> None:
             time.sleep(0.5)
 
 
+STALE_OUTPUTS = ("metrics.csv", "best_model.pth", "final_model.pth", "curves.png")
+"""What an attempt killed before its first checkpoint leaves that a clean start must not keep."""
+
+
 def train_command(run_dir: Path) -> list[str]:
-    """``ballplate-train`` for a trial: continue its checkpoint, else start from config."""
+    """``ballplate-train`` for a trial: continue its checkpoint, else start from config.
+
+    An attempt (the first, or a Ray retry) continues the ``checkpoint.pth`` an earlier attempt
+    wrote; without one the trial starts clean: the outputs of an attempt killed before its
+    first checkpoint are deleted (``train.log`` keeps every attempt's output).
+    """
     train = [sys.executable, "-m", "ballplate.training.train"]
     if (run_dir / "checkpoint.pth").is_file():
         return [*train, "--resume", str(run_dir)]
-    # A run killed before its first checkpoint starts again; its log rows go with it.
-    (run_dir / "metrics.csv").unlink(missing_ok=True)
+    for name in STALE_OUTPUTS:
+        (run_dir / name).unlink(missing_ok=True)
+    shutil.rmtree(run_dir / "tensorboard", ignore_errors=True)
     return [*train, "--config", str(run_dir / "trial_config.json")]
 
 
@@ -266,7 +305,8 @@ def run_trial(params: dict[str, Any]) -> None:
     """
     from ray import tune
 
-    cfg = SACConfig.from_dict(params["config"])
+    # One seed per trial, also for an experiment stored before sweeps cleared ``seeds``.
+    cfg = dataclasses.replace(SACConfig.from_dict(params["config"]), seeds=())
     run_dir = Path(cfg.runs_dir) / cfg.run_name
     result_path = run_dir / "result.json"
     if result_path.is_file():  # finished in an earlier attempt: never trained twice
@@ -274,7 +314,7 @@ def run_trial(params: dict[str, Any]) -> None:
         return
     run_dir.mkdir(parents=True, exist_ok=True)
     _wait_for_previous(run_dir)
-    write_text_atomic(run_dir / "trial_config.json", json.dumps(params["config"], indent=2))
+    write_text_atomic(run_dir / "trial_config.json", json.dumps(cfg.to_dict(), indent=2))
     command = train_command(run_dir)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     with open(run_dir / "train.log", "a") as log:
@@ -503,6 +543,9 @@ def main(argv: list[str] | None = None) -> int:
 
     threads = max(int(t.config["threads"]) for t in trials)
     resources = {"cpu": threads, "gpu": args.gpus_per_trial}
+    if spec.base.get("seeds"):
+        print(f"the config's seeds {list(spec.base['seeds'])} are not used: each trial trains "
+              f"one seed of --seeds ({args.seeds})", file=sys.stderr)
     print(f"{'resuming' if resumed else 'starting'} a sweep of {len(trials)} trials in {out}/",
           file=sys.stderr)
     try:

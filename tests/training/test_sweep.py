@@ -14,11 +14,13 @@ from pathlib import Path
 
 import pytest
 
-from ballplate.training.sweep import main, parse_assignment, split_values
+from ballplate.training.sweep import main, parse_assignment, split_values, train_command
 
 from .._ray import local_ray as _local_ray
 
 local_ray = pytest.fixture(scope="module")(_local_ray)
+
+SHIPPED_CONFIG = Path(__file__).resolve().parents[2] / "training" / "configs" / "default.toml"
 
 TINY = {"env_preset": "nominal", "num_envs": 2, "total_env_steps": 400, "learning_starts": 200,
         "buffer_size": 5000, "batch_size": 64, "hidden_sizes": [32, 32], "compile": False,
@@ -49,6 +51,23 @@ def test_grid_values_and_keys_parse() -> None:
     assert parse_assignment("eval_scenarios=edge", many=False) == ("eval_scenarios", ["edge"])
 
 
+def test_an_attempt_resumes_a_checkpoint_or_starts_clean(tmp_path) -> None:
+    """What a trial's attempt (a Ray retry too) runs: ``--resume`` when an earlier attempt left a
+    checkpoint; otherwise a clean start, without the rows and models of the attempt that died
+    before its first checkpoint (docs/scale.md)."""
+    run = tmp_path / "s0"
+    (run / "tensorboard").mkdir(parents=True)
+    for name in ("metrics.csv", "best_model.pth", "final_model.pth", "curves.png", "train.log"):
+        (run / name).write_text("from the attempt that died")
+    command = train_command(run)
+    assert command[-2:] == ["--config", str(run / "trial_config.json")]
+    assert sorted(p.name for p in run.iterdir()) == ["train.log"]  # every attempt's output
+    (run / "checkpoint.pth").write_bytes(b"")
+    (run / "metrics.csv").write_text("rows up to the checkpoint")
+    assert train_command(run)[-2:] == ["--resume", str(run)]
+    assert (run / "metrics.csv").is_file()
+
+
 def test_bad_sweeps_are_refused_before_ray_starts(tmp_path, capsys) -> None:
     config = _config(tmp_path)
     for argv, message in [
@@ -57,6 +76,10 @@ def test_bad_sweeps_are_refused_before_ray_starts(tmp_path, capsys) -> None:
         (["--grid", "utd_ratio"], "expected KEY=VALUE"),
         (["--seeds", "0,x"], "--seeds must be integers"),
         (["--set", "seed=3"], "seed is set by the sweep"),
+        (["--grid", "seeds=[0],[1]"], "seeds is set by the sweep"),
+        # an env_kwargs entry the environment does not know: found before Ray, not by a trial
+        (["--grid", "env_kwargs.no_such=1,2"], "unknown environment option 'no_such'"),
+        (["--grid", "env_kwargs.reward.no_such=1,2"], "unknown reward option(s) ['no_such']"),
     ]:
         assert main(["--config", config, "--out", str(tmp_path / "bad"), *argv]) == 2
         err = capsys.readouterr().err
@@ -165,3 +188,48 @@ def test_a_lost_trial_process_is_retried_from_its_checkpoint(local_ray, tmp_path
     step = int(log.split("interrupted at step ")[1].split(":")[0])
     assert f"resuming {run} at step {step}" in log and 0 < step < 2000
     assert _rows(out)[0]["status"] == "done" and _rows(out)[0]["env_steps"] == "2000"
+
+
+@pytest.mark.slow
+def test_the_shipped_config_sweeps_two_seeds_and_resumes_after_an_interruption(
+        local_ray, tmp_path) -> None:
+    """Issue 21 item 1: each trial trains one seed (not the config's ``seeds = [0, 1, 2]``), a
+    trial without periodic evaluation still gives its row, and a killed sweep resumes."""
+    out = tmp_path / "sweep"
+    argv = ["--config", str(SHIPPED_CONFIG), "--seeds", "0,1", "--max-concurrent", "1",
+            # tiny: about 100 updates a trial (bf16 updates are slow on a CPU without AMX)
+            "--set", "total_env_steps=400", "--set", "learning_starts=300",
+            "--set", "eval_interval_steps=0", "--set", "checkpoint_interval_steps=100",
+            "--set", "log_interval_steps=100", "--set", "eval_episodes=2",
+            "--address", local_ray, "--out", str(out)]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    first, second = out / "trials" / "s0", out / "trials" / "s1"
+    with open(tmp_path / "first.log", "w") as log:
+        sweep = subprocess.Popen([sys.executable, "-m", "ballplate.training.sweep", *argv],
+                                 stdout=log, stderr=subprocess.STDOUT, env=env)
+        deadline = time.monotonic() + 900
+        while not ((first / "result.json").is_file() and (second / "checkpoint.pth").is_file()):
+            assert sweep.poll() is None, (tmp_path / "first.log").read_text()[-3000:]
+            assert time.monotonic() < deadline, "the first sweep made no progress"
+            time.sleep(0.5)
+        sweep.send_signal(signal.SIGKILL)
+        sweep.wait()
+    assert "the config's seeds [0, 1, 2] are not used" in (tmp_path / "first.log").read_text()
+    assert not (second / "result.json").exists()
+    finished = _digest(first / "best_model.pth")
+
+    assert main(argv) == 0
+    rows = _rows(out)
+    assert [(r["trial"], r["seed"], r["status"], r["env_steps"]) for r in rows] == [
+        ("s0", "0", "done", "400"), ("s1", "1", "done", "400")]
+    for row in rows:
+        run = out / "trials" / row["trial"]
+        config = json.loads((run / "config.json").read_text())
+        # one trainer with the trial's seed, in the trial's own folder; no seed-parallel runs
+        assert config["seed"] == int(row["seed"]) and config["seeds"] == []
+        assert config["compile"] is True and config["env_preset"] == "rig"
+        assert 0.0 <= float(row["held_out_success"]) <= 1.0
+    assert sorted(p.name for p in (out / "trials").iterdir()) == ["s0", "s1"]
+    assert _digest(first / "best_model.pth") == finished  # not trained again
+    second_log = (second / "train.log").read_text()
+    assert f"--resume {second}" in second_log and "already holds a run" not in second_log
