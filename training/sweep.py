@@ -4,7 +4,8 @@
         --grid utd_ratio=0.5,1.0 --grid env_kwargs.reward.precision_bonus=0,1 --out sweeps/a
     ballplate-sweep ... --address HEAD:6379      # the same sweep on a Ray cluster
 
-Each trial is one ordinary ``ballplate-train`` run in its own run folder ``DIR/trials/<trial>/``
+Each trial is one ordinary ``ballplate-train`` run of one seed, the trial's own (a config's
+``seeds`` list is not used), in its own run folder ``DIR/trials/<trial>/``
 (config.json, metrics.csv, curves.png, checkpoint.pth, best_model.pth, final_model.pth, and
 ``train.log`` with its output), started as a child process of a Ray Tune trial. After training
 the trial evaluates ``best_model.pth`` on the config's held-out scenario sets (``eval_scenarios``,
@@ -16,8 +17,9 @@ Resuming: the same command again continues the sweep (Ray Tune's experiment stat
 ``DIR/tune/``). A trial whose ``result.json`` exists is never run again; a trial interrupted
 mid-run (Ctrl-C, a killed sweep, a lost node: the trainer writes a checkpoint on SIGINT/SIGTERM,
 and every ``checkpoint_interval_steps``) continues from its ``checkpoint.pth`` with
-``ballplate-train --resume``. On a cluster ``DIR`` must be a folder every node mounts (NFS),
-because the run folders live there.
+``ballplate-train --resume``; an attempt without a checkpoint to continue (a Ray retry
+included) starts clean (:func:`train_command`). On a cluster ``DIR`` must be a folder every
+node mounts (NFS), because the run folders live there.
 
 Grid and set keys are SACConfig fields (``utd_ratio``, ``hidden_sizes``) or, with dots, entries
 of ``env_kwargs`` (``env_kwargs.reward.precision_bonus``, ``env_kwargs.randomization.
