@@ -5,7 +5,9 @@ telemetry), what was seen, what the policy asked for and what was actually sent.
 written to ``<name>.<random>.partial`` (created with ``O_EXCL``, so never through a planted
 symlink) from the first row on and renamed into place when it is closed, so a complete file is
 never confused with the remains of a crash (which stay readable as ``.partial``), and a run that
-fails before its first cycle leaves no file behind.
+fails before its first cycle leaves no file behind. Rows reach the operating system at least
+every :data:`FLUSH_INTERVAL_S`, so a crashed or killed process loses at most the last half
+second of them.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ import csv
 import math
 import os
 import tempfile
-from collections.abc import Mapping
+import time
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -25,8 +28,8 @@ from ballplate.atomic import save_figure_atomic
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["STAGES", "TELEMETRY_COLUMNS", "TelemetryLog", "load_telemetry", "plot_telemetry",
-           "summarize"]
+__all__ = ["FLUSH_INTERVAL_S", "STAGES", "TELEMETRY_COLUMNS", "TelemetryLog", "load_telemetry",
+           "plot_telemetry", "summarize", "summary_table"]
 
 STAGES: tuple[str, ...] = ("capture", "track", "estimate", "infer", "send", "telemetry")
 """Stages of one cycle, in order; each has a ``<stage>_ms`` column."""
@@ -42,6 +45,19 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
 )
 """Columns of the telemetry CSV; ``compute_ms`` runs from frame in hand to set-point written."""
 
+FLUSH_INTERVAL_S = 0.5
+"""The log's buffer goes to the OS at least this often (with the row that finds it due): a
+process that crashes or is killed loses at most this much of its telemetry (issue 21: a 64 KiB
+buffer lost the first 4 s of a killed run). A flush is a ``write`` into the page cache, about
+50 rows at 50 Hz; there is no ``fsync`` before :meth:`TelemetryLog.close`, so a power cut may
+lose more."""
+
+FRESH_DETECTION_S = 0.1
+"""A detection counts for the control cycles up to this long after its frame arrived: a camera
+of 10 fps or more that sees the ball sees it in every cycle of a faster loop, and a camera gone
+blind (no frames: a dead device's stale scene, an unplugged camera) stops counting after this
+long."""
+
 LOST_SILENCE_S = 1.0
 """A device silent (no telemetry) for this long at the end of a run counts as lost."""
 
@@ -49,8 +65,11 @@ LOST_SILENCE_S = 1.0
 class TelemetryLog:
     """Streams telemetry rows to CSV; a context manager that finalises the file on exit."""
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str],
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.path = Path(path)
+        self._clock = clock
+        self._flush_due = -math.inf
         self._file: IO[str] | None = None
         self._writer: csv.DictWriter | None = None
         self._partial: Path | None = None
@@ -73,6 +92,10 @@ class TelemetryLog:
             raise ValueError(f"{self.path}: the telemetry log is closed")
         (self._writer or self._open()).writerow(row)
         self.rows += 1
+        now = self._clock()
+        if now >= self._flush_due:
+            self._file.flush()
+            self._flush_due = now + FLUSH_INTERVAL_S
 
     def close(self) -> Path:
         """Flush, close and move the file into place (a header-only file when no cycle ran);
@@ -125,21 +148,37 @@ def _percentile(values: np.ndarray, q: float) -> float | None:
     return float(np.percentile(values, q)) if values.size else None
 
 
+def _detected_fraction(columns: Mapping[str, np.ndarray]) -> float:
+    """Share of control cycles with a fresh detection: the newest frame found the ball and came
+    at most FRESH_DETECTION_S before the cycle. ``ball_found`` is empty in a cycle without a new
+    frame; counting only the frames that came read a blind camera as a ball seen (issue 21)."""
+    found = np.asarray(columns.get("ball_found", np.zeros(0)), dtype=float)
+    t = np.asarray(columns.get("t_s", np.zeros(found.size)), dtype=float)
+    if not found.size or t.size != found.size:
+        return 0.0
+    came = np.isfinite(found)
+    newest = np.maximum.accumulate(np.where(came, np.arange(found.size), -1))
+    have = newest >= 0
+    last = np.where(have, newest, 0)
+    seen = have & (found[last] == 1) & (t - t[last] <= FRESH_DETECTION_S)
+    return float(seen.mean())
+
+
 def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
               extra: Mapping[str, Any] | None = None, period_s: float = 0.0) -> dict[str, Any]:
     """Summary of a run from its telemetry columns (latency percentiles, faults, modes).
 
-    Faults: ``link_errors``, ``reconnects`` and ``device_losses`` (the newest counters),
-    ``levelled_s`` (time the supervisor levelled the plate instead of obeying the policy),
-    ``link_down_s`` (time the link was not ok), ``final_device_state`` and
-    ``device_lost_at_end`` (the device was gone or silent at the last cycle)."""
+    ``ball_detected_fraction`` is the share of control cycles with a fresh detection (see
+    :data:`FRESH_DETECTION_S`), not of the frames that came. Faults: ``link_errors``,
+    ``reconnects`` and ``device_losses`` (the newest counters), ``levelled_s`` (time the
+    supervisor levelled the plate instead of obeying the policy), ``link_down_s`` (time the link
+    was not ok), ``final_device_state`` and ``device_lost_at_end`` (the device was gone or
+    silent at the last cycle)."""
     compute = np.asarray(columns.get("compute_ms", np.zeros(0)), dtype=float)
     cycles = int(compute.size)
     modes: dict[str, int] = {}
     for m in columns.get("mode", np.zeros(0, dtype=object)):
         modes[str(m)] = modes.get(str(m), 0) + 1
-    found = np.asarray(columns.get("ball_found", np.zeros(0)), dtype=float)
-    found = found[np.isfinite(found)]  # empty where no new frame came that cycle
     summary: dict[str, Any] = {
         "cycles": cycles,
         "deadline_misses": int(deadline_misses),
@@ -151,7 +190,7 @@ def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
                          for s in STAGES},
         "stage_ms_p99": {s: _percentile(np.asarray(columns.get(f"{s}_ms", []), float), 99)
                          for s in STAGES},
-        "ball_detected_fraction": float(found.mean()) if found.size else 0.0,
+        "ball_detected_fraction": _detected_fraction(columns),
         "modes": modes,
     }
     errors = np.asarray(columns.get("link_errors", np.zeros(0)), dtype=float)
@@ -182,6 +221,34 @@ def summarize(columns: Mapping[str, np.ndarray], deadline_misses: int,
     if extra:
         summary.update(extra)
     return summary
+
+
+def summary_table(summary: Mapping[str, Any], first: Sequence[tuple[str, str]] = ()) -> str:
+    """The closing summary of a run for a person: one line per figure, name and value in two
+    columns (``summary.json`` holds all of it for programs). ``first``: rows of the command's
+    own to put on top (the demo's balls kept)."""
+    cycles = int(summary.get("cycles") or 0)
+
+    def ms(value: Any) -> str:
+        return "-" if value is None else f"{value:.2f}"
+
+    misses = int(summary.get("deadline_misses") or 0)
+    losses = int(summary.get("device_losses") or 0)
+    lost = " (lost at the end)" if summary.get("device_lost_at_end") else ""
+    rows = [
+        *first,
+        ("ball seen", f"{100 * float(summary.get('ball_detected_fraction') or 0.0):.1f} % of "
+                      f"{cycles} cycles"),
+        ("latency p50 / p99", f"{ms(summary.get('latency_ms_p50'))} / "
+                              f"{ms(summary.get('latency_ms_p99'))} ms"),
+        ("deadline misses", f"{misses} of {cycles} cycles"),
+        ("link errors", str(int(summary.get("link_errors") or 0))),
+        ("reconnects", str(int(summary.get("reconnects") or 0))),
+        ("device losses", f"{losses}{lost}"),
+        ("plate levelled", f"{float(summary.get('levelled_s') or 0.0):.2f} s"),
+    ]
+    width = max(len(name) for name, _ in rows)
+    return "\n".join(f"  {name:<{width}}  {value}" for name, value in rows)
 
 
 def plot_telemetry(columns: Mapping[str, np.ndarray], out_dir: str | os.PathLike[str],
