@@ -153,15 +153,14 @@ def train_seeds_main(cfg: SACConfig, run_dir: Path) -> int:
         child_dir = run_dir.parent / f"{run_dir.name}_s{seed}"
         if (child_dir / "checkpoint.pth").exists():
             raise UsageError(f"{child_dir} already holds a run; choose another --run-name")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    prepare_output_dir(run_dir, "the run folder")  # not a file, ours, no other user's symlink
     start = time.perf_counter()
     ctx = mp.get_context("spawn")
     jobs = []
     for seed in cfg.seeds:
         child = dataclasses.replace(cfg, seed=seed, seeds=(),
                                     run_name=f"{run_dir.name}_s{seed}")
-        child_dir = run_dir.parent / child.run_name
-        child_dir.mkdir(parents=True, exist_ok=True)
+        child_dir = prepare_output_dir(run_dir.parent / child.run_name, "a seed's run folder")
         proc = ctx.Process(target=_train_one, args=(child.to_dict(), str(child_dir),
                                                      str(child_dir / "train.log")))
         proc.start()

@@ -130,6 +130,9 @@ def test_a_symlink_of_another_user_is_refused_by_every_command(tmp_path) -> None
     tiny = tmp_path / "tiny.json"
     tiny.write_text(json.dumps({"env_preset": "nominal", "num_envs": 1, "total_env_steps": 10,
                                 "compile": False}))
+    seeds = tmp_path / "seeds.json"  # several seeds: the seed-parallel launcher's folders
+    seeds.write_text(json.dumps({"env_preset": "nominal", "num_envs": 1, "total_env_steps": 10,
+                                 "compile": False, "seeds": [0, 1]}))
     (tmp_path / "w.bin").write_bytes(b"")
     commands = {
         "ballplate-deploy": ["ballplate.deploy.cli", "--policy", "pid", "--port", "x",
@@ -141,6 +144,8 @@ def test_a_symlink_of_another_user_is_refused_by_every_command(tmp_path) -> None
                            "--out", str(link)],
         "ballplate-train": ["ballplate.training.train", "--config", str(tiny),
                             "--runs-dir", str(link), "--run-name", "new"],
+        "ballplate-train (seeds)": ["ballplate.training.train", "--config", str(seeds),
+                                    "--runs-dir", str(link), "--run-name", "new"],
         "ballplate-calibrate": ["ballplate.calibration.cli", "default", "-o",
                                 str(link / "rig.json")],
     }
