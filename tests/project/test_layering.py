@@ -165,3 +165,42 @@ def test_the_rig_path_loads_without_the_simulator_in_a_fresh_interpreter() -> No
             "'ballplate.simulated', 'ballplate.identify')) or m == 'ballplate.sim')\n"
             "assert not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_no_import_circle_between_modules() -> None:
+    # Module-level imports (TYPE_CHECKING blocks and imports inside functions run later and are
+    # left out) form no circle: every module can be imported first.
+    known = {m: p for room in FLOORS for m, p in modules(room)}
+    graph: dict[str, set[str]] = {}
+    for module, path in known.items():
+        deps = set()
+        for node in ast.parse(path.read_text()).body:
+            if not isinstance(node, (ast.Import, ast.ImportFrom)):
+                continue
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or "", *(f"{node.module}.{a.name}" for a in node.names)])
+            for name in names:
+                while name and name not in known:
+                    name = name.rpartition(".")[0]
+                if name and name != module:
+                    deps.add(name)
+        graph[module] = deps
+    state: dict[str, int] = {}
+    path: list[str] = []
+    circles: list[str] = []
+
+    def visit(module: str) -> None:
+        state[module] = 1
+        path.append(module)
+        for dep in sorted(graph[module]):
+            if state.get(dep) == 1:
+                circles.append(" -> ".join([*path[path.index(dep):], dep]))
+            elif dep not in state:
+                visit(dep)
+        path.pop()
+        state[module] = 2
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module)
+    assert not circles, "import circles:\n" + "\n".join(circles)
