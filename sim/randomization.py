@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from ballplate.rigs.schema import RANDOMIZATION_KEYS
 from ballplate.sim.physics import PhysicsParams
 from ballplate.validation import check_field_types
 
@@ -127,19 +128,10 @@ class RandomizationConfig:
     def __post_init__(self) -> None:
         check_field_types(self)
         owner = "RandomizationConfig"
-        bounds: dict[str, tuple[float, float]] = {
-            "ball_radius_scale": (0.1, 10.0), "ball_mass_scale": (1e-3, 1e3),
-            "lateral_friction": (0.0, 10.0), "rolling_resistance": (0.0, 0.2),
-            "spinning_friction_m": (0.0, 0.01), "restitution": (0.0, 1.0),
-            "mount_offset_rad": (-0.2, 0.2), "servo_speed_radps": (1e-3, 1e3),
-            "servo_gain": (0.1, 10.0), "servo_offset_rad": (-0.2, 0.2),
-            "action_delay_s": (0.0, 1.0), "observation_latency_s": (0.0, 1.0),
-            "observation_noise_m": (0.0, 0.1), "camera_hz": (1.0, 1000.0),
-            "dropout_probability": (0.0, 1.0), "control_jitter_s": (0.0, 0.1),
-            "drop_height_m": (0.0, 5.0), "start_speed_mps": (0.0, 10.0),
-            "servo_deadband_rad": (0.0, 0.1), "servo_quantum_rad": (0.0, 0.1),
-            "edge_band_fraction": (0.0, 1.0), "edge_start_speed_mps": (0.0, 10.0),
-        }
+        # One table of the ranges' bounds, the rig file's (its [randomization] section takes the
+        # same keys); the two scalar keys are checked below.
+        bounds = {k: v for k, v in RANDOMIZATION_KEYS.items()
+                  if k not in ("start_fraction", "edge_start_probability")}
         for name, (lo, hi) in bounds.items():
             object.__setattr__(self, name, _check_range(owner, name, getattr(self, name), lo, hi))
         for name in ("start_fraction", "edge_start_probability"):
