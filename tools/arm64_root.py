@@ -30,7 +30,8 @@ Needs root (chroot, mount namespaces, binfmt_misc), ``mmdebstrap`` and ``qemu-us
 index for the first build. :func:`missing_prerequisites` names what is missing.
 
     python tools/arm64_root.py build      # build or reuse; prints the root's folder
-    python tools/arm64_root.py run -- /opt/ballplate/bin/python -c "import platform; print(platform.machine())"
+    python tools/arm64_root.py install    # and pip install this checkout into it
+    python tools/arm64_root.py run -- /opt/ballplate/bin/python -c "import platform"
 """
 
 from __future__ import annotations
@@ -55,8 +56,9 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ARM64_PYTHON", "ARM64_VENV", "Arm64Root", "Arm64RootUnavailable", "build_root",
-           "cache_dir", "host_cpu", "install_checkout", "missing_prerequisites", "recipe", "run_in_root"]
+__all__ = ["ARM64_PYTHON", "ARM64_VENV", "Arm64Root", "Arm64RootUnavailableError", "build_root",
+           "cache_dir", "host_cpu", "install_checkout", "missing_prerequisites", "recipe",
+           "run_in_root"]
 
 BUILDER_VERSION = 1
 """Bumped when the steps below change what a root holds (a new cache key)."""
@@ -90,7 +92,7 @@ _COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "build", "dist", "runs", 
                                       ".hypothesis", "node_modules")
 
 
-class Arm64RootUnavailable(RuntimeError):
+class Arm64RootUnavailableError(RuntimeError):
     """The root cannot be built or run here; the message names what is missing."""
 
 
@@ -204,7 +206,7 @@ def _register_binfmt() -> None:
         log.info("registered qemu-aarch64 with binfmt_misc (flags %s)", flags)
     state = _binfmt_state()
     if state is not None:
-        raise Arm64RootUnavailable(f"aarch64 binaries cannot run here: {state}")
+        raise Arm64RootUnavailableError(f"aarch64 binaries cannot run here: {state}")
 
 
 def _reachable(url: str, timeout_s: float = 10.0) -> str | None:
@@ -272,14 +274,14 @@ def build_root(repo: Path | None = None) -> Arm64Root:
     """The cached root of this recipe, built first when there is none.
 
     Raises:
-        Arm64RootUnavailable: a prerequisite is missing, or the Debian mirror or the package
+        Arm64RootUnavailableError: a prerequisite is missing, or the Debian mirror or the package
             index cannot be reached for a first build (the message says which).
         RuntimeError: a build step failed (its output is in the message).
     """
     repo = Path(repo) if repo is not None else Path(__file__).resolve().parents[1]
     reason = missing_prerequisites()
     if reason is not None:
-        raise Arm64RootUnavailable(reason)
+        raise Arm64RootUnavailableError(reason)
     want = recipe(repo)
     key = hashlib.sha256(json.dumps(want, sort_keys=True).encode()).hexdigest()[:16]
     final = cache_dir() / f"arm64-root-{key}"
@@ -291,8 +293,9 @@ def build_root(repo: Path | None = None) -> Arm64Root:
         for url in (f"{MIRROR}/dists/{SUITE}/InRelease", _index_url().rstrip("/") + "/pip/"):
             error = _reachable(url)
             if error is not None:
-                raise Arm64RootUnavailable(f"no network for the first build of the arm64 root: "
-                                           f"{url} does not answer ({error})")
+                raise Arm64RootUnavailableError(
+                    f"no network for the first build of the arm64 root: {url} does not answer "
+                    f"({error})")
         work = Path(tempfile.mkdtemp(prefix=f"arm64-root-{key}.", dir=cache_dir()))
         try:
             info = _build(work / "root", want)
@@ -443,7 +446,7 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout.write(done.stdout)
             sys.stderr.write(done.stderr)
             return done.returncode
-    except Arm64RootUnavailable as exc:
+    except Arm64RootUnavailableError as exc:
         print(f"arm64_root: {exc}", file=sys.stderr)
         return 2
     print(root.path)

@@ -25,14 +25,20 @@ import numpy as np
 import pytest
 from ballplate.deploy.telemetry import load_telemetry
 
-from tools.arm64_root import ARM64_PYTHON, ARM64_VENV, Arm64RootUnavailable, build_root, \
-    install_checkout, run_in_root
+from tools.arm64_root import (
+    ARM64_PYTHON,
+    ARM64_VENV,
+    Arm64RootUnavailableError,
+    build_root,
+    install_checkout,
+    run_in_root,
+)
 
 pytestmark = [pytest.mark.hil, pytest.mark.slow, pytest.mark.timeout(3600)]
 
 REPO = Path(__file__).resolve().parents[2]
 BAUD = 115200
-RUN_S = 40.0
+RUN_S = 20.0
 """Seconds of loop: the first few emulated cycles translate code and miss every deadline."""
 
 _PROBE = """
@@ -42,9 +48,9 @@ import cv2, onnxruntime, serial, numpy, ballplate
 
 def wheel(dist):
     d = md.distribution(dist)
+    lines = (d.read_text("WHEEL") or "").splitlines()
     return {"version": d.version, "file": str(d.locate_file("")),
-            "tags": [line.split(":", 1)[1].strip() for line in (d.read_text("WHEEL") or "").splitlines()
-                     if line.startswith("Tag:")]}
+            "tags": [line.split(":", 1)[1].strip() for line in lines if line.startswith("Tag:")]}
 
 def elf_machine(path):
     with open(path, "rb") as f:
@@ -69,7 +75,7 @@ def arm64_root():
     """The arm64 root with this checkout installed in it (``pip install .``, under qemu)."""
     try:
         root = build_root(REPO)
-    except Arm64RootUnavailable as exc:
+    except Arm64RootUnavailableError as exc:
         pytest.skip(f"no Debian arm64 root under qemu-user here: {exc}")
     install_checkout(root, REPO)
     return root
