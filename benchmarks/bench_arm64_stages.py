@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import sys
@@ -32,15 +33,17 @@ STAGES = ("infer", "track", "estimate", "codec", "render")
 """Stage names, in the loop's order (render: the synthetic camera's, simulation only)."""
 
 
-def _median_ms(fn: Callable[[int], object], repeats: int, warmup: int) -> float:
+def _median_ms(fn: Callable[[int], object], repeats: int, warmup: int) -> tuple[float, float]:
+    """Median wall-clock ms and median CPU ms (the process's, all its threads) per call."""
     for i in range(warmup):
         fn(i)
-    times = []
+    wall, cpu = [], []
     for i in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn(warmup + i)
-        times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
+        wall.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def measure(repeats: int, warmup: int) -> dict[str, object]:
@@ -95,9 +98,10 @@ def measure(repeats: int, warmup: int) -> dict[str, object]:
 
     stages = {"infer": infer, "track": track, "estimate": estimate, "codec": codec_round,
               "render": render}
+    timed = {name: _median_ms(fn, repeats, warmup) for name, fn in stages.items()}
     return {"machine": platform.machine(), "python": platform.python_version(),
-            "repeats": repeats,
-            "ms": {name: _median_ms(fn, repeats, warmup) for name, fn in stages.items()}}
+            "repeats": repeats, "ms": {k: v[0] for k, v in timed.items()},
+            "cpu_ms": {k: v[1] for k, v in timed.items()}}
 
 
 def host_cpu() -> str:
@@ -114,25 +118,31 @@ def host_cpu() -> str:
     return "unknown"
 
 
-def compare(repeats: int, warmup: int) -> dict[str, object]:
+def compare(repeats: int, warmup: int, skip_install: bool = False) -> dict[str, object]:
     """Both runs and their ratio per stage."""
     repo = Path(__file__).resolve().parents[1]
     sys.path.insert(0, str(repo))
     from tools.arm64_root import ARM64_PYTHON, build_root, install_checkout, run_in_root
 
     root = build_root()
-    install_checkout(root, repo)
+    if not skip_install:
+        install_checkout(root, repo)
     script = Path(__file__).resolve()
-    t0 = time.monotonic()
+    load = [os.getloadavg()[0]]
+    native = measure(repeats, warmup)
+    load.append(os.getloadavg()[0])
+    # the same niceness as the native run (run_in_root's nice is for the tests)
     done = run_in_root(root, [ARM64_PYTHON, "-", "--repeats", str(repeats),
                               "--warmup", str(warmup)], input_text=script.read_text(),
-                       timeout_s=3600)
+                       timeout_s=3600, nice=False)
+    if done.returncode != 0:
+        raise SystemExit(f"the emulated run failed:\n{done.stderr[-2000:]}")
     emulated = json.loads(done.stdout.strip().splitlines()[-1])
-    wall = time.monotonic() - t0
-    native = measure(repeats, warmup)
+    load.append(os.getloadavg()[0])
     ratio = {k: emulated["ms"][k] / native["ms"][k] for k in STAGES}
+    cpu_ratio = {k: emulated["cpu_ms"][k] / native["cpu_ms"][k] for k in STAGES}
     return {"cpu": host_cpu(), "native": native, "emulated": emulated, "ratio": ratio,
-            "emulated_wall_s": wall, "qemu": root.qemu_version}
+            "cpu_ratio": cpu_ratio, "load_1min": load, "qemu": root.qemu_version}
 
 
 def main() -> int:
@@ -141,17 +151,23 @@ def main() -> int:
     p.add_argument("--warmup", type=int, default=20, help="untimed calls per stage first")
     p.add_argument("--compare", action="store_true",
                    help="run natively and in the arm64 root under qemu-user, print the ratios")
+    p.add_argument("--skip-install", action="store_true",
+                   help="--compare: use the ballplate already installed in the root")
     p.add_argument("--json", help="write the result here too")
     args = p.parse_args()
     if not args.compare:
         print(json.dumps(measure(args.repeats, args.warmup)))
         return 0
-    result = compare(args.repeats, args.warmup)
-    print(f"host CPU: {result['cpu']}; {result['qemu']}; {args.repeats} calls per stage")
-    print(f"{'stage':<10}{'native ms':>12}{'emulated ms':>14}{'emulated/native':>18}")
+    result = compare(args.repeats, args.warmup, args.skip_install)
+    load = ", ".join(f"{v:.1f}" for v in result["load_1min"])
+    print(f"host CPU: {result['cpu']}; {result['qemu']}; {args.repeats} calls per stage; "
+          f"1-min load before/between/after: {load}")
+    print(f"{'stage':<10}{'native ms':>11}{'emulated ms':>13}{'ratio':>8}"
+          f"{'native CPU ms':>15}{'emulated CPU ms':>17}{'CPU ratio':>11}")
     for k in STAGES:
-        print(f"{k:<10}{result['native']['ms'][k]:>12.3f}{result['emulated']['ms'][k]:>14.3f}"
-              f"{result['ratio'][k]:>17.1f}x")
+        n, e = result["native"], result["emulated"]
+        print(f"{k:<10}{n['ms'][k]:>11.3f}{e['ms'][k]:>13.3f}{result['ratio'][k]:>7.0f}x"
+              f"{n['cpu_ms'][k]:>15.3f}{e['cpu_ms'][k]:>17.3f}{result['cpu_ratio'][k]:>10.0f}x")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
     return 0

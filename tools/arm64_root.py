@@ -368,10 +368,11 @@ def host_cpu() -> str:
 
 def run_in_root(root: Arm64Root | Path, argv: Sequence[str], binds: Sequence[str | Path] = (),
                 input_text: str | None = None, timeout_s: float = 600.0, check: bool = False,
-                popen: bool = False) -> subprocess.CompletedProcess | subprocess.Popen:
+                popen: bool = False, nice: bool = True
+                ) -> subprocess.CompletedProcess | subprocess.Popen:
     """Run ``argv`` in the root (see the module docstring) with ``binds`` (host folders) at the
     same paths; returns the finished process (or, with ``popen``, the running one, stdout and
-    stderr piped).
+    stderr piped). ``nice``: at a lower priority (the emulated work shares the machine's cores).
 
     Raises:
         RuntimeError: ``check`` and the command failed (its output is in the message).
@@ -385,9 +386,8 @@ def run_in_root(root: Arm64Root | Path, argv: Sequence[str], binds: Sequence[str
         host = os.path.realpath(bind)
         lines += [f'B{i}="{host}"', f'{mkdir} -p "$R$B{i}"', f'{mount} --bind "$B{i}" "$R$B{i}"']
     lines.append(f'exec {chroot} "$R" "$@"')
-    # nice: the emulated work shares this machine's cores with everything else
-    cmd = [_tool("nice"), _tool("unshare"), "--mount", "--propagation", "private", _tool("sh"),
-           "-c", "\n".join(lines), "sh", *argv]
+    cmd = [*([_tool("nice")] if nice else []), _tool("unshare"), "--mount", "--propagation",
+           "private", _tool("sh"), "-c", "\n".join(lines), "sh", *argv]
     env = dict(_ENV)
     if popen:
         return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,

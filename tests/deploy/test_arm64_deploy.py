@@ -172,3 +172,19 @@ def test_ballplate_deploy_runs_the_shipped_policy_on_arm64(arm64_root, tmp_path:
     assert final["state"] == "idle", final
     assert max(abs(t) for t in final["tilt_rad"]) < math.radians(0.5), final
     assert max(abs(a) for a in final["servo_cmd_deg"]) < 0.5, final
+
+
+def test_a_machine_without_the_tools_is_told_which_debian_packages_to_install(monkeypatch) -> None:
+    import tools.arm64_root as arm64
+
+    real_which = arm64.shutil.which
+    monkeypatch.setattr(arm64.os, "geteuid", lambda: 0)
+    monkeypatch.setattr(arm64, "_native", lambda: False)
+    monkeypatch.setattr(arm64.shutil, "which", lambda name, path=None: None if name in (
+        "mmdebstrap", "qemu-aarch64-static") else real_which(name, path=path))
+    reason = arm64.missing_prerequisites()
+    assert reason is not None
+    assert "mmdebstrap, qemu-aarch64-static not found" in reason
+    assert "apt-get install mmdebstrap qemu-user-static" in reason
+    with pytest.raises(arm64.Arm64RootUnavailableError, match="mmdebstrap"):
+        arm64.build_root(REPO)
