@@ -124,7 +124,11 @@ def _pyproject(repo: Path) -> dict:
     try:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib  # type: ignore[no-redef]
+        try:
+            import tomli as tomllib  # type: ignore[no-redef]
+        except ModuleNotFoundError:
+            raise Arm64RootUnavailableError("reading pyproject.toml needs Python 3.11 or the "
+                                            "tomli package") from None
     with open(repo / "pyproject.toml", "rb") as f:
         return tomllib.load(f)
 
