@@ -25,6 +25,11 @@ asked for at the same paths, then ``chroot``; aarch64 binaries run through binfm
 ``qemu-aarch64-static``. The host's ``/sys`` is not mounted: onnxruntime's cpuinfo crashes under
 qemu reading it (without it, it warns "cpuinfo_initialize failed" and runs).
 
+Where qemu-aarch64 is not registered with binfmt_misc (a container without systemd-binfmt),
+:func:`build_root` mounts binfmt_misc and registers it from qemu-user-static's
+``/usr/lib/binfmt.d/qemu-aarch64.conf`` with the F flag: a change to the whole kernel's state, the
+one systemd-binfmt makes at boot where it runs.
+
 Needs root (chroot, mount namespaces, binfmt_misc), ``mmdebstrap`` and ``qemu-user-static``
 (Debian packages of the same names), and the network to the Debian mirror and the Python package
 index for the first build. :func:`missing_prerequisites` names what is missing.
