@@ -22,11 +22,13 @@ __all__ = [
     "cobs_decode", "cobs_encode", "crc16", "decode_frame", "encode_frame", "DROP_REASONS",
     "MESSAGE_TYPES", "PROTOCOL_MAJOR", "PROTOCOL_MINOR", "MAX_PAYLOAD_LEN", "MAX_FRAME_LEN",
     "MAX_ENCODED_LEN", "State", "Fault", "ErrorCode", "ConfigKey", "Capability",
-    "DEFAULT_BAUDRATE",
+    "DEFAULT_BAUDRATE", "SERVO_COUNTS", "payload_len",
 ]
 
-PROTOCOL_MAJOR = 1
+PROTOCOL_MAJOR = 2
 PROTOCOL_MINOR = 0
+SERVO_COUNTS = (2, 3)
+"""How many servos a device may drive (HELLO_REPLY ``servo_count``; §4 of the spec)."""
 MAX_PAYLOAD_LEN = 48
 """Largest payload any message of this major version may carry (bytes)."""
 MAX_FRAME_LEN = 2 + MAX_PAYLOAD_LEN + 2
@@ -113,6 +115,8 @@ class Capability:
     """The device is the simulated device (``ballplate-device-sim``)."""
     TELEMETRY_ON_SETPOINT = 1 << 2
     """The device can answer each SETPOINT with a TELEMETRY (config key 2)."""
+    TOUCH_PANEL = 1 << 3
+    """Reserved for a device that reads a resistive touch panel (issue 25; a minor addition)."""
 
 
 @dataclass(frozen=True)
@@ -121,6 +125,10 @@ class Message:
 
     TYPE: ClassVar[int] = -1
     FORMAT: ClassVar[str] = "<"
+    TAIL: ClassVar[str] = ""
+    """struct codes of the optional last fields (the third servo's, HELLO_REPLY's servo count):
+    a message whose tail fields are all None has the shorter layout ``FORMAT``, one with all of
+    them set has ``FORMAT + TAIL``."""
 
 
 @dataclass(frozen=True)
@@ -154,6 +162,26 @@ class Arm(Message):
     level2_cdeg: int
     boot_id: int
     """Boot id from the HELLO_REPLY this ARM is based on (NAK STALE_BOOT_ID after a reset)."""
+    servo3_min_cdeg: int | None = None
+    """Servo 3 lower limit (a three-servo device only; None on a two-servo link)."""
+    servo3_max_cdeg: int | None = None
+    level3_cdeg: int | None = None
+    TAIL: ClassVar[str] = "hhh"
+
+    @property
+    def min_cdeg(self) -> tuple[int, ...]:
+        """Lower limit of each servo (2 or 3)."""
+        return _present(self.servo1_min_cdeg, self.servo2_min_cdeg, self.servo3_min_cdeg)
+
+    @property
+    def max_cdeg(self) -> tuple[int, ...]:
+        """Upper limit of each servo (2 or 3)."""
+        return _present(self.servo1_max_cdeg, self.servo2_max_cdeg, self.servo3_max_cdeg)
+
+    @property
+    def level_cdeg(self) -> tuple[int, ...]:
+        """Level position of each servo (2 or 3)."""
+        return _present(self.level1_cdeg, self.level2_cdeg, self.level3_cdeg)
 
 
 @dataclass(frozen=True)
@@ -167,6 +195,14 @@ class Setpoint(Message):
     servo2_cdeg: int
     host_time_us: int
     """Host clock (µs, mod 2^32), echoed in TELEMETRY for round-trip time."""
+    servo3_cdeg: int | None = None
+    """Servo 3 target (a three-servo device only; None on a two-servo link)."""
+    TAIL: ClassVar[str] = "h"
+
+    @property
+    def servo_cdeg(self) -> tuple[int, ...]:
+        """Target of each servo (2 or 3)."""
+        return _present(self.servo1_cdeg, self.servo2_cdeg, self.servo3_cdeg)
 
 
 @dataclass(frozen=True)
@@ -221,6 +257,10 @@ class HelloReply(Message):
     boot_id: int
     """Random, changes on every reset."""
     nonce: int
+    servo_count: int | None = None
+    """How many servos the device drives (2 or 3); None in the version-1 layout (16 bytes),
+    which a device of another major version may send and a host must still read (§6)."""
+    TAIL: ClassVar[str] = "B"
 
 
 @dataclass(frozen=True)
@@ -248,6 +288,14 @@ class Telemetry(Message):
     """Watchdog expiries since boot (mod 2^16)."""
     rx_frames_ok: int
     """Good frames received since boot (mod 2^16)."""
+    servo3_cdeg: int | None = None
+    """Servo 3 output (a three-servo device only; None on a two-servo link)."""
+    TAIL: ClassVar[str] = "h"
+
+    @property
+    def servo_cdeg(self) -> tuple[int, ...]:
+        """Output of each servo (2 or 3)."""
+        return _present(self.servo1_cdeg, self.servo2_cdeg, self.servo3_cdeg)
 
 
 @dataclass(frozen=True)
@@ -296,10 +344,47 @@ class ConfigValue(Message):
 MESSAGE_TYPES: dict[int, type[Message]] = {
     cls.TYPE: cls for cls in (Hello, Arm, Setpoint, Disarm, Ping, GetConfig, SetConfig,
                               HelloReply, Telemetry, Ack, Nak, Pong, ConfigValue)}
-_STRUCTS: dict[int, struct.Struct] = {t: struct.Struct(c.FORMAT) for t, c in MESSAGE_TYPES.items()}
-_FIELDS: dict[int, tuple[str, ...]] = {
-    t: tuple(f.name for f in fields(c)) for t, c in MESSAGE_TYPES.items()}
-assert max(s.size for s in _STRUCTS.values()) <= MAX_PAYLOAD_LEN
+
+
+def _present(*values: int | None) -> tuple[int, ...]:
+    return tuple(v for v in values if v is not None)
+
+
+class _Layout(NamedTuple):
+    struct: struct.Struct
+    names: tuple[str, ...]
+    absent: tuple[str, ...]
+    """Tail fields this layout lacks (None in the decoded message)."""
+
+
+def _layouts(cls: type[Message]) -> dict[int, _Layout]:
+    names = tuple(f.name for f in fields(cls))
+    n_tail = len(cls.TAIL)
+    n_short = len(names) - n_tail
+    short = _Layout(struct.Struct(cls.FORMAT), names[:n_short], names[n_short:])
+    if not n_tail:
+        return {short.struct.size: short}
+    full = _Layout(struct.Struct(cls.FORMAT + cls.TAIL), names, ())
+    return {short.struct.size: short, full.struct.size: full}
+
+
+_LAYOUTS: dict[int, dict[int, _Layout]] = {t: _layouts(c) for t, c in MESSAGE_TYPES.items()}
+_ENCODE: dict[int, tuple[_Layout, _Layout]] = {
+    t: (min(v.items())[1], max(v.items())[1]) for t, v in _LAYOUTS.items()}
+_SERVO3_TYPES = (Arm.TYPE, Setpoint.TYPE, Telemetry.TYPE)
+assert max(max(v) for v in _LAYOUTS.values()) <= MAX_PAYLOAD_LEN
+
+
+def payload_len(type_: int, servo_count: int = 2) -> int | None:
+    """Payload length of a message type in this major version on a link of ``servo_count``
+    servos (HELLO_REPLY: its version-2 length), None for an unknown type: what a device checks
+    a received frame against."""
+    layouts = _LAYOUTS.get(type_)
+    if layouts is None:
+        return None
+    if type_ in _SERVO3_TYPES:
+        return (min if servo_count == 2 else max)(layouts)
+    return max(layouts)
 
 
 class Frame(NamedTuple):
@@ -372,9 +457,17 @@ def cobs_decode(enc: bytes) -> bytes:
 def encode_frame(message: Message, seq: int) -> bytes:
     """Wire bytes of ``message`` with sequence number ``seq`` (0..255), delimiter included."""
     try:
-        body = struct.pack("<BB", message.TYPE, seq) + _STRUCTS[message.TYPE].pack(
-            *[getattr(message, name) for name in _FIELDS[message.TYPE]])
-    except (struct.error, KeyError) as exc:
+        short, full = _ENCODE[message.TYPE]
+        layout = short
+        if short.absent:
+            tail = [getattr(message, name) for name in short.absent]
+            if None not in tail:
+                layout = full
+            elif any(v is not None for v in tail):
+                raise struct.error(f"{', '.join(short.absent)} must be all set or all None")
+        body = struct.pack("<BB", message.TYPE, seq) + layout.struct.pack(
+            *[getattr(message, name) for name in layout.names])
+    except (struct.error, KeyError, TypeError) as exc:
         raise EncodeError(f"cannot encode {message!r} with seq {seq}: {exc}") from None
     body += crc16(body).to_bytes(2, "little")
     return cobs_encode(body) + b"\x00"
@@ -393,13 +486,15 @@ def _decode(enc: bytes) -> tuple[Frame | None, str]:
     cls = MESSAGE_TYPES.get(raw[0])
     if cls is None:
         return None, "unknown_type"
-    st = _STRUCTS[raw[0]]
-    if len(raw) - 4 != st.size:
+    layout = _LAYOUTS[raw[0]].get(len(raw) - 4)
+    if layout is None:
         return None, "length"
     # The fields come straight from struct and need no checks: skip the frozen dataclass's
     # __init__, which costs more than the whole rest of decoding.
     message = object.__new__(cls)
-    message.__dict__.update(zip(_FIELDS[raw[0]], st.unpack_from(raw, 2), strict=True))
+    message.__dict__.update(zip(layout.names, layout.struct.unpack_from(raw, 2), strict=True))
+    for name in layout.absent:
+        message.__dict__[name] = None
     return Frame(raw[1], message), ""
 
 

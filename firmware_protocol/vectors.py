@@ -9,7 +9,9 @@ Line formats (whitespace-separated, ``#`` starts a comment line)::
     valid   <name> <type hex> <seq> <payload hex | -> <wire hex, delimiter included> <fields>
     corrupt <name> <drop reason> <bytes between delimiters, hex>
 
-``fields`` is ``name=value`` pairs joined by commas in dataclass field order (``-`` if none).
+``fields`` is ``name=value`` pairs joined by commas in dataclass field order (``-`` if none);
+an optional field a message lacks (the third servo's on a two-servo link, HELLO_REPLY's
+``servo_count`` in the version-1 layout) is left out.
 A test fails if the file differs from what :func:`generate` produces, so a codec change that
 alters the wire format cannot go unnoticed.
 """
@@ -27,21 +29,30 @@ __all__ = ["VECTORS_PATH", "generate", "main", "message_fields", "parse"]
 VECTORS_PATH = Path(__file__).with_name("vectors.txt")
 
 _EXAMPLES: list[tuple[str, codec.Message, int]] = [
-    ("hello", codec.Hello(1, 0, 0x12345678), 0),
-    ("hello_major2", codec.Hello(2, 0, 1), 1),
+    ("hello", codec.Hello(2, 0, 0x12345678), 0),
+    ("hello_major1", codec.Hello(1, 0, 1), 1),
     ("arm_default", codec.Arm(100, 300, -4500, 4500, -4500, 4500, 0, 0, 0xC0FFEE01), 2),
     ("arm_offset_level", codec.Arm(250, 120, -3000, 2000, -2500, 3500, -150, 220, 7), 3),
+    ("arm_three_servos", codec.Arm(100, 600, -2200, 2200, -2000, 2400, -3000, 1500, 0xC0FFEE01,
+                                   -1800, 2600, 400), 11),
     ("setpoint", codec.Setpoint(1234, -500, 123456), 4),
     ("setpoint_zero", codec.Setpoint(0, 0, 0), 5),
     ("setpoint_extremes", codec.Setpoint(-32768, 32767, 0xFFFFFFFF), 255),
+    ("setpoint_three_servos", codec.Setpoint(1234, -500, 123456, 777), 12),
+    ("setpoint_three_extremes", codec.Setpoint(-32768, 32767, 0xFFFFFFFF, -32768), 254),
     ("disarm", codec.Disarm(), 6),
     ("ping", codec.Ping(987654321), 7),
     ("get_config", codec.GetConfig(codec.ConfigKey.TELEMETRY_PERIOD_MS), 8),
     ("set_config", codec.SetConfig(codec.ConfigKey.LEVEL_SLEW_DEG_PER_S, 45), 9),
     ("set_config_negative", codec.SetConfig(200, -123456789), 10),
-    ("hello_reply", codec.HelloReply(1, 0, 1, 0, 0, codec.MAX_FRAME_LEN, 0b110, 0xDEADBEEF,
-                                     0x12345678), 0),
-    ("hello_reply_announce", codec.HelloReply(1, 0, 1, 0, 0, codec.MAX_FRAME_LEN, 0, 42, 0), 1),
+    ("hello_reply", codec.HelloReply(2, 0, 2, 0, 0, codec.MAX_FRAME_LEN, 0b110, 0xDEADBEEF,
+                                     0x12345678, 2), 0),
+    ("hello_reply_announce", codec.HelloReply(2, 0, 2, 0, 0, codec.MAX_FRAME_LEN, 0, 42, 0, 2),
+     1),
+    ("hello_reply_three_servos", codec.HelloReply(2, 0, 2, 0, 0, codec.MAX_FRAME_LEN, 0b110,
+                                                  0xDEADBEEF, 0x12345678, 3), 8),
+    ("hello_reply_v1_device", codec.HelloReply(1, 0, 1, 0, 0, codec.MAX_FRAME_LEN, 0b110,
+                                               0xDEADBEEF, 0x12345678), 9),
     ("telemetry_armed", codec.Telemetry(codec.State.ARMED, 4, codec.Fault.SLEW_LIMITED,
                                         0xDEADBEEF, 123456, 5_000_000, 1234, -500, 1, 2, 0,
                                         40), 2),
@@ -49,11 +60,15 @@ _EXAMPLES: list[tuple[str, codec.Message, int]] = [
                                            codec.Fault.WATCHDOG | codec.Fault.LEVELLING,
                                            1, 0, 0xFFFFFFFF, -9000, 9000, 65535, 65535, 3,
                                            65535), 3),
+    ("telemetry_three_servos", codec.Telemetry(codec.State.ARMED, 12, 0, 0xDEADBEEF, 123456,
+                                               5_000_000, 1234, -500, 0, 0, 0, 7, 777), 10),
     ("ack", codec.Ack(codec.Arm.TYPE, 2), 4),
     ("nak", codec.Nak(codec.Arm.TYPE, 3, codec.ErrorCode.STALE_BOOT_ID, codec.State.IDLE), 5),
     ("pong", codec.Pong(987654321, 42), 6),
     ("config_value", codec.ConfigValue(codec.ConfigKey.TELEMETRY_PERIOD_MS, 20), 7),
 ]
+_TELEMETRY_EXAMPLE = 19
+"""Index of telemetry_armed in _EXAMPLES (the truncated-frame vector cuts it)."""
 
 _CRC = [b"123456789", b"", b"\x00", b"\xff" * 8, bytes(range(32))]
 _COBS = [b"", b"\x00", b"\x00\x00", b"\x11\x22\x00\x33", b"\x11\x22\x33\x44",
@@ -63,7 +78,8 @@ _COBS = [b"", b"\x00", b"\x00\x00", b"\x11\x22\x00\x33", b"\x11\x22\x33\x44",
 
 def message_fields(message: codec.Message) -> str:
     """``name=value`` pairs of a message in field order, comma-joined (``-`` when empty)."""
-    pairs = [f"{f.name}={getattr(message, f.name)}" for f in fields(message)]
+    pairs = [f"{f.name}={getattr(message, f.name)}" for f in fields(message)
+             if getattr(message, f.name) is not None]
     return ",".join(pairs) if pairs else "-"
 
 
@@ -79,7 +95,7 @@ def _corrupt_vectors() -> list[tuple[str, str, bytes]]:
     flipped[3] ^= 0x10
     swapped = bytearray(raw)
     swapped[-1], swapped[-2] = swapped[-2], swapped[-1]
-    tel = codec.encode_frame(_EXAMPLES[14][1], 2)[:-1]
+    tel = codec.encode_frame(_EXAMPLES[_TELEMETRY_EXAMPLE][1], 2)[:-1]
     return [
         ("crc_payload_bitflip", "crc", codec.cobs_encode(bytes(flipped))),
         ("crc_bytes_swapped", "crc", codec.cobs_encode(bytes(swapped))),
@@ -94,7 +110,13 @@ def _corrupt_vectors() -> list[tuple[str, str, bytes]]:
         ("setpoint_payload_short", "length",
          codec.cobs_encode(_raw_frame(codec.Setpoint.TYPE, 1, bytes(7)))),
         ("setpoint_payload_long", "length",
+         codec.cobs_encode(_raw_frame(codec.Setpoint.TYPE, 1, bytes(range(1, 12))))),
+        ("setpoint_payload_between", "length",
          codec.cobs_encode(_raw_frame(codec.Setpoint.TYPE, 1, bytes(range(1, 10))))),
+        ("setpoint_payload_four_servos", "length",
+         codec.cobs_encode(_raw_frame(codec.Setpoint.TYPE, 1, bytes(range(1, 13))))),
+        ("hello_reply_payload_short", "length",
+         codec.cobs_encode(_raw_frame(codec.HelloReply.TYPE, 1, bytes(range(1, 16))))),
         ("disarm_with_payload", "length",
          codec.cobs_encode(_raw_frame(codec.Disarm.TYPE, 1, b"\x01"))),
         ("oversize_run", "oversize", b"\x01" * (codec.MAX_ENCODED_LEN + 1)),
@@ -103,7 +125,7 @@ def _corrupt_vectors() -> list[tuple[str, str, bytes]]:
 
 def generate() -> str:
     """The text of the vectors file."""
-    lines = ["# ballplate protocol v1 wire vectors (generated by firmware_protocol/vectors.py;",
+    lines = ["# ballplate protocol v2 wire vectors (generated by firmware_protocol/vectors.py;",
              "# the format is described there). Checked by the Python and the C test suites."]
     for data in _CRC:
         lines.append(f"crc {data.hex() or '-'} {codec.crc16(data):04x}")

@@ -17,11 +17,16 @@ _RANGES = {"B": (0, 255), "H": (0, 65535), "I": (0, 2**32 - 1), "h": (-32768, 32
 
 
 def _message_strategy(cls: type[codec.Message]) -> st.SearchStrategy[codec.Message]:
-    codes = cls.FORMAT.lstrip("<")
+    codes = cls.FORMAT.lstrip("<") + cls.TAIL
     names = [f.name for f in fields(cls)]
     assert len(codes) == len(names)
-    return st.builds(cls, **{n: st.integers(*_RANGES[c]) for n, c in zip(names, codes,
-                                                                          strict=True)})
+    ints = {n: st.integers(*_RANGES[c]) for n, c in zip(names, codes, strict=True)}
+    if not cls.TAIL:
+        return st.builds(cls, **ints)
+    tail = names[len(names) - len(cls.TAIL):]
+    # the optional last fields (servo 3, servo_count) are all there or all None
+    return st.one_of(st.builds(cls, **ints),
+                     st.builds(cls, **{n: v for n, v in ints.items() if n not in tail}))
 
 
 any_message = st.one_of(*[_message_strategy(c) for c in codec.MESSAGE_TYPES.values()])
@@ -84,10 +89,39 @@ def test_setpoint_is_fourteen_bytes_on_the_wire() -> None:
 
 
 def test_payload_sizes_match_the_spec() -> None:
-    sizes = {cls.__name__: struct.calcsize(cls.FORMAT) for cls in codec.MESSAGE_TYPES.values()}
-    assert sizes == {"Hello": 6, "Arm": 20, "Setpoint": 8, "Disarm": 0, "Ping": 4,
-                     "GetConfig": 1, "SetConfig": 5, "HelloReply": 16, "Telemetry": 28,
-                     "Ack": 2, "Nak": 4, "Pong": 8, "ConfigValue": 5}
+    types = {cls.__name__: cls.TYPE for cls in codec.MESSAGE_TYPES.values()}
+    two = {name: codec.payload_len(t, 2) for name, t in types.items()}
+    three = {name: codec.payload_len(t, 3) for name, t in types.items()}
+    assert two == {"Hello": 6, "Arm": 20, "Setpoint": 8, "Disarm": 0, "Ping": 4,
+                   "GetConfig": 1, "SetConfig": 5, "HelloReply": 17, "Telemetry": 28,
+                   "Ack": 2, "Nak": 4, "Pong": 8, "ConfigValue": 5}
+    assert three == {**two, "Arm": 26, "Setpoint": 10, "Telemetry": 30}
+    assert codec.payload_len(0x40) is None
+
+
+def test_two_servo_frames_keep_their_version_1_bytes() -> None:
+    # the third servo's fields are appended: a two-servo SETPOINT is 14 bytes on the wire, as
+    # in version 1, and a three-servo one 16
+    assert len(codec.encode_frame(codec.Setpoint(-4500, 4500, 2**32 - 1), 200)) == 14
+    assert len(codec.encode_frame(codec.Setpoint(-4500, 4500, 2**32 - 1, 100), 200)) == 16
+    three = codec.Setpoint(1, 2, 3, 4)
+    assert three.servo_cdeg == (1, 2, 4)
+    assert codec.decode_frame(codec.encode_frame(three, 0)[:-1]).message == three
+    assert codec.Setpoint(1, 2, 3).servo_cdeg == (1, 2)
+
+
+def test_half_present_optional_fields_are_an_encode_error() -> None:
+    arm = codec.Arm(100, 600, -1, 1, -1, 1, 0, 0, 7, -1, 1, None)
+    with pytest.raises(EncodeError, match="servo3_min_cdeg, servo3_max_cdeg, level3_cdeg"):
+        codec.encode_frame(arm, 0)
+
+
+def test_a_version_1_hello_reply_still_decodes() -> None:
+    # a device of the old major version answers in the 16-byte layout; the host must read it
+    # to say which version the device speaks
+    reply = codec.HelloReply(1, 0, 1, 0, 0, 52, 6, 42, 7)
+    frame = codec.decode_frame(codec.encode_frame(reply, 0)[:-1])
+    assert frame.message == reply and frame.message.servo_count is None
 
 
 def test_vectors_file_is_up_to_date() -> None:

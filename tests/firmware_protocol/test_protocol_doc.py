@@ -29,5 +29,6 @@ def test_documented_sizes_match_the_codec() -> None:
     assert f"largest payload is {codec.MAX_PAYLOAD_LEN} bytes" in text
     assert f"largest encoded frame is {codec.MAX_ENCODED_LEN} bytes" in text
     for cls in codec.MESSAGE_TYPES.values():
-        size = codec.struct.calcsize(cls.FORMAT)
+        two, three = codec.payload_len(cls.TYPE, 2), codec.payload_len(cls.TYPE, 3)
+        size = str(two) if two == three else f"{two} \\({three} with three servos\\)"
         assert re.search(rf"\| 0x{cls.TYPE:02x} \| \w+ +\| {size} ", text), cls.__name__
