@@ -67,7 +67,7 @@ class Bench:
 
     def handshake(self, telemetry_on_setpoint: bool = True) -> None:
         self.pump(0.3)
-        self.send(codec.Hello(1, 0, 7))
+        self.send(codec.Hello(codec.PROTOCOL_MAJOR, 0, 7))
         self.pump(0.1)
         reply = self.last(codec.HelloReply)
         assert reply is not None, "no HELLO_REPLY from the firmware"

@@ -16,6 +16,12 @@ carries them. Two mechanisms:
 ``zero_offset_deg`` levels the plate, ``sign`` is the mounting direction and ``gain`` corrects a
 servo that turns more or less than commanded; the guided procedure in
 :mod:`ballplate.calibration.guided_servo` measures all three.
+
+A rig file (:mod:`ballplate.rigs`) of any mechanism, three servos included, has its own map,
+:class:`RigServoMap`: the rig's kinematics (its device's mapping, ``device_servo_angles``), and
+per arm a direction and an offset (what the arm-by-arm levelling measures). Its servo angles
+on the wire are relative to the middle of the rig's ``servos.range_deg``
+(:func:`rig_servo_centre_deg`: 0 for ``rig``, 125° for Moab's absolute 90..160°).
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ from typing import Any
 from ballplate.calibration.errors import CalibrationError, ServoRangeError
 from ballplate.calibration.values import number, numbers
 
-__all__ = ["LinkageGeometry", "ServoCalibration", "ServoMap"]
+__all__ = ["LinkageGeometry", "RigServoMap", "ServoCalibration", "ServoMap",
+           "rig_servo_centre_deg"]
 
 MECHANISMS = ("direct", "linkage")
 
@@ -350,3 +357,89 @@ class ServoMap:
                     raise CalibrationError(f"servo mechanism cannot reach max_tilt_rad={t}: "
                                            f"{exc}. Lower max_tilt_rad or fix the geometry") \
                         from exc
+
+
+def rig_servo_centre_deg(rig: Any) -> float:
+    """The servo centre of a rig, in its own servo convention: the middle of
+    ``servos.range_deg``. The protocol carries ``rig command − centre`` (its horn angles are
+    relative to the servo's centre and within ±90°)."""
+    lo, hi = rig.servos.range_deg
+    return 0.5 * (float(lo) + float(hi))
+
+
+class RigServoMap:
+    """``tilt_to_servo`` and ``servo_to_tilt`` of a rig file's mechanism (2 or 3 servos), in the
+    protocol's angles (degrees relative to :func:`rig_servo_centre_deg`).
+
+    ``wire_i = direction_i · (device_i(θx, θy) − centre) + offset_deg_i``, with ``device_i`` the
+    rig's own mapping (:func:`ballplate.rigs.device_servo_angles`: the exact inverse kinematics,
+    or Moab's formula), ``direction_i`` ±1 (a servo mounted the other way round) and
+    ``offset_deg_i`` the arm's levelling trim. The inverse runs the rig's forward kinematics.
+    """
+
+    def __init__(self, rig: Any, direction: Sequence[int] | None = None,
+                 offset_deg: Sequence[float] | None = None) -> None:
+        """Check the rig (``ballplate.rigs.check_rig``: reach of its own tilt limit, arms that
+        collide, markers off a round plate) before anything is mapped.
+
+        Raises:
+            RigError: the rig fails its checks (one line).
+            CalibrationError: a direction or offset of the wrong count or value.
+        """
+        from ballplate.rigs import check_rig, rig_kinematics
+
+        check_rig(rig)
+        self.rig = rig
+        self.servo_count = int(rig.servo_count)
+        n = self.servo_count
+        self.direction = tuple(int(v) for v in (direction or (1,) * n))
+        self.offset_deg = tuple(float(v) for v in (offset_deg or (0.0,) * n))
+        if len(self.direction) != n or any(v not in (-1, 1) for v in self.direction):
+            raise CalibrationError(f"servo direction must be {n} values of +1 or -1 (one per "
+                                   f"arm of rig {rig.name!r}), got {direction!r}")
+        if len(self.offset_deg) != n or not all(
+                math.isfinite(v) and abs(v) < 30 for v in self.offset_deg):
+            raise CalibrationError(f"servo offset_deg must be {n} angles within ±30° (one per "
+                                   f"arm of rig {rig.name!r}), got {offset_deg!r}")
+        self.centre_deg = rig_servo_centre_deg(rig)
+        lo, hi = rig.servos.range_deg
+        self.limit_deg = min(90.0, max(abs(lo - self.centre_deg), abs(hi - self.centre_deg))
+                             + max(abs(v) for v in self.offset_deg))
+        """Largest wire angle either side of the centre (what link_config_for keeps within)."""
+        self._kinematics = rig_kinematics(rig)
+
+    def tilt_to_servo(self, theta_x: float, theta_y: float) -> tuple[float, ...]:
+        """Wire servo angles (degrees from centre, one per servo) for tilt (θx, θy) rad.
+
+        Raises:
+            ServoRangeError: the tilt is out of the mechanism's reach.
+        """
+        from ballplate.rigs import OutOfReachError, device_servo_angles
+
+        if not (math.isfinite(theta_x) and math.isfinite(theta_y)):
+            raise ServoRangeError(f"tilt must be finite, got ({theta_x!r}, {theta_y!r})")
+        try:
+            device = device_servo_angles(self.rig, theta_x, theta_y)
+        except OutOfReachError as exc:
+            raise ServoRangeError(str(exc)) from exc
+        return tuple(d * (float(v) - self.centre_deg) + o for v, d, o in
+                     zip(device, self.direction, self.offset_deg, strict=True))
+
+    def servo_to_tilt(self, *servo_deg: float) -> tuple[float, float]:
+        """Plate tilt (θx, θy) rad that the wire servo angles (degrees) give: the rig's forward
+        kinematics.
+
+        Raises:
+            ServoRangeError: not one angle per servo, or angles no reachable pose gives.
+        """
+        from ballplate.rigs import OutOfReachError
+
+        if len(servo_deg) != self.servo_count or not all(math.isfinite(v) for v in servo_deg):
+            raise ServoRangeError(f"rig {self.rig.name!r} takes {self.servo_count} finite servo "
+                                  f"angles, got {servo_deg!r}")
+        device = [(w - o) / d + self.centre_deg for w, d, o in
+                  zip(servo_deg, self.direction, self.offset_deg, strict=True)]
+        try:
+            return self._kinematics.plate_pose(device).tilt_rad
+        except OutOfReachError as exc:
+            raise ServoRangeError(str(exc)) from exc

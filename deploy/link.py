@@ -53,8 +53,12 @@ def link_config_for(servo_map: Any, tilt_limit_rad: float, **overrides: Any) -> 
     if not (math.isfinite(tilt_limit_rad) and tilt_limit_rad > 0):
         raise ValueError(f"tilt_limit_rad must be positive, got {tilt_limit_rad!r}")
     level = servo_map.tilt_to_servo(0.0, 0.0)
-    limit = min(float(servo_map.calibration.limit_deg), 90.0)
-    lo, hi = [level[0], level[1]], [level[0], level[1]]
+    # a rig's map (calibration.servo.RigServoMap, 2 or 3 servos) carries its own limit
+    limit_deg = getattr(servo_map, "limit_deg", None)
+    if limit_deg is None:
+        limit_deg = servo_map.calibration.limit_deg
+    limit = min(float(limit_deg), 90.0)
+    lo, hi = list(level), list(level)
     steps = [tilt_limit_rad * k / 4 for k in range(-4, 5)]
     try:
         for tx in steps:
@@ -68,7 +72,7 @@ def link_config_for(servo_map: Any, tilt_limit_rad: float, **overrides: Any) -> 
     box_min = tuple(max(-limit, v - _LIMIT_MARGIN_DEG) for v in lo)
     box_max = tuple(min(limit, v + _LIMIT_MARGIN_DEG) for v in hi)
     base = overrides.pop("config", None) or LinkConfig(rearm_after_failsafe=True)
-    return dataclasses.replace(base, level_deg=(float(level[0]), float(level[1])),
+    return dataclasses.replace(base, level_deg=tuple(float(v) for v in level),
                                servo_min_deg=box_min, servo_max_deg=box_max, **overrides)
 
 
@@ -214,13 +218,13 @@ class SupervisedLink:
             self._on_lost()
         return not self._lost
 
-    def send(self, servo1_deg: float, servo2_deg: float) -> tuple[float, float] | None:
-        """Send a set-point; returns what was sent, or None while the link is down. Never
-        blocks for longer than one non-blocking write."""
+    def send(self, *servo_deg: float) -> tuple[float, ...] | None:
+        """Send a set-point (one angle per servo); returns what was sent, or None while the
+        link is down. Never blocks for longer than one non-blocking write."""
         if not self._check():
             return None
         try:
-            return self.link.send(servo1_deg, servo2_deg)
+            return self.link.send(*servo_deg)
         except (ProtocolError, OSError):
             self._on_lost()
             return None

@@ -44,6 +44,7 @@ from ballplate.firmware_protocol.errors import (
     LinkLostError,
     ProtocolError,
     ProtocolTimeoutError,
+    ServoCountMismatchError,
     VersionMismatchError,
 )
 from ballplate.firmware_protocol.ports import PortNotFoundError, open_serial
@@ -71,11 +72,12 @@ class LinkConfig:
     """Device watchdog: longest gap between set-points before it levels the plate (10..5000)."""
     slew_limit_deg_per_s: int = 600
     """Fastest the device may move a servo while armed (°/s, 1..65535)."""
-    servo_min_deg: tuple[float, float] = (-45.0, -45.0)
-    """Lowest horn angle per servo (°, relative to the servo centre); set-points are clipped."""
-    servo_max_deg: tuple[float, float] = (45.0, 45.0)
+    servo_min_deg: tuple[float, ...] = (-45.0, -45.0)
+    """Lowest horn angle per servo (°, relative to the servo centre); set-points are clipped.
+    Two or three angles: their number is the link's servo count, which the device must drive."""
+    servo_max_deg: tuple[float, ...] = (45.0, 45.0)
     """Highest horn angle per servo (°)."""
-    level_deg: tuple[float, float] = (0.0, 0.0)
+    level_deg: tuple[float, ...] = (0.0, 0.0)
     """Horn angles that put the plate level (``ServoMap.tilt_to_servo(0, 0)``)."""
     level_slew_deg_per_s: int | None = None
     """Rate of the ramp to level after failsafe/DISARM (°/s); None keeps the device's value."""
@@ -123,11 +125,17 @@ class LinkConfig:
                              f"{self.slew_limit_deg_per_s!r}")
         for name in ("servo_min_deg", "servo_max_deg", "level_deg"):
             value = tuple(float(v) for v in getattr(self, name))
-            if len(value) != 2 or not all(math.isfinite(v) and -90 <= v <= 90 for v in value):
-                raise ValueError(f"LinkConfig.{name} must be two angles within ±90°, "
+            if (len(value) not in codec.SERVO_COUNTS
+                    or not all(math.isfinite(v) and -90 <= v <= 90 for v in value)):
+                raise ValueError(f"LinkConfig.{name} must be two or three angles within ±90°, "
                                  f"got {getattr(self, name)!r}")
             setattr(self, name, value)
-        for i in (0, 1):
+        if not len(self.servo_min_deg) == len(self.servo_max_deg) == len(self.level_deg):
+            raise ValueError(
+                "LinkConfig.servo_min_deg, servo_max_deg and level_deg must name the same number "
+                f"of servos, got {len(self.servo_min_deg)}, {len(self.servo_max_deg)} and "
+                f"{len(self.level_deg)}")
+        for i in range(self.servo_count):
             lo, hi, lv = self.servo_min_deg[i], self.servo_max_deg[i], self.level_deg[i]
             if not lo < hi:
                 raise ValueError(f"LinkConfig.servo_min_deg[{i}] ({lo}) must be below "
@@ -152,6 +160,11 @@ class LinkConfig:
         if self.disarm_wait_s < 0:
             raise ValueError(f"LinkConfig.disarm_wait_s must be >= 0, got {self.disarm_wait_s!r}")
 
+    @property
+    def servo_count(self) -> int:
+        """How many servos the link drives (2 or 3): the device must announce as many."""
+        return len(self.level_deg)
+
 
 @dataclass(frozen=True)
 class TelemetrySample:
@@ -159,8 +172,9 @@ class TelemetrySample:
 
     state: int
     """Device state (``codec.State``)."""
-    servo_deg: tuple[float, float]
-    """Servo outputs after clamp and slew (or measured, with SERVO_FEEDBACK), degrees."""
+    servo_deg: tuple[float, ...]
+    """Servo outputs after clamp and slew (or measured, with SERVO_FEEDBACK), degrees; one per
+    servo (2 or 3)."""
     fault_bits: int
     """``codec.Fault`` bits."""
     received_s: float
@@ -315,12 +329,21 @@ class ServoLink:
                             f"v{PROTOCOL_MAJOR}.{PROTOCOL_MINOR}; major versions must match. "
                             "Flash the firmware from this ballplate release or install the "
                             "ballplate version that matches the firmware.")
+                    self._check_servo_count(m)
                     return m
             time.sleep(0.002)
         raise HandshakeError(
             f"{self.port_url}: no HELLO_REPLY within {timeout_s:.1f} s (sent HELLO about every "
             f"0.25 s; decoder drops: {dict(self._decoder.drops)}). Check the baud rate "
             f"({self.config.baudrate}), the cable and that the ballplate firmware is flashed.")
+
+    def _check_servo_count(self, reply: codec.HelloReply) -> None:
+        want = self.config.servo_count
+        if reply.servo_count != want:
+            raise ServoCountMismatchError(
+                f"{self.port_url}: the device drives {reply.servo_count} servos, this host "
+                f"wants {want} (the rig's servo count); flash the firmware built for this rig "
+                "(firmware/Makefile RIG=...) or run with the rig the device was built for.")
 
     def close(self) -> None:
         """Disarm (the device ramps to level), wait for level, close the port. Idempotent."""
@@ -381,11 +404,11 @@ class ServoLink:
     def _arm_message(self) -> codec.Arm:
         cfg = self.config
         assert self.hello is not None
-        return codec.Arm(
-            cfg.watchdog_ms, cfg.slew_limit_deg_per_s,
-            _cdeg(cfg.servo_min_deg[0]), _cdeg(cfg.servo_max_deg[0]),
-            _cdeg(cfg.servo_min_deg[1]), _cdeg(cfg.servo_max_deg[1]),
-            _cdeg(cfg.level_deg[0]), _cdeg(cfg.level_deg[1]), self.hello.boot_id)
+        lo, hi, level = ([_cdeg(v) for v in values] for values in
+                         (cfg.servo_min_deg, cfg.servo_max_deg, cfg.level_deg))
+        third = (lo[2], hi[2], level[2]) if cfg.servo_count == 3 else ()
+        return codec.Arm(cfg.watchdog_ms, cfg.slew_limit_deg_per_s, lo[0], hi[0], lo[1], hi[1],
+                         level[0], level[1], self.hello.boot_id, *third)
 
     def disarm(self, wait_level_s: float = 0.0) -> None:
         """DISARM (the device ramps to level); optionally wait until telemetry shows level."""
@@ -456,16 +479,24 @@ class ServoLink:
         return m
 
     # ---------------------------------------------------------------------------- hot path
-    def send(self, servo1_deg: float, servo2_deg: float) -> tuple[float, float]:
-        """Send a latest-wins set-point; returns the angles actually sent (clipped, 0.01°).
+    def send(self, *servo_deg: float) -> tuple[float, ...]:
+        """Send a latest-wins set-point, one angle per servo (°, 2 or 3 as the link's
+        ``servo_count``); returns the angles actually sent (clipped, 0.01°).
 
         Never blocks for longer than ``write_timeout_s`` and never flushes. Non-finite angles
-        are replaced by the level position. Raises LinkLostError if the port has gone.
+        are replaced by the level position.
+
+        Raises:
+            LinkLostError: the port has gone.
+            ValueError: not one angle per servo.
         """
         self._check_connected()
         cfg = self.config
+        if len(servo_deg) != cfg.servo_count:
+            raise ValueError(f"send() takes {cfg.servo_count} servo angles on this link, got "
+                             f"{len(servo_deg)}")
         out = []
-        for i, value in enumerate((servo1_deg, servo2_deg)):
+        for i, value in enumerate(servo_deg):
             if not math.isfinite(value):
                 self.stats.nonfinite_setpoints += 1
                 value = cfg.level_deg[i]
@@ -478,11 +509,12 @@ class ServoLink:
                 self.stats.clipped_setpoints += 1
                 value = min(max(value, cfg.servo_min_deg[i]), cfg.servo_max_deg[i])
             out.append(_cdeg(value))
-        self._last_setpoint_seq = self._write_frame(codec.Setpoint(out[0], out[1], _host_us()))
+        self._last_setpoint_seq = self._write_frame(
+            codec.Setpoint(out[0], out[1], _host_us(), *out[2:]))
         self.stats.setpoints_sent += 1
-        return out[0] / 100.0, out[1] / 100.0
+        return tuple(v / 100.0 for v in out)
 
-    def send_level(self) -> tuple[float, float]:
+    def send_level(self) -> tuple[float, ...]:
         """Send the level position as a set-point."""
         return self.send(*self.config.level_deg)
 
@@ -580,8 +612,7 @@ class ServoLink:
                     rtt = None
             self._last_tel_seq = m.last_seq
             self._latest = TelemetrySample(
-                m.state, (m.servo1_cdeg / 100.0, m.servo2_cdeg / 100.0), m.fault_bits, now, rtt,
-                True, m)
+                m.state, tuple(v / 100.0 for v in m.servo_cdeg), m.fault_bits, now, rtt, True, m)
         elif isinstance(m, codec.HelloReply):
             if self._pending_nonce is not None and m.nonce == self._pending_nonce:
                 self._pending_nonce = None

@@ -11,6 +11,7 @@ __all__ = [
     "LinkLostError",
     "ProtocolError",
     "ProtocolTimeoutError",
+    "ServoCountMismatchError",
     "VersionMismatchError",
 ]
 
@@ -37,6 +38,10 @@ class HandshakeError(ProtocolError):
 
 class VersionMismatchError(HandshakeError):
     """The device speaks another major protocol version; it will refuse to arm."""
+
+
+class ServoCountMismatchError(HandshakeError):
+    """The device drives another number of servos than the host's rig has; it cannot arm."""
 
 
 class DeviceRejectedError(ProtocolError):

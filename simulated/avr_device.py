@@ -50,7 +50,7 @@ class AvrBackend:
     models_wire_time = True
 
     def __init__(self, config: DeviceSimConfig, write: Callable[[bytes], None],
-                 servo_write: Callable[[int, float], None]) -> None:
+                 servo_write: Callable[[int, float], None], servo_count: int = 2) -> None:
         """Build the firmware for ``config.baudrate`` and ``config.calibration_path`` (cached)
         and start it.
 
@@ -58,6 +58,7 @@ class AvrBackend:
             AvrToolchainError: the toolchain or simavr is missing, or the build failed.
         """
         self.config = config
+        self.servo_count = servo_count
         self._write = write
         self._servo_write = servo_write
         self.pulse_map = _pulse_map(config.calibration_path)

@@ -9,7 +9,6 @@ and to the compiled C code and requires identical output bytes and servo positio
 from __future__ import annotations
 
 import binascii
-import struct
 from collections.abc import Callable
 
 from ballplate.firmware_protocol import codec
@@ -25,15 +24,14 @@ from ballplate.firmware_protocol.codec import (
 
 __all__ = ["DeviceCore", "FW_VERSION", "BOOT_SERVO_CDEG", "MAX_TICK_US"]
 
-FW_VERSION = (1, 0, 0)
-BOOT_SERVO_CDEG = (0, 0)
+FW_VERSION = (2, 0, 0)
+BOOT_SERVO_CDEG = (0, 0, 0)
 """Servo position written at boot, before any ARM told the device where level is."""
 MAX_TICK_US = 50_000
 """The longest time step the slew limiter integrates at once."""
 _U32 = 0xFFFFFFFF
 _HOST_TYPES = {m.TYPE: m for m in (codec.Hello, codec.Arm, codec.Setpoint, codec.Disarm,
                                   codec.Ping, codec.GetConfig, codec.SetConfig)}
-_HOST_STRUCTS = {t: struct.Struct(m.FORMAT) for t, m in _HOST_TYPES.items()}
 
 
 def _out_cdeg(mcdeg: int) -> int:
@@ -49,15 +47,25 @@ class DeviceCore:
     """One device: feed it received bytes and ticks with the device clock (µs, wraps at 2^32).
 
     ``write(data)`` is called with each outgoing frame, ``servo_write(channel, cdeg)`` on every
-    tick for both servos, exactly where the C firmware calls its HAL.
+    tick for every servo, exactly where the C firmware calls its HAL.
     """
 
     def __init__(self, boot_id: int, write: Callable[[bytes], None],
                  servo_write: Callable[[int, int], None], capabilities: int = 0,
-                 protocol_major: int = codec.PROTOCOL_MAJOR) -> None:
+                 protocol_major: int = codec.PROTOCOL_MAJOR, servo_count: int = 2) -> None:
         """``protocol_major`` other than this codec's emulates a firmware of another major
-        version (for testing the host's version check)."""
+        version (for testing the host's version check); ``servo_count`` is the firmware's
+        ``BP_SERVO_COUNT`` (2 or 3).
+
+        Raises:
+            ValueError: ``servo_count`` is not 2 or 3.
+        """
+        if servo_count not in codec.SERVO_COUNTS:
+            raise ValueError(f"servo_count must be one of {codec.SERVO_COUNTS}, got "
+                             f"{servo_count!r}")
         self.protocol_major = protocol_major
+        self.servo_count = servo_count
+        n = servo_count
         self.write = write
         self.servo_write = servo_write
         self.state = State.BOOT
@@ -67,11 +75,11 @@ class DeviceCore:
         self.version_mismatch = False
         self.watchdog_ms = 0
         self.slew_deg_per_s = 0
-        self.min_cdeg = [0, 0]
-        self.max_cdeg = [0, 0]
-        self.level_cdeg = list(BOOT_SERVO_CDEG)
-        self.out_mcdeg = [BOOT_SERVO_CDEG[0] * 1000, BOOT_SERVO_CDEG[1] * 1000]
-        self.target_cdeg = list(BOOT_SERVO_CDEG)
+        self.min_cdeg = [0] * n
+        self.max_cdeg = [0] * n
+        self.level_cdeg = list(BOOT_SERVO_CDEG[:n])
+        self.out_mcdeg = [c * 1000 for c in BOOT_SERVO_CDEG[:n]]
+        self.target_cdeg = list(BOOT_SERVO_CDEG[:n])
         self.last_feed_us = 0
         self.last_tick_us = 0
         self.last_telemetry_us = 0
@@ -92,23 +100,28 @@ class DeviceCore:
     # --- output -----------------------------------------------------------------------------
     def output_cdeg(self, channel: int) -> int:
         """Servo output in 0.01°, as last written to the servos."""
-        return _out_cdeg(self.out_mcdeg[channel & 1])
+        return _out_cdeg(self.out_mcdeg[channel])
 
     def _send(self, message: codec.Message) -> None:
         wire = codec.encode_frame(message, self.tx_seq)
         self.tx_seq = (self.tx_seq + 1) & 0xFF
         self.write(wire)
 
-    def _send_hello_reply(self, nonce: int) -> None:
+    def _send_hello_reply(self, nonce: int, hello_major: int = codec.PROTOCOL_MAJOR) -> None:
+        # A host of major version 1 reads only the 16-byte version-1 layout: answer it in that
+        # layout, so that it can report the mismatch instead of timing out (§6).
+        v1_layout = self.protocol_major < 2 or hello_major < 2
         self._send(codec.HelloReply(self.protocol_major, codec.PROTOCOL_MINOR, *FW_VERSION,
-                                    MAX_FRAME_LEN, self.capabilities, self.boot_id, nonce))
+                                    MAX_FRAME_LEN, self.capabilities, self.boot_id, nonce,
+                                    None if v1_layout else self.servo_count))
 
     def _send_telemetry(self, now_us: int) -> None:
+        out = self.out_mcdeg
         self._send(codec.Telemetry(
             self.state, self.last_setpoint_seq, self.fault_bits, self.boot_id,
-            self.echo_host_time_us, now_us, _out_cdeg(self.out_mcdeg[0]),
-            _out_cdeg(self.out_mcdeg[1]), self.rx_bad_frames, self.rejected_setpoints,
-            self.watchdog_trips, self.rx_frames_ok))
+            self.echo_host_time_us, now_us, _out_cdeg(out[0]), _out_cdeg(out[1]),
+            self.rx_bad_frames, self.rejected_setpoints, self.watchdog_trips, self.rx_frames_ok,
+            _out_cdeg(out[2]) if self.servo_count == 3 else None))
         self.fault_bits &= ~Fault.RX_ERROR
         self.last_telemetry_us = now_us
 
@@ -130,15 +143,10 @@ class DeviceCore:
     def _arm_args_ok(a: codec.Arm) -> bool:
         if not (10 <= a.watchdog_ms <= 5000) or a.slew_limit_deg_per_s < 1:
             return False
-        if (a.servo1_min_cdeg < -9000 or a.servo1_max_cdeg > 9000
-                or a.servo1_min_cdeg >= a.servo1_max_cdeg):
-            return False
-        if (a.servo2_min_cdeg < -9000 or a.servo2_max_cdeg > 9000
-                or a.servo2_min_cdeg >= a.servo2_max_cdeg):
-            return False
-        if not a.servo1_min_cdeg <= a.level1_cdeg <= a.servo1_max_cdeg:
-            return False
-        return a.servo2_min_cdeg <= a.level2_cdeg <= a.servo2_max_cdeg
+        for lo, hi, level in zip(a.min_cdeg, a.max_cdeg, a.level_cdeg, strict=True):
+            if lo < -9000 or hi > 9000 or lo >= hi or not lo <= level <= hi:
+                return False
+        return True
 
     def _handle_arm(self, a: codec.Arm, seq: int, now_us: int) -> None:
         if self.version_mismatch:
@@ -151,12 +159,11 @@ class DeviceCore:
             return self._nak(a.TYPE, seq, ErrorCode.BAD_ARGUMENT)
         self.watchdog_ms = a.watchdog_ms
         self.slew_deg_per_s = a.slew_limit_deg_per_s
-        self.min_cdeg = [a.servo1_min_cdeg, a.servo2_min_cdeg]
-        self.max_cdeg = [a.servo1_max_cdeg, a.servo2_max_cdeg]
-        self.level_cdeg = [a.level1_cdeg, a.level2_cdeg]
-        self.target_cdeg = [
-            _clamp(_out_cdeg(self.out_mcdeg[0]), a.servo1_min_cdeg, a.servo1_max_cdeg),
-            _clamp(_out_cdeg(self.out_mcdeg[1]), a.servo2_min_cdeg, a.servo2_max_cdeg)]
+        self.min_cdeg = list(a.min_cdeg)
+        self.max_cdeg = list(a.max_cdeg)
+        self.level_cdeg = list(a.level_cdeg)
+        self.target_cdeg = [_clamp(_out_cdeg(out), lo, hi) for out, lo, hi in
+                            zip(self.out_mcdeg, self.min_cdeg, self.max_cdeg, strict=True)]
         self.state = State.ARMED
         self.fault_bits &= ~(Fault.WATCHDOG | Fault.CLAMPED)
         self.last_feed_us = now_us
@@ -167,13 +174,14 @@ class DeviceCore:
         if self.state != State.ARMED:
             self.rejected_setpoints = (self.rejected_setpoints + 1) & 0xFFFF
             return
-        t0 = _clamp(s.servo1_cdeg, self.min_cdeg[0], self.max_cdeg[0])
-        t1 = _clamp(s.servo2_cdeg, self.min_cdeg[1], self.max_cdeg[1])
-        if t0 != s.servo1_cdeg or t1 != s.servo2_cdeg:
+        wanted = s.servo_cdeg
+        target = [_clamp(v, lo, hi) for v, lo, hi in
+                  zip(wanted, self.min_cdeg, self.max_cdeg, strict=True)]
+        if target != list(wanted):
             self.fault_bits |= Fault.CLAMPED
         else:
             self.fault_bits &= ~Fault.CLAMPED
-        self.target_cdeg = [t0, t1]
+        self.target_cdeg = target
         self.last_feed_us = now_us
         self.last_setpoint_seq = seq
         self.echo_host_time_us = s.host_time_us
@@ -210,7 +218,7 @@ class DeviceCore:
                 self.fault_bits |= Fault.VERSION_MISMATCH
             else:
                 self.fault_bits &= ~Fault.VERSION_MISMATCH
-            self._send_hello_reply(m.nonce)
+            self._send_hello_reply(m.nonce, m.proto_major)
         elif isinstance(m, codec.Arm):
             self._handle_arm(m, seq, now_us)
         elif isinstance(m, codec.Setpoint):
@@ -247,13 +255,14 @@ class DeviceCore:
         if cls is None:
             self.rx_frames_ok = (self.rx_frames_ok + 1) & 0xFFFF
             return self._nak(type_, seq, ErrorCode.UNKNOWN_TYPE)
-        if len(raw) - 4 != struct.calcsize(cls.FORMAT):
+        length = len(raw) - 4
+        if length != codec.payload_len(type_, self.servo_count):
             self.rx_frames_ok = (self.rx_frames_ok + 1) & 0xFFFF
             return self._nak(type_, seq, ErrorCode.BAD_LENGTH)
         if type_ not in _HOST_TYPES:
             self.rx_frames_ok = (self.rx_frames_ok + 1) & 0xFFFF
             return self._nak(type_, seq, ErrorCode.UNKNOWN_TYPE)
-        message = cls(*_HOST_STRUCTS[type_].unpack_from(raw, 2))
+        message = cls(*codec._LAYOUTS[type_][length].struct.unpack_from(raw, 2))
         self._handle_frame(type_, seq, message, now_us)
 
     # --- the two entry points, as in the C firmware -------------------------------------------
@@ -284,8 +293,8 @@ class DeviceCore:
         """Boot, watchdog, slew limiter, servo writes, periodic telemetry; call every ≤1 ms."""
         now_us &= _U32
         if self.state == State.BOOT:
-            self.servo_write(0, _out_cdeg(self.out_mcdeg[0]))
-            self.servo_write(1, _out_cdeg(self.out_mcdeg[1]))
+            for ch in range(self.servo_count):
+                self.servo_write(ch, _out_cdeg(self.out_mcdeg[ch]))
             self.state = State.IDLE
             self.last_tick_us = now_us
             self.last_telemetry_us = now_us
@@ -298,7 +307,7 @@ class DeviceCore:
         rate = self.slew_deg_per_s if self.state == State.ARMED else self.level_slew_deg_per_s
         step = rate * dt // 10
         limited = False
-        for ch in (0, 1):
+        for ch in range(self.servo_count):
             goal = self.target_cdeg[ch] * 1000
             diff = goal - self.out_mcdeg[ch]
             if diff > step:

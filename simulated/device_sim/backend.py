@@ -66,8 +66,9 @@ class CoreBackend:
 
     def __init__(self, config: DeviceSimConfig, rng: random.Random,
                  write: Callable[[bytes], None],
-                 servo_write: Callable[[int, float], None]) -> None:
+                 servo_write: Callable[[int, float], None], servo_count: int = 2) -> None:
         self.config = config
+        self.servo_count = servo_count
         self._rng = rng
         self._write = write
         self._servo_write = servo_write
@@ -92,7 +93,8 @@ class CoreBackend:
         self.device = DeviceCore(boot_id, self._write,
                                  lambda ch, cdeg: self._servo_write(ch, cdeg / 100.0),
                                  Capability.SIMULATED | Capability.TELEMETRY_ON_SETPOINT,
-                                 protocol_major=self.config.protocol_major)
+                                 protocol_major=self.config.protocol_major,
+                                 servo_count=self.servo_count)
         # A leading delimiter ends whatever half frame the host saw before the reset.
         self._write(b"\x00")
         self.device.tick(self._now_us(now_s))
@@ -128,8 +130,10 @@ class CoreBackend:
 
 
 def make_backend(config: DeviceSimConfig, rng: random.Random, write: Callable[[bytes], None],
-                 servo_write: Callable[[int, float], None]) -> DeviceBackend:
-    """The backend ``config.backend`` names, wired to ``write`` and ``servo_write``.
+                 servo_write: Callable[[int, float], None],
+                 servo_count: int = 2) -> DeviceBackend:
+    """The backend ``config.backend`` names, wired to ``write`` and ``servo_write``, driving
+    ``servo_count`` servos (the rig's).
 
     Raises:
         AvrToolchainError: the avr backend's toolchain or simavr is missing, or its build failed.
@@ -137,5 +141,5 @@ def make_backend(config: DeviceSimConfig, rng: random.Random, write: Callable[[b
     if config.backend == "avr":
         from ballplate.simulated.avr_device import AvrBackend
 
-        return AvrBackend(config, write, servo_write)
-    return CoreBackend(config, rng, write, servo_write)
+        return AvrBackend(config, write, servo_write, servo_count)
+    return CoreBackend(config, rng, write, servo_write, servo_count)

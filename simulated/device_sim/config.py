@@ -101,7 +101,14 @@ class DeviceSimConfig:
     physics: bool = field(default=True, metadata=option("--no-physics", negate=True))
     """Simulate the plate and ball (needs pybullet); False: protocol only."""
     calibration_path: str | None = field(default=None, metadata=option("--calibration"))
-    """Calibration file whose servo map turns servo angles into tilt (None: simulated rig)."""
+    """Calibration file whose servo map turns servo angles into tilt (None: simulated rig);
+    not with --rig."""
+    rig: str | None = field(default=None, metadata=option("--rig", metavar="NAME|FILE"))
+    """Built-in rig name or rig file: the device drives the rig's servo count (announced at the
+    handshake), its servos have the rig's speed, deadband and resolution (--servo-speed is for
+    the rig-less device), the plate pose is the rig's forward kinematics, the plate, ball and
+    contact are the rig's, and a round plate loses the ball past its rim (None: today's
+    two-servo device through --calibration)."""
     world_state_path: str | None = field(default=None, metadata=option("--world-state"))
     """Where to publish the world state for the synthetic camera (None: not published)."""
     control_path: str | None = field(default=None, metadata=option("--control"))
@@ -151,6 +158,13 @@ class DeviceSimConfig:
         if not self.servo_speed_deg_per_s > 0:
             raise ValueError("DeviceSimConfig.servo_speed_deg_per_s must be > 0, got "
                              f"{self.servo_speed_deg_per_s!r}")
+        if self.rig is not None:
+            if self.calibration_path is not None:
+                raise ValueError("DeviceSimConfig.rig and calibration_path exclusive: a rig "
+                                 "device maps its servos through the rig's own kinematics")
+            from ballplate.rigs import load_rig
+
+            load_rig(self.rig)  # RigError (a ValueError) names the key and the value
         if not self.boot_time_s >= 0:
             raise ValueError(f"DeviceSimConfig.boot_time_s must be >= 0, got "
                              f"{self.boot_time_s!r}")

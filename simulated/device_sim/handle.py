@@ -161,7 +161,7 @@ def start_device_sim(baudrate: int = DEFAULT_BAUDRATE, physics: bool = True,
                      boot_time_s: float | None = None, protocol_major: int | None = None,
                      startup_timeout_s: float = 30.0,
                      extra_args: list[str] | None = None,
-                     backend: str = "python") -> DeviceSimHandle:
+                     backend: str = "python", rig: str | None = None) -> DeviceSimHandle:
     """Start ``ballplate-device-sim`` as a child process; returns once the pty is ready.
 
     The arguments are :class:`DeviceSimConfig` fields (None: the field's default); the child
@@ -175,7 +175,7 @@ def start_device_sim(baudrate: int = DEFAULT_BAUDRATE, physics: bool = True,
     """
     tmpdir = tempfile.TemporaryDirectory(prefix="ballplate-devsim-")
     given = {"servo_speed_deg_per_s": servo_speed_deg_per_s, "boot_time_s": boot_time_s,
-             "protocol_major": protocol_major}
+             "protocol_major": protocol_major, "rig": rig}
     try:
         config = DeviceSimConfig(
             baudrate=baudrate, backend=backend, physics=physics,

@@ -16,8 +16,8 @@ from typing import Any
 
 __all__ = ["Plate", "direct_servo_to_tilt", "load_servo_to_tilt"]
 
-ServoToTilt = Callable[[float, float], tuple[float, float]]
-"""(servo1_deg, servo2_deg) -> (tilt_x_rad, tilt_y_rad)."""
+ServoToTilt = Callable[..., tuple[float, float]]
+"""(servo1_deg, servo2_deg[, servo3_deg]) -> (tilt_x_rad, tilt_y_rad)."""
 
 
 def direct_servo_to_tilt(servo1_deg: float, servo2_deg: float) -> tuple[float, float]:
@@ -50,10 +50,15 @@ except ImportError:
 class Plate:
     """The physics scene, stepped in real time, and the ball episodes."""
 
-    def __init__(self, servo_to_tilt: ServoToTilt) -> None:
+    def __init__(self, servo_to_tilt: ServoToTilt, physics: dict[str, Any] | None = None,
+                 lost: Callable[[float, float], bool] | None = None) -> None:
+        """``physics``: PhysicsParams fields of the plate (a rig's); ``lost(x, y)``: where the
+        ball is lost (plate frame, metres) when that is not the square plate's edge (a round
+        plate's rim)."""
         from ballplate.sim.physics import PhysicsParams, PlatePhysics
 
-        self.params = PhysicsParams()
+        self.params = PhysicsParams(**(physics or {}))
+        self._lost = lost
         self.physics = PlatePhysics(self.params)
         self.servo_to_tilt = servo_to_tilt
         self.dt_s = self.physics.dt_s
@@ -65,7 +70,7 @@ class Plate:
         self.servo_gain: tuple[float, float] = (1.0, 1.0)
         self.servo_offset_rad: tuple[float, float] = (0.0, 0.0)
         self.held = False
-        self._servo_deg: tuple[float, float] | None = None
+        self._servo_deg: tuple[float, ...] | None = None
         self.physics.reset((0.0, 0.0), 0.0)
 
     def drop(self, x_m: float, y_m: float, vx_mps: float, vy_mps: float, height_m: float,
@@ -129,7 +134,7 @@ class Plate:
         self.ball_present = False
         self.held = False
 
-    def set_servos(self, servo_deg: tuple[float, float]) -> None:
+    def set_servos(self, servo_deg: tuple[float, ...]) -> None:
         """Where the servo horns are (deg); the plate follows through the linkage, and stops
         where the mechanism cannot reach."""
         if servo_deg == self._servo_deg:
@@ -156,8 +161,11 @@ class Plate:
             n = 48
         self.physics.step(n)
         self.sim_time_s += n * self.dt_s
-        if self.ball_present and not self.off_plate and self.physics.ball_state().off_plate:
-            self.off_plate = True
+        if self.ball_present and not self.off_plate:
+            ball = self.physics.ball_state()
+            if ball.off_plate or (self._lost is not None
+                                  and self._lost(*ball.position_plate_m[:2])):
+                self.off_plate = True
         return True
 
     def snapshot(self) -> dict[str, Any]:

@@ -30,6 +30,7 @@ from ballplate.simulated.device_sim.plate import (
     direct_servo_to_tilt,
     load_servo_to_tilt,
 )
+from ballplate.simulated.device_sim.rig import RigDevice
 
 __all__ = ["CONTROL_LINE_BYTES", "CONTROL_OUT_BYTES", "DeviceSim"]
 
@@ -64,7 +65,9 @@ class DeviceSim:
             os.replace(tmp, config.link_path)
             self._link_made = True
         self.t0 = time.monotonic()
-        self.backend = make_backend(config, self._rng, self._device_write, self._device_servo)
+        self.rig = RigDevice(config.rig) if config.rig else None
+        n = self.rig.servo_count if self.rig else 2
+        self.backend = make_backend(config, self._rng, self._device_write, self._device_servo, n)
         self.counters = {"tx_overflow_bytes": 0, "uart_overflow_bytes": 0, "dropped_bytes": 0,
                          "flipped_bytes": 0, "garbage_bytes": 0, "resets": 0, "stalls": 0,
                          "rx_overrun_bytes": 0, "control_clients_dropped": 0}
@@ -72,10 +75,11 @@ class DeviceSim:
         self.line = Line(self.faults, self._rng,
                          0.0 if self.backend.models_wire_time else 10.0 / config.baudrate,
                          config.uart_rx_buffer_bytes, self.counters)
-        self._servo_cmd = [0.0, 0.0]   # what the firmware writes (deg)
-        self._servo_written = [0.0, 0.0]  # ... before a pulse frame passes it on
+        self._servo_cmd = [0.0] * n   # what the firmware writes (deg, the wire's convention)
+        self._servo_written = [0.0] * n  # ... before a pulse frame passes it on
         self._servo_frame = -1
-        self._servo_pos = [0.0, 0.0]   # where the horns are (deg)
+        # where the horns are (deg; with a rig in the rig's own convention)
+        self._servo_pos = list(self.rig.advance(0.0)) if self.rig else [0.0] * n
         self._last_servo_s = 0.0
         self._down_until = 0.0          # reset in progress until then
         self._stall_until = 0.0
@@ -85,7 +89,14 @@ class DeviceSim:
         self._running = False
         self._boot(0.0)
         self.plate: Plate | None = None
-        if config.physics:
+        if config.physics and self.rig is not None:
+            kinematics = self.rig.kinematics
+            self.plate = Plate(lambda *deg: kinematics.plate_pose(list(deg)).tilt_rad,
+                               self.rig.physics_overrides(), self.rig.lost)
+            if config.initial_ball is not None:
+                x, y, vx, vy = config.initial_ball
+                self.plate.drop(x, y, vx, vy, 0.0)
+        elif config.physics:
             try:
                 servo_to_tilt = load_servo_to_tilt(config.calibration_path)
             except ImportError:
@@ -185,6 +196,11 @@ class DeviceSim:
     def _move_servos(self, now: float) -> None:
         dt = now - self._last_servo_s
         self._last_servo_s = now
+        if self.rig is not None:
+            for i, deg in enumerate(self._servo_cmd):
+                self.rig.command(i, deg)
+            self._servo_pos = list(self.rig.advance(dt))
+            return
         step = self.config.servo_speed_deg_per_s * dt
         for i in (0, 1):
             d = self._servo_cmd[i] - self._servo_pos[i]
@@ -196,8 +212,9 @@ class DeviceSim:
         from ballplate.simulated.world_state import WorldState
 
         if self.plate is None:
-            self.world.write(WorldState(now_mono, (0.0, 0.0, 0.0), 0.02,
-                                        tuple(math.radians(v) for v in self._servo_pos), 0.15,
+            tilt = ((self.rig.tilt(tuple(self._servo_pos)) or (0.0, 0.0)) if self.rig
+                    else tuple(math.radians(v) for v in self._servo_pos))
+            self.world.write(WorldState(now_mono, (0.0, 0.0, 0.0), 0.02, tilt, 0.15,
                                         False, 0, False))
             return
         p = self.plate.physics
@@ -239,7 +256,7 @@ class DeviceSim:
             self._pulse_frame(now)
         self._move_servos(now)
         if self.plate is not None:
-            self.plate.set_servos((self._servo_pos[0], self._servo_pos[1]))
+            self.plate.set_servos(tuple(self._servo_pos))
             if self.plate.advance_to(now):
                 self._publish(self.t0 + now)
         elif self.world is not None:
@@ -420,6 +437,7 @@ class DeviceSim:
             "stalled": now < self._stall_until, "boot_count": len(self.boot_ids),
             **self.backend.status(),
             "servo_cmd_deg": list(self._servo_cmd), "servo_pos_deg": list(self._servo_pos),
+            "servo_count": len(self._servo_cmd), "rig": self.rig.rig.name if self.rig else None,
             "counters": dict(self.counters), "faults": asdict(self.faults),
         }
         if self.plate is not None:

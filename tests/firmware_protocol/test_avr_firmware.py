@@ -69,7 +69,7 @@ def _handshake_and_arm(mcu: AvrMcu) -> codec.StreamDecoder:
     dec = codec.StreamDecoder()
     frames: list[codec.Message] = []
     time.sleep(0.2)
-    mcu.send(b"\x00" + codec.encode_frame(codec.Hello(1, 0, 3), 1))
+    mcu.send(b"\x00" + codec.encode_frame(codec.Hello(codec.PROTOCOL_MAJOR, 0, 3), 1))
     end = time.monotonic() + 2.0
     reply = None
     while reply is None and time.monotonic() < end:

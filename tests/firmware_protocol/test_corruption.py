@@ -11,7 +11,10 @@ from ballplate.firmware_protocol import codec
 from ballplate.firmware_protocol.errors import FrameError
 
 _SAMPLES = [
-    codec.Setpoint(1234, -500, 123456), codec.Setpoint(0, 0, 0), codec.Hello(1, 0, 99),
+    codec.Setpoint(1234, -500, 123456), codec.Setpoint(0, 0, 0),
+    codec.Hello(codec.PROTOCOL_MAJOR, 0, 99), codec.Setpoint(1234, -500, 123456, 777),
+    codec.Arm(100, 600, -2200, 2200, -2200, 2200, 0, 0, 0xDEADBEEF, -2200, 2200, 0),
+    codec.Telemetry(2, 7, 4, 0xDEADBEEF, 123, 456, 100, -100, 0, 0, 0, 5, 300),
     codec.Arm(100, 600, -4500, 4500, -4500, 4500, 0, 0, 0xDEADBEEF), codec.Disarm(),
     codec.Telemetry(2, 7, 4, 0xDEADBEEF, 123, 456, 100, -100, 0, 0, 0, 5),
     codec.Ack(2, 3), codec.Nak(2, 3, 5, 1), codec.Pong(1, 2), codec.ConfigValue(1, 20),

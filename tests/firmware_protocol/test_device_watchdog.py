@@ -55,7 +55,7 @@ def test_boot_announces_and_goes_idle() -> None:
 
 def test_watchdog_expiry_levels_the_plate_and_latches_failsafe() -> None:
     b = Bench()
-    b.send(codec.Hello(1, 0, 5))
+    b.send(codec.Hello(codec.PROTOCOL_MAJOR, 0, 5))
     assert b.arm() == [codec.Ack(codec.Arm.TYPE, b.seq)]
     for _ in range(30):
         b.send(codec.Setpoint(2500, -2500, 1))
@@ -85,7 +85,7 @@ def test_watchdog_expiry_levels_the_plate_and_latches_failsafe() -> None:
 
 def test_a_late_setpoint_does_not_revive_an_expired_watchdog() -> None:
     b = Bench()
-    b.send(codec.Hello(1, 0, 5))
+    b.send(codec.Hello(codec.PROTOCOL_MAJOR, 0, 5))
     b.arm(watchdog_ms=50)
     b.t_us += 51_000  # no tick in between: the check happens on the set-point itself
     b.send(codec.Setpoint(100, 100, 1))
@@ -94,7 +94,7 @@ def test_a_late_setpoint_does_not_revive_an_expired_watchdog() -> None:
 
 def test_only_valid_setpoints_feed_the_watchdog() -> None:
     b = Bench()
-    b.send(codec.Hello(1, 0, 5))
+    b.send(codec.Hello(codec.PROTOCOL_MAJOR, 0, 5))
     b.arm(watchdog_ms=50)
     for _ in range(10):  # corrupted set-points and pings arrive, but no valid set-point
         wire = bytearray(codec.encode_frame(codec.Setpoint(1, 1, 1), 9))
@@ -107,8 +107,8 @@ def test_only_valid_setpoints_feed_the_watchdog() -> None:
 
 def test_version_mismatch_refuses_to_arm() -> None:
     b = Bench()
-    replies = b.send(codec.Hello(2, 0, 77))
-    assert replies[0].proto_major == 1 and replies[0].nonce == 77
+    replies = b.send(codec.Hello(codec.PROTOCOL_MAJOR + 1, 0, 77))
+    assert replies[0].proto_major == codec.PROTOCOL_MAJOR and replies[0].nonce == 77
     nak = b.arm()[0]
     assert isinstance(nak, codec.Nak) and nak.error == ErrorCode.VERSION_MISMATCH
     assert b.dev.state == State.IDLE
@@ -117,7 +117,7 @@ def test_version_mismatch_refuses_to_arm() -> None:
 def test_arm_needs_hello_and_the_current_boot_id() -> None:
     b = Bench()
     assert b.arm()[0].error == ErrorCode.NO_HELLO
-    b.send(codec.Hello(1, 0, 1))
+    b.send(codec.Hello(codec.PROTOCOL_MAJOR, 0, 1))
     stale = b.send(codec.Arm(100, 600, -3000, 3000, -3000, 3000, 0, 0, BOOT_ID ^ 1))[0]
     assert stale.error == ErrorCode.STALE_BOOT_ID
     bad = b.send(codec.Arm(100, 600, 3000, -3000, -3000, 3000, 0, 0, BOOT_ID))[0]
@@ -140,7 +140,7 @@ def test_unknown_type_and_bad_length_are_nakked() -> None:
 
 def test_config_cannot_change_while_armed() -> None:
     b = Bench()
-    b.send(codec.Hello(1, 0, 1))
+    b.send(codec.Hello(codec.PROTOCOL_MAJOR, 0, 1))
     assert b.send(codec.SetConfig(1, 50)) == [codec.ConfigValue(1, 50)]
     b.arm()
     assert b.send(codec.SetConfig(1, 20))[0].error == ErrorCode.BAD_STATE
@@ -154,7 +154,7 @@ def test_config_cannot_change_while_armed() -> None:
 def test_output_stays_within_limits_and_slew(points: list[tuple[int, int, int]],
                                              slew: int) -> None:
     b = Bench()
-    b.send(codec.Hello(1, 0, 1))
+    b.send(codec.Hello(codec.PROTOCOL_MAJOR, 0, 1))
     b.send(codec.Arm(5000, slew, -2000, 2500, -1500, 1000, 0, 0, BOOT_ID))
     prev = list(b.servo)
     for s1, s2, ms in points:

@@ -86,7 +86,7 @@ def _trace(seed: int, n_events: int = 3000) -> list[str]:
                             lo1, hi1, lo2, hi2, rng.randint(lo1, hi1), rng.randint(lo2, hi2),
                             boot_id if rng.random() < 0.85 else rng.getrandbits(32))
         elif r < 0.80:
-            msg = codec.Hello(rng.choice([1, 1, 1, 2]), rng.randint(0, 3), rng.getrandbits(32))
+            msg = codec.Hello(rng.choice([2, 2, 2, 1, 3]), rng.randint(0, 3), rng.getrandbits(32))
         elif r < 0.83:
             msg = codec.Disarm()
         elif r < 0.86:

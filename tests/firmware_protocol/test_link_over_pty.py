@@ -15,9 +15,14 @@ from pathlib import Path
 
 import pytest
 
+from ballplate.firmware_protocol import codec
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink, TelemetrySample
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE, Capability, Fault, State
-from ballplate.firmware_protocol.errors import LinkLostError, VersionMismatchError
+from ballplate.firmware_protocol.errors import (
+    LinkLostError,
+    ServoCountMismatchError,
+    VersionMismatchError,
+)
 from ballplate.simulated.device_sim import (
     DeviceSimError,
     DeviceSimHandle,
@@ -85,7 +90,7 @@ def _settled(device: DeviceSimHandle, servo_deg: tuple[float, float],
 
 def test_handshake_arm_send_read(device: DeviceSimHandle, backend: str) -> None:
     with ServoLink(device.device_path, config=LinkConfig(watchdog_ms=CALM)) as link:
-        assert link.hello is not None and link.hello.proto_major == 1
+        assert link.hello is not None and link.hello.proto_major == codec.PROTOCOL_MAJOR
         # the Python model says it is simulated; the real firmware cannot know it
         assert bool(link.hello.capabilities & Capability.SIMULATED) == (backend == "python")
         assert link.hello.capabilities & Capability.TELEMETRY_ON_SETPOINT
@@ -152,10 +157,48 @@ def test_device_reset_is_noticed_and_recovered(device: DeviceSimHandle, backend:
 
 def test_version_mismatch_is_a_clear_error() -> None:
     # python backend only: the real firmware cannot pretend to be another version
-    handle = start_device_sim(physics=False, protocol_major=2)
+    # an old-major device: a firmware of protocol 1.0 answers in the 16-byte layout
+    handle = start_device_sim(physics=False, protocol_major=1)
     try:
-        with pytest.raises(VersionMismatchError, match=r"v2\.0.*v1\.0.*major versions must match"):
+        with pytest.raises(VersionMismatchError, match=r"v1\.0.*v2\.0.*major versions must match"):
             ServoLink(handle.device_path).connect()
+    finally:
+        handle.stop()
+
+
+def test_three_servo_device_over_the_pty(backend: str) -> None:
+    # moab's device: three servos announced, armed and driven; the wire angles are relative to
+    # the middle of the rig's range (125°), so level is about 25° on each arm
+    handle = start_device_sim(physics=False, backend=backend, rig="moab")
+    level = (25.0, 25.0, 25.0)
+    config = LinkConfig(watchdog_ms=CALM, servo_min_deg=(-35.0,) * 3, servo_max_deg=(35.0,) * 3,
+                        level_deg=level)
+    try:
+        with ServoLink(handle.device_path, config=config) as link:
+            assert link.hello is not None and link.hello.servo_count == 3
+            link.arm()
+            samples = _stream(link, 0.6, (20.0, 30.0, 10.5))
+            assert samples[-1].state == State.ARMED
+            assert samples[-1].servo_deg == pytest.approx((20.0, 30.0, 10.5),
+                                                          abs=PULSE_DEG[backend])
+            assert link.stats.clipped_setpoints == 0
+            status = handle.status()
+            assert status["servo_count"] == 3 and len(status["servo_cmd_deg"]) == 3
+            with pytest.raises(ValueError, match="takes 3 servo angles"):
+                link.send(1.0, 2.0)
+    finally:
+        handle.stop()
+
+
+def test_servo_count_mismatch_is_one_line_before_anything_moves() -> None:
+    handle = start_device_sim(physics=False, rig="moab")
+    try:
+        link = ServoLink(handle.device_path)  # a two-servo host
+        with pytest.raises(ServoCountMismatchError,
+                           match=r"drives 3 servos, this host wants 2 \(the rig's servo count\)"):
+            link.connect()
+        assert not link.is_connected
+        assert handle.status()["state"] == "idle"  # never armed
     finally:
         handle.stop()
 
