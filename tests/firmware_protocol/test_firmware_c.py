@@ -33,15 +33,21 @@ def _compiler() -> str:
     return cc
 
 
+@pytest.fixture(scope="module", params=[2, 3], ids=["2servos", "3servos"])
+def servo_count(request: pytest.FixtureRequest) -> int:
+    """The firmware's BP_SERVO_COUNT: each build is tested on its own."""
+    return request.param
+
+
 @pytest.fixture(scope="module")
-def c_programs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def c_programs(tmp_path_factory: pytest.TempPathFactory, servo_count: int) -> dict[str, Path]:
     cc = _compiler()
-    out = tmp_path_factory.mktemp("firmware")
+    out = tmp_path_factory.mktemp(f"firmware{servo_count}")
     programs = {}
     for name in ("test_firmware", "trace_main"):
         exe = out / name
-        cmd = [cc, *FLAGS, *map(str, SOURCES), str(FIRMWARE / "tests" / f"{name}.c"),
-               "-o", str(exe)]
+        cmd = [cc, *FLAGS, f"-DBP_SERVO_COUNT={servo_count}", *map(str, SOURCES),
+               str(FIRMWARE / "tests" / f"{name}.c"), "-o", str(exe)]
         result = subprocess.run(cmd, capture_output=True, text=True)
         assert result.returncode == 0, f"{' '.join(cmd)}\n{result.stderr}"
         programs[name] = exe
@@ -54,11 +60,13 @@ def test_c_unit_tests_and_shared_vectors(c_programs: dict[str, Path]) -> None:
     assert result.returncode == 0, result.stdout + result.stderr
     assert "0 false accepts" in result.stdout
     assert "all C checks passed" in result.stdout
+    assert "of another length dropped as such" in result.stdout
 
 
 # ---------------------------------------------------------------------------- traces
-def _trace(seed: int, n_events: int = 3000) -> list[str]:
-    """A random but plausible session: handshakes, arming, set-points, gaps, garbage."""
+def _trace(seed: int, n_events: int = 3000, servo_count: int = 2) -> list[str]:
+    """A random but plausible session: handshakes, arming, set-points (some of the other servo
+    count's length), gaps, garbage."""
     rng = random.Random(seed)
     boot_id = rng.getrandbits(32)
     lines = [f"init {boot_id} {rng.choice([0, 4, 6])}"]
@@ -76,15 +84,19 @@ def _trace(seed: int, n_events: int = 3000) -> list[str]:
         if r < 0.45:
             lines.append(f"tick {t}")
             continue
+        # mostly frames of the device's own servo count, some of the other's
+        three = (servo_count == 3) != (rng.random() < 0.05)
         if r < 0.70:
-            msg: codec.Message = codec.Setpoint(rng.randint(-9000, 9000),
-                                                rng.randint(-9000, 9000), rng.getrandbits(32))
+            msg: codec.Message = codec.Setpoint(
+                rng.randint(-9000, 9000), rng.randint(-9000, 9000), rng.getrandbits(32),
+                *([rng.randint(-9000, 9000)] if three else []))
         elif r < 0.76:
-            lo1, lo2 = rng.randint(-6000, 0), rng.randint(-6000, 0)
-            hi1, hi2 = rng.randint(1, 6000), rng.randint(1, 6000)
+            lo1, lo2, lo3 = (rng.randint(-6000, 0) for _ in range(3))
+            hi1, hi2, hi3 = (rng.randint(1, 6000) for _ in range(3))
             msg = codec.Arm(rng.choice([10, 50, 100, 300, 6000]), rng.choice([0, 30, 600, 65535]),
                             lo1, hi1, lo2, hi2, rng.randint(lo1, hi1), rng.randint(lo2, hi2),
-                            boot_id if rng.random() < 0.85 else rng.getrandbits(32))
+                            boot_id if rng.random() < 0.85 else rng.getrandbits(32),
+                            *([lo3, hi3, rng.randint(lo3, hi3)] if three else []))
         elif r < 0.80:
             msg = codec.Hello(rng.choice([2, 2, 2, 1, 3]), rng.randint(0, 3), rng.getrandbits(32))
         elif r < 0.83:
@@ -97,7 +109,8 @@ def _trace(seed: int, n_events: int = 3000) -> list[str]:
             msg = codec.SetConfig(rng.choice([1, 2, 3, 9]), rng.choice([0, 1, 4, 5, 20, 90,
                                                                         1000, 70000, -1]))
         elif r < 0.94:
-            msg = codec.Telemetry(*[0] * 12)  # a device message sent to the device
+            # a device message sent to the device, of either length
+            msg = codec.Telemetry(*[0] * (13 if three else 12))
         else:
             garbage = bytes(rng.randrange(256) for _ in range(rng.randint(1, 80)))
             lines.append(f"rx {t} {garbage.hex()}")
@@ -109,10 +122,10 @@ def _trace(seed: int, n_events: int = 3000) -> list[str]:
     return lines
 
 
-def _run_python(lines: list[str]) -> list[str]:
+def _run_python(lines: list[str], servo_count: int = 2) -> list[str]:
     out: list[str] = []
     tx = bytearray()
-    servo = [0, 0]
+    servo = [0] * servo_count
     dev: DeviceCore | None = None
 
     def servo_write(ch: int, cdeg: int) -> None:
@@ -122,8 +135,9 @@ def _run_python(lines: list[str]) -> list[str]:
         kind, *rest = line.split()
         tx.clear()
         if kind == "init":
-            dev = DeviceCore(int(rest[0]), tx.extend, servo_write, int(rest[1]))
-            servo[:] = [0, 0]
+            dev = DeviceCore(int(rest[0]), tx.extend, servo_write, int(rest[1]),
+                             servo_count=servo_count)
+            servo[:] = [0] * servo_count
         elif kind == "rx":
             assert dev is not None
             dev.rx_bytes(bytes.fromhex(rest[1]), int(rest[0]))
@@ -131,18 +145,19 @@ def _run_python(lines: list[str]) -> list[str]:
             assert dev is not None
             dev.tick(int(rest[0]))
         assert dev is not None
-        out.append(f"{tx.hex() or '-'} {servo[0]} {servo[1]} {dev.state}")
+        out.append(" ".join([tx.hex() or "-", *map(str, servo), str(dev.state)]))
     return out
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3, 4])
-def test_c_and_python_device_logic_agree(c_programs: dict[str, Path], seed: int) -> None:
-    lines = _trace(seed)
+def test_c_and_python_device_logic_agree(c_programs: dict[str, Path], seed: int,
+                                         servo_count: int) -> None:
+    lines = _trace(seed, servo_count=servo_count)
     result = subprocess.run([str(c_programs["trace_main"])], input="\n".join(lines) + "\n",
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     c_out = result.stdout.splitlines()
-    py_out = _run_python(lines)
+    py_out = _run_python(lines, servo_count)
     assert len(c_out) == len(py_out) == len(lines)
     for i, (c, p) in enumerate(zip(c_out, py_out, strict=True)):
         assert c == p, f"event {i}: {lines[i]}\n  C:      {c}\n  Python: {p}"
@@ -152,10 +167,10 @@ def test_c_and_python_device_logic_agree(c_programs: dict[str, Path], seed: int)
 
 
 def test_c_firmware_under_address_and_undefined_behaviour_sanitizers(
-        tmp_path: Path) -> None:
+        tmp_path: Path, servo_count: int) -> None:
     cc = _compiler()
     exe = tmp_path / "test_firmware_asan"
-    cmd = [cc, *FLAGS, "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+    cmd = [cc, *FLAGS, f"-DBP_SERVO_COUNT={servo_count}", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
            *map(str, SOURCES), str(FIRMWARE / "tests" / "test_firmware.c"), "-o", str(exe)]
     built = subprocess.run(cmd, capture_output=True, text=True)
     if built.returncode != 0:

@@ -23,7 +23,7 @@ static int failures = 0;
 /* ---- host HAL: captures UART output and servo writes ---- */
 static uint8_t tx_buf[4096];
 static size_t tx_len;
-static int16_t servo[2];
+static int16_t servo[BP_SERVO_COUNT];
 uint32_t bp_hal_micros(void) { return 0; }
 void bp_hal_uart_write(const uint8_t *data, uint16_t len)
 {
@@ -32,7 +32,11 @@ void bp_hal_uart_write(const uint8_t *data, uint16_t len)
         tx_len += len;
     }
 }
-void bp_hal_servo_write(uint8_t channel, int16_t cdeg) { servo[channel & 1u] = cdeg; }
+void bp_hal_servo_write(uint8_t channel, int16_t cdeg)
+{
+    if (channel < BP_SERVO_COUNT)
+        servo[channel] = cdeg;
+}
 
 static size_t from_hex(const char *hex, uint8_t *out, size_t cap)
 {
@@ -78,6 +82,11 @@ static void format_fields(const bp_frame_t *f, char *s, size_t cap)
                  m.watchdog_ms, m.slew_limit_deg_per_s, m.servo1_min_cdeg, m.servo1_max_cdeg,
                  m.servo2_min_cdeg, m.servo2_max_cdeg, m.level1_cdeg, m.level2_cdeg,
                  (unsigned long)m.boot_id);
+#if BP_SERVO_COUNT == 3
+        snprintf(s + strlen(s), cap - strlen(s),
+                 ",servo3_min_cdeg=%d,servo3_max_cdeg=%d,level3_cdeg=%d", m.servo3_min_cdeg,
+                 m.servo3_max_cdeg, m.level3_cdeg);
+#endif
         break;
     }
     case BP_MSG_SETPOINT: {
@@ -85,6 +94,9 @@ static void format_fields(const bp_frame_t *f, char *s, size_t cap)
         bp_unpack_setpoint(p, &m);
         snprintf(s, cap, "servo1_cdeg=%d,servo2_cdeg=%d,host_time_us=%lu", m.servo1_cdeg,
                  m.servo2_cdeg, (unsigned long)m.host_time_us);
+#if BP_SERVO_COUNT == 3
+        snprintf(s + strlen(s), cap - strlen(s), ",servo3_cdeg=%d", m.servo3_cdeg);
+#endif
         break;
     }
     case BP_MSG_DISARM: snprintf(s, cap, "-"); break;
@@ -116,6 +128,8 @@ static void format_fields(const bp_frame_t *f, char *s, size_t cap)
                  m.proto_major, m.proto_minor, m.fw_major, m.fw_minor, m.fw_patch,
                  m.max_frame_len, m.capabilities, (unsigned long)m.boot_id,
                  (unsigned long)m.nonce);
+        if (f->payload_len == BP_LEN_HELLO_REPLY)
+            snprintf(s + strlen(s), cap - strlen(s), ",servo_count=%u", m.servo_count);
         break;
     }
     case BP_MSG_TELEMETRY: {
@@ -129,6 +143,9 @@ static void format_fields(const bp_frame_t *f, char *s, size_t cap)
                  (unsigned long)m.echo_host_time_us, (unsigned long)m.device_time_us,
                  m.servo1_cdeg, m.servo2_cdeg, m.rx_bad_frames, m.rejected_setpoints,
                  m.watchdog_trips, m.rx_frames_ok);
+#if BP_SERVO_COUNT == 3
+        snprintf(s + strlen(s), cap - strlen(s), ",servo3_cdeg=%d", m.servo3_cdeg);
+#endif
         break;
     }
     case BP_MSG_ACK: {
@@ -209,7 +226,7 @@ static int n_valid;
 static void test_vectors(const char *path)
 {
     static char line[4096];
-    int n_lines = 0;
+    int n_lines = 0, n_other_length = 0;
     FILE *fp = fopen(path, "r");
     CHECK(fp != NULL, "cannot open %s", path);
     if (!fp)
@@ -242,6 +259,15 @@ static void test_vectors(const char *path)
             bp_decode_result_t r;
             char got[512];
             uint8_t t = (uint8_t)strtoul(type, NULL, 16), sq = (uint8_t)atoi(seq);
+            if (bp_payload_len(t) != (int)np) {
+                /* a frame of the other servo count, or a version-1 HELLO_REPLY: this build
+                 * drops it as "length" (the build of the other count checks it) */
+                r = bp_decode_frame(b, nw - 1, &f);
+                CHECK(r == BP_DECODE_LENGTH, "%s: another length must be dropped as length",
+                      name);
+                ++n_other_length;
+                continue;
+            }
             n = bp_encode_frame(t, sq, a, np, c);
             CHECK(n == nw && memcmp(c, b, nw) == 0, "%s: encoded frame differs", name);
             r = bp_decode_frame(b, nw - 1, &f);
@@ -274,6 +300,10 @@ static void test_vectors(const char *path)
     }
     fclose(fp);
     CHECK(n_lines > 30 && n_valid > 10, "too few vectors read (%d lines)", n_lines);
+    CHECK(n_other_length > 0 && n_other_length < n_valid,
+          "%d vectors of another length: the file lacks either servo count", n_other_length);
+    printf("%d valid vectors of %d servos checked, %d of another length dropped as such\n",
+           n_valid, BP_SERVO_COUNT, n_other_length);
 }
 
 /* xorshift32: deterministic, no libc rand() differences between platforms */
@@ -391,6 +421,9 @@ static void arm(uint16_t watchdog_ms, uint16_t slew, uint32_t boot_id, uint32_t 
     a.level1_cdeg = 100;
     a.level2_cdeg = -200;
     a.boot_id = boot_id;
+    a.servo3_min_cdeg = -2000;
+    a.servo3_max_cdeg = 2000;
+    a.level3_cdeg = 300;
     send_msg(BP_MSG_ARM, p, bp_pack_arm(&a, p), now);
 }
 
@@ -401,6 +434,7 @@ static void setpoint(int16_t s1, int16_t s2, uint32_t now)
     s.servo1_cdeg = s1;
     s.servo2_cdeg = s2;
     s.host_time_us = now + 5;
+    s.servo3_cdeg = (int16_t)(s1 / 2);
     send_msg(BP_MSG_SETPOINT, p, bp_pack_setpoint(&s, p), now);
 }
 
@@ -435,10 +469,23 @@ static void test_device(void)
 
     /* a major-version mismatch refuses to arm */
     tx_len = 0;
-    hello(2, now);
-    CHECK(last_of_type(BP_MSG_HELLO_REPLY, &f), "HELLO with major 2 is still answered");
+    hello(BP_PROTOCOL_MAJOR + 1, now);
+    CHECK(last_of_type(BP_MSG_HELLO_REPLY, &f), "HELLO with another major is still answered");
     bp_unpack_hello_reply(f.payload, &hr);
-    CHECK(hr.proto_major == 1 && hr.nonce == 77 && hr.boot_id == 0xABCD1234u, "reply fields");
+    CHECK(hr.proto_major == BP_PROTOCOL_MAJOR && hr.nonce == 77 && hr.boot_id == 0xABCD1234u &&
+              hr.servo_count == BP_SERVO_COUNT, "reply fields");
+    {
+        /* a version-1 host is answered in the 16-byte version-1 layout, so it can read the
+         * version; this build drops that frame as "length", so look at the raw bytes */
+        size_t before = tx_len;
+        uint8_t raw[BP_MAX_FRAME_LEN];
+        size_t n;
+        hello(1, now);
+        n = bp_cobs_decode(tx_buf + before + 0, tx_len - before - 1, raw, sizeof raw);
+        CHECK(n == 4u + BP_LEN_HELLO_REPLY_V1 && raw[0] == BP_MSG_HELLO_REPLY &&
+                  raw[2] == BP_PROTOCOL_MAJOR, "a major-1 HELLO gets the 16-byte reply (%u)",
+              (unsigned)n);
+    }
     arm(100, 600, 0xABCD1234u, now);
     CHECK(last_of_type(BP_MSG_NAK, &f), "ARM after mismatched HELLO answered");
     bp_unpack_nak(f.payload, &nak);
@@ -446,7 +493,7 @@ static void test_device(void)
 
     /* stale boot id */
     tx_len = 0;
-    hello(1, now);
+    hello(BP_PROTOCOL_MAJOR, now);
     arm(100, 600, 0x1111u, now);
     CHECK(last_of_type(BP_MSG_NAK, &f), "stale boot id answered");
     bp_unpack_nak(f.payload, &nak);
@@ -539,7 +586,7 @@ static void test_device(void)
             junk[i] = (uint8_t)(next_rand() | 1u);
         feed(junk, sizeof junk, now);
         bp_device_rx_byte(&dev, 0, now);
-        hello(1, now);
+        hello(BP_PROTOCOL_MAJOR, now);
         CHECK(dev.rx_frames_ok == ok_before + 1, "frame after garbage received");
         CHECK(dev.rx_bad_frames > 0, "garbage counted");
     }

@@ -2,7 +2,8 @@
  * so the test suite can compare it byte for byte with the Python port (device_core.py).
  *
  * Input lines:  "init <boot_id> <capabilities>", "rx <t_us> <hex>", "tick <t_us>".
- * Output lines: "<tx hex or -> <servo0 cdeg> <servo1 cdeg> <state>". */
+ * Output lines: "<tx hex or -> <servo0 cdeg> <servo1 cdeg> [<servo2 cdeg>] <state>" (one
+ * angle per servo of the build's BP_SERVO_COUNT). */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -10,7 +11,7 @@
 #include "bp_device.h"
 #include "bp_hal.h"
 
-static int16_t servo[2];
+static int16_t servo[BP_SERVO_COUNT];
 static char tx_hex[8192];
 static size_t tx_hex_len;
 
@@ -21,7 +22,11 @@ void bp_hal_uart_write(const uint8_t *data, uint16_t len)
     for (i = 0; i < len && tx_hex_len + 3 < sizeof tx_hex; ++i)
         tx_hex_len += (size_t)sprintf(tx_hex + tx_hex_len, "%02x", data[i]);
 }
-void bp_hal_servo_write(uint8_t channel, int16_t cdeg) { servo[channel & 1u] = cdeg; }
+void bp_hal_servo_write(uint8_t channel, int16_t cdeg)
+{
+    if (channel < BP_SERVO_COUNT)
+        servo[channel] = cdeg;
+}
 
 int main(void)
 {
@@ -37,7 +42,7 @@ int main(void)
             uint32_t boot_id = (uint32_t)strtoul(strtok(NULL, " \n"), NULL, 10);
             uint16_t caps = (uint16_t)strtoul(strtok(NULL, " \n"), NULL, 10);
             bp_device_init(&dev, boot_id, caps);
-            servo[0] = servo[1] = 0;
+            memset(servo, 0, sizeof servo);
         } else if (strcmp(kind, "rx") == 0) {
             uint32_t t = (uint32_t)strtoul(strtok(NULL, " \n"), NULL, 10);
             char *hex = strtok(NULL, " \n");
@@ -50,7 +55,13 @@ int main(void)
         } else if (strcmp(kind, "tick") == 0) {
             bp_device_tick(&dev, (uint32_t)strtoul(strtok(NULL, " \n"), NULL, 10));
         }
-        printf("%s %d %d %u\n", tx_hex_len ? tx_hex : "-", servo[0], servo[1], dev.state);
+        printf("%s", tx_hex_len ? tx_hex : "-");
+        {
+            unsigned ch;
+            for (ch = 0; ch < BP_SERVO_COUNT; ++ch)
+                printf(" %d", servo[ch]);
+        }
+        printf(" %u\n", dev.state);
     }
     return 0;
 }

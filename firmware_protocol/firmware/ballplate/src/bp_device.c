@@ -10,7 +10,7 @@ static int16_t out_cdeg(int32_t mcdeg)
 
 int16_t bp_device_output_cdeg(const bp_device_t *d, uint8_t channel)
 {
-    return out_cdeg(d->out_mcdeg[channel & 1u]);
+    return out_cdeg(d->out_mcdeg[channel < BP_SERVO_COUNT ? channel : 0]);
 }
 
 void bp_device_init(bp_device_t *d, uint32_t boot_id, uint16_t capabilities)
@@ -28,6 +28,11 @@ void bp_device_init(bp_device_t *d, uint32_t boot_id, uint16_t capabilities)
     d->target_cdeg[1] = BP_BOOT_SERVO2_CDEG;
     d->out_mcdeg[0] = (int32_t)BP_BOOT_SERVO1_CDEG * 1000;
     d->out_mcdeg[1] = (int32_t)BP_BOOT_SERVO2_CDEG * 1000;
+#if BP_SERVO_COUNT == 3
+    d->level_cdeg[2] = BP_BOOT_SERVO3_CDEG;
+    d->target_cdeg[2] = BP_BOOT_SERVO3_CDEG;
+    d->out_mcdeg[2] = (int32_t)BP_BOOT_SERVO3_CDEG * 1000;
+#endif
     d->telemetry_period_ms = 20;
     d->telemetry_on_setpoint = 1;
     d->level_slew_deg_per_s = 90;
@@ -42,7 +47,9 @@ static void send(bp_device_t *d, uint8_t type, const uint8_t *payload, size_t le
         bp_hal_uart_write(wire, (uint16_t)n);
 }
 
-static void send_hello_reply(bp_device_t *d, uint32_t nonce)
+/* v1_layout: answer in the 16-byte layout of version 1 (to a HELLO of major 1), so that an old
+ * host can read this device's version and report the mismatch (PROTOCOL.md section 4) */
+static void send_hello_reply(bp_device_t *d, uint32_t nonce, uint8_t v1_layout)
 {
     bp_hello_reply_t m;
     uint8_t p[BP_LEN_HELLO_REPLY];
@@ -55,7 +62,9 @@ static void send_hello_reply(bp_device_t *d, uint32_t nonce)
     m.capabilities = d->capabilities;
     m.boot_id = d->boot_id;
     m.nonce = nonce;
-    send(d, BP_MSG_HELLO_REPLY, p, bp_pack_hello_reply(&m, p));
+    m.servo_count = BP_SERVO_COUNT;
+    bp_pack_hello_reply(&m, p);
+    send(d, BP_MSG_HELLO_REPLY, p, v1_layout ? BP_LEN_HELLO_REPLY_V1 : BP_LEN_HELLO_REPLY);
 }
 
 static void send_telemetry(bp_device_t *d, uint32_t now_us)
@@ -70,6 +79,9 @@ static void send_telemetry(bp_device_t *d, uint32_t now_us)
     m.device_time_us = now_us;
     m.servo1_cdeg = out_cdeg(d->out_mcdeg[0]);
     m.servo2_cdeg = out_cdeg(d->out_mcdeg[1]);
+#if BP_SERVO_COUNT == 3
+    m.servo3_cdeg = out_cdeg(d->out_mcdeg[2]);
+#endif
     m.rx_bad_frames = d->rx_bad_frames;
     m.rejected_setpoints = d->rejected_setpoints;
     m.watchdog_trips = d->watchdog_trips;
@@ -113,6 +125,13 @@ static int16_t clamp16(int16_t v, int16_t lo, int16_t hi)
     return v < lo ? lo : (v > hi ? hi : v);
 }
 
+static void set_target_level(bp_device_t *d)
+{
+    unsigned ch;
+    for (ch = 0; ch < BP_SERVO_COUNT; ++ch)
+        d->target_cdeg[ch] = d->level_cdeg[ch];
+}
+
 /* failsafe as soon as the watchdog has expired; returns 1 if it did now */
 static int check_watchdog(bp_device_t *d, uint32_t now_us)
 {
@@ -121,33 +140,35 @@ static int check_watchdog(bp_device_t *d, uint32_t now_us)
         d->state = BP_STATE_FAILSAFE;
         d->fault_bits = (uint16_t)(d->fault_bits | BP_FAULT_WATCHDOG);
         d->watchdog_trips = (uint16_t)(d->watchdog_trips + 1u);
-        d->target_cdeg[0] = d->level_cdeg[0];
-        d->target_cdeg[1] = d->level_cdeg[1];
+        set_target_level(d);
         return 1;
     }
     return 0;
+}
+
+/* one servo's ARM limits: within ±90°, min below max, level inside */
+static int servo_args_ok(int16_t lo, int16_t hi, int16_t level)
+{
+    return lo >= -9000 && hi <= 9000 && lo < hi && level >= lo && level <= hi;
 }
 
 static int arm_args_ok(const bp_arm_t *a)
 {
     if (a->watchdog_ms < 10 || a->watchdog_ms > 5000 || a->slew_limit_deg_per_s < 1)
         return 0;
-    if (a->servo1_min_cdeg < -9000 || a->servo1_max_cdeg > 9000 ||
-        a->servo1_min_cdeg >= a->servo1_max_cdeg)
+    if (!servo_args_ok(a->servo1_min_cdeg, a->servo1_max_cdeg, a->level1_cdeg))
         return 0;
-    if (a->servo2_min_cdeg < -9000 || a->servo2_max_cdeg > 9000 ||
-        a->servo2_min_cdeg >= a->servo2_max_cdeg)
+#if BP_SERVO_COUNT == 3
+    if (!servo_args_ok(a->servo3_min_cdeg, a->servo3_max_cdeg, a->level3_cdeg))
         return 0;
-    if (a->level1_cdeg < a->servo1_min_cdeg || a->level1_cdeg > a->servo1_max_cdeg)
-        return 0;
-    if (a->level2_cdeg < a->servo2_min_cdeg || a->level2_cdeg > a->servo2_max_cdeg)
-        return 0;
-    return 1;
+#endif
+    return servo_args_ok(a->servo2_min_cdeg, a->servo2_max_cdeg, a->level2_cdeg);
 }
 
 static void handle_arm(bp_device_t *d, const bp_frame_t *f, uint32_t now_us)
 {
     bp_arm_t a;
+    unsigned ch;
     bp_unpack_arm(f->payload, &a);
     if (d->version_mismatch) {
         send_nak(d, f->type, f->seq, BP_ERR_VERSION_MISMATCH);
@@ -173,9 +194,14 @@ static void handle_arm(bp_device_t *d, const bp_frame_t *f, uint32_t now_us)
     d->max_cdeg[1] = a.servo2_max_cdeg;
     d->level_cdeg[0] = a.level1_cdeg;
     d->level_cdeg[1] = a.level2_cdeg;
+#if BP_SERVO_COUNT == 3
+    d->min_cdeg[2] = a.servo3_min_cdeg;
+    d->max_cdeg[2] = a.servo3_max_cdeg;
+    d->level_cdeg[2] = a.level3_cdeg;
+#endif
     /* hold where the servos are (inside the new limits) until the first set-point */
-    d->target_cdeg[0] = clamp16(out_cdeg(d->out_mcdeg[0]), a.servo1_min_cdeg, a.servo1_max_cdeg);
-    d->target_cdeg[1] = clamp16(out_cdeg(d->out_mcdeg[1]), a.servo2_min_cdeg, a.servo2_max_cdeg);
+    for (ch = 0; ch < BP_SERVO_COUNT; ++ch)
+        d->target_cdeg[ch] = clamp16(out_cdeg(d->out_mcdeg[ch]), d->min_cdeg[ch], d->max_cdeg[ch]);
     d->state = BP_STATE_ARMED;
     d->fault_bits = (uint16_t)(d->fault_bits & ~(BP_FAULT_WATCHDOG | BP_FAULT_CLAMPED));
     d->last_feed_us = now_us;
@@ -185,21 +211,29 @@ static void handle_arm(bp_device_t *d, const bp_frame_t *f, uint32_t now_us)
 static void handle_setpoint(bp_device_t *d, const bp_frame_t *f, uint32_t now_us)
 {
     bp_setpoint_t s;
-    int16_t t0, t1;
+    int16_t want[BP_SERVO_COUNT];
+    unsigned ch;
+    uint8_t clamped = 0;
     check_watchdog(d, now_us);
     if (d->state != BP_STATE_ARMED) {
         d->rejected_setpoints = (uint16_t)(d->rejected_setpoints + 1u);
         return;
     }
     bp_unpack_setpoint(f->payload, &s);
-    t0 = clamp16(s.servo1_cdeg, d->min_cdeg[0], d->max_cdeg[0]);
-    t1 = clamp16(s.servo2_cdeg, d->min_cdeg[1], d->max_cdeg[1]);
-    if (t0 != s.servo1_cdeg || t1 != s.servo2_cdeg)
+    want[0] = s.servo1_cdeg;
+    want[1] = s.servo2_cdeg;
+#if BP_SERVO_COUNT == 3
+    want[2] = s.servo3_cdeg;
+#endif
+    for (ch = 0; ch < BP_SERVO_COUNT; ++ch) {
+        int16_t t = clamp16(want[ch], d->min_cdeg[ch], d->max_cdeg[ch]);
+        clamped = (uint8_t)(clamped | (t != want[ch]));
+        d->target_cdeg[ch] = t;
+    }
+    if (clamped)
         d->fault_bits = (uint16_t)(d->fault_bits | BP_FAULT_CLAMPED);
     else
         d->fault_bits = (uint16_t)(d->fault_bits & ~BP_FAULT_CLAMPED);
-    d->target_cdeg[0] = t0;
-    d->target_cdeg[1] = t1;
     d->last_feed_us = now_us;
     d->last_setpoint_seq = f->seq;
     d->echo_host_time_us = s.host_time_us;
@@ -269,7 +303,7 @@ static void handle_frame(bp_device_t *d, const bp_frame_t *f, uint32_t now_us)
             d->fault_bits = (uint16_t)(d->fault_bits | BP_FAULT_VERSION_MISMATCH);
         else
             d->fault_bits = (uint16_t)(d->fault_bits & ~BP_FAULT_VERSION_MISMATCH);
-        send_hello_reply(d, h.nonce);
+        send_hello_reply(d, h.nonce, (uint8_t)(h.proto_major < 2));
         break;
     }
     case BP_MSG_ARM:
@@ -281,8 +315,7 @@ static void handle_frame(bp_device_t *d, const bp_frame_t *f, uint32_t now_us)
     case BP_MSG_DISARM:
         if (d->state == BP_STATE_ARMED || d->state == BP_STATE_FAILSAFE) {
             d->state = BP_STATE_IDLE;
-            d->target_cdeg[0] = d->level_cdeg[0];
-            d->target_cdeg[1] = d->level_cdeg[1];
+            set_target_level(d);
         }
         send_ack(d, f->type, f->seq);
         break;
@@ -369,12 +402,12 @@ void bp_device_tick(bp_device_t *d, uint32_t now_us)
     unsigned ch;
     uint8_t limited = 0;
     if (d->state == BP_STATE_BOOT) {
-        bp_hal_servo_write(0, out_cdeg(d->out_mcdeg[0]));
-        bp_hal_servo_write(1, out_cdeg(d->out_mcdeg[1]));
+        for (ch = 0; ch < BP_SERVO_COUNT; ++ch)
+            bp_hal_servo_write((uint8_t)ch, out_cdeg(d->out_mcdeg[ch]));
         d->state = BP_STATE_IDLE;
         d->last_tick_us = now_us;
         d->last_telemetry_us = now_us;
-        send_hello_reply(d, 0);
+        send_hello_reply(d, 0, 0);
         return;
     }
     dt = (uint32_t)(now_us - d->last_tick_us);
@@ -385,7 +418,7 @@ void bp_device_tick(bp_device_t *d, uint32_t now_us)
     /* deg/s * us / 10 = 0.001 cdeg; fits 32 bits because dt <= 50 ms */
     step = (uint32_t)(d->state == BP_STATE_ARMED ? d->slew_deg_per_s : d->level_slew_deg_per_s) *
            dt / 10u;
-    for (ch = 0; ch < 2; ++ch) {
+    for (ch = 0; ch < BP_SERVO_COUNT; ++ch) {
         int32_t goal = (int32_t)d->target_cdeg[ch] * 1000;
         int32_t diff = goal - d->out_mcdeg[ch];
         if (diff > (int32_t)step) {

@@ -12,7 +12,7 @@
 extern "C" {
 #endif
 
-#define BP_FW_MAJOR 1
+#define BP_FW_MAJOR 2
 #define BP_FW_MINOR 0
 #define BP_FW_PATCH 0
 /* servo position written at boot, before any ARM told the device where level is */
@@ -21,6 +21,9 @@ extern "C" {
 #endif
 #ifndef BP_BOOT_SERVO2_CDEG
 #define BP_BOOT_SERVO2_CDEG 0
+#endif
+#ifndef BP_BOOT_SERVO3_CDEG
+#define BP_BOOT_SERVO3_CDEG 0
 #endif
 /* the longest time step the slew limiter integrates at once */
 #define BP_MAX_TICK_US 50000u
@@ -33,10 +36,10 @@ typedef struct {
     uint8_t version_mismatch;  /* the last HELLO asked for another major version */
     /* armed parameters */
     uint16_t watchdog_ms, slew_deg_per_s;
-    int16_t min_cdeg[2], max_cdeg[2], level_cdeg[2];
+    int16_t min_cdeg[BP_SERVO_COUNT], max_cdeg[BP_SERVO_COUNT], level_cdeg[BP_SERVO_COUNT];
     /* servo output in 0.001 cdeg (fractional steps of the slew limiter accumulate) */
-    int32_t out_mcdeg[2];
-    int16_t target_cdeg[2];
+    int32_t out_mcdeg[BP_SERVO_COUNT];
+    int16_t target_cdeg[BP_SERVO_COUNT];
     uint32_t last_feed_us, last_tick_us, last_telemetry_us;
     uint8_t tx_seq, last_setpoint_seq;
     uint32_t echo_host_time_us;

@@ -14,7 +14,7 @@ extern "C" {
 uint32_t bp_hal_micros(void);
 /* queue bytes for the UART; must not block for longer than the bytes take on the wire */
 void bp_hal_uart_write(const uint8_t *data, uint16_t len);
-/* drive servo channel 0 or 1 to a horn angle relative to its centre, in 0.01 degree */
+/* drive servo channel 0 .. BP_SERVO_COUNT - 1 to a horn angle relative to its centre, in 0.01 degree */
 void bp_hal_servo_write(uint8_t channel, int16_t cdeg);
 
 #ifdef __cplusplus

@@ -193,6 +193,11 @@ size_t bp_pack_arm(const bp_arm_t *m, uint8_t *p)
     put_i16(p + 12, m->level1_cdeg);
     put_i16(p + 14, m->level2_cdeg);
     put_u32(p + 16, m->boot_id);
+#if BP_SERVO_COUNT == 3
+    put_i16(p + 20, m->servo3_min_cdeg);
+    put_i16(p + 22, m->servo3_max_cdeg);
+    put_i16(p + 24, m->level3_cdeg);
+#endif
     return BP_LEN_ARM;
 }
 
@@ -207,6 +212,13 @@ void bp_unpack_arm(const uint8_t *p, bp_arm_t *m)
     m->level1_cdeg = get_i16(p + 12);
     m->level2_cdeg = get_i16(p + 14);
     m->boot_id = get_u32(p + 16);
+#if BP_SERVO_COUNT == 3
+    m->servo3_min_cdeg = get_i16(p + 20);
+    m->servo3_max_cdeg = get_i16(p + 22);
+    m->level3_cdeg = get_i16(p + 24);
+#else
+    m->servo3_min_cdeg = m->servo3_max_cdeg = m->level3_cdeg = 0;
+#endif
 }
 
 size_t bp_pack_setpoint(const bp_setpoint_t *m, uint8_t *p)
@@ -214,6 +226,9 @@ size_t bp_pack_setpoint(const bp_setpoint_t *m, uint8_t *p)
     put_i16(p, m->servo1_cdeg);
     put_i16(p + 2, m->servo2_cdeg);
     put_u32(p + 4, m->host_time_us);
+#if BP_SERVO_COUNT == 3
+    put_i16(p + 8, m->servo3_cdeg);
+#endif
     return BP_LEN_SETPOINT;
 }
 
@@ -222,6 +237,11 @@ void bp_unpack_setpoint(const uint8_t *p, bp_setpoint_t *m)
     m->servo1_cdeg = get_i16(p);
     m->servo2_cdeg = get_i16(p + 2);
     m->host_time_us = get_u32(p + 4);
+#if BP_SERVO_COUNT == 3
+    m->servo3_cdeg = get_i16(p + 8);
+#else
+    m->servo3_cdeg = 0;
+#endif
 }
 
 size_t bp_pack_ping(const bp_ping_t *m, uint8_t *p)
@@ -264,6 +284,7 @@ size_t bp_pack_hello_reply(const bp_hello_reply_t *m, uint8_t *p)
     put_u16(p + 6, m->capabilities);
     put_u32(p + 8, m->boot_id);
     put_u32(p + 12, m->nonce);
+    p[16] = m->servo_count;
     return BP_LEN_HELLO_REPLY;
 }
 
@@ -278,6 +299,7 @@ void bp_unpack_hello_reply(const uint8_t *p, bp_hello_reply_t *m)
     m->capabilities = get_u16(p + 6);
     m->boot_id = get_u32(p + 8);
     m->nonce = get_u32(p + 12);
+    m->servo_count = p[16];
 }
 
 size_t bp_pack_telemetry(const bp_telemetry_t *m, uint8_t *p)
@@ -294,6 +316,9 @@ size_t bp_pack_telemetry(const bp_telemetry_t *m, uint8_t *p)
     put_u16(p + 22, m->rejected_setpoints);
     put_u16(p + 24, m->watchdog_trips);
     put_u16(p + 26, m->rx_frames_ok);
+#if BP_SERVO_COUNT == 3
+    put_i16(p + 28, m->servo3_cdeg);
+#endif
     return BP_LEN_TELEMETRY;
 }
 
@@ -311,6 +336,11 @@ void bp_unpack_telemetry(const uint8_t *p, bp_telemetry_t *m)
     m->rejected_setpoints = get_u16(p + 22);
     m->watchdog_trips = get_u16(p + 24);
     m->rx_frames_ok = get_u16(p + 26);
+#if BP_SERVO_COUNT == 3
+    m->servo3_cdeg = get_i16(p + 28);
+#else
+    m->servo3_cdeg = 0;
+#endif
 }
 
 size_t bp_pack_ack(const bp_ack_t *m, uint8_t *p)

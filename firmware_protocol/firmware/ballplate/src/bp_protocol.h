@@ -1,5 +1,7 @@
-/* ballplate serial protocol v1: CRC, COBS, frames and message packing (spec: PROTOCOL.md).
- * Portable C99, no dynamic allocation, no I/O. */
+/* ballplate serial protocol v2: CRC, COBS, frames and message packing (spec: PROTOCOL.md).
+ * Portable C99, no dynamic allocation, no I/O. The build's servo count (BP_SERVO_COUNT, 2 or 3:
+ * the rig's, from the generated bp_servo_config.h or -DBP_SERVO_COUNT) sets the lengths of ARM,
+ * SETPOINT and TELEMETRY: the third servo's fields are appended to the two-servo layout. */
 #ifndef BP_PROTOCOL_H
 #define BP_PROTOCOL_H
 
@@ -10,7 +12,17 @@
 extern "C" {
 #endif
 
-#define BP_PROTOCOL_MAJOR 1
+#ifdef BP_HAVE_SERVO_CONFIG
+#include "bp_servo_config.h"
+#endif
+#ifndef BP_SERVO_COUNT
+#define BP_SERVO_COUNT 2
+#endif
+#if BP_SERVO_COUNT != 2 && BP_SERVO_COUNT != 3
+#error "BP_SERVO_COUNT must be 2 or 3"
+#endif
+
+#define BP_PROTOCOL_MAJOR 2
 #define BP_PROTOCOL_MINOR 0
 #define BP_MAX_PAYLOAD_LEN 48
 #define BP_MAX_FRAME_LEN (2 + BP_MAX_PAYLOAD_LEN + 2)
@@ -40,14 +52,15 @@ enum {
 /* payload lengths */
 enum {
     BP_LEN_HELLO = 6,
-    BP_LEN_ARM = 20,
-    BP_LEN_SETPOINT = 8,
+    BP_LEN_ARM = 20 + 6 * (BP_SERVO_COUNT - 2),
+    BP_LEN_SETPOINT = 8 + 2 * (BP_SERVO_COUNT - 2),
     BP_LEN_DISARM = 0,
     BP_LEN_PING = 4,
     BP_LEN_GET_CONFIG = 1,
     BP_LEN_SET_CONFIG = 5,
-    BP_LEN_HELLO_REPLY = 16,
-    BP_LEN_TELEMETRY = 28,
+    BP_LEN_HELLO_REPLY = 17,
+    BP_LEN_HELLO_REPLY_V1 = 16, /* the version-1 layout: the answer to a major-1 HELLO */
+    BP_LEN_TELEMETRY = 28 + 2 * (BP_SERVO_COUNT - 2),
     BP_LEN_ACK = 2,
     BP_LEN_NAK = 4,
     BP_LEN_PONG = 8,
@@ -105,8 +118,13 @@ typedef struct {
     int16_t servo1_min_cdeg, servo1_max_cdeg, servo2_min_cdeg, servo2_max_cdeg;
     int16_t level1_cdeg, level2_cdeg;
     uint32_t boot_id;
+    int16_t servo3_min_cdeg, servo3_max_cdeg, level3_cdeg; /* BP_SERVO_COUNT 3 only */
 } bp_arm_t;
-typedef struct { int16_t servo1_cdeg, servo2_cdeg; uint32_t host_time_us; } bp_setpoint_t;
+typedef struct {
+    int16_t servo1_cdeg, servo2_cdeg;
+    uint32_t host_time_us;
+    int16_t servo3_cdeg; /* BP_SERVO_COUNT 3 only */
+} bp_setpoint_t;
 typedef struct { uint32_t host_time_us; } bp_ping_t;
 typedef struct { uint8_t key; } bp_get_config_t;
 typedef struct { uint8_t key; int32_t value; } bp_set_config_t;
@@ -114,6 +132,7 @@ typedef struct {
     uint8_t proto_major, proto_minor, fw_major, fw_minor, fw_patch, max_frame_len;
     uint16_t capabilities;
     uint32_t boot_id, nonce;
+    uint8_t servo_count;
 } bp_hello_reply_t;
 typedef struct {
     uint8_t state, last_seq;
@@ -121,6 +140,7 @@ typedef struct {
     uint32_t boot_id, echo_host_time_us, device_time_us;
     int16_t servo1_cdeg, servo2_cdeg;
     uint16_t rx_bad_frames, rejected_setpoints, watchdog_trips, rx_frames_ok;
+    int16_t servo3_cdeg; /* BP_SERVO_COUNT 3 only */
 } bp_telemetry_t;
 typedef struct { uint8_t acked_type, acked_seq; } bp_ack_t;
 typedef struct { uint8_t acked_type, acked_seq, error, state; } bp_nak_t;
