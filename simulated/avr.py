@@ -6,14 +6,16 @@ per source version, baud rate and servo pulse mapping), building ``ballplate.elf
 ``bp_simavr``, the small C harness linked against libsimavr. :class:`AvrMcu` runs that harness
 as a child process: it executes the firmware in real time, takes the host's bytes for the
 simulated UART and reports what the firmware sends and the servo pulse widths it measures on
-Timer1's outputs (pins 9 and 10). :class:`PulseMap` turns a pulse width back into a horn angle
+Timer1's outputs (pins 9 and 10) and, on a three-servo build (``rig``: a rig of three servos),
+Timer2's OC2B (pin 3). :class:`PulseMap` turns a pulse width back into a horn angle
 with the calibration's servo section, exactly as the firmware maps angles to pulses.
 
 ``ballplate-device-sim --backend avr`` (:mod:`ballplate.simulated.device_sim`, through
 :class:`~ballplate.simulated.avr_device.AvrBackend`) puts the line, the plate, the
 camera's world state and the control socket around it. ``python -m
-ballplate.simulated.avr servo-header rig.json -o FILE`` writes the pulse mapping of a
-calibration as the C header the Makefile compiles in (``make CALIBRATION=rig.json``).
+ballplate.simulated.avr servo-header [rig.json] [--rig NAME|FILE] -o FILE`` writes the servo
+count of a rig and the pulse mapping of a calibration as the C header the Makefile compiles in
+(``make CALIBRATION=rig.json RIG=moab``).
 """
 
 from __future__ import annotations
@@ -89,6 +91,8 @@ class AvrBuild:
     """The line speed compiled into the firmware."""
     calibration_path: str | None
     """The calibration whose servo pulse mapping is compiled in (None: the standard servo)."""
+    servo_count: int = 2
+    """BP_SERVO_COUNT compiled in (the rig's)."""
 
     @property
     def elf(self) -> Path:
@@ -119,13 +123,15 @@ def _source_key(baudrate: int, calibration_text: str) -> str:
 
 
 def build_firmware(baudrate: int = DEFAULT_BAUDRATE, calibration_path: str | None = None,
-                   build_dir: str | os.PathLike | None = None) -> AvrBuild:
-    """Build the firmware ELF and the simavr harness with ``make`` (cached; fast when built).
+                   build_dir: str | os.PathLike | None = None,
+                   rig: str | None = None) -> AvrBuild:
+    """Build the firmware ELF and the simavr harness with ``make`` (cached; fast when built);
+    ``rig`` (a built-in name or a rig file) sets the servo count (``make RIG=...``).
 
     Raises:
         AvrToolchainError: a tool is missing (the message names the Debian packages), or make
             failed (the message ends with its output).
-        ValueError: the baud rate is not positive.
+        ValueError: the baud rate is not positive, or the rig is not valid (RigError).
     """
     if baudrate <= 0:
         raise ValueError(f"baudrate must be > 0, got {baudrate!r}")
@@ -133,16 +139,26 @@ def build_firmware(baudrate: int = DEFAULT_BAUDRATE, calibration_path: str | Non
     if reason:
         raise AvrToolchainError(reason)
     header = ""
+    servo_count = 2
+    servo = None
     if calibration_path:
         from ballplate.calibration.file import load_calibration
 
-        header = servo_header(load_calibration(calibration_path).servo)
+        servo = load_calibration(calibration_path).servo
+    if rig:
+        from ballplate.rigs import load_rig
+
+        servo_count = load_rig(rig).servo_count
+    if calibration_path or rig:
+        header = servo_header(servo, servo_count)
     out = Path(build_dir) if build_dir else cache_dir() / _source_key(baudrate, header)
     out.mkdir(parents=True, exist_ok=True)
     cmd = ["make", "--no-print-directory", "-C", str(FIRMWARE_DIR), f"BUILD={out}",
            f"BAUD={baudrate}", f"PYTHON={sys.executable}", "firmware", "harness"]
     if calibration_path:
         cmd.append(f"CALIBRATION={os.path.abspath(calibration_path)}")
+    if rig:
+        cmd.append(f"RIG={os.path.abspath(rig) if os.path.exists(rig) else rig}")
     # One build at a time per folder: tests start several devices at once.
     with open(out / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -151,7 +167,7 @@ def build_firmware(baudrate: int = DEFAULT_BAUDRATE, calibration_path: str | Non
         raise AvrToolchainError(f"building the firmware failed: {' '.join(cmd)}\n"
                                 f"{result.stdout}{result.stderr}")
     logger.debug("firmware build: %s", result.stdout.strip())
-    return AvrBuild(out, baudrate, calibration_path)
+    return AvrBuild(out, baudrate, calibration_path, servo_count)
 
 
 # ------------------------------------------------------------------------------ pulse mapping
@@ -159,15 +175,17 @@ def build_firmware(baudrate: int = DEFAULT_BAUDRATE, calibration_path: str | Non
 class PulseMap:
     """Horn angle <-> servo pulse width, per servo, from the calibration's servo section."""
 
-    centre_us: tuple[float, float] = (1500.0, 1500.0)
-    """Pulse width at the horn's centre (µs)."""
-    us_per_deg: tuple[float, float] = (1000.0 / 90.0, 1000.0 / 90.0)
+    centre_us: tuple[float, ...] = (1500.0, 1500.0, 1500.0)
+    """Pulse width at the horn's centre (µs), per servo (up to 3)."""
+    us_per_deg: tuple[float, ...] = (1000.0 / 90.0,) * 3
     """Pulse width per horn degree (µs/°)."""
 
     @classmethod
     def from_calibration(cls, servo: Any) -> PulseMap:
-        """From a :class:`ballplate.calibration.servo.ServoCalibration`."""
-        return cls(tuple(servo.pulse_centre_us), tuple(servo.pulse_us_per_deg))
+        """From a :class:`ballplate.calibration.servo.ServoCalibration` (its two servos; a
+        third servo gets the standard mapping, as the generated header gives it)."""
+        return cls(tuple(_per_servo(servo.pulse_centre_us, 1500.0)),
+                   tuple(_per_servo(servo.pulse_us_per_deg, 1000.0 / 90.0)))
 
     def deg(self, channel: int, width_us: float) -> float:
         """The horn angle a servo turns to for this pulse width (degrees)."""
@@ -178,15 +196,31 @@ class PulseMap:
         return PULSE_TICK_US / self.us_per_deg[channel]
 
 
-def servo_header(servo: Any) -> str:
-    """The C header (``bp_servo_config.h``) with a servo section's pulse mapping, in the units
-    ``bp_servo_pulse.c`` computes with: centre in 0.5 µs ticks, ticks per 0.01° in Q16."""
+def _per_servo(values: Any, standard: float) -> list[float]:
+    """Three values from a calibration's two (the third servo's is the standard one)."""
+    out = [float(v) for v in values][:3]
+    return out + [standard] * (3 - len(out))
+
+
+def servo_header(servo: Any = None, servo_count: int = 2) -> str:
+    """The C header (``bp_servo_config.h``) with the servo count (``BP_SERVO_COUNT``, a rig's)
+    and a servo section's pulse mapping (None: the standard servo), in the units
+    ``bp_servo_pulse.c`` computes with: centre in 0.5 µs ticks, ticks per 0.01° in Q16.
+
+    Raises:
+        ValueError: ``servo_count`` is not 2 or 3.
+    """
+    if servo_count not in (2, 3):
+        raise ValueError(f"servo_count must be 2 or 3, got {servo_count!r}")
+    centres = _per_servo(servo.pulse_centre_us if servo else (), 1500.0)
+    slopes = _per_servo(servo.pulse_us_per_deg if servo else (), 1000.0 / 90.0)
     lines = ["/* generated by `python -m ballplate.simulated.avr servo-header`: the",
-             " * servo pulse mapping of a calibration's servo section */",
-             "#ifndef BP_SERVO_CONFIG_H", "#define BP_SERVO_CONFIG_H"]
-    for i in (0, 1):
-        centre = round(servo.pulse_centre_us[i] / PULSE_TICK_US)
-        q16 = round(servo.pulse_us_per_deg[i] / PULSE_TICK_US / 100.0 * 65536)
+             " * servo count of a rig and the servo pulse mapping of a calibration */",
+             "#ifndef BP_SERVO_CONFIG_H", "#define BP_SERVO_CONFIG_H",
+             f"#define BP_SERVO_COUNT {servo_count}"]
+    for i in range(servo_count):
+        centre = round(centres[i] / PULSE_TICK_US)
+        q16 = round(slopes[i] / PULSE_TICK_US / 100.0 * 65536)
         lines += [f"#define BP_SERVO{i + 1}_CENTRE_TICKS {centre}",
                   f"#define BP_SERVO{i + 1}_TICKS_PER_CDEG_Q16 {q16}"]
     return "\n".join(lines + ["#endif", ""])
@@ -267,7 +301,7 @@ class AvrMcu:
         Raises:
             AvrToolchainError: the harness could not start.
         """
-        cmd = [str(build.harness), "-m", MCU, "-f", str(MCU_HZ)]
+        cmd = [str(build.harness), "-m", MCU, "-f", str(MCU_HZ), "-n", str(build.servo_count)]
         if measure:
             cmd.append("-x")
         if eeprom_path:
@@ -368,9 +402,10 @@ def main(argv: list[str] | None = None) -> int:
     2 bad input or no toolchain, 130 interrupted; :mod:`ballplate.command`)."""
     from ballplate.calibration.errors import CalibrationError
     from ballplate.command import run_command
+    from ballplate.rigs import RigError
 
     return run_command(_PROG, lambda: _run(argv),
-                       usage_errors=(AvrToolchainError, CalibrationError, OSError))
+                       usage_errors=(AvrToolchainError, CalibrationError, RigError, OSError))
 
 
 def _run(argv: list[str] | None) -> int:
@@ -381,18 +416,28 @@ def _run(argv: list[str] | None) -> int:
     b = sub.add_parser("build", help="build the firmware ELF/HEX and the simavr harness")
     b.add_argument("--baud", type=int, default=DEFAULT_BAUDRATE, help="line speed")
     b.add_argument("--calibration", help="calibration file (servo pulse mapping)")
+    b.add_argument("--rig", help="built-in rig name or rig file (the servo count)")
     b.add_argument("--out", help="build folder (default: the cache folder)")
-    h = sub.add_parser("servo-header", help="the pulse mapping of a calibration as a C header")
-    h.add_argument("calibration", help="calibration file")
+    h = sub.add_parser("servo-header", help="a rig's servo count and the pulse mapping of a "
+                                            "calibration as a C header")
+    h.add_argument("calibration", nargs="?",
+                   help="calibration file (default: the standard servo pulse mapping)")
+    h.add_argument("--rig", help="built-in rig name or rig file: its servo count (default 2)")
     h.add_argument("-o", "--output", help="write here (atomically) instead of stdout")
     a = p.parse_args(argv)
     if a.cmd == "build":
-        built = build_firmware(a.baud, a.calibration, a.out)
+        built = build_firmware(a.baud, a.calibration, a.out, a.rig)
         print(f"{built.elf}\n{built.hex}\n{built.harness}")
         return 0
     from ballplate.calibration.file import load_calibration
 
-    text = servo_header(load_calibration(a.calibration).servo)
+    servo_count = 2
+    if a.rig:
+        from ballplate.rigs import load_rig
+
+        servo_count = load_rig(a.rig).servo_count
+    text = servo_header(load_calibration(a.calibration).servo if a.calibration else None,
+                        servo_count)
     if a.output:
         write_text_atomic(a.output, text)
     else:

@@ -4,10 +4,11 @@
 that :class:`~ballplate.simulated.device_sim.server.DeviceSim` runs when ``--backend avr``
 is given. The bytes that reach the device's RX pin go to the simulated UART
 (which paces them at the firmware's baud rate), what the firmware transmits goes back to the
-line, and the servo commands are the pulse widths measured on Timer1's outputs, turned into horn
-angles with the calibration's pulse mapping. State, boot id and counters for ``status`` are read
-from what the firmware itself sends (its TELEMETRY and boot announcements), as a logic analyser
-on the TX line would; the boot counter from the simulated EEPROM.
+line, and the servo commands are the pulse widths measured on Timer1's outputs (and Timer2's
+OC2B for servo 3 of a three-servo rig: the firmware is built for ``config.rig``), turned into
+horn angles with the calibration's pulse mapping. State, boot id and counters for ``status``
+are read from what the firmware itself sends (its TELEMETRY and boot announcements), as a logic
+analyser on the TX line would; the boot counter from the simulated EEPROM.
 
 A stall (``fault stall_s``) cannot freeze the firmware without freezing its clock, so on this
 backend it stalls the line: bytes from the host wait in the 64-byte UART buffer of the
@@ -62,14 +63,17 @@ class AvrBackend:
         self._write = write
         self._servo_write = servo_write
         self.pulse_map = _pulse_map(config.calibration_path)
-        self.build = build_firmware(config.baudrate, config.calibration_path)
+        self.build = build_firmware(config.baudrate, config.calibration_path, rig=config.rig)
+        if self.build.servo_count != servo_count:
+            raise ValueError(f"the firmware was built for {self.build.servo_count} servos, the "
+                             f"device simulates {servo_count}")
         self.mcu = AvrMcu(self.build)
         self._decoder = codec.StreamDecoder()
         self._held = False
         self.boot_ids: list[int] = []
         self._telemetry: codec.Telemetry | None = None
         self._booting = True
-        self.pulse_us: list[float | None] = [None, None]
+        self.pulse_us: list[float | None] = [None] * servo_count
         self.boot_counter: int | None = None
         self.lost_tx_bytes = 0
         self.timing: dict[str, float] = {"sim_s": 0.0, "wall_s": 0.0, "busy_s": 0.0,
@@ -146,8 +150,7 @@ class AvrBackend:
                 "rx_bad_frames": t.rx_bad_frames if t else 0,
                 "rejected_setpoints": t.rejected_setpoints if t else 0,
                 "rx_frames_ok": t.rx_frames_ok if t else 0,
-                "firmware_servo_deg": [t.servo1_cdeg / 100.0, t.servo2_cdeg / 100.0] if t
-                else None,
+                "firmware_servo_deg": [v / 100.0 for v in t.servo_cdeg] if t else None,
                 "servo_pulse_us": list(self.pulse_us),
                 "eeprom_boot_counter": self.boot_counter,
                 "lost_tx_bytes": self.lost_tx_bytes,

@@ -4,6 +4,10 @@
 #
 #   make                              build/ballplate.elf and .hex, sizes checked against the budget
 #   make CALIBRATION=rig.json         servo pulse mapping from that calibration's servo section
+#   make RIG=moab                     the firmware for a rig (built-in name or rig file): its servo
+#                                     count (BP_SERVO_COUNT 2 or 3; with 3, servo 3 on pin 3) in the
+#                                     generated header; with CALIBRATION too, that pulse mapping
+#   make SERVO_COUNT=3                three servos with the standard pulse mapping (no header)
 #   make BAUD=115200                  another line speed (default: BP_DEFAULT_BAUD, 250000)
 #   make harness                      build/bp_simavr, the simulated-MCU harness (host program)
 #   make flash PORT=/dev/ttyUSB0      avrdude through the board's bootloader (docs/hardware.md)
@@ -14,6 +18,8 @@ F_CPU ?= 16000000UL
 BUILD ?= build
 BAUD ?=
 CALIBRATION ?=
+RIG ?=
+SERVO_COUNT ?=
 PYTHON ?= python3
 PORT ?= /dev/ttyUSB0
 PROGRAMMER ?= arduino
@@ -31,7 +37,8 @@ SRC := ballplate/src
 FW_SOURCES := $(SRC)/bp_protocol.c $(SRC)/bp_device.c $(SRC)/bp_servo_pulse.c $(SRC)/bp_avr.c avr/main.c
 FW_HEADERS := $(wildcard $(SRC)/*.h)
 FW_DEFS := -DF_CPU=$(F_CPU) $(if $(BAUD),-DBP_BAUD=$(BAUD)UL) \
-           $(if $(CALIBRATION),-DBP_HAVE_SERVO_CONFIG)
+           $(if $(CALIBRATION)$(RIG),-DBP_HAVE_SERVO_CONFIG) \
+           $(if $(SERVO_COUNT),-DBP_SERVO_COUNT=$(SERVO_COUNT))
 FW_CFLAGS := -mmcu=$(MCU) -std=c99 -Os -Wall -Wextra -Werror -ffunction-sections -fdata-sections \
              -I$(SRC) -I$(BUILD) $(FW_DEFS)
 FW_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections
@@ -47,15 +54,15 @@ firmware: $(BUILD)/ballplate.elf $(BUILD)/ballplate.hex size
 $(BUILD):
 	mkdir -p $(BUILD)
 
-ifneq ($(CALIBRATION),)
-$(BUILD)/bp_servo_config.h: $(CALIBRATION) | $(BUILD)
-	$(PYTHON) -m ballplate.simulated.avr servo-header $(CALIBRATION) -o $@
+ifneq ($(CALIBRATION)$(RIG),)
+$(BUILD)/bp_servo_config.h: $(CALIBRATION) $(BUILD)/flags.txt | $(BUILD)
+	$(PYTHON) -m ballplate.simulated.avr servo-header $(CALIBRATION) $(if $(RIG),--rig $(RIG)) -o $@
 CONFIG_HEADER := $(BUILD)/bp_servo_config.h
 endif
 
 # the flags are part of the build: a different BAUD or CALIBRATION rebuilds
 $(BUILD)/flags.txt: FORCE | $(BUILD)
-	@echo '$(FW_CFLAGS) $(CALIBRATION)' | cmp -s - $@ || echo '$(FW_CFLAGS) $(CALIBRATION)' > $@
+	@echo '$(FW_CFLAGS) $(CALIBRATION) $(RIG)' | cmp -s - $@ || echo '$(FW_CFLAGS) $(CALIBRATION) $(RIG)' > $@
 .PHONY: FORCE
 FORCE:
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import re
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -63,6 +64,14 @@ def test_make_builds_the_elf_and_hex_within_the_size_budget(tmp_path: Path) -> N
     # the hex holds exactly the flash image avr-size counted
     data = sum(int(line[1:3], 16) for line in hex_lines if line[7:9] == "00")
     assert data == flash
+    # the three-servo build of a rig (servo 3 on Timer2, the clock on Timer0) fits too
+    three = subprocess.run(["make", "-C", str(FIRMWARE_DIR), f"BUILD={tmp_path / 'moab'}",
+                            "RIG=moab", f"PYTHON={sys.executable}"],
+                           capture_output=True, text=True)
+    assert three.returncode == 0, three.stdout + three.stderr
+    m3 = re.search(r"flash (\d+) of 16384 bytes, RAM (\d+) of 1024 bytes", three.stdout)
+    assert m3 and flash < int(m3.group(1)) <= 16384 and ram < int(m3.group(2)) <= 1024
+    assert "#define BP_SERVO_COUNT 3" in (tmp_path / "moab" / "bp_servo_config.h").read_text()
 
 
 def _handshake_and_arm(mcu: AvrMcu) -> codec.StreamDecoder:
@@ -138,7 +147,7 @@ def test_bad_input_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFix
 
     assert main(["servo-header", str(tmp_path / "missing.json")]) == 2
     assert "missing.json" in capsys.readouterr().err
-    assert device_sim.main(["--backend", "avr", "--protocol-major", "2", "--no-physics"]) == 2
+    assert device_sim.main(["--backend", "avr", "--protocol-major", "3", "--no-physics"]) == 2
     err = capsys.readouterr().err
     assert "avr backend runs the real firmware" in err and "Traceback" not in err
 
@@ -152,3 +161,47 @@ def test_a_missing_toolchain_is_named_in_one_line(monkeypatch: pytest.MonkeyPatc
     assert device_sim.main(["--backend", "avr", "--no-physics"]) == 2
     err = capsys.readouterr().err
     assert err.strip() == f"ballplate-device-sim: error: {reason}"
+
+
+@needs_avr
+def test_three_servo_build_pulses_on_every_channel(tmp_path: Path) -> None:
+    # moab's firmware: servo 3 on Timer2's OC2B (pin 3), counted out in 0.5 µs ticks as the
+    # Timer1 channels are; every width to the tick, whatever the interrupt latency
+    build = build_firmware(rig="moab", build_dir=tmp_path / "build")
+    assert build.servo_count == 3
+    pulses = PulseMap()
+    with AvrMcu(build, measure=True) as mcu:
+        dec = codec.StreamDecoder()
+        time.sleep(0.2)
+        mcu.send(b"\x00" + codec.encode_frame(codec.Hello(codec.PROTOCOL_MAJOR, 0, 3), 1))
+        reply = None
+        end = time.monotonic() + 2.0
+        while reply is None and time.monotonic() < end:
+            for e in mcu.events():
+                if e.kind == "U":
+                    reply = next((f.message for f in dec.feed(e.data)
+                                  if isinstance(f.message, codec.HelloReply)
+                                  and f.message.nonce == 3), reply)
+            time.sleep(0.01)
+        assert reply is not None and reply.servo_count == 3
+        mcu.send(b"\x00" + codec.encode_frame(codec.Arm(
+            5000, 65535, -4500, 4500, -4500, 4500, 0, 0, reply.boot_id, -4500, 4500, 0), 2))
+        targets = [(1000, -500, 2500), (-4000, 3000, -3333), (0, 0, 4500)]
+        for k, target in enumerate(targets):
+            mcu.send(codec.encode_frame(codec.Setpoint(target[0], target[1], 0, target[2]),
+                                        3 + k))
+            time.sleep(0.15)
+            events = [e for e in mcu.events() if e.kind == "P"]
+            last = {e.channel: e.width_us for e in events}
+            assert sorted(last) == [0, 1, 2], events[-6:]
+            for ch in range(3):
+                want = 1500.0 + target[ch] / 100.0 * pulses.us_per_deg[ch]
+                assert last[ch] == pytest.approx(want, abs=0.3), (k, ch)
+        # servo 3 pulses once per 20 ms frame, as the Timer1 channels do (its start follows the
+        # frame's interrupt, so the frame may shift by a tick: the width never does)
+        time.sleep(0.3)
+        events = [e for e in mcu.events() if e.kind == "P" and e.channel == 2]
+    falls = [e.cycle for e in events]
+    assert len(falls) >= 4
+    assert all(abs(b - a - 320000) <= 16 for a, b in zip(falls, falls[1:], strict=False))
+    assert {e.width_us for e in events} == {1500.0 + 45.0 * pulses.us_per_deg[2]}

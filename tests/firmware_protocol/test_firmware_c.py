@@ -170,7 +170,8 @@ def test_c_firmware_under_address_and_undefined_behaviour_sanitizers(
         tmp_path: Path, servo_count: int) -> None:
     cc = _compiler()
     exe = tmp_path / "test_firmware_asan"
-    cmd = [cc, *FLAGS, f"-DBP_SERVO_COUNT={servo_count}", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+    cmd = [cc, *FLAGS, f"-DBP_SERVO_COUNT={servo_count}", "-g", "-fsanitize=address,undefined",
+           "-fno-sanitize-recover=all",
            *map(str, SOURCES), str(FIRMWARE / "tests" / "test_firmware.c"), "-o", str(exe)]
     built = subprocess.run(cmd, capture_output=True, text=True)
     if built.returncode != 0:

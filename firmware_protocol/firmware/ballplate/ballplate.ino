@@ -2,7 +2,8 @@
 //
 // Wiring: servo 1 (plate tilt about x) signal on pin 9 (OC1A), servo 2 (tilt about y) on pin 10
 // (OC1B), servo power from a separate 5-6 V supply with its ground tied to the Arduino's ground.
-// The host talks the ballplate protocol v1 (../../PROTOCOL.md) over the USB serial port at
+// Three servos (a firmware built with `make RIG=moab`): servo 3 on pin 3 (OC2B).
+// The host talks the ballplate protocol v2 (../../PROTOCOL.md) over the USB serial port at
 // 250000 baud (BP_DEFAULT_BAUD).
 //
 // Everything lives in src/ (plain C99): the protocol and device logic shared with the host unit

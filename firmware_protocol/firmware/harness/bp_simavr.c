@@ -11,14 +11,16 @@
  *     firmware at the baud rate the firmware programmed (simavr's receive pump), and every
  *     byte the firmware transmits comes out on stdout as it is written to UDR0;
  *   - it measures the servo pulses where a servo would: the OC1A/OC1B outputs of Timer1 (pins 9
- *     and 10), from rising to falling edge, in CPU cycles (1/16 us), and reports each width
- *     that differs from the last one of that channel;
+ *     and 10) and, with -n 3, the OC2B output of Timer2 (pin 3, servo 3 of a three-servo build),
+ *     from rising to falling edge, in CPU cycles (1/16 us), and reports each width that
+ *     differs from the last one of that channel;
  *   - it watches PB5 (pin 13), which the firmware toggles once per main-loop pass, and reports
  *     the longest pass;
  *   - a reset holds the MCU in reset for a while and restarts it (SRAM and I/O registers are
  *     reset by the CPU, the EEPROM keeps its contents: the boot counter survives).
  *
- * Usage: bp_simavr [-m MCU] [-f HZ] [-x] [-s SECONDS] [-e EEPROM_FILE] FIRMWARE.elf
+ * Usage: bp_simavr [-m MCU] [-f HZ] [-n SERVOS] [-x] [-s SECONDS] [-e EEPROM_FILE] FIRMWARE.elf
+ *   -n  servo channels to measure: 2 (default) or 3 (the firmware's BP_SERVO_COUNT)
  *   -x  measure mode: also report delimiter arrivals and OCR1A/OCR1B writes (D and O records)
  *   -s  free-run for this many simulated seconds without throttling, print the speed, exit
  *   -e  load the EEPROM from this file at start (if it exists) and save it there at exit
@@ -56,6 +58,7 @@
 
 /* ATmega328P data-space addresses (datasheet, register summary) */
 #define REG_DDRB 0x24
+#define REG_DDRD 0x2A
 #define REG_OCR1AL 0x88
 #define REG_OCR1BL 0x8A
 #define REG_UCSR0A 0xC0
@@ -265,29 +268,54 @@ static void load_ocr_at_bottom(int channel)
 
 /* ---- servo pulses on OC1A / OC1B ---- */
 typedef struct {
-    uint8_t channel, ddr_bit;
+    uint8_t channel, ddr_reg, ddr_bit;
     uint8_t high;
     uint64_t rise, last_edge;
     uint32_t last_width;
     int reported_none;
 } pulse_pin_t;
 
-static pulse_pin_t pins[2] = {{0, 1, 0, 0, 0, 0, 1}, {1, 2, 0, 0, 0, 0, 1}};
+/* servo 1 and 2 on OC1A (PB1) and OC1B (PB2); servo 3 of a three-servo build on OC2B (PD3),
+ * whose compare output Timer2 drives in normal mode (no double buffer to emulate) */
+#define N_PINS 3
+static pulse_pin_t pins[N_PINS] = {{0, REG_DDRB, 1, 0, 0, 0, 0, 1},
+                                   {1, REG_DDRB, 2, 0, 0, 0, 0, 1},
+                                   {2, REG_DDRD, 3, 0, 0, 0, 0, 1}};
+static int n_pins = 2;
+
+/* ---- Timer2's overflow in normal mode ----
+ * simavr 1.6 (avr_timer.c, avr_timer_comp_on_tov) applies the PWM modes' overflow action to
+ * every mode: with COM2B "set on compare match" it clears OC2B at each overflow, which the
+ * hardware does only in PWM modes (datasheet 18.7.1: in normal mode the output changes on
+ * compare matches only). Later simavr versions check the mode; this harness drops that edge. */
+#define REG_TCCR2A 0xB0
+#define REG_TCCR2B 0xB1
+
+static int simavr_tov_quirk(const pulse_pin_t *p, int level)
+{
+    uint8_t a = avr->data[REG_TCCR2A], b = avr->data[REG_TCCR2B];
+    int normal_mode = (a & 0x03u) == 0 && (b & 0x08u) == 0;
+    int com_set = ((a >> 4) & 0x03u) == 0x03u;
+    return p->channel == 2 && !level && normal_mode && com_set;
+}
 
 static void pulse_edge(avr_irq_t *irq, uint32_t value, void *param)
 {
     pulse_pin_t *p = (pulse_pin_t *)param;
     int level = (value & 1u) != 0;
     (void)irq;
-    if (!(avr->data[REG_DDRB] & (1u << p->ddr_bit)))
+    if (!(avr->data[p->ddr_reg] & (1u << p->ddr_bit)))
         level = 0; /* the output driver is off: the servo sees nothing */
+    if (simavr_tov_quirk(p, level))
+        return;
     if (level == p->high)
         return;
     p->high = (uint8_t)level;
     p->last_edge = avr->cycle;
     if (level) {
         p->rise = avr->cycle;
-        load_ocr_at_bottom(p->channel);
+        if (p->channel < 2)
+            load_ocr_at_bottom(p->channel);
         return;
     }
     if (p->rise == 0)
@@ -310,7 +338,7 @@ static void check_pulses_alive(void)
 {
     /* three 20 ms frames without an edge: the servo gets no pulses */
     uint64_t quiet = freq_hz * 60u / 1000u;
-    for (int i = 0; i < 2; ++i) {
+    for (int i = 0; i < n_pins; ++i) {
         pulse_pin_t *p = &pins[i];
         if (!p->reported_none && avr->cycle - p->last_edge > quiet) {
             uint8_t rec[9];
@@ -485,7 +513,7 @@ static void on_signal(int sig)
 
 static void usage(void)
 {
-    fprintf(stderr, "usage: bp_simavr [-m MCU] [-f HZ] [-x] [-s SECONDS] [-e EEPROM_FILE] "
+    fprintf(stderr, "usage: bp_simavr [-m MCU] [-f HZ] [-n SERVOS] [-x] [-s SECONDS] [-e EEPROM_FILE] "
                     "FIRMWARE.elf\n");
     exit(2);
 }
@@ -496,9 +524,14 @@ int main(int argc, char **argv)
     double free_run_s = 0.0;
     elf_firmware_t fw;
     int opt;
-    while ((opt = getopt(argc, argv, "m:f:xs:e:")) != -1) {
+    while ((opt = getopt(argc, argv, "m:f:n:xs:e:")) != -1) {
         switch (opt) {
         case 'm': mcu = optarg; break;
+        case 'n':
+            n_pins = atoi(optarg);
+            if (n_pins != 2 && n_pins != 3)
+                usage();
+            break;
         case 'f': freq_hz = strtoull(optarg, NULL, 10); break;
         case 'x': measure = 1; break;
         case 's': free_run_s = atof(optarg); break;
@@ -544,6 +577,10 @@ int main(int argc, char **argv)
         avr_irq_register_notify(
             avr_io_getirq(avr, AVR_IOCTL_TIMER_GETIRQ('1'), TIMER_IRQ_OUT_COMP + ch),
             pulse_edge, &pins[ch]);
+    if (n_pins == 3)
+        avr_irq_register_notify(
+            avr_io_getirq(avr, AVR_IOCTL_TIMER_GETIRQ('2'), TIMER_IRQ_OUT_COMP + 1),
+            pulse_edge, &pins[2]);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 5), loop_edge,
                             NULL);
     timer1 = find_timer('1');
@@ -581,7 +618,7 @@ int main(int argc, char **argv)
             if (t >= reset_until_ns) {
                 reset_until_ns = 0;
                 avr_reset(avr);
-                for (int ch = 0; ch < 2; ++ch) {
+                for (int ch = 0; ch < n_pins; ++ch) {
                     pins[ch].high = 0;
                     pins[ch].rise = 0;
                 }

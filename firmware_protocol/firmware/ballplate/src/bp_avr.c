@@ -4,7 +4,18 @@
  * Timer1 (fast PWM, TOP = ICR1, prescaler 8: 0.5 us ticks, 20 ms frame; OC1A = PB1 = pin 9,
  * OC1B = PB2 = pin 10), EEPROM bytes 0..3 (boot counter), ADC0 (noise for the boot id) and
  * PB5 = pin 13, toggled once per main-loop pass so a scope (or the simulator) sees the loop
- * time. Datasheet: ATmega328P, sections 16 (Timer1), 18 (Timer2), 20 (USART0). */
+ * time. Datasheet: ATmega328P, sections 15 (Timer0), 16 (Timer1), 18 (Timer2), 20 (USART0).
+ *
+ * Three servos (BP_SERVO_COUNT 3): the millisecond clock moves to Timer0 (the same CTC at
+ * 1 kHz), and servo 3's pulse comes from Timer2's compare output OC2B = PD3 = pin 3, at Timer2's
+ * 0.5 us ticks (clk / 8), the resolution of the Timer1 channels. An 8-bit timer cannot hold a
+ * 500-2500 us pulse, so Timer2 counts it in overflows of 128 us: Timer1's overflow (every 20 ms,
+ * the frame start) starts Timer2 from 0 with OC2B set to rise on compare match at tick S; the
+ * overflow interrupt counts 256-tick cycles and, in the cycle the pulse ends in, switches OC2B to
+ * clear on compare match at the end tick. S is chosen so that the end tick's low byte is 192
+ * (end = S + width), so both edges are the timer's own, exact to the tick whatever the interrupt
+ * latency, as long as the overflow interrupt runs within 96 us (the UART interrupts take a few
+ * us). Cost: one Timer1 and at most 21 Timer2 interrupts per 20 ms frame. */
 #include "bp_avr.h"
 
 #include <avr/eeprom.h>
@@ -107,17 +118,36 @@ void bp_hal_uart_write(const uint8_t *data, uint16_t len)
     UCSR0B |= _BV(UDRIE0);
 }
 
-/* ---- the millisecond clock: Timer2, CTC, 16 MHz / 64 / 250 = 1 kHz, 4 us per count ---- */
+/* ---- the millisecond clock: CTC, 16 MHz / 64 / 250 = 1 kHz, 4 us per count; Timer2, or
+ * Timer0 when Timer2 makes servo 3's pulse ---- */
+#if BP_SERVO_COUNT == 3
+#define CLOCK_TCNT TCNT0
+#define CLOCK_TIFR TIFR0
+#define CLOCK_OCF OCF0A
+#define CLOCK_VECT TIMER0_COMPA_vect
+#else
+#define CLOCK_TCNT TCNT2
+#define CLOCK_TIFR TIFR2
+#define CLOCK_OCF OCF2A
+#define CLOCK_VECT TIMER2_COMPA_vect
+#endif
 static volatile uint32_t ms_count;
 
-ISR(TIMER2_COMPA_vect) { ++ms_count; }
+ISR(CLOCK_VECT) { ++ms_count; }
 
 static void clock_init(void)
 {
+#if BP_SERVO_COUNT == 3
+    TCCR0A = _BV(WGM01);
+    TCCR0B = _BV(CS01) | _BV(CS00); /* clk / 64 */
+    OCR0A = 249;
+    TIMSK0 = _BV(OCIE0A);
+#else
     TCCR2A = _BV(WGM21);
     TCCR2B = _BV(CS22); /* clk / 64 */
     OCR2A = 249;
     TIMSK2 = _BV(OCIE2A);
+#endif
 }
 
 static uint32_t millis_now(void)
@@ -134,13 +164,55 @@ uint32_t bp_hal_micros(void)
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
     {
         ms = ms_count;
-        count = TCNT2;
+        count = CLOCK_TCNT;
         /* the counter wrapped after interrupts were disabled: that millisecond is not counted */
-        if ((TIFR2 & _BV(OCF2A)) && count < 125)
+        if ((CLOCK_TIFR & _BV(CLOCK_OCF)) && count < 125)
             ++ms;
     }
     return ms * 1000u + (uint32_t)count * 4u;
 }
+
+/* ---- servo 3 (three-servo builds): Timer2 counts the pulse out on OC2B (see the top) ---- */
+#if BP_SERVO_COUNT == 3
+#define SERVO3_END_LOW 192u /* the end tick's low byte: 96 us for the overflow interrupt */
+static volatile uint16_t servo3_ticks; /* the pulse width the next frame starts */
+static uint16_t servo3_end;            /* the end tick of the pulse in flight */
+static uint8_t servo3_cycle;           /* Timer2 overflows since the pulse's frame started */
+
+ISR(TIMER1_OVF_vect)
+{
+    uint16_t width = servo3_ticks;
+    uint8_t start = (uint8_t)(SERVO3_END_LOW - (uint8_t)width);
+    if (start == 0) /* a compare at 0 right after the start is blocked (datasheet 18.7) */
+        start = 1;
+    TCCR2B = 0;
+    TCNT2 = 0;
+    servo3_end = (uint16_t)(start + width);
+    servo3_cycle = 0;
+    OCR2B = start;
+    TCCR2A = _BV(COM2B1) | _BV(COM2B0); /* set OC2B on compare match: the rising edge */
+    TIFR2 = _BV(TOV2) | _BV(OCF2B);
+    TIMSK2 = _BV(TOIE2);
+    TCCR2B = _BV(CS21); /* clk / 8: 0.5 us per tick */
+}
+
+ISR(TIMER2_OVF_vect)
+{
+    if (++servo3_cycle == (uint8_t)(servo3_end >> 8)) {
+        /* the pulse ends in this cycle: clear OC2B at its end tick, then stop */
+        OCR2B = (uint8_t)servo3_end;
+        TCCR2A = _BV(COM2B1);
+        TIFR2 = _BV(OCF2B);
+        TIMSK2 = _BV(OCIE2B);
+    }
+}
+
+ISR(TIMER2_COMPB_vect)
+{
+    TCCR2B = 0; /* the falling edge is out: Timer2 waits for the next frame */
+    TIMSK2 = 0;
+}
+#endif
 
 /* ---- servo pulses: Timer1 fast PWM (mode 14, TOP = ICR1), clear OC1A/OC1B on match ---- */
 static void pwm_init(void)
@@ -154,14 +226,26 @@ static void pwm_init(void)
     TCCR1A = _BV(COM1A1) | _BV(COM1B1) | _BV(WGM11);
     TCCR1B = _BV(WGM13) | _BV(WGM12) | _BV(CS11); /* clk / 8: 0.5 us per tick */
     DDRB |= _BV(DDB1) | _BV(DDB2);
+#if BP_SERVO_COUNT == 3
+    servo3_ticks = bp_servo_pulse_ticks(2, BP_BOOT_SERVO3_CDEG);
+    TIMSK1 = _BV(TOIE1);
+    DDRD |= _BV(DDD3);
+#endif
 }
 
 void bp_hal_servo_write(uint8_t channel, int16_t cdeg)
 {
-    uint16_t ocr = bp_servo_pulse_ticks(channel, cdeg) - 1u; /* high for OCR1x + 1 ticks */
-    /* OCR1x is double-buffered in PWM mode: the new width starts with the next 20 ms frame */
+    uint16_t ticks = bp_servo_pulse_ticks(channel, cdeg);
+    uint16_t ocr = ticks - 1u; /* in fast PWM OC1x is high for OCR1x + 1 ticks */
+    /* OCR1x is double-buffered in PWM mode, and servo 3's width is read at the frame start:
+     * the new width starts with the next 20 ms frame */
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
     {
+#if BP_SERVO_COUNT == 3
+        if (channel == 2)
+            servo3_ticks = ticks;
+        else
+#endif
         if (channel & 1u)
             OCR1B = ocr;
         else

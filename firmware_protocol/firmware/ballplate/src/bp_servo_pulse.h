@@ -36,11 +36,17 @@ extern "C" {
 #ifndef BP_SERVO2_TICKS_PER_CDEG_Q16
 #define BP_SERVO2_TICKS_PER_CDEG_Q16 14564
 #endif
+#ifndef BP_SERVO3_CENTRE_TICKS
+#define BP_SERVO3_CENTRE_TICKS 3000
+#endif
+#ifndef BP_SERVO3_TICKS_PER_CDEG_Q16
+#define BP_SERVO3_TICKS_PER_CDEG_Q16 14564
+#endif
 /* the widest pulse range any hobby servo accepts; wider pulses are clamped */
 #define BP_PULSE_MIN_TICKS 1000u        /* 500 us */
 #define BP_PULSE_MAX_TICKS 5000u        /* 2500 us */
 
-/* pulse width in ticks for a horn angle of channel 0 or 1, rounded to the nearest tick and
+/* pulse width in ticks for a horn angle of channel 0, 1 or 2, rounded to the nearest tick and
  * clamped to [BP_PULSE_MIN_TICKS, BP_PULSE_MAX_TICKS] */
 uint16_t bp_servo_pulse_ticks(uint8_t channel, int16_t cdeg);
 
