@@ -6,6 +6,12 @@
   person thinks, so the device's watchdog stays fed and its telemetry is drained.
 - :func:`guided_servo_over_link`: the wiring to a device (real, or ``ballplate-device-sim``)
   over a pyserial URL: link limits from the calibration, armed, levelled on exit.
+- :func:`guided_rig_servo_procedure` and :func:`guided_rig_servo_over_link`: the same for a rig
+  file of any mechanism, three servos included (:class:`~ballplate.calibration.servo.RigServoMap`):
+  each arm's direction, then the plate levelled **arm by arm** (the step Moab owners ask for
+  most: a spirit level along each arm in turn), giving per-arm direction and offset. The rig is
+  checked (``ballplate.rigs.check_rig``: reach of its tilt limit, arms that collide, markers off
+  a round plate) before anything moves.
 
 ``ballplate-calibrate servo --guided [--port URL]`` runs it; the command does the printing.
 Imports ``ballplate.firmware_protocol`` only when a link is opened.
@@ -21,9 +27,10 @@ from dataclasses import replace
 from typing import Any
 
 from ballplate.calibration.errors import CalibrationError
-from ballplate.calibration.servo import ServoCalibration, ServoMap
+from ballplate.calibration.servo import RigServoMap, ServoCalibration, ServoMap
 
-__all__ = ["guided_servo_over_link", "guided_servo_procedure"]
+__all__ = ["arm_points", "guided_rig_servo_over_link", "guided_rig_servo_procedure",
+           "guided_servo_over_link", "guided_servo_procedure"]
 
 logger = logging.getLogger(__name__)
 
@@ -101,6 +108,136 @@ def guided_servo_procedure(calibration: ServoCalibration,
     return cal
 
 
+def arm_points(servo_map: RigServoMap) -> list[tuple[float, float]]:
+    """Per servo, the point on the plate's rim (plate frame, metres) that the servo raises most:
+    where a person puts the end of the spirit level for that arm (a three-servo rig: above the
+    arm's ball joint; a two-servo rig: the edge its axis tilts)."""
+    rig = servo_map.rig
+    radius = float(rig.plate.size_m)
+    azimuths = getattr(rig.mechanism, "arm_azimuths_rad", None)
+    if azimuths is not None:  # three servos: above each arm's ball joint
+        return [(radius * math.cos(a), radius * math.sin(a)) for a in azimuths()]
+    kin = servo_map._kinematics
+    level = [float(v) for v in kin.level_servo_angles()]
+    t0 = kin.plate_pose(level).tilt_rad
+    points = []
+    for i in range(servo_map.servo_count):
+        moved = list(level)
+        moved[i] += 0.5
+        tx, ty = kin.plate_pose(moved).tilt_rad
+        dx, dy = tx - t0[0], ty - t0[1]
+        # a plate point (x, y) rises by y·dθx − x·dθy: most at (x, y) ∝ (−dθy, dθx)
+        norm = math.hypot(dx, dy)
+        if norm == 0:
+            raise CalibrationError(f"servo {i + 1} of rig {rig.name!r} does not tilt the plate")
+        points.append((-dy / norm * radius, dx / norm * radius))
+    return points
+
+
+def _nudge_answer(answer: str, step_deg: float) -> float | None:
+    """+ / - / a number of degrees as a nudge (None: not an answer of that kind)."""
+    if answer in ("+", "-"):
+        return step_deg if answer == "+" else -step_deg
+    try:
+        value = float(answer)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
+
+
+def guided_rig_servo_procedure(servo_map: RigServoMap, send: Callable[..., None],
+                               ask: Callable[[str], str], say: Callable[[str], None] = print,
+                               step_deg: float = 0.5, test_deg: float = 4.0,
+                               max_passes: int = 6, max_nudges: int = 200) -> RigServoMap:
+    """Per-arm direction and offset of a rig's servos (2 or 3), asking a person at the rig.
+
+    1. Direction, arm by arm: from level, arm *i* alone moves by ``test_deg`` the way that
+       should raise its side of the plate; "did it go up?" (no: the servo is mounted the other
+       way round and its direction flips).
+    2. Levelling, arm by arm (Moab owners' most asked-for step): a spirit level from the plate
+       centre to arm *i*'s point (:func:`arm_points`); "+" raises that side by ``step_deg``,
+       "-" lowers it, a number nudges by that many degrees, nothing when level. Raising one arm
+       moves the others' sides a little, so the arms are gone through again until a whole pass
+       needs no nudge (at most ``max_passes``).
+
+    ``send(*servo_deg)`` moves the servos (wire angles, one per servo). Returns the calibrated
+    :class:`RigServoMap`.
+
+    Raises:
+        CalibrationError: the plate was not level after ``max_passes`` passes, or an arm was
+            not levelled after ``max_nudges`` answers.
+    """
+    cal = servo_map
+    n = cal.servo_count
+    points = arm_points(cal)
+    kin = cal._kinematics
+    level = [float(v) for v in kin.level_servo_angles()]
+    # the device-angle change that raises arm i's point: the kinematics' own sign
+    raise_sign = []
+    for i, (x, y) in enumerate(points):
+        moved = list(level)
+        moved[i] += 0.5
+        tx, ty = kin.plate_pose(moved).tilt_rad
+        t0x, t0y = kin.plate_pose(level).tilt_rad
+        raise_sign.append(1.0 if y * (tx - t0x) - x * (ty - t0y) > 0 else -1.0)
+
+    def wire(device: list[float], m: RigServoMap) -> tuple[float, ...]:
+        return tuple(d * (v - m.centre_deg) + o for v, d, o in
+                     zip(device, m.direction, m.offset_deg, strict=True))
+
+    def rebuilt(direction: list[int], offset: list[float]) -> RigServoMap:
+        return RigServoMap(cal.rig, direction, offset)
+
+    say(f"Rig {cal.rig.name!r}: {n} servos. First each arm's direction, then the plate "
+        "levelled arm by arm.")
+    for i in range(n):
+        device = list(level)
+        device[i] += raise_sign[i] * test_deg
+        send(*wire(device, cal))
+        answer = ask(f"Arm {i + 1} moved alone by {test_deg:.1f}°. Did its side of the plate "
+                     "(towards the arm) go UP? [y/n] ").strip().lower()
+        if answer.startswith("n"):
+            direction = list(cal.direction)
+            direction[i] = -direction[i]
+            cal = rebuilt(direction, list(cal.offset_deg))
+            say(f"servo {i + 1} direction flipped to {direction[i]:+d}")
+    say("Levelling arm by arm: put a spirit level from the plate centre towards each arm in turn. "
+        f"Answer + to raise that side by {step_deg}°, - to lower it, a number to move by that "
+        "many degrees, or nothing when level.")
+    for pass_no in range(max_passes):
+        nudged = False
+        for i, (x, y) in enumerate(points):
+            for _ in range(max_nudges):
+                send(*wire(level, cal))
+                answer = ask(f"pass {pass_no + 1}, arm {i + 1} (towards {x:+.3f}, {y:+.3f} m): "
+                             f"offset {cal.offset_deg[i]:+.2f}°; level? ").strip()
+                if not answer:
+                    break
+                delta = _nudge_answer(answer, step_deg)
+                if delta is None:
+                    say("answer +, -, a number of degrees, or nothing")
+                    continue
+                offset = list(cal.offset_deg)
+                # raising the side is a device-angle change of raise_sign, on the wire times
+                # the servo's direction
+                offset[i] += delta * raise_sign[i] * cal.direction[i]
+                try:
+                    cal = rebuilt(list(cal.direction), offset)
+                    nudged = True
+                except CalibrationError as exc:
+                    say(f"not possible: {exc}")
+            else:
+                raise CalibrationError(f"arm {i + 1} was not levelled after {max_nudges} "
+                                       "nudges: check that its servo moves, then start again")
+        if not nudged:
+            send(*wire(level, cal))
+            say("level on every arm: offsets " +
+                ", ".join(f"{v:+.2f}°" for v in cal.offset_deg))
+            return cal
+    raise CalibrationError(f"the plate was not level on every arm after {max_passes} passes: "
+                           "check the linkage for play, then start again")
+
+
 class _HeldSetpoint:
     """Resends the newest set-point at ``rate_hz`` while a person answers a question, so the
     device's watchdog stays fed and the telemetry is drained; call it to change the set-point."""
@@ -108,14 +245,16 @@ class _HeldSetpoint:
     def __init__(self, link: Any, rate_hz: float = 50.0) -> None:
         self.link = link
         self.period_s = 1.0 / rate_hz
-        self._setpoint = (0.0, 0.0)
+        # the level pose until the first call: never the servo centres, which on a rig whose
+        # level is off centre (Moab) would tilt the plate before anything was asked
+        self._setpoint: tuple[float, ...] = tuple(getattr(link.config, "level_deg", (0.0, 0.0)))
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="servo-hold", daemon=True)
         self.error: BaseException | None = None
 
-    def __call__(self, servo1_deg: float, servo2_deg: float) -> None:
-        """Make ``(servo1_deg, servo2_deg)`` the set-point the thread sends.
+    def __call__(self, *servo_deg: float) -> None:
+        """Make ``servo_deg`` (one angle per servo) the set-point the thread sends.
 
         Raises:
             CalibrationError: the thread's link failed since the last call.
@@ -123,7 +262,7 @@ class _HeldSetpoint:
         if self.error is not None:
             raise CalibrationError(f"the servo link failed: {self.error}") from self.error
         with self._lock:
-            self._setpoint = (float(servo1_deg), float(servo2_deg))
+            self._setpoint = tuple(float(v) for v in servo_deg)
 
     def _run(self) -> None:
         try:
@@ -173,5 +312,37 @@ def guided_servo_over_link(calibration: ServoCalibration, port_url: str,
             logger.info("servo link %s armed, servo limits ±%.1f°", port_url, limit)
             with _HeldSetpoint(link) as send:
                 return guided_servo_procedure(calibration, send, ask, say)
+    except ProtocolError as exc:
+        raise CalibrationError(f"servo link {port_url}: {exc}") from exc
+
+
+def guided_rig_servo_over_link(servo_map: RigServoMap, port_url: str,
+                               ask: Callable[[str], str], say: Callable[[str], None] = print,
+                               baudrate: int | None = None) -> RigServoMap:
+    """Run :func:`guided_rig_servo_procedure` driving a rig's servos over ``port_url`` (a device
+    of the rig's servo count, real or ``ballplate-device-sim --rig``).
+
+    The device is armed with the servo box of the rig's range and levelled on exit; a device
+    that drives another number of servos is refused at the handshake, before anything moves.
+
+    Raises:
+        CalibrationError: the link failed (opening, a servo-count mismatch, arming, or while
+            the procedure ran), or the procedure itself refused.
+    """
+    from ballplate.firmware_protocol.client import LinkConfig, ServoLink
+    from ballplate.firmware_protocol.errors import ProtocolError
+
+    n = servo_map.servo_count
+    limit = servo_map.limit_deg
+    level = servo_map.tilt_to_servo(0.0, 0.0)
+    config = LinkConfig(servo_min_deg=(-limit,) * n, servo_max_deg=(limit,) * n,
+                        level_deg=level, rearm_after_failsafe=True)
+    try:
+        with ServoLink(port_url, baudrate, config=config) as link:
+            link.arm()
+            logger.info("servo link %s armed (%d servos), limits ±%.1f°", port_url, n, limit)
+            with _HeldSetpoint(link) as send:
+                send(*level)
+                return guided_rig_servo_procedure(servo_map, send, ask, say)
     except ProtocolError as exc:
         raise CalibrationError(f"servo link {port_url}: {exc}") from exc
