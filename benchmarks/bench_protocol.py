@@ -51,7 +51,7 @@ def bench_codec() -> list[str]:
     for name, msg in (("SETPOINT", sp), ("TELEMETRY", tel)):
         dec = codec.StreamDecoder()
         fields = {f.name: getattr(msg, f.name) for f in dataclasses.fields(msg)}
-        values = tuple(fields.values())
+        values = tuple(v for v in fields.values() if v is not None)  # two-servo layout
         st = struct.Struct(msg.FORMAT)
 
         def ours(msg=msg, dec=dec) -> None:

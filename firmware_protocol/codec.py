@@ -457,18 +457,21 @@ def cobs_decode(enc: bytes) -> bytes:
 def encode_frame(message: Message, seq: int) -> bytes:
     """Wire bytes of ``message`` with sequence number ``seq`` (0..255), delimiter included."""
     try:
-        short, full = _ENCODE[message.TYPE]
-        layout = short
-        if short.absent:
-            tail = [getattr(message, name) for name in short.absent]
-            if None not in tail:
-                layout = full
-            elif any(v is not None for v in tail):
-                raise struct.error(f"{', '.join(short.absent)} must be all set or all None")
+        layout, full = _ENCODE[message.TYPE]
+        absent = layout.absent
+        if absent:
+            if getattr(message, absent[0]) is not None:
+                layout = full  # struct refuses a None among the others
+            elif any(getattr(message, name) is not None for name in absent[1:]):
+                raise struct.error(f"{', '.join(absent)} must be all set or all None")
         body = struct.pack("<BB", message.TYPE, seq) + layout.struct.pack(
             *[getattr(message, name) for name in layout.names])
     except (struct.error, KeyError, TypeError) as exc:
-        raise EncodeError(f"cannot encode {message!r} with seq {seq}: {exc}") from None
+        reason = str(exc)
+        absent = _ENCODE[message.TYPE][0].absent if message.TYPE in _ENCODE else ()
+        if absent and None in [getattr(message, name, None) for name in absent]:
+            reason = f"{', '.join(absent)} must be all set or all None"
+        raise EncodeError(f"cannot encode {message!r} with seq {seq}: {reason}") from None
     body += crc16(body).to_bytes(2, "little")
     return cobs_encode(body) + b"\x00"
 
