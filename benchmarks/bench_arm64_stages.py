@@ -49,6 +49,7 @@ def _median_ms(fn: Callable[[int], object], repeats: int, warmup: int) -> tuple[
 def measure(repeats: int, warmup: int) -> dict[str, object]:
     """Median ms per call of each stage on this interpreter (see the module docstring)."""
     import numpy as np
+
     from ballplate.calibration.file import default_calibration
     from ballplate.deploy.observation import ObservationBuilder
     from ballplate.deploy.policy import OnnxPolicy, default_policy_path

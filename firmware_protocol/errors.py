@@ -12,6 +12,7 @@ __all__ = [
     "PortOpenError",
     "ProtocolError",
     "ProtocolTimeoutError",
+    "ServoCountMismatchError",
     "VersionMismatchError",
 ]
 
@@ -38,6 +39,10 @@ class HandshakeError(ProtocolError):
 
 class VersionMismatchError(HandshakeError):
     """The device speaks another major protocol version; it will refuse to arm."""
+
+
+class ServoCountMismatchError(HandshakeError):
+    """The device drives another number of servos than the host's rig has; it cannot arm."""
 
 
 class DeviceRejectedError(ProtocolError):

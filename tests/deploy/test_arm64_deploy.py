@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ballplate.deploy.telemetry import load_telemetry
 
+from ballplate.deploy.telemetry import load_telemetry
 from tools.arm64_root import (
     ARM64_PYTHON,
     ARM64_VENV,
