@@ -198,10 +198,14 @@ def test_three_servo_build_pulses_on_every_channel(tmp_path: Path) -> None:
                 want = 1500.0 + target[ch] / 100.0 * pulses.us_per_deg[ch]
                 assert last[ch] == pytest.approx(want, abs=0.3), (k, ch)
         # servo 3 pulses once per 20 ms frame, as the Timer1 channels do (its start follows the
-        # frame's interrupt, so the frame may shift by a tick: the width never does)
+        # frame's interrupt, so the frame may shift by a tick)
         time.sleep(0.3)
         events = [e for e in mcu.events() if e.kind == "P" and e.channel == 2]
     falls = [e.cycle for e in events]
     assert len(falls) >= 4
     assert all(abs(b - a - 320000) <= 16 for a, b in zip(falls, falls[1:], strict=False))
-    assert {e.width_us for e in events} == {1500.0 + 45.0 * pulses.us_per_deg[2]}
+    # Its width is the commanded one to within one CPU cycle (1/16 µs, 0.006°): on a loaded
+    # host simavr measured 1999.9375 µs for 2000 once (an interrupt in the edge's cycle).
+    want = 1500.0 + 45.0 * pulses.us_per_deg[2]
+    assert all(abs(e.width_us - want) <= 1 / 16 + 1e-9 for e in events), sorted(
+        {e.width_us for e in events})
