@@ -36,6 +36,8 @@ from ballplate.firmware_protocol.avr import (
 )
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 
+from ballplate.cpu import describe
+
 
 class Bench:
     """An AvrMcu in measure mode with a host-side sequence counter and decoder."""
@@ -188,6 +190,7 @@ def main() -> int:
     if reason:
         print(f"bench_avr_firmware: {reason}", file=sys.stderr)
         return 2
+    print(describe())  # the CPU these figures come from
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} "
           f"(1/5/15 min), {os.cpu_count()} cores")
     b = Bench()

@@ -28,6 +28,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from ballplate.cpu import describe  # noqa: E402
+
 
 def bare_pipeline_ms(frames: list[np.ndarray], repeats: int = 3) -> np.ndarray:
     """Per-frame ms of threshold+moments, one ONNX inference and one set-point write."""
@@ -83,6 +85,7 @@ def main() -> int:
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--out", default="runs/bench_deploy")
     args = p.parse_args()
+    print(describe())  # the CPU these figures come from
 
     from ballplate.deploy.demo import DemoConfig, run_demo
     from ballplate.deploy.telemetry import load_telemetry

@@ -26,6 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ballplate.deploy.observation import ObservationBuilder  # noqa: E402
 from ballplate.sim.env import BallPlateEnv  # noqa: E402
 
+from ballplate.cpu import describe  # noqa: E402
+
 
 def bench_env(preset: str, steps: int) -> tuple[float, float, int]:
     """``(step-only steps/s, steps/s with resets, resets)`` of BallPlateEnv, constant action.
@@ -101,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=15, help="timings per figure")
     parser.add_argument("--preset", default="rig")
     args = parser.parse_args(argv)
+    print(describe())  # the CPU these figures come from
 
     env_rates, with_reset_rates, bare_rates, builder_rates = [], [], [], []
     resets = 0

@@ -27,6 +27,8 @@ from ballplate.sim.distributed import EvalPool, ray_session  # noqa: E402
 from ballplate.sim.evaluate import evaluate, load_controller  # noqa: E402
 from ballplate.sim.scenarios import make_scenarios  # noqa: E402
 
+from ballplate.cpu import describe  # noqa: E402
+
 
 def load() -> str:
     """The 1, 5 and 15 minute load averages, as ``uptime`` prints them."""
@@ -43,6 +45,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
+    print(describe())  # the CPU these figures come from
 
     scenario_set = make_scenarios(args.scenarios, args.episodes, args.seed)
     controller = load_controller(args.controller)

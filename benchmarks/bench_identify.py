@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ballplate.cpu import describe
+
 TOLERANCES = {"effective_gain": 0.05, "effective_offset_rad": 0.002, "servo_speed_radps": 0.15,
               "camera_latency_s": 0.005}
 
@@ -71,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="fit the runs already in --out (completed excitations) again instead of "
                         "recording new ones (the same truths: the same --seed)")
     args = p.parse_args(argv)
+    print(describe())  # the CPU these figures come from
     from ballplate.deploy.excite import ExcitationConfig, ExcitationError, demo_excitation
     from ballplate.deploy.identify import fit_run, fitted_document, load_run
 

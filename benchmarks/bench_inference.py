@@ -17,6 +17,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from ballplate.cpu import describe  # noqa: E402
+
 
 def _timings(fn, obs: np.ndarray, repeats: int) -> np.ndarray:
     for o in obs[:200]:
@@ -61,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", default=str(default_policy_path()))
     parser.add_argument("--repeats", type=int, default=20_000)
     args = parser.parse_args(argv)
+    print(describe())  # the CPU these figures come from
 
     import onnx
     import torch

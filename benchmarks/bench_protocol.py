@@ -33,6 +33,8 @@ from ballplate.firmware_protocol import codec  # noqa: E402
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink  # noqa: E402
 from ballplate.firmware_protocol.device_sim import start_device_sim  # noqa: E402
 
+from ballplate.cpu import describe  # noqa: E402
+
 
 def _per_call_us(fn, n: int) -> float:
     best = float("inf")
@@ -181,6 +183,7 @@ def _use(frame_bytes: int, rate_hz: float = 100.0, baud: float = 115200.0) -> fl
 
 
 def main() -> int:
+    print(describe())  # the CPU these figures come from
     print("== codec ==")
     for line in bench_codec():
         print(line)

@@ -3,7 +3,8 @@ Stable-Baselines3, side by side in one run, on BallPlate-v0.
 
     nice .venv/bin/python benchmarks/bench_sac.py                     # both parts
     nice .venv/bin/python benchmarks/bench_sac.py --env-steps 0       # update speed only
-    nice .venv/bin/python benchmarks/bench_sac.py --bf16              # with bf16_matmuls
+    nice .venv/bin/python benchmarks/bench_sac.py --env-steps 0 --precision float32 bf16
+                                                       # both precisions and SB3, alternating
 
 Both use the original design's networks (256×256 actor and twin critics), batch 256, replay 1e6,
 Adam 3e-4, γ 0.99, τ 0.005, and the default policy's settings (automatic temperature from 0.2
@@ -12,10 +13,13 @@ per environment step, 4 environments, 1 thread, the same start distribution (hal
 no curriculum). What differs is only how the update is computed.
 
 Part 1 (update speed): both fill a buffer from the same environment, then time the same number
-of updates, alternating between the two in several rounds; the ratio of the medians is the
-figure (target ≥ 2×). Part 2 (learning): both train for ``--env-steps`` environment steps from
-the same seed and their deterministic policies run the same held-out ``randomized`` and ``edge``
-scenarios (``ballplate.sim.evaluate``).
+of updates, alternating between this trainer (in each ``--precision`` given: ``auto`` is what
+the trainer picks on this CPU, ``ballplate.cpu.choose_precision``) and SB3 in several rounds;
+the ratio of the medians is the figure (target ≥ 2×). Part 2 (learning): both train for
+``--env-steps`` environment steps from the same seed (this trainer in the first precision
+given) and their deterministic policies run the same held-out ``randomized`` and ``edge``
+scenarios (``ballplate.sim.evaluate``). The first line says which CPU, which of its ISA
+extensions, and which precision the trainer picks here.
 """
 
 from __future__ import annotations
@@ -64,31 +68,44 @@ class SB3Controller:
         return action
 
 
-def update_speed(cfg, rounds: int, updates: int) -> tuple[list[float], list[float]]:
-    """Updates/s of both, alternating rounds, on buffers filled from the same environment."""
+def update_speed(cfg, precisions: list[str], rounds: int,
+                 updates: int) -> tuple[dict[str, list[float]], list[float]]:
+    """Updates/s of this trainer in each precision and of SB3, alternating rounds, on buffers
+    filled from the same environment."""
+    import dataclasses
+
     from ballplate.training.trainer import Trainer
 
-    trainer = Trainer(cfg, Path("/tmp/bench_sac_unused"))
-    while trainer.env_step < 5_000:
-        trainer.step_envs()
+    trainers = {}
+    for precision in precisions:
+        trainer = Trainer(dataclasses.replace(cfg, precision=precision),
+                          Path("/tmp/bench_sac_unused"))
+        while trainer.env_step < 5_000:
+            trainer.step_envs()
+        t0 = time.perf_counter()
+        trainer.train_step()  # compile
+        print(f"(torch.compile of the {precision} update, computing in "
+              f"{trainer.precision.precision}: {time.perf_counter() - t0:.1f} s, once per run)")
+        trainers[precision] = trainer
     model = sb3_model(cfg, cfg.seed)
     model.learn(5_000 // cfg.num_envs * cfg.num_envs + cfg.num_envs, progress_bar=False)
-    t0 = time.perf_counter()
-    trainer.train_step()  # compile
-    print(f"(torch.compile of the update: {time.perf_counter() - t0:.1f} s, once per run)")
-    ours, theirs = [], []
+    ours: dict[str, list[float]] = {p: [] for p in precisions}
+    theirs: list[float] = []
     for r in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(updates):
-            trainer.train_step()
-        float(trainer.loss_sum[0])  # wait for the last update
-        ours.append(updates / (time.perf_counter() - t0))
+        for precision, trainer in trainers.items():
+            t0 = time.perf_counter()
+            for _ in range(updates):
+                trainer.train_step()
+            float(trainer.loss_sum[0])  # wait for the last update
+            ours[precision].append(updates / (time.perf_counter() - t0))
         t0 = time.perf_counter()
         model.train(gradient_steps=updates, batch_size=cfg.batch_size)
         theirs.append(updates / (time.perf_counter() - t0))
-        print(f"round {r + 1}: ballplate {ours[-1]:6.1f} updates/s, SB3 {theirs[-1]:6.1f} "
-              f"updates/s, ratio {ours[-1] / theirs[-1]:.2f}×")
-    trainer.envs.close()
+        print(f"round {r + 1}: " + ", ".join(
+            f"ballplate {p} {v[-1]:6.1f} updates/s ({v[-1] / theirs[-1]:.2f}×)"
+            for p, v in ours.items()) + f", SB3 {theirs[-1]:6.1f} updates/s")
+    for trainer in trainers.values():
+        trainer.envs.close()
     model.get_env().close()
     return ours, theirs
 
@@ -128,7 +145,11 @@ def learning(cfg, env_steps: int, episodes: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import torch
     from ballplate.training.config import SACConfig
+    from ballplate.training.trainer import resolve_precision
+
+    from ballplate.cpu import PRECISIONS, describe
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5,
@@ -138,20 +159,28 @@ def main(argv: list[str] | None = None) -> int:
                         help="env steps each trainer learns for in part 2 (0: skip part 2)")
     parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes per set")
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--bf16", action="store_true",
-                        help="this trainer with bf16_matmuls (hidden layers in bfloat16)")
+    parser.add_argument("--precision", nargs="+", choices=PRECISIONS, default=["auto"],
+                        help="this trainer's precision(s), each timed against the same SB3 "
+                             "rounds (auto: what the trainer picks on this CPU)")
+    parser.add_argument("--bf16", action="store_const", const=["bf16"], dest="precision",
+                        help="the same as --precision bf16")
     args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    print(describe())
     cfg = SACConfig(env_preset="rig", env_kwargs={"action_bound_rad": 0.03}, num_envs=4,
                     curriculum_steps=0, threads=args.threads, initial_alpha=0.2,
-                    target_entropy=-4.0, seed=0, bf16_matmuls=args.bf16)
+                    target_entropy=-4.0, seed=0, precision=args.precision[0])
     if args.rounds:
-        ours, theirs = update_speed(cfg, args.rounds, args.updates)
-        mo, mt = statistics.median(ours), statistics.median(theirs)
-        ratios = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
-        print(f"\nSAC updates/s (median of {args.rounds} rounds, {args.threads} thread(s)"
-              f"{', ballplate with bf16 hidden layers' if args.bf16 else ''}): "
-              f"ballplate {mo:.1f}, Stable-Baselines3 {mt:.1f}, ratio {mo / mt:.2f}× "
-              f"(median of the per-round ratios {ratios:.2f}×; target ≥ 2×)")
+        ours, theirs = update_speed(cfg, args.precision, args.rounds, args.updates)
+        mt = statistics.median(theirs)
+        print(f"\nSAC updates/s (median of {args.rounds} rounds, {args.threads} thread(s)), "
+              f"Stable-Baselines3 {mt:.1f}:")
+        for precision, values in ours.items():
+            mo = statistics.median(values)
+            ratios = statistics.median(o / t for o, t in zip(values, theirs, strict=True))
+            computes = resolve_precision(precision, "cpu").precision
+            print(f"  ballplate {precision} ({computes}): {mo:.1f}, ratio {mo / mt:.2f}× "
+                  f"(median of the per-round ratios {ratios:.2f}×; target ≥ 2×)")
     if args.env_steps:
         learning(cfg, args.env_steps, args.episodes)
     return 0

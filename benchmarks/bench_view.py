@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ballplate.deploy.demo import DemoConfig, run_demo  # noqa: E402
 
+from ballplate.cpu import describe  # noqa: E402
 from tests.deploy import _browser  # noqa: E402
 
 
@@ -116,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="save a screenshot of the page (PNG) during the first run with the view")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args(argv)
+    print(describe())  # the CPU these figures come from
     if _browser.missing():
         print(f"bench_view: {_browser.missing()}", file=sys.stderr)
         return 2

@@ -37,6 +37,8 @@ from ballplate.calibration.plate import plate_rotation  # noqa: E402
 from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene  # noqa: E402
 from ballplate.deploy.tracker import BallLocator, RadiusModel, detect_ball  # noqa: E402
 
+from ballplate.cpu import describe  # noqa: E402
+
 ROBUST = RenderConfig(noise_std=4.0, gain_range=(0.6, 1.3), gradient_levels=35.0,
                       exposure_s=0.008, distractors=5, occlusion_fraction=(0.0, 0.35), seed=7)
 
@@ -193,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realistic-only", action="store_true",
                    help="only the realistic-frame comparison (issue 14)")
     args = p.parse_args(argv)
+    print(describe())  # the CPU these figures come from
     cv2.setNumThreads(args.threads)
     print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} "
           f"{os.getloadavg()[2]:.2f}")

@@ -13,9 +13,12 @@ from ballplate.firmware_protocol.client import LinkConfig, ServoLink
 from ballplate.firmware_protocol.device_sim import FaultConfig, start_device_sim
 from ballplate.firmware_protocol.errors import ProtocolError
 
+from ballplate.cpu import describe
+
 
 def main(tries: int = 15) -> None:
     """Print how many of ``tries`` connect+arm attempts succeeded and how long they took."""
+    print(describe())  # the CPU these figures come from
     ok, times = 0, []
     faults = FaultConfig(flip_rate=0.05, seed=11)
     with start_device_sim(115200, physics=False, faults=faults) as dev:

@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+from ballplate.cpu import describe
+
 FAULTS = {"none": "none", "corrupt1": "1 % of bytes bit-flipped (`--corrupt-rate 0.01`)",
           "corrupt5": "5 % of bytes bit-flipped (`--corrupt-rate 0.05`)",
           "stall02": "device stall 0.2 s (`--stall-at 8 --stall-for 0.2`)",
@@ -16,6 +18,7 @@ FAULTS = {"none": "none", "corrupt1": "1 % of bytes bit-flipped (`--corrupt-rate
 
 def main(out: Path) -> None:
     """Print one markdown row per fault."""
+    print(describe())  # the CPU these figures come from
     codes = dict(line.split() for line in (out / "codes.txt").read_text().splitlines()
                  if not line.startswith(" "))
     print("| fault | balls run | balls kept | success | link errors | reconnects | device losses "

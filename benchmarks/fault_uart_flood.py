@@ -11,6 +11,8 @@ from ballplate.firmware_protocol.device_sim import start_device_sim
 from ballplate.firmware_protocol.device_sim.testing import flood_pty, rss_kib
 from ballplate.firmware_protocol.errors import ProtocolError
 
+from ballplate.cpu import describe
+
 
 def rss_mib(pid: int) -> float:
     """Resident memory of a process (MiB; NaN once it has exited)."""
@@ -22,6 +24,7 @@ def rss_mib(pid: int) -> float:
 
 def main(seconds: float = 3.0) -> None:
     """Flood the device, then print the figures."""
+    print(describe())  # the CPU these figures come from
     with start_device_sim(115200, physics=False) as dev:
         before = rss_mib(dev.process.pid)
         written = flood_pty(dev.device_path, seconds)

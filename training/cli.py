@@ -179,6 +179,13 @@ def train_seeds_main(cfg: SACConfig, run_dir: Path) -> int:
             print(f"error: {child_dir} already holds a run; choose another --run-name",
                   file=sys.stderr)
             return 2
+    # Each seed logs its precision into its own train.log; the command says it once here.
+    from ballplate.training.trainer import resolve_device, resolve_precision
+
+    choice = resolve_precision(cfg.precision, resolve_device(cfg.device))
+    print(f"precision: {choice.reason}")
+    if choice.warning:
+        print(f"warning: {choice.warning}", file=sys.stderr)
     run_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     ctx = mp.get_context("spawn")

@@ -24,7 +24,13 @@ from typing import Any
 
 from ballplate.deploy.validation import check_field_types
 
-__all__ = ["SACConfig", "load_config_file"]
+from ballplate.cpu import PRECISIONS
+
+__all__ = ["RESOLVED_KEY", "SACConfig", "load_config_file"]
+
+RESOLVED_KEY = "resolved"
+"""Key of a run's ``config.json`` that records what ``device`` and ``precision`` resolved to on
+the machine that ran it, and that machine's CPU (written by the trainer, not a field)."""
 
 
 @dataclass
@@ -129,11 +135,12 @@ class SACConfig:
     """Torch intra-op threads (this machine has 2 cores shared by several jobs)."""
     compile: bool = True
     """Compile the whole update into one graph with ``torch.compile`` (15-25 s once per run)."""
-    bf16_matmuls: bool = False
-    """Hidden-layer matmuls of the update in bfloat16, output layers, weights and optimiser
-    state in float32 (``ballplate.training.sac.mlp``): ~1.5× the updates per second on a CPU with
-    AMX
-    or AVX-512 BF16; slower elsewhere (docs/RESULTS.md)."""
+    precision: str = "auto"
+    """Arithmetic of the update's hidden layers: ``bf16`` (bfloat16 hidden-layer matmuls; output
+    layers, weights and optimiser state stay float32, ``ballplate.training.sac.mlp``: ~1.5× the
+    updates per second with AMX, ~9× slower where bfloat16 is emulated), ``float32``, or
+    ``auto``: bf16 only on a CPU that computes it natively (AMX or AVX512_BF16), float32
+    elsewhere and on CUDA (``ballplate.cpu.choose_precision``; the run logs which and why)."""
 
     # --- evaluation, logging, checkpoints ---
     eval_interval_steps: int = 20_000
@@ -216,6 +223,9 @@ class SACConfig:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"SACConfig.{name} must be a positive finite number, "
                                  f"got {value!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"SACConfig.precision must be one of {', '.join(PRECISIONS)}, "
+                             f"got {self.precision!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"SACConfig.device must be 'auto', 'cpu' or 'cuda', "
                              f"got {self.device!r}")
@@ -250,7 +260,15 @@ class SACConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> SACConfig:
-        """Build from a mapping; unknown keys are an error that names them."""
+        """Build from a mapping; unknown keys are an error that names them.
+
+        A saved run's ``config.json`` also holds ``resolved`` (what ``auto`` became on the
+        machine that ran it), which is not a field and is left out; an older run's
+        ``bf16_matmuls`` becomes ``precision`` (``bf16`` or ``float32``, as it ran).
+        """
+        values = {k: v for k, v in values.items() if k != RESOLVED_KEY}
+        if "bf16_matmuls" in values and "precision" not in values:
+            values["precision"] = "bf16" if values.pop("bf16_matmuls") is True else "float32"
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:

@@ -45,15 +45,18 @@ from ballplate.training.checkpoint import (
     sigterm_as_ctrl_c,
     stamp_policy,
 )
-from ballplate.training.config import SACConfig
+from ballplate.training.config import RESOLVED_KEY, SACConfig
 from ballplate.training.curves import plot_curves
 from ballplate.training.envs import curriculum_at, make_vector_env
 from ballplate.training.logger import MetricsLogger
 from ballplate.training.sac import Actor, Critic, SACHyper, actor_sample, build_state, sac_update
 from ballplate.training.symmetry import mirror_batch
 
+from ballplate.cpu import PrecisionChoice, choose_precision, cpu_info, onednn_isa_cap
+from ballplate.cpu import summary as cpu_summary
+
 __all__ = ["SUCCESS_RADIUS_M", "SUCCESS_WINDOW_S", "Trainer", "episode_success",
-           "resolve_device"]
+           "resolve_device", "resolve_precision"]
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +74,12 @@ def resolve_device(device: str) -> str:
         raise ValueError("device 'cuda' was asked for but torch sees no CUDA device; use "
                          "device = 'auto' or 'cpu'")
     return device
+
+
+def resolve_precision(requested: str, device: str) -> PrecisionChoice:
+    """The update's precision on this machine for a config's ``precision``
+    (:func:`ballplate.cpu.choose_precision` on this CPU's flags and oneDNN cap)."""
+    return choose_precision(requested, device, cpu_info().flags, onednn_isa_cap())
 
 
 def episode_success(terminated: bool, steps_within_2cm: int, period_s: float) -> bool:
@@ -108,6 +117,12 @@ class Trainer:
         self.cfg = cfg
         self.run_dir = run_dir
         self.device = resolve_device(cfg.device)
+        self.precision = resolve_precision(cfg.precision, self.device)
+        self.cpu = cpu_summary()
+        log.info("precision: %s [%s]", self.precision.reason, self.cpu["model"] or "CPU model "
+                 "not known")
+        if self.precision.warning:
+            log.warning("warning: %s", self.precision.warning)
         self.env_step = 0
         self.updates = 0
         self.episodes = 0
@@ -187,7 +202,7 @@ class Trainer:
         hp = SACHyper(gamma=cfg.gamma, tau=cfg.tau, actor_lr=cfg.actor_lr,
                       critic_lr=cfg.critic_lr, alpha_lr=cfg.alpha_lr, adam_eps=cfg.adam_eps,
                       target_entropy=target_entropy, log_std_min=cfg.log_std_min,
-                      log_std_max=cfg.log_std_max, bf16=cfg.bf16_matmuls)
+                      log_std_max=cfg.log_std_max, bf16=self.precision.precision == "bf16")
         update = functools.partial(sac_update, hp=hp)
         self.update = torch.compile(update) if cfg.compile else update
 
@@ -296,8 +311,10 @@ class Trainer:
 
         cfg = self.cfg
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        resolved = {"device": self.device, "precision": self.precision.precision,
+                    "precision_reason": self.precision.reason, "cpu": self.cpu}
         write_text_atomic(self.run_dir / "config.json",
-                          json.dumps(cfg.to_dict(), indent=2) + "\n")
+                          json.dumps({**cfg.to_dict(), RESOLVED_KEY: resolved}, indent=2) + "\n")
         write_text_atomic(self.run_dir / "env_config.json",
                           json.dumps(self.env_config.to_dict(), indent=2, default=repr) + "\n")
         self.logger.open_tensorboard()
@@ -466,6 +483,8 @@ class Trainer:
             "velocity_limit_mps": env_cfg.velocity_limit_mps,
             "rolling_factor": env_cfg.physics.rolling_factor,
             "seed": self.cfg.seed, "env_step": self.env_step, "updates": self.updates,
+            "device": self.device, "precision": self.precision.precision,
+            "cpu": self.cpu["model"],
         }
 
     def save_checkpoint(self) -> None:

@@ -8,8 +8,7 @@ import pytest
 from ballplate.training.config import SACConfig, load_config_file
 
 
-@pytest.mark.parametrize("field", ["mirror_augmentation", "symmetric_policy", "bf16_matmuls",
-                                   "compile"])
+@pytest.mark.parametrize("field", ["mirror_augmentation", "symmetric_policy", "compile"])
 @pytest.mark.parametrize("value", ["false", 1, None])
 def test_switches_must_be_booleans(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=rf"SACConfig\.{field} must be true or false.*{value!r}"):

@@ -182,12 +182,17 @@ def test_device_auto_picks_cuda_only_when_there_is_one():
             resolve_device("cuda")
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.skipif(not torch.cuda.is_available(),
+                    reason="needs a CUDA device (torch.cuda.is_available() is False here)")
 def test_a_residual_run_trains_on_cuda(tmp_path):
     cfg = tiny_config(tmp_path, run_name="cuda", device="auto", compile=True, **RESIDUAL)
     trainer = Trainer(cfg, tmp_path / "cuda")
     assert trainer.device == "cuda" and trainer.buffer.obs.is_cuda
+    # precision "auto" picks bf16 only on a CPU with native support, never on CUDA.
+    assert trainer.precision.precision == "float32" and "CUDA" in trainer.precision.reason
     assert trainer.run() == 0
+    saved = json.loads((tmp_path / "cuda" / "config.json").read_text())
+    assert saved["resolved"]["device"] == "cuda"
     policy = load_checkpoint_policy(tmp_path / "cuda" / "final_model.pth")
     assert next(policy.actor.parameters()).device.type == "cpu"
 
