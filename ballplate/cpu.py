@@ -139,9 +139,11 @@ def choose_precision(requested: str, device: str, flags: Iterable[str],
     """The update's precision for ``requested`` (``auto``, ``bf16``, ``float32``) on ``device``
     (``cpu`` or ``cuda``) with these CPU flags and oneDNN cap (pure: no machine is read).
 
-    ``auto`` is bf16 only on a CPU that computes it natively (AMX or AVX512_BF16, and no oneDNN
-    cap below it), float32 everywhere else, CUDA included, so that no default is slower than
-    float32. A forced ``bf16`` on a CPU without native support is honoured with a warning.
+    ``auto`` is bf16 only on a CPU that computes it natively, and of those only with AMX (no
+    oneDNN cap below it), where it was measured 1.5x float32; float32 everywhere else: with
+    AVX512_BF16 alone (native, but not measured faster than float32 for these small matmuls),
+    without native bfloat16, and on CUDA, so that no default is slower than float32. A forced
+    ``bf16`` on a CPU without native support is honoured with a warning.
 
     Raises:
         ValueError: ``requested`` or ``device`` is not one of the known values.
@@ -159,10 +161,15 @@ def choose_precision(requested: str, device: str, flags: Iterable[str],
                                                      "a CPU that computes it natively)")
     flags = set(flags)
     native = native_bf16(flags, onednn_cap)
-    if native is not None:
+    if native == "AMX" or (native is not None and requested == "bf16"):
         how = "as the config asks" if requested == "bf16" else "auto"
         return PrecisionChoice(requested, "bf16",
                                f"bf16 ({how}): this CPU computes bfloat16 natively ({native})")
+    if native is not None:
+        return PrecisionChoice(requested, "float32",
+                               f"float32 (auto): this CPU computes bfloat16 natively with "
+                               f"{native} but not with AMX, the only one where bf16 was measured "
+                               f"faster than float32 (precision = \"bf16\" to try it)")
     if "amx_bf16" in flags or "avx512_bf16" in flags:
         why = f"oneDNN is capped to {onednn_cap} (ONEDNN_MAX_CPU_ISA), below its bfloat16 ISA"
     else:

@@ -139,8 +139,9 @@ class SACConfig:
     """Arithmetic of the update's hidden layers: ``bf16`` (bfloat16 hidden-layer matmuls; output
     layers, weights and optimiser state stay float32, ``ballplate.training.sac.mlp``: ~1.5× the
     updates per second with AMX, ~9× slower where bfloat16 is emulated), ``float32``, or
-    ``auto``: bf16 only on a CPU that computes it natively (AMX or AVX512_BF16), float32
-    elsewhere and on CUDA (``ballplate.cpu.choose_precision``; the run logs which and why)."""
+    ``auto``: bf16 only on a CPU that computes it natively with AMX, float32 elsewhere (with
+    AVX512_BF16 alone, without native bfloat16, on CUDA; ``ballplate.cpu.choose_precision``;
+    the run logs which and why)."""
 
     # --- evaluation, logging, checkpoints ---
     eval_interval_steps: int = 20_000

@@ -88,12 +88,17 @@ def test_cpuinfo_gives_the_first_processors_model_vendor_and_flags():
 def test_auto_is_bf16_only_where_the_cpu_computes_it_natively(flags, native):
     choice = choose_precision("auto", "cpu", flags)
     assert native_bf16(flags) == native
-    assert choice.precision == ("float32" if native is None else "bf16")
+    # Of the native ones, only AMX was measured faster than float32 (1.5x).
+    assert choice.precision == ("bf16" if native == "AMX" else "float32")
     assert choice.warning is None
     if native is None:
         assert "no native bfloat16 (no AMX, no AVX512_BF16)" in choice.reason
+    elif native == "AMX":
+        assert "natively (AMX)" in choice.reason
     else:
-        assert f"natively ({native})" in choice.reason
+        assert "natively with AVX512_BF16 but not with AMX" in choice.reason
+        forced = choose_precision("bf16", "cpu", flags)
+        assert forced.precision == "bf16" and forced.warning is None
 
 
 def test_a_onednn_cap_below_its_bfloat16_isa_makes_auto_float32():
@@ -101,8 +106,10 @@ def test_a_onednn_cap_below_its_bfloat16_isa_makes_auto_float32():
     assert choose_precision("auto", "cpu", spr, "AVX2").precision == "float32"
     assert "capped to AVX2" in choose_precision("auto", "cpu", spr, "AVX2").reason
     assert choose_precision("auto", "cpu", spr, "AVX512_CORE").precision == "float32"
-    # Capped below AMX but not below AVX-512 BF16: that one still computes it.
-    assert "(AVX512_BF16)" in choose_precision("auto", "cpu", spr, "AVX512_CORE_BF16").reason
+    # Capped below AMX but not below AVX-512 BF16: that one still computes it, and auto keeps
+    # to float32 there.
+    assert native_bf16(spr, "AVX512_CORE_BF16") == "AVX512_BF16"
+    assert choose_precision("auto", "cpu", spr, "AVX512_CORE_BF16").precision == "float32"
     assert "(AMX)" in choose_precision("auto", "cpu", spr, "AVX512_CORE_AMX").reason
     assert "(AMX)" in choose_precision("auto", "cpu", spr, "ALL").reason
     assert choose_precision("auto", "cpu", spr, "NOT_AN_ISA").precision == "float32"
