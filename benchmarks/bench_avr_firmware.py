@@ -27,16 +27,15 @@ import subprocess
 import sys
 import time
 
+from ballplate.cpu import describe
 from ballplate.firmware_protocol import codec
-from ballplate.firmware_protocol.avr import (
+from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
+from ballplate.simulated.avr import (
     MCU_HZ,
     AvrMcu,
     build_firmware,
     missing_tools,
 )
-from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
-
-from ballplate.cpu import describe
 
 
 class Bench:

@@ -34,6 +34,7 @@ from ballplate.cpu import describe  # noqa: E402
 def bare_pipeline_ms(frames: list[np.ndarray], repeats: int = 3) -> np.ndarray:
     """Per-frame ms of threshold+moments, one ONNX inference and one set-point write."""
     import cv2
+
     from ballplate.calibration.file import default_calibration
     from ballplate.deploy.policy import OnnxPolicy, default_policy_path
     from ballplate.firmware_protocol import codec
@@ -87,8 +88,8 @@ def main() -> int:
     args = p.parse_args()
     print(describe())  # the CPU these figures come from
 
-    from ballplate.deploy.demo import DemoConfig, run_demo
     from ballplate.deploy.telemetry import load_telemetry
+    from ballplate.simulated.demo import DemoConfig, run_demo
 
     episodes = max(1, int(args.seconds // 10))
     summary = run_demo(DemoConfig(controller=args.controller, episodes=episodes,
@@ -100,8 +101,8 @@ def main() -> int:
     compute = cols["compute_ms"][np.isfinite(cols["compute_ms"])]
 
     from ballplate.calibration.file import default_calibration
-    from ballplate.deploy.render import FrameRenderer
-    from ballplate.firmware_protocol.world_state import WorldState
+    from ballplate.simulated.render import FrameRenderer
+    from ballplate.simulated.world_state import WorldState
 
     renderer = FrameRenderer(default_calibration())
     rng = np.random.default_rng(0)

@@ -23,10 +23,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ballplate.deploy.observation import ObservationBuilder  # noqa: E402
-from ballplate.sim.env import BallPlateEnv  # noqa: E402
-
 from ballplate.cpu import describe  # noqa: E402
+from ballplate.observation import ObservationBuilder  # noqa: E402
+from ballplate.sim.env import BallPlateEnv  # noqa: E402
 
 
 def bench_env(preset: str, steps: int) -> tuple[float, float, int]:

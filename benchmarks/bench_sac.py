@@ -37,9 +37,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def sb3_model(cfg, seed: int):
     import torch
-    from ballplate.training.envs import make_env
     from stable_baselines3 import SAC
     from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from ballplate.training.envs import make_env
 
     venv = DummyVecEnv([lambda: make_env(cfg, 1.0) for _ in range(cfg.num_envs)])
     venv.seed(seed)
@@ -146,10 +147,10 @@ def learning(cfg, env_steps: int, episodes: int) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     import torch
-    from ballplate.training.config import SACConfig
-    from ballplate.training.trainer import resolve_precision
 
     from ballplate.cpu import PRECISIONS, describe
+    from ballplate.training.config import SACConfig
+    from ballplate.training.trainer import resolve_precision
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5,

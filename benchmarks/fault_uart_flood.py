@@ -6,12 +6,11 @@ written, the device process's memory before and after, whether it still answers 
 
 from __future__ import annotations
 
-from ballplate.firmware_protocol.client import LinkConfig, ServoLink
-from ballplate.firmware_protocol.device_sim import start_device_sim
-from ballplate.firmware_protocol.device_sim.testing import flood_pty, rss_kib
-from ballplate.firmware_protocol.errors import ProtocolError
-
 from ballplate.cpu import describe
+from ballplate.firmware_protocol.client import LinkConfig, ServoLink
+from ballplate.firmware_protocol.errors import ProtocolError
+from ballplate.simulated.device_sim import start_device_sim
+from ballplate.simulated.device_sim.testing import flood_pty, rss_kib
 
 
 def rss_mib(pid: int) -> float:
@@ -30,7 +29,7 @@ def main(seconds: float = 3.0) -> None:
         written = flood_pty(dev.device_path, seconds)
         after = rss_mib(dev.process.pid)
         try:
-            config = LinkConfig(disarm_wait_s=0, request_retries=10)
+            config = LinkConfig(disarm_wait_s=0, request_timeout_s=0.1, request_retries=10)
             with ServoLink(dev.device_path, 115200, config) as link:
                 answer = f"PING answered in {link.ping() * 1e3:.1f} ms"
         except ProtocolError as exc:

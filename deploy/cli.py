@@ -17,28 +17,29 @@ Exit codes: 0 done, 1 the device was lost and not recovered (or never answered),
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
+import subprocess
 import sys
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from ballplate.calibration.errors import CalibrationError
-from ballplate.calibration.file import Calibration, default_calibration, load_calibration
-from ballplate.deploy.camera import Camera, CameraError, SyntheticCamera
+from ballplate.calibration.file import default_calibration, load_calibration
+from ballplate.command import EXIT_FAILURE, UsageError, run_command
+from ballplate.deploy.camera import CameraError, open_camera
 from ballplate.deploy.link import SupervisedLink
-from ballplate.deploy.options import add_options, config_from_args, ms_to_s, option
 from ballplate.deploy.policy import PolicyError
-from ballplate.deploy.runtime import load_policy, make_camera
-from ballplate.deploy.session import DeploySession, live_states
+from ballplate.deploy.runtime import load_policy
+from ballplate.deploy.session import DeploySession
+from ballplate.deploy.telemetry import summary_table
 from ballplate.deploy.view import LiveView, ViewError
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
-from ballplate.firmware_protocol.errors import ProtocolError
+from ballplate.firmware_protocol.errors import PortOpenError, ProtocolError
 from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
+from ballplate.options import add_options, config_from_args, ms_to_s, option
 
-from ballplate.command import EXIT_FAILURE, UsageError, run_command
-
-__all__ = ["DeployConfig", "DeploySession", "live_states", "main"]  # the session re-exported
+__all__ = ["DeployConfig", "DeploySession", "main"]  # the session re-exported
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,8 @@ class DeployConfig:
                           metadata=option("--baud", lo=50, hi=4_000_000))
     """Serial line speed (the firmware's default)."""
     camera: str = field(default="0", metadata=option("--camera"))
-    """Camera device index, a URL/path for OpenCV, or 'sim' (synthetic)."""
+    """Camera device index, a URL/path for OpenCV, or a plugged-in source: 'sim' (synthetic frames
+    of the simulated device's world state)."""
     world_state: str | None = field(default=None, metadata=option("--world-state"))
     """World-state file of the simulated device (--camera sim)."""
     period_s: float | None = field(default=None, metadata=option(
@@ -81,24 +83,9 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ballplate-deploy", description=__doc__.splitlines()[0])
     add_options(p, DeployConfig)
     p.add_argument("--excite", action="store_true",
-                   help="run the identification excitation (LQR with tilt steps and chirps, "
-                        "ball on the plate) instead of a policy; then ballplate-identify --out")
+                   help="deprecated: 'ballplate-identify excite' with the same options")
     p.add_argument("-v", "--verbose", action="store_true", help="log link events")
     return p
-
-
-def _camera(cfg: DeployConfig, calibration: Calibration) -> Camera:
-    if cfg.camera == "sim":
-        if not cfg.world_state:
-            raise UsageError("--camera sim needs --world-state PATH (the file the simulated "
-                             "device publishes with its --world-state)")
-        if not Path(cfg.world_state).is_file():
-            raise UsageError(f"--world-state {cfg.world_state} does not exist: start "
-                             f"ballplate-device-sim with --world-state {cfg.world_state} first")
-    camera = make_camera(cfg.camera, calibration, cfg.world_state)
-    if isinstance(camera, SyntheticCamera):
-        camera.state_source = live_states(camera.state_source)
-    return camera
 
 
 def _run(argv: list[str] | None) -> int:
@@ -107,9 +94,7 @@ def _run(argv: list[str] | None) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     cfg = config_from_args(DeployConfig, args)
     if args.excite:
-        from ballplate.deploy.excite import deploy_main
-
-        return deploy_main(cfg)
+        return _excite_main(args)
     calibration = (default_calibration() if cfg.calibration == "sim"
                    else load_calibration(cfg.calibration))
     policy = load_policy(cfg.policy, cfg.period_s)
@@ -117,7 +102,7 @@ def _run(argv: list[str] | None) -> int:
         port = resolve_port(cfg.port)
     except PortNotFoundError as exc:  # a ProtocolError, but the user's to fix: exit 2
         raise UsageError(str(exc)) from exc
-    camera = _camera(cfg, calibration)
+    camera = open_camera(cfg.camera, calibration, {"world_state": cfg.world_state})
     link = SupervisedLink(port, cfg.baudrate)
     view = None
     try:
@@ -130,7 +115,11 @@ def _run(argv: list[str] | None) -> int:
         if view is not None:
             view.close()
         raise
-    with session:
+    with contextlib.ExitStack() as stack:
+        try:
+            stack.enter_context(session)
+        except PortOpenError as exc:  # a ProtocolError, but a wrong --port is the user's: exit 2
+            raise UsageError(str(exc)) from exc
         print(f"ballplate-deploy: {policy.name} at {1 / policy.period_s:.0f} Hz on "
               f"{cfg.port}; Ctrl-C to stop", file=sys.stderr)
         try:
@@ -138,16 +127,38 @@ def _run(argv: list[str] | None) -> int:
         except KeyboardInterrupt:
             print("ballplate-deploy: stopping: levelling and disarming", file=sys.stderr)
     s = session.summary or {}
-    print(f"cycles {s.get('cycles')}, deadline misses {s.get('deadline_misses')}, latency p50 "
-          f"{s.get('latency_ms_p50')} ms p99 {s.get('latency_ms_p99')} ms, link errors "
-          f"{s.get('link_errors')}, device losses {s.get('device_losses')}, reconnects "
-          f"{s.get('reconnects')}, levelled {s.get('levelled_s', 0.0):.2f} s; outputs in "
-          f"{cfg.out_dir}")
+    print(f"ballplate-deploy: {policy.name} on {cfg.port}")
+    print(summary_table(s))
+    print(f"telemetry, summary.json and plots in {cfg.out_dir}")
     if s.get("device_lost_at_end"):
         print(f"ballplate-deploy: the device was lost ({s.get('final_device_state')}) and not "
               f"recovered by the end of the run", file=sys.stderr)
         return EXIT_FAILURE
     return 0
+
+
+_EXCITE_FLAGS = ("port", "calibration", "baud", "camera", "world_state", "period_ms",
+                 "tilt_limit_deg", "out")
+"""The options ``ballplate-identify excite`` shares with this command, by ``dest``."""
+
+
+def _excite_main(args: argparse.Namespace) -> int:
+    """``--excite`` (deprecated): ``ballplate-identify excite`` with the options it shares, run
+    as a process of its own: identification sits a floor above deploy, which never imports it.
+    """
+    print("ballplate-deploy: deprecated: --excite is now 'ballplate-identify excite' (the same "
+          "options); --excite goes in the next release", file=sys.stderr, flush=True)
+    forwarded = ["-v"] if args.verbose else []
+    for dest in _EXCITE_FLAGS:
+        if getattr(args, dest) is not None:
+            forwarded += [f"--{dest.replace('_', '-')}", str(getattr(args, dest))]
+    child = subprocess.Popen([sys.executable, "-m", "ballplate.identify.cli", "excite",
+                              *forwarded])
+    while True:
+        try:
+            return child.wait()
+        except KeyboardInterrupt:  # the excitation got it too: it levels, disarms, then exits
+            continue
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,9 +6,8 @@ Library use (the trainer's periodic held-out evaluation calls this)::
     result = evaluate(controller, "edge", episodes=100, seed=0, preset="rig")
     print(result.table())
 
-Command line: ``ballplate-eval --policy default|pid|lqr|PATH --scenarios NAME [NAME ...]
---episodes N --seed S --preset P --out DIR`` prints a table, writes ``<set>.json`` and PNG figures
-(return histogram, trajectories) into DIR.
+The command ``ballplate-eval`` (:mod:`ballplate.training.evaluate`, which also loads the policy
+files) prints a table of these results and writes them with :func:`save_figures`.
 
 Metrics, per episode, from the true ball state (d = distance of the ball centre from the plate
 centre, sampled at every control step); the first four are :mod:`ballplate.sim.scoring`'s, which
@@ -26,13 +25,14 @@ Set figures: success and drop rate over all episodes; median settle times over t
 they are defined (with the fraction that settled); mean steady-state RMS; mean effort; return mean
 and standard deviation. For the ``edge`` and ``hard`` sets the harness also counts the starts a
 braking oracle can save (:func:`ballplate.sim.scenarios.brake_feasible`) and the success rate on
-those.
+those: a start is *savable* when the honest oracle saves it, one that waits like every controller
+for the first camera frame (:func:`ballplate.sim.scenarios.first_action_s`); the optimistic
+oracle's count (acting from t = 0, the definition before issue 24) is kept beside it as
+``feasible_optimistic``.
 """
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import json
 import math
 import sys
@@ -42,13 +42,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ballplate.deploy.atomic import prepare_output_dir, save_figure_atomic, write_json_atomic
+
+from ballplate.atomic import save_figure_atomic
 from ballplate.sim.config import EnvConfig
 from ballplate.sim.scenarios import (
-    SCENARIO_SETS,
     Scenario,
     ScenarioSet,
     brake_feasible,
+    first_action_s,
     make_scenarios,
 )
 from ballplate.sim.scoring import (
@@ -60,11 +61,9 @@ from ballplate.sim.scoring import (
     settle_time,
 )
 
-from ballplate.command import bounded_int, run_command
-
 __all__ = ["FINE_RADIUS_M", "STEADY_WINDOW_S", "SUCCESS_RADIUS_M", "SUCCESS_WINDOW_S",
            "EpisodeResult", "EvalResult", "EvaluationError", "aggregate", "evaluate",
-           "load_controller", "main", "run_episodes", "settle_time"]
+           "format_table", "result_stem", "run_episodes", "save_figures", "settle_time", "slug"]
 
 
 class EvaluationError(RuntimeError):
@@ -82,7 +81,8 @@ class EpisodeResult:
     edge: bool
     """Edge start."""
     feasible: bool | None
-    """The braking oracle saves this start (None: not checked)."""
+    """The honest braking oracle saves this start: it waits, like every controller, for the
+    first camera frame (:func:`~ballplate.sim.scenarios.first_action_s`) (None: not checked)."""
     steps: int
     """Control steps run."""
     dropped: bool
@@ -99,6 +99,9 @@ class EpisodeResult:
     """Mean commanded tilt rate (rad/s)."""
     episode_return: float
     """Sum of rewards."""
+    feasible_optimistic: bool | None = None
+    """The optimistic braking oracle (acting from t = 0, before any frame) saves this start: the
+    definition of "savable" before issue 24, kept for comparison (None: not checked)."""
 
 
 @dataclass
@@ -136,9 +139,14 @@ class EvalResult:
     return_std: float
     """Standard deviation of the return."""
     feasible: int | None
-    """Starts the braking oracle saves (None: not checked)."""
+    """Savable starts: those the honest braking oracle saves, waiting like every controller for
+    the first camera frame (None: not checked)."""
     success_rate_feasible: float | None
-    """Success rate on those starts."""
+    """Success rate on the savable starts."""
+    feasible_optimistic: int | None = None
+    """Starts the optimistic oracle (acting from t = 0) saves: the old definition of savable."""
+    success_rate_feasible_optimistic: float | None = None
+    """Success rate on those starts (the old ``success_rate_feasible``)."""
     episode_results: list[EpisodeResult] = field(default_factory=list, repr=False)
     """Per-episode figures."""
     trajectories: list[dict[str, list[float]]] = field(default_factory=list, repr=False)
@@ -177,14 +185,24 @@ def _fmt(value: float | None, scale: float = 1.0, digits: int = 2) -> str:
 
 
 def format_table(results: list[EvalResult]) -> str:
-    """A Markdown table, one row per result."""
+    """A Markdown table, one row per result.
+
+    "savable" counts the starts the honest braking oracle saves (it waits for the first camera
+    frame, as every controller does); the last column is the optimistic oracle's (acting from
+    t = 0), the definition before issue 24, for comparison."""
     head = ("| controller | set | success | drop | settle 2 cm (s) | settle 5 mm (s) | "
-            "steady RMS (mm) | effort (rad/s) | return mean ± std | oracle-savable: success |")
-    rule = "|" + "---|" * 10
+            "steady RMS (mm) | effort (rad/s) | return mean ± std | savable: success | "
+            "optimistic-oracle savable: success |")
+    rule = "|" + "---|" * 11
     rows = [head, rule]
+
+    def savable(count: int | None, rate: float | None, episodes: int) -> str:
+        return "—" if count is None else f"{count}/{episodes}: {_fmt(rate, 100, 0)} %"
+
     for r in results:
-        feasible = "—" if r.feasible is None else (
-            f"{r.feasible}/{r.episodes}: {_fmt(r.success_rate_feasible, 100, 0)} %")
+        feasible = (savable(r.feasible, r.success_rate_feasible, r.episodes) + " | "
+                    + savable(r.feasible_optimistic, r.success_rate_feasible_optimistic,
+                              r.episodes))
         rows.append(
             f"| {r.controller} | {r.scenario_set} | {r.success_rate * 100:.0f} % | "
             f"{r.drop_rate * 100:.0f} % | {_fmt(r.median_settle_2cm_s)} "
@@ -192,62 +210,6 @@ def format_table(results: list[EvalResult]) -> str:
             f"({r.settled_5mm_rate * 100:.0f} %) | {_fmt(r.steady_rms_m, 1000)} | "
             f"{r.effort_radps:.3f} | {r.return_mean:.1f} ± {r.return_std:.1f} | {feasible} |")
     return "\n".join(rows)
-
-
-def load_controller(spec: str, preset: str = "rig", check_preset: bool = False) -> Any:
-    """``"default"`` (the shipped policy), ``"pid"``, ``"lqr"``, an ``.onnx`` policy or a
-    ``.pth``/``.pt`` training checkpoint.
-
-    An ONNX policy goes through deploy's loader (its metadata checks); with ``check_preset`` its
-    ``env_preset`` must be ``preset``.
-
-    Raises:
-        EvaluationError: the controller cannot be loaded, or does not fit.
-    """
-    from ballplate.sim.controllers import make_controller
-
-    if spec in ("pid", "lqr"):
-        return make_controller(spec, preset=preset)
-    if spec == "default":
-        from ballplate.deploy.policy import default_policy_path
-
-        spec = str(default_policy_path())
-    path = Path(spec)
-    suffix = path.suffix.lower()
-    if suffix not in (".onnx", ".pth", ".pt"):
-        raise EvaluationError(f"policy must be 'default', 'pid', 'lqr' or a policy file "
-                              f"(.onnx, .pth, .pt), got {spec!r}")
-    if not path.is_file():
-        raise EvaluationError(f"policy file {spec!r} does not exist")
-    if suffix == ".onnx":
-        try:
-            from ballplate.deploy.policy import PolicyError
-            from ballplate.deploy.runtime import load_policy
-        except ImportError as exc:
-            raise EvaluationError(f"cannot load {spec!r}: deploy.policy.OnnxPolicy is not "
-                                  f"available ({exc}); is onnxruntime installed?") from exc
-        try:
-            # The deploy loader: a policy deploy would refuse is refused here too.
-            policy = load_policy(str(path)).controller
-        except PolicyError as exc:
-            raise EvaluationError(str(exc)) from exc
-        trained_on = policy.metadata.get("env_preset")
-        if check_preset and trained_on is not None and trained_on != preset:
-            raise EvaluationError(f"{spec} was trained on preset {trained_on!r}, not "
-                                  f"{preset!r}: evaluate it with --preset {trained_on} (or pass "
-                                  f"--any-preset to cross-evaluate on purpose)")
-        return policy
-    try:
-        from ballplate.training.policy import load_checkpoint_policy
-    except ImportError as exc:
-        raise EvaluationError(f"cannot load {spec!r}: training.policy.load_checkpoint_policy "
-                              f"is not available ({exc}); install the 'train' extra") from exc
-    try:
-        return load_checkpoint_policy(str(path))
-    except Exception as exc:  # noqa: BLE001 - torch/pickle raise many types for a bad file
-        raise EvaluationError(f"{spec} is not a loadable training checkpoint "
-                              f"({type(exc).__name__}: {exc}); point --policy at a "
-                              f"checkpoint written by ballplate-train") from exc
 
 
 def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 100,
@@ -263,6 +225,7 @@ def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 1
     """
     if isinstance(scenario_set, str):
         scenario_set = make_scenarios(scenario_set, episodes, seed, preset)
+    _check_rig(controller, scenario_set)
     if check_feasibility is None:
         check_feasibility = default_feasibility(scenario_set)
     label = name or getattr(controller, "name", None) or type(controller).__name__
@@ -283,6 +246,36 @@ def evaluate(controller: Any, scenario_set: str | ScenarioSet, episodes: int = 1
     return aggregate(label, scenario_set, results, trajectories)
 
 
+def _check_rig(controller: Any, scenario_set: ScenarioSet) -> None:
+    """Refuse a classical controller made for another rig than the set's (an LQR's gain is the
+    rig's rate, ball and limits).
+
+    Raises:
+        EvaluationError: one line naming both rigs.
+    """
+    from ballplate.controllers import RigMismatchError, check_controller_rig
+    from ballplate.rigs import RigError
+    from ballplate.sim.presets import PRESET_RIGS, resolve_rig
+
+    config = scenario_set.config
+    try:
+        rig = config.rig or resolve_rig(PRESET_RIGS.get(config.preset, config.preset))
+    except RigError:
+        return  # a square two-servo rig file's config keeps no rig: nothing to compare
+    if rig is None:
+        return
+    # The moab-task set loses the ball nearer the centre than the rig does: the same rig.
+    plate = rig.plate
+    if scenario_set.name == "moab-task":
+        from dataclasses import replace
+
+        rig = replace(rig, plate=replace(plate, ball_lost_beyond_m=plate.size_m))
+    try:
+        check_controller_rig(controller, rig.name, rig.content_hash())
+    except RigMismatchError as exc:
+        raise EvaluationError(str(exc)) from exc
+
+
 def default_feasibility(scenario_set: ScenarioSet) -> bool:
     """Whether an evaluation checks its starts with the braking oracle by default."""
     return scenario_set.name in ("edge", "hard")
@@ -296,7 +289,7 @@ def run_episodes(controller: Any, config: EnvConfig, scenarios: Sequence[Scenari
 
     Each episode depends only on its scenario (``env.reset(seed, options)`` and
     ``controller.reset()`` before it), never on the episodes before it, so any split of a set
-    into parts gives the same per-episode results: ``ballplate.sim.distributed`` runs the parts
+    into parts gives the same per-episode results: ``ballplate.training.distributed`` runs the parts
     on Ray workers. Trajectories are kept for scenarios whose ``index`` is below
     ``keep_trajectories``; ``on_episode`` is called after each episode (a progress bar).
     """
@@ -309,7 +302,8 @@ def run_episodes(controller: Any, config: EnvConfig, scenarios: Sequence[Scenari
     trajectories: list[dict[str, Any]] = []
     try:
         for sc in scenarios:
-            feasible = _feasible(sc, config) if check_feasibility else None
+            feasible = _feasible(sc, config, honest=True) if check_feasibility else None
+            optimistic = _feasible(sc, config, honest=False) if check_feasibility else None
             obs, info = env.reset(seed=sc.seed, options=sc.options)
             controller.reset()
             d = np.empty(max_steps)
@@ -336,7 +330,8 @@ def run_episodes(controller: Any, config: EnvConfig, scenarios: Sequence[Scenari
                 index=sc.index, seed=sc.seed, edge=sc.edge, feasible=feasible, steps=n,
                 dropped=dropped, success=score.success, settle_2cm_s=score.settle_2cm_s,
                 settle_5mm_s=score.settle_5mm_s, steady_rms_m=score.steady_rms_m,
-                effort_radps=effort / (n * period), episode_return=float(total)))
+                effort_radps=effort / (n * period), episode_return=float(total),
+                feasible_optimistic=optimistic))
             if keep:
                 t = (np.arange(1, n + 1) * period).round(4).tolist()
                 trajectories.append({"index": sc.index, "t_s": t, "x_m": xs, "y_m": ys,
@@ -348,14 +343,17 @@ def run_episodes(controller: Any, config: EnvConfig, scenarios: Sequence[Scenari
     return results, trajectories
 
 
-_FEASIBLE_CACHE: dict[tuple[str, str], bool] = {}
+_FEASIBLE_CACHE: dict[tuple[str, str, bool], bool] = {}
 
 
-def _feasible(scenario: Scenario, config: EnvConfig) -> bool:
-    """brake_feasible, remembered per configuration and start (repeated evaluations reuse it)."""
-    key = (config.config_hash(), json.dumps(scenario.options, sort_keys=True))
+def _feasible(scenario: Scenario, config: EnvConfig, honest: bool) -> bool:
+    """brake_feasible, honest (waiting for the first frame, :func:`first_action_s`) or
+    optimistic (from t = 0), remembered per configuration and start (repeated evaluations reuse
+    it)."""
+    key = (config.config_hash(), json.dumps(scenario.options, sort_keys=True), honest)
     if key not in _FEASIBLE_CACHE:
-        _FEASIBLE_CACHE[key] = brake_feasible(scenario, config)
+        delay = first_action_s(scenario, config) if honest else 0.0
+        _FEASIBLE_CACHE[key] = brake_feasible(scenario, config, start_delay_s=delay)
     return _FEASIBLE_CACHE[key]
 
 
@@ -376,6 +374,7 @@ def aggregate(label: str, scenario_set: ScenarioSet, results: list[EpisodeResult
     rms = [r.steady_rms_m for r in results if r.steady_rms_m is not None]
     checked = [r for r in results if r.feasible is not None]
     feasible = [r for r in checked if r.feasible]
+    optimistic = [r for r in results if r.feasible_optimistic]
     return EvalResult(
         controller=label, scenario_set=scenario_set.name, preset=scenario_set.preset,
         seed=scenario_set.seed, episodes=n,
@@ -389,6 +388,9 @@ def aggregate(label: str, scenario_set: ScenarioSet, results: list[EpisodeResult
         feasible=len(feasible) if checked else None,
         success_rate_feasible=(sum(r.success for r in feasible) / len(feasible)
                                if feasible else None),
+        feasible_optimistic=len(optimistic) if checked else None,
+        success_rate_feasible_optimistic=(sum(r.success for r in optimistic) / len(optimistic)
+                                          if optimistic else None),
         episode_results=results, trajectories=trajectories)
 
 
@@ -398,7 +400,7 @@ def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[
     from matplotlib.figure import Figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = _stem(result)
+    stem = result_stem(result)
     paths = []
 
     fig = Figure(figsize=(6, 4))
@@ -439,103 +441,12 @@ def save_figures(result: EvalResult, out_dir: Path, half_size_m: float) -> list[
     return paths
 
 
-def _stem(result: EvalResult) -> str:
+def result_stem(result: EvalResult) -> str:
     """File stem of a result: controller, preset and set, so that no two collide."""
-    return f"{_slug(result.controller)}_{result.preset}_{result.scenario_set}"
+    return f"{slug(result.controller)}_{result.preset}_{result.scenario_set}"
 
 
-def _slug(text: str) -> str:
+def slug(text: str) -> str:
+    """A file-name-safe stem of a controller name or policy path."""
     base = Path(text).stem if ("/" in text or "." in text) else text
     return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in base)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``ballplate-eval``: evaluate a controller or policy on scenario sets (exit codes: 0 ok,
-    2 bad input, 130 interrupted)."""
-    return run_command("ballplate-eval", lambda: _run(argv), usage_errors=(EvaluationError,))
-
-
-def _run(argv: list[str] | None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="ballplate-eval",
-        description="Evaluate a controller (pid, lqr) or a policy file (.onnx, .pth, .pt) on "
-                    "seeded scenario sets of the ball-and-plate simulator.")
-    parser.add_argument("--policy", default="lqr",
-                        help="'default' (the shipped policy), 'pid', 'lqr', or a path to an "
-                             ".onnx policy or a .pth/.pt checkpoint (default: lqr)")
-    # The old spelling, kept working but not advertised: one word, --policy, across commands.
-    parser.add_argument("--controller", dest="policy", default=argparse.SUPPRESS,
-                        help=argparse.SUPPRESS)
-    parser.add_argument("--scenarios", nargs="+", default=["nominal"],
-                        help=f"scenario set(s): {', '.join(SCENARIO_SETS)} or all")
-    parser.add_argument("--episodes", type=bounded_int(1, 1_000_000), default=100,
-                        help="episodes per set (1..1000000)")
-    parser.add_argument("--seed", type=bounded_int(0, 2**32 - 1), default=0,
-                        help="scenario seed")
-    parser.add_argument("--preset", default="rig", help="environment preset: rig, nominal, seed")
-    parser.add_argument("--any-preset", action="store_true",
-                        help="evaluate a policy on a preset other than the one it was trained on")
-    parser.add_argument("--env-params", metavar="FITTED.json",
-                        help="an identified plate (ballplate-identify): its ranges for the "
-                             "randomised sets, its values for nominal and edge")
-    parser.add_argument("--out", default=None,
-                        help="output folder (default runs/eval/<controller>)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    parser.add_argument("--workers", type=bounded_int(1, 4096), default=1,
-                        help="Ray workers that share each set's episodes (results identical "
-                             "to 1 worker; needs the 'scale' extra; docs/scale.md)")
-    parser.add_argument("--address", default=None, metavar="ADDR",
-                        help="Ray cluster to run the workers on (what 'ray start --head' "
-                             "prints); default: a local Ray with --workers CPUs")
-    args = parser.parse_args(argv)
-
-    sets = list(SCENARIO_SETS) if args.scenarios == ["all"] else args.scenarios
-    for name in sets:
-        if name not in SCENARIO_SETS:
-            parser.error(f"unknown scenario set {name!r}; choose from "
-                         f"{', '.join(SCENARIO_SETS)} or all")
-    with contextlib.ExitStack() as stack:
-        run_set = _set_runner(args, stack)
-        out_dir = prepare_output_dir(args.out or Path("runs") / "eval" / _slug(args.policy))
-        results = []
-        fitted: dict[str, Any] = {}
-        if args.env_params:
-            from ballplate.sim.fitted import fitted_config, fitted_physics
-
-            fitted = {"config": fitted_config(args.env_params, args.preset),
-                      "nominal_params": fitted_physics(args.env_params)}
-        for name in sets:
-            scenario_set = make_scenarios(name, args.episodes, args.seed, args.preset, **fitted)
-            result = run_set(scenario_set)
-            results.append(result)
-            write_json_atomic(out_dir / f"{_stem(result)}.json",
-                              {**result.to_dict(),
-                               "config_hash": scenario_set.config.config_hash(),
-                               "command": "ballplate-eval " + " ".join(
-                                   sys.argv[1:] if argv is None else argv)})
-            if not args.no_figures:
-                save_figures(result, out_dir, scenario_set.config.physics.plate_half_size_m)
-    print(format_table(results))
-    print(f"\nwritten to {out_dir}/")
-    return 0
-
-
-def _set_runner(args: argparse.Namespace, stack: contextlib.ExitStack
-                ) -> Callable[[ScenarioSet], EvalResult]:
-    """Evaluate a set in this process (``--workers 1``) or on Ray workers (docs/scale.md)."""
-    # Loaded here in every case: a policy that does not fit is refused before Ray starts.
-    controller = load_controller(args.policy, args.preset, check_preset=not args.any_preset)
-    if args.workers == 1 and not args.address:
-        return lambda scenario_set: evaluate(controller, scenario_set, name=args.policy,
-                                             progress=not args.no_progress)
-    from ballplate.sim.distributed import EvalPool, ray_session
-
-    stack.enter_context(ray_session(args.address, num_cpus=args.workers))
-    pool = stack.enter_context(EvalPool(args.policy, args.workers, args.preset))
-    return lambda scenario_set: pool.evaluate(scenario_set, name=args.policy,
-                                              progress=not args.no_progress)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -27,8 +27,10 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
-from ballplate.deploy.validation import check_field_types
+
+from ballplate.rigs.schema import RANDOMIZATION_KEYS
 from ballplate.sim.physics import PhysicsParams
+from ballplate.validation import check_field_types
 
 __all__ = [
     "EpisodeParams",
@@ -126,19 +128,10 @@ class RandomizationConfig:
     def __post_init__(self) -> None:
         check_field_types(self)
         owner = "RandomizationConfig"
-        bounds: dict[str, tuple[float, float]] = {
-            "ball_radius_scale": (0.1, 10.0), "ball_mass_scale": (1e-3, 1e3),
-            "lateral_friction": (0.0, 10.0), "rolling_resistance": (0.0, 0.2),
-            "spinning_friction_m": (0.0, 0.01), "restitution": (0.0, 1.0),
-            "mount_offset_rad": (-0.2, 0.2), "servo_speed_radps": (1e-3, 1e3),
-            "servo_gain": (0.1, 10.0), "servo_offset_rad": (-0.2, 0.2),
-            "action_delay_s": (0.0, 1.0), "observation_latency_s": (0.0, 1.0),
-            "observation_noise_m": (0.0, 0.1), "camera_hz": (1.0, 1000.0),
-            "dropout_probability": (0.0, 1.0), "control_jitter_s": (0.0, 0.1),
-            "drop_height_m": (0.0, 5.0), "start_speed_mps": (0.0, 10.0),
-            "servo_deadband_rad": (0.0, 0.1), "servo_quantum_rad": (0.0, 0.1),
-            "edge_band_fraction": (0.0, 1.0), "edge_start_speed_mps": (0.0, 10.0),
-        }
+        # One table of the ranges' bounds, the rig file's (its [randomization] section takes the
+        # same keys); the two scalar keys are checked below.
+        bounds = {k: v for k, v in RANDOMIZATION_KEYS.items()
+                  if k not in ("start_fraction", "edge_start_probability")}
         for name, (lo, hi) in bounds.items():
             object.__setattr__(self, name, _check_range(owner, name, getattr(self, name), lo, hi))
         for name in ("start_fraction", "edge_start_probability"):
@@ -336,16 +329,35 @@ def sample_episode_params(rng: np.random.Generator, ranges: RandomizationConfig,
 
 
 def sample_start(rng: np.random.Generator, ranges: RandomizationConfig, half_size_m: float,
-                 edge: bool | None = None
+                 edge: bool | None = None, shape: str = "square"
                  ) -> tuple[tuple[float, float], tuple[float, float], bool]:
     """Draw a start ``(xy_m, velocity_mps, is_edge)`` on the plate (plate frame).
 
     ``edge=None`` draws whether it is an edge start from ``edge_start_probability`` (the draw is
-    made either way, so forcing it keeps the rest of the stream unchanged).
+    made either way, so forcing it keeps the rest of the stream unchanged). On a round plate
+    (``shape="round"``, ``half_size_m`` its radius) the fractions are of the radius: ordinary
+    starts are uniform over the disc of ``start_fraction`` of it, edge starts over the ring
+    ``edge_band_fraction`` of it (the outer quarter by default).
     """
     r = ranges
     coin = bool(rng.random() < r.edge_start_probability)
     edge = coin if edge is None else edge
+    if shape == "round":
+        if edge:
+            lo, hi = r.edge_band_fraction[0] * half_size_m, r.edge_band_fraction[1] * half_size_m
+            speeds = r.edge_start_speed_mps
+        else:
+            lo, hi = 0.0, r.start_fraction * half_size_m
+            speeds = r.start_speed_mps
+        # Uniform over the ring (or disc) lo <= |(x, y)| <= hi, by rejection from its square.
+        while True:
+            x, y = rng.uniform(-hi, hi, size=2)
+            if lo * lo <= x * x + y * y <= hi * hi:
+                break
+        speed = rng.uniform(*speeds)
+        heading = rng.uniform(-math.pi, math.pi)
+        velocity = (float(speed * math.cos(heading)), float(speed * math.sin(heading)))
+        return (float(x), float(y)), velocity, edge
     if edge:
         lo, hi = r.edge_band_fraction[0] * half_size_m, r.edge_band_fraction[1] * half_size_m
         # Uniform over the square ring lo <= max(|x|, |y|) <= hi, by rejection.

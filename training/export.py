@@ -2,7 +2,7 @@
 model.
 
 The graph takes ``obs`` (float32 [batch, 8], the observation of
-:mod:`ballplate.deploy.observation`) and
+:mod:`ballplate.observation`) and
 returns ``action`` (float32 [batch, 2], radians of tilt change per control step). Inside it: the
 fixed observation scaling, the actor MLP, ``tanh(mean) · action_bound`` and a clip to
 ±action_bound. The model's ``metadata_props`` say what the policy was trained for (observation
@@ -28,11 +28,13 @@ from typing import Any
 
 import numpy as np
 import torch
-from ballplate.deploy.atomic import write_bytes_atomic
+from torch import nn
+
+from ballplate.atomic import write_bytes_atomic
+from ballplate.command import run_command
 from ballplate.training.checkpoint import CheckpointError
 from ballplate.training.policy import load_checkpoint_policy
 from ballplate.training.sac import Actor
-from torch import nn
 
 __all__ = ["ACTION_NAMES", "PARITY_TOLERANCE", "export_policy", "main", "policy_metadata"]
 
@@ -97,7 +99,7 @@ def _rolling_factor_of(policy: dict[str, Any]) -> float:
 
 def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
     """The ``metadata_props`` of an exported policy, from a checkpoint's ``policy`` entry."""
-    from ballplate.deploy.observation import CONTRACT_V1, OBS2_UNITS, OBS_CONTRACTS, OBS_UNITS
+    from ballplate.observation import CONTRACT_V1, OBS2_UNITS, OBS_CONTRACTS, OBS_UNITS
 
     contract = policy.get("obs_contract") or CONTRACT_V1
     names = OBS_CONTRACTS.get(contract)
@@ -139,11 +141,35 @@ def policy_metadata(policy: dict[str, Any]) -> dict[str, str]:
         "git_commit": git_commit(),
         "exported_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
+    values.update(rig_metadata(policy["env_preset"]))
     if contract != CONTRACT_V1:
         values["obs_memory"] = policy["obs_memory"]
     if policy.get("residual"):
         values["lqr_residual"] = policy["residual"]
     return {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()}
+
+
+def rig_metadata(preset: str) -> dict[str, Any]:
+    """What an exported policy says about its rig (the one ``preset`` stands for: a preset, a
+    built-in rig's name or a rig file): ``rig_name``, ``rig_hash`` (its content hash: what
+    ``ballplate-eval`` and ``ballplate-deploy`` compare) and what the loop needs, ``servo_count``,
+    ``plate_shape``, ``plate_size_m``, ``rig_tilt_limit_rad`` and ``control_hz``.
+
+    Raises:
+        CheckpointError: the rig cannot be read (a rig file moved or changed into an invalid
+            one since training).
+    """
+    from ballplate.rigs import RigError
+    from ballplate.sim.presets import rig_for_preset
+
+    try:
+        rig = rig_for_preset(preset)
+    except RigError as exc:
+        raise CheckpointError(f"the checkpoint's rig {preset!r} cannot be read: {exc}") from exc
+    return {"rig_name": rig.name, "rig_hash": rig.content_hash(),
+            "servo_count": rig.servo_count, "plate_shape": rig.plate.shape,
+            "plate_size_m": rig.plate.size_m, "rig_tilt_limit_rad": rig.control.tilt_limit_rad,
+            "control_hz": rig.control.rate_hz}
 
 
 def export_policy(checkpoint: str | Path, out: str | Path, verify_samples: int = 4096,
@@ -214,23 +240,46 @@ def export_policy(checkpoint: str | Path, out: str | Path, verify_samples: int =
             "metadata": meta}
 
 
+def _check_checkpoint_rig(checkpoint: str, rig_spec: str) -> None:
+    """Raises CheckpointError when the checkpoint was trained on another rig than ``rig_spec``
+    (or ValueError, a RigError, for a rig that cannot be read)."""
+    from ballplate.rigs import load_rig
+
+    rig = load_rig(rig_spec)
+    made = rig_metadata(load_checkpoint_policy(checkpoint).info["env_preset"])
+    if made["rig_hash"] != rig.content_hash():
+        raise CheckpointError(f"{checkpoint} was trained on rig {made['rig_name']!r} "
+                              f"({made['rig_hash']}), not rig {rig.name!r} "
+                              f"({rig.content_hash()})")
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point ``ballplate-export``."""
+    """Console entry point ``ballplate-export`` (exit codes: 0 done, 1 the export failed its
+    parity check, 2 bad input, 130 interrupted; :mod:`ballplate.command`)."""
+    return run_command("ballplate-export", lambda: _run(argv),
+                       usage_errors=(CheckpointError, OSError), failures=(RuntimeError,))
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ballplate-export",
                                      description="Export a SAC checkpoint's deterministic actor "
                                                  "to a self-describing ONNX model.")
     parser.add_argument("checkpoint", help="a .pth written by ballplate-train "
                                            "(best_model.pth, final_model.pth or checkpoint.pth)")
     parser.add_argument("-o", "--output", required=True, help="ONNX file to write")
-    args = parser.parse_args(argv)
-    try:
-        result = export_policy(args.checkpoint, args.output)
-    except (CheckpointError, ValueError, OSError) as exc:  # the user's file or path: bad input
-        print(f"ballplate-export: error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
-    except RuntimeError as exc:  # parity failure: the export itself failed
-        print(f"ballplate-export: {exc}", file=sys.stderr)
-        return 1
+    parser.add_argument("--rig", default=None, metavar="NAME|FILE",
+                        help="refuse to export unless the checkpoint was trained on this rig "
+                             "(a built-in rig or a rig file)")
+    return parser
+
+
+def _run(argv: list[str] | None) -> int:
+    args = _parser().parse_args(argv)
+    # a CheckpointError, ValueError or OSError is the user's file or path: bad input (exit 2);
+    # a RuntimeError (parity failure) is the export itself failing (exit 1)
+    if args.rig is not None:
+        _check_checkpoint_rig(args.checkpoint, args.rig)
+    result = export_policy(args.checkpoint, args.output)
     meta = result["metadata"]
     print(f"wrote {result['path']} ({result['bytes']} bytes); parity vs torch: max |diff| "
           f"{result['parity_max_abs_diff']:.2e} rad; preset {meta['env_preset']}, randomisation "

@@ -26,8 +26,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from ballplate.deploy.atomic import write_text_atomic
-from ballplate.deploy.observation import (
+
+from ballplate.atomic import write_text_atomic
+from ballplate.cpu import PrecisionChoice, choose_precision, cpu_info, onednn_isa_cap
+from ballplate.cpu import summary as cpu_summary
+from ballplate.observation import (
     CONTRACT_V2,
     OBS2_UNITS,
     OBS_CONTRACTS,
@@ -51,9 +54,6 @@ from ballplate.training.envs import curriculum_at, make_vector_env
 from ballplate.training.logger import MetricsLogger
 from ballplate.training.sac import Actor, Critic, SACHyper, actor_sample, build_state, sac_update
 from ballplate.training.symmetry import mirror_batch
-
-from ballplate.cpu import PrecisionChoice, choose_precision, cpu_info, onednn_isa_cap
-from ballplate.cpu import summary as cpu_summary
 
 __all__ = ["SUCCESS_RADIUS_M", "SUCCESS_WINDOW_S", "Trainer", "episode_success",
            "resolve_device", "resolve_precision"]
@@ -164,7 +164,7 @@ class Trainer:
         self.memories: list[ObservationMemory] | None = None
         base = None
         if cfg.obs_contract == CONTRACT_V2:
-            from ballplate.sim.controllers import LQRConfig
+            from ballplate.controllers import LQRConfig
 
             if cfg.lqr_residual or cfg.lqr_blend:
                 from ballplate.training.residual import LQRBase, lqr_spec
@@ -410,7 +410,7 @@ class Trainer:
         """Append one row to metrics.csv (and TensorBoard), refresh the curves at evaluations.
 
         Raises:
-            ballplate.deploy.atomic.OutputPathError: metrics.csv must not be written (a
+            ballplate.atomic.OutputPathError: metrics.csv must not be written (a
                 symlink, another user's file).
         """
         losses = (self.loss_sum / max(self.loss_count, 1)).tolist()

@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from ballplate.calibration.errors import CalibrationError, CalibrationFileError
 from ballplate.calibration.file import (
     SCHEMA_VERSION,
@@ -18,8 +21,6 @@ from ballplate.calibration.file import (
     update_calibration_file,
 )
 from ballplate.calibration.servo import ServoCalibration
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 
 @pytest.fixture
@@ -134,6 +135,7 @@ def test_write_is_atomic(saved: Path, monkeypatch: pytest.MonkeyPatch) -> None:
 @given(data=st.data())
 def test_corrupted_files_never_crash_or_load_wrong(tmp_path: Path, data) -> None:
     path = tmp_path / "fuzz.json"
+    path.unlink(missing_ok=True)  # the previous example's damaged file: not replaced by a save
     save_calibration(default_calibration(), path)
     raw = bytearray(path.read_bytes())
     for _ in range(data.draw(st.integers(1, 8))):

@@ -6,6 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from ballplate.calibration.errors import CalibrationError, CalibrationQualityError
 from ballplate.calibration.file import default_calibration
 from ballplate.calibration.plate import (
@@ -18,10 +21,8 @@ from ballplate.calibration.plate import (
     plate_rotation,
     plate_to_pixel,
 )
-from ballplate.deploy.observation import plate_rotation as observation_rotation
-from ballplate.deploy.render import FrameRenderer, RenderConfig, Scene
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from ballplate.observation import plate_rotation as observation_rotation
+from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene
 
 CAL = default_calibration()
 tilts = st.floats(-0.3, 0.3)
@@ -29,9 +30,20 @@ coords = st.floats(-0.15, 0.15)
 
 
 def test_rotation_is_the_observation_contracts() -> None:
-    for tx, ty in ((0.1, -0.2), (-0.3, 0.25), (0.0, 0.4)):
-        np.testing.assert_allclose(plate_rotation(tx, ty), observation_rotation(tx, ty),
-                                   atol=1e-15)
+    """One ``plate_rotation`` (the ground floor's), bit for bit the three copies it replaced."""
+    from ballplate.sim import physics
+
+    assert plate_rotation is observation_rotation
+    assert physics.plate_rotation is observation_rotation
+    for tx, ty in ((0.1, -0.2), (-0.3, 0.25), (0.0, 0.4), (0.7853981633974483, -1e-9)):
+        cx, sx, cy, sy = math.cos(tx), math.sin(tx), math.cos(ty), math.sin(ty)
+        written_out = np.array([[cy, 0.0, sy], [sx * sy, cx, -sx * cy],
+                                [-cx * sy, sx, cx * cy]])
+        assert np.array_equal(plate_rotation(tx, ty), written_out)
+        # Rx(θx) @ Ry(θy), the convention of every frame in the tree.
+        rx = np.array([[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]])
+        ry = np.array([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]])
+        np.testing.assert_allclose(plate_rotation(tx, ty), rx @ ry, atol=1e-15)
 
 
 @settings(max_examples=200, deadline=None)

@@ -8,11 +8,11 @@ import json
 import logging
 
 import pytest
+
+from ballplate.cpu import choose_precision, cpu_info, describe, native_bf16, parse_cpuinfo
 from ballplate.training.cli import main
 from ballplate.training.config import SACConfig
 from ballplate.training.trainer import Trainer, resolve_precision
-
-from ballplate.cpu import choose_precision, cpu_info, describe, native_bf16, parse_cpuinfo
 from tests.training.conftest import tiny_config
 
 # The start of /proc/cpuinfo on the project's 2-core AMD EPYC (Zen 3, AVX2, no AVX-512).
