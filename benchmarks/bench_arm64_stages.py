@@ -159,6 +159,9 @@ def main() -> int:
     if not args.compare:
         print(json.dumps(measure(args.repeats, args.warmup)))
         return 0
+    from ballplate.cpu import describe
+
+    print(describe())  # the host CPU these figures come from (stdout stays JSON without --compare)
     result = compare(args.repeats, args.warmup, args.skip_install)
     load = ", ".join(f"{v:.1f}" for v in result["load_1min"])
     print(f"host CPU: {result['cpu']}; {result['qemu']}; {args.repeats} calls per stage; "

@@ -27,6 +27,7 @@ import subprocess
 import sys
 import time
 
+from ballplate.cpu import describe
 from ballplate.firmware_protocol import codec
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.simulated.avr import (
@@ -188,6 +189,7 @@ def main() -> int:
     if reason:
         print(f"bench_avr_firmware: {reason}", file=sys.stderr)
         return 2
+    print(describe())  # the CPU these figures come from
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} "
           f"(1/5/15 min), {os.cpu_count()} cores")
     b = Bench()

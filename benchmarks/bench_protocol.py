@@ -29,6 +29,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from ballplate.cpu import describe  # noqa: E402
 from ballplate.firmware_protocol import codec  # noqa: E402
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink  # noqa: E402
 from ballplate.simulated.device_sim import start_device_sim  # noqa: E402
@@ -181,6 +182,7 @@ def _use(frame_bytes: int, rate_hz: float = 100.0, baud: float = 115200.0) -> fl
 
 
 def main() -> int:
+    print(describe())  # the CPU these figures come from
     print("== codec ==")
     for line in bench_codec():
         print(line)

@@ -35,6 +35,7 @@ from ballplate.calibration.color import calibrate_color  # noqa: E402
 from ballplate.calibration.file import default_calibration  # noqa: E402
 from ballplate.calibration.plate import plate_rotation  # noqa: E402
 from ballplate.calibration.tracker import BallLocator, RadiusModel, detect_ball  # noqa: E402
+from ballplate.cpu import describe  # noqa: E402
 from ballplate.simulated.render import FrameRenderer, RenderConfig, Scene  # noqa: E402
 
 ROBUST = RenderConfig(noise_std=4.0, gain_range=(0.6, 1.3), gradient_levels=35.0,
@@ -193,6 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realistic-only", action="store_true",
                    help="only the realistic-frame comparison (issue 14)")
     args = p.parse_args(argv)
+    print(describe())  # the CPU these figures come from
     cv2.setNumThreads(args.threads)
     print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} "
           f"{os.getloadavg()[2]:.2f}")

@@ -11,6 +11,7 @@ import contextlib
 import sys
 import time
 
+from ballplate.cpu import describe
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink
 from ballplate.firmware_protocol.errors import ProtocolError
 from ballplate.simulated.device_sim import FaultConfig, start_device_sim
@@ -18,6 +19,7 @@ from ballplate.simulated.device_sim import FaultConfig, start_device_sim
 
 def main(tries: int = 15, flip_rate: float = 0.05) -> None:
     """Print how many of ``tries`` connect+arm attempts succeeded and how long they took."""
+    print(describe())  # the CPU these figures come from
     ok, times = 0, []
     faults = FaultConfig(flip_rate=flip_rate, seed=11)
     with start_device_sim(115200, physics=False, faults=faults) as dev:

@@ -6,6 +6,7 @@ written, the device process's memory before and after, whether it still answers 
 
 from __future__ import annotations
 
+from ballplate.cpu import describe
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink
 from ballplate.firmware_protocol.errors import ProtocolError
 from ballplate.simulated.device_sim import start_device_sim
@@ -22,6 +23,7 @@ def rss_mib(pid: int) -> float:
 
 def main(seconds: float = 3.0) -> None:
     """Flood the device, then print the figures."""
+    print(describe())  # the CPU these figures come from
     with start_device_sim(115200, physics=False) as dev:
         before = rss_mib(dev.process.pid)
         written = flood_pty(dev.device_path, seconds)

@@ -154,6 +154,13 @@ def train_seeds_main(cfg: SACConfig, run_dir: Path) -> int:
         if (child_dir / "checkpoint.pth").exists():
             raise UsageError(f"{child_dir} already holds a run; choose another --run-name")
     prepare_output_dir(run_dir, "the run folder")  # not a file, ours, no other user's symlink
+    # Each seed logs its precision into its own train.log; the command says it once here.
+    from ballplate.training.trainer import resolve_device, resolve_precision
+
+    choice = resolve_precision(cfg.precision, resolve_device(cfg.device))
+    print(f"precision: {choice.reason}")
+    if choice.warning:
+        print(f"warning: {choice.warning}", file=sys.stderr)
     start = time.perf_counter()
     ctx = mp.get_context("spawn")
     jobs = []
