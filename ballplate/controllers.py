@@ -31,7 +31,8 @@ from ballplate.observation import (
 from ballplate.observation import plate_state as _plate_state
 from ballplate.validation import require_positive
 
-__all__ = ["CONTROLLERS", "SMALL_ANGLE_TILT_RAD", "ControlContract", "Controller", "LQRConfig",
+__all__ = ["CLASSICAL_RATE_LIMIT_RADPS", "CONTROLLERS", "LQR_ACTION_STD_RADPS",
+           "SMALL_ANGLE_TILT_RAD", "ControlContract", "Controller", "LQRConfig",
            "LQRController", "MoabPIDConfig", "MoabPIDController", "PIDConfig", "PIDController",
            "RigMismatchError", "check_controller_rig", "contract_for_rig", "lqr_gain",
            "lqr_model", "make_controller", "plate_state", "riccati_iteration"]
@@ -339,6 +340,16 @@ class LQRController(Controller):
         return np.array(out, dtype=np.float32)
 
 
+CLASSICAL_RATE_LIMIT_RADPS = 2.0
+"""The baselines' own top tilt speed (rad/s): 0.04 rad a step at the ``rig`` rig's 50 Hz, where
+it was tuned (faster plate moves fling a ball near the edge); on another rig's rate it is the
+same speed, never more than the plate's own."""
+
+LQR_ACTION_STD_RADPS = 0.35
+"""The LQR's acceptable tilt speed (rad/s): 0.007 rad a step at 50 Hz, where it was tuned. The
+Riccati cost is summed per step, so the per-step weight that keeps the same trade-off at
+another rate is this times the control period."""
+
 SMALL_ANGLE_TILT_RAD = 0.25
 """Beyond about this tilt the small-angle plant model fails and a fast ball hops: the baselines
 keep to it even where a rig allows more (the seed preset's ±45°)."""
@@ -360,6 +371,9 @@ class ControlContract:
     :data:`SMALL_ANGLE_TILT_RAD` too)."""
     action_bound_rad: float = 0.1
     """Largest tilt change per step (radians)."""
+    rate_limit_radps: float = CLASSICAL_RATE_LIMIT_RADPS
+    """The classical controllers' top tilt speed (rad/s; per step it is this over
+    ``control_hz``): :data:`CLASSICAL_RATE_LIMIT_RADPS`, or the rig's plate speed if slower."""
     rolling_factor: float = ROLLING_FACTOR_HOLLOW
     """k in ẍ = k g θ of the rig's ball (3/5 hollow, 5/7 solid)."""
     start_hold_s: float = 0.0
@@ -380,15 +394,18 @@ class ControlContract:
         require_positive("ControlContract", control_hz=self.control_hz,
                          tilt_limit_rad=self.tilt_limit_rad,
                          action_bound_rad=self.action_bound_rad,
+                         rate_limit_radps=self.rate_limit_radps,
                          rolling_factor=self.rolling_factor,
                          velocity_limit_mps=self.velocity_limit_mps)
 
 
 def contract_for_rig(rig: object) -> ControlContract:
     """The contract of a :class:`ballplate.rigs.Rig` without the simulator (deploy on a small
-    board): its control rate, tilt limit, ball and camera latency, and its name and hash. The
-    simulator's :func:`ballplate.sim.presets.controller_contract` gives the same rate, limits
-    and ball, and adds the start hold and the action bound of the rig's plate speed.
+    board): its control rate, tilt limit, ball and camera latency, the baselines' top tilt
+    speed (:data:`CLASSICAL_RATE_LIMIT_RADPS`, at most the plate's speed; per second, so a 30 Hz
+    rig gets the speed a 50 Hz one has), and its name and hash. The simulator's
+    :func:`ballplate.sim.presets.controller_contract` gives the same rate, limits and ball, and
+    adds the start hold.
     """
     from ballplate.rigs import Rig, check_rig
 
@@ -402,6 +419,7 @@ def contract_for_rig(rig: object) -> ControlContract:
     return ControlContract(control_hz=rig.control.rate_hz,
                            tilt_limit_rad=rig.control.tilt_limit_rad,
                            action_bound_rad=max(0.1, speed / rig.control.rate_hz),
+                           rate_limit_radps=min(CLASSICAL_RATE_LIMIT_RADPS, speed),
                            rolling_factor=1.0 / (1.0 + shell),
                            assumed_latency_s=rig.sensor.latency_s, rig_name=rig.name,
                            rig_hash=rig.content_hash())
@@ -424,6 +442,11 @@ def check_controller_rig(controller: object, rig_name: str, rig_hash: str) -> No
                                f"{rig_name!r} ({rig_hash}): make it with --rig {rig_name}")
 
 
+def _per_step(per_second: float, control_hz: float) -> float:
+    """A per-second figure as a per-step one (to 12 digits: 0.35 / 50 is 0.007, not 0.00699…)."""
+    return round(per_second / control_hz, 12)
+
+
 def make_controller(name: str, contract: ControlContract | None = None,
                     **overrides: object) -> Controller:
     """``"pid"``, ``"lqr"`` or ``"moab-pid"`` for a contract's rate, limits and ball (default:
@@ -435,8 +458,13 @@ def make_controller(name: str, contract: ControlContract | None = None,
         ValueError: an unknown name, or a value the controller's config refuses.
     """
     c = ControlContract() if contract is None else contract
+    # Limits and weights per second, turned into the per-step values at the contract's rate
+    # (at the rig rig's 50 Hz: 0.04 rad and 0.007 rad, the values the defaults were tuned at).
+    # The tilt stays within the small-angle cap: on the Moab (±22°, its arms reach 17.4° in
+    # every direction) 0.25 rad is inside the reach, so every command is a pose the plate takes.
     common: dict[str, object] = {"control_hz": c.control_hz,
                                  "action_bound_rad": c.action_bound_rad,
+                                 "rate_limit_rad": _per_step(c.rate_limit_radps, c.control_hz),
                                  "tilt_limit_rad": min(c.tilt_limit_rad, SMALL_ANGLE_TILT_RAD),
                                  "start_hold_s": c.start_hold_s}
     controller: Controller
@@ -444,6 +472,7 @@ def make_controller(name: str, contract: ControlContract | None = None,
         controller = PIDController(PIDConfig(**{**common, **overrides}))
     elif name == "lqr":
         common["rolling_factor"] = c.rolling_factor
+        common["action_std_rad"] = _per_step(LQR_ACTION_STD_RADPS, c.control_hz)
         controller = LQRController(LQRConfig(**{**common, **overrides}))
     elif name == "moab-pid":
         controller = MoabPIDController(MoabPIDConfig(**{
@@ -478,8 +507,19 @@ class MoabPIDConfig:
     controller commands absolute angles, so a larger jump is made over several steps."""
     tilt_limit_rad: float = math.radians(22.0)
     """The rig's tilt limit (the angle is also clipped to it)."""
+    velocity: str = "estimate"
+    """Where the ball velocity comes from: ``"estimate"``, the observation's (the estimator's
+    velocity, what the device's difference of raw camera centroids measures), or
+    ``"difference"``, moabian's ``(x - x_prev) · control_hz`` of the observation's position.
+    The toolkit's position is the latency-compensated estimate, not a raw centroid: its
+    difference jumps by 5-10 mm a step (measured on ``moab-task``), which Kd · control_hz =
+    1350°/m turns into ±7° of command every step; the device differentiates centroids whose
+    noise is a fraction of a millimetre (see docs/sim.md, "Moab's PID")."""
 
     def __post_init__(self) -> None:
+        if self.velocity not in ("estimate", "difference"):
+            raise ValueError(f"MoabPIDConfig.velocity must be 'estimate' or 'difference', "
+                             f"got {self.velocity!r}")
         require_positive("MoabPIDConfig", kp_deg_per_m=self.kp_deg_per_m,
                          kd_deg_per_mps=self.kd_deg_per_mps, max_angle_deg=self.max_angle_deg,
                          control_hz=self.control_hz, action_bound_rad=self.action_bound_rad,
@@ -493,9 +533,11 @@ class MoabPIDController(Controller):
     """Project Moab's stock PID on the toolkit's observation (written anew from its formula).
 
     Per step, with ``(x, y)`` the ball position in the plate frame (metres): the velocity is the
-    finite difference ``(x - x_prev) · control_hz`` (``x_prev`` is 0 after a reset, as
-    moabian's ``derivative`` starts), the integral the running sum of positions including this
-    one (``sum_x += x``), and ``pitch = clip(Kp x + Ki sum_x + Kd vel_x, ±max_angle)``,
+    observation's estimate (``velocity = "estimate"``, the default) or the finite difference
+    ``(x - x_prev) · control_hz`` (``"difference"``; ``x_prev`` is the first position seen,
+    so the first step has no difference kick), the integral the running sum of positions
+    including this one (``sum_x += x``), and
+    ``pitch = clip(Kp x + Ki sum_x + Kd vel_x, ±max_angle)``,
     ``roll = clip(Kp y + Ki sum_y + Kd vel_y, ±max_angle)`` in degrees. In moabian a positive
     pitch raises the plate's +x side and a positive roll its +y side, which is the toolkit's
     ``θy = -pitch``, ``θx = roll`` (:func:`ballplate.rigs.moabian_to_tilt`). The action is the
@@ -507,16 +549,22 @@ class MoabPIDController(Controller):
         self.reset()
 
     def reset(self) -> None:
-        """moabian's ``MoabEnv.reset``: a new derivative (previous position 0) and sums of 0."""
-        self._prev = [0.0, 0.0]
+        """moabian's ``MoabEnv.reset``: a new derivative and sums of 0. moabian's derivative
+        starts from a previous position of 0, so the device's first frame with a ball at x
+        differentiates to x · 30 m/s (a 22° kick); its start is a ball placed on a level plate
+        that it has seen for a while, so the difference here starts from the first position."""
+        self._prev: list[float] | None = None
         self._sum = [0.0, 0.0]
 
-    def angles_deg(self, x: float, y: float) -> tuple[float, float]:
-        """moabian's ``(pitch, roll)`` in degrees for this step's position (updates the
-        finite difference and the sums)."""
+    def angles_deg(self, x: float, y: float, vel: tuple[float, float] | None = None
+                   ) -> tuple[float, float]:
+        """moabian's ``(pitch, roll)`` in degrees for this step's position and velocity
+        (``vel``: None for the finite difference; updates the difference and the sums)."""
         c = self.config
-        vel_x = (x - self._prev[0]) * c.control_hz
-        vel_y = (y - self._prev[1]) * c.control_hz
+        prev = self._prev if self._prev is not None else [x, y]
+        if vel is None:
+            vel = ((x - prev[0]) * c.control_hz, (y - prev[1]) * c.control_hz)
+        vel_x, vel_y = vel
         self._prev = [x, y]
         self._sum[0] += x
         self._sum[1] += y
@@ -528,8 +576,8 @@ class MoabPIDController(Controller):
     def act(self, obs: np.ndarray) -> np.ndarray:
         """One step: action ``[Δθx, Δθy]``."""
         c = self.config
-        x, y, _, _, theta_x, theta_y = plate_state(obs)
-        pitch, roll = self.angles_deg(x, y)
+        x, y, vx, vy, theta_x, theta_y = plate_state(obs)
+        pitch, roll = self.angles_deg(x, y, (vx, vy) if c.velocity == "estimate" else None)
         limit = c.tilt_limit_rad
         goal_x = min(max(math.radians(roll), -limit), limit)
         goal_y = min(max(-math.radians(pitch), -limit), limit)

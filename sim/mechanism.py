@@ -42,6 +42,8 @@ from ballplate.rigs import (
 __all__ = ["FastThreeServo", "ServoDrive", "ServoState"]
 
 _TWO_PI_3 = 2.0 * math.pi / 3.0
+_BIND_BISECTIONS = 8
+"""Bisections of a step that leaves the reach (the servos stop within 1/256 of it)."""
 
 
 class FastThreeServo:
@@ -355,14 +357,58 @@ class ServoDrive:
             try:
                 self._pose = self._solve(1e-11 if settled else 1e-6, was_moving and not settled)
             except OutOfReachError:
-                # Commands clipped one by one (the Moab's) can ask for angles no pose has:
-                # the rods bind and the servos stall where they were.
-                self._position = before
-                self.kin.set_start(self._last_pose_abs())
-                self._moving = False
+                # Commands clipped one by one (the Moab's) can ask for angles no pose has. The
+                # servos still push towards them: each turns as far as the rods let it, and the
+                # plate goes where they stop (at the edge of the reach), not where it was.
+                self._pose = self._bind(before, list(pos))
                 return self._pose
             self._moving = not settled
         return self._pose
+
+    def _bind(self, before: list[float], goal: list[float]) -> tuple[float, float, float]:
+        """The servos moved from ``before`` (a reachable set of angles) towards ``goal`` (out
+        of reach) as far as the mechanism allows: first all together (the largest reachable
+        fraction of the step, by bisection), then each servo on its own towards its share, so
+        the plate slides along the edge of its reach towards the command. Returns the pose."""
+        kin = self.kin
+        start = self._last_pose_abs()
+
+        def reachable(angles: list[float]) -> tuple[float, float, float] | None:
+            kin.set_start(start)
+            try:
+                return kin.pose(angles, 1e-9)
+            except OutOfReachError:
+                return None
+
+        best, best_pose = list(before), start
+        lo, hi = 0.0, 1.0
+        for _ in range(_BIND_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            trial = [b + mid * (g - b) for b, g in zip(before, goal, strict=True)]
+            found = reachable(trial)
+            if found is None:
+                hi = mid
+            else:
+                lo, best, best_pose = mid, trial, found
+        for i in range(3):
+            if goal[i] == best[i]:
+                continue
+            lo, hi = 0.0, 1.0
+            base = best[i]
+            for _ in range(_BIND_BISECTIONS // 2):
+                mid = 0.5 * (lo + hi)
+                trial = list(best)
+                trial[i] = base + mid * (goal[i] - base)
+                found = reachable(trial)
+                if found is None:
+                    hi = mid
+                else:
+                    lo, best, best_pose = mid, trial, found
+        self._position = best
+        kin.set_start(best_pose)
+        self._moving = False
+        tx, ty, h = best_pose
+        return tx, ty, h - kin.nominal_height_m
 
     def _last_pose_abs(self) -> tuple[float, float, float]:
         tx, ty, lift = self._pose

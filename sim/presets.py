@@ -26,7 +26,12 @@ from collections.abc import Callable
 from dataclasses import fields, replace
 from typing import Any
 
-from ballplate.controllers import ControlContract, Controller, make_controller
+from ballplate.controllers import (
+    CLASSICAL_RATE_LIMIT_RADPS,
+    ControlContract,
+    Controller,
+    make_controller,
+)
 from ballplate.estimator import EstimatorConfig
 from ballplate.observation import GRAVITY_MPS2
 from ballplate.rigs import (
@@ -246,8 +251,10 @@ def controller_contract(preset: str = "rig", rig: Rig | str | None = None,
         e = max(ranges.restitution)
         fall = math.sqrt(2 * drop / GRAVITY_MPS2)
         hold = fall * (1 + e) / (1 - e)
+    speed = env.action_bound_rad * env.control_hz  # the plate's speed (at least 0.1 a step)
     return ControlContract(control_hz=env.control_hz, tilt_limit_rad=env.tilt_limit_rad,
                            action_bound_rad=env.action_bound_rad,
+                           rate_limit_radps=min(CLASSICAL_RATE_LIMIT_RADPS, speed),
                            rolling_factor=env.physics.rolling_factor, start_hold_s=hold,
                            velocity_limit_mps=env.velocity_limit_mps,
                            assumed_latency_s=env.assumed_latency_s, estimator=env.estimator,
