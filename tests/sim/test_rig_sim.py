@@ -173,23 +173,29 @@ def test_the_braking_oracle_runs_on_a_round_three_servo_plate() -> None:
 
 
 def test_moab_pid_is_moabians_formula_step_by_step() -> None:
-    c = MoabPIDController(MoabPIDConfig(control_hz=30.0, action_bound_rad=1.0))
-    # By hand, moabian's pid_controller on sw/env.py's state: the derivative starts from 0 and
-    # the sums include this step's position.
+    c = MoabPIDController(MoabPIDConfig(control_hz=30.0, action_bound_rad=1.0,
+                                        velocity="difference"))
+    # By hand, moabian's pid_controller on sw/env.py's state, the sums including this step's
+    # position; the difference starts from the first position seen (no first-frame kick).
     pitch, roll = c.angles_deg(0.01, -0.02)
-    # 75·0.01 + 0.5·0.01 + 45·(0.01 − 0)·30 = 0.75 + 0.005 + 13.5; roll −28.51, clipped to −22.
-    assert pitch == pytest.approx(14.255) and roll == pytest.approx(-22.0)
+    assert pitch == pytest.approx(75 * 0.01 + 0.5 * 0.01)
+    assert roll == pytest.approx(75 * -0.02 + 0.5 * -0.02)
     pitch, roll = c.angles_deg(0.012, -0.019)
     assert pitch == pytest.approx(75 * 0.012 + 0.5 * 0.022 + 45 * (0.002 * 30))
     assert roll == pytest.approx(75 * -0.019 + 0.5 * -0.039 + 45 * (0.001 * 30))
-    # As an action: θx = roll, θy = -pitch, from the level plate.
-    c.reset()
+    pitch, _ = c.angles_deg(0.5, 0.0)
+    assert pitch == 22.0  # clipped to max_angle
+    # As an action, with the observation's velocity (the default): θx = roll, θy = -pitch,
+    # from the level plate.
+    c = MoabPIDController(MoabPIDConfig(control_hz=30.0, action_bound_rad=1.0))
     obs = np.zeros(OBS_DIM, dtype=np.float32)
-    obs[0], obs[1] = 0.004, 0.002
+    obs[0], obs[1], obs[3], obs[4] = 0.004, 0.002, 0.05, -0.03
     action = c.act(obs)
-    pitch = 75 * 0.004 + 0.5 * 0.004 + 45 * 0.004 * 30
-    roll = 75 * 0.002 + 0.5 * 0.002 + 45 * 0.002 * 30
+    pitch = 75 * 0.004 + 0.5 * 0.004 + 45 * 0.05
+    roll = 75 * 0.002 + 0.5 * 0.002 + 45 * -0.03
     assert action == pytest.approx([math.radians(roll), -math.radians(pitch)], abs=1e-6)
+    with pytest.raises(ValueError, match="velocity must be 'estimate' or 'difference'"):
+        MoabPIDConfig(velocity="kalman")
 
 
 def test_a_controller_made_for_another_rig_is_refused() -> None:
