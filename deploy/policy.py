@@ -63,9 +63,19 @@ class PolicyMismatchError(PolicyError):
     """The model loads but does not fit: signature, metadata or observation shape."""
 
 
-def default_policy_path() -> Path:
-    """The shipped default policy, ``deploy/policies/default.onnx``."""
-    return Path(__file__).resolve().parent / "policies" / "default.onnx"
+def default_policy_path(rig: str = "rig") -> Path:
+    """The policy shipped for a rig: ``deploy/policies/NAME.onnx``; ``default.onnx`` for the
+    ``rig`` rig (``default`` is its alias, the shipped policy's old name). The file need not
+    exist (no policy is shipped for that rig yet); callers say so.
+
+    Raises:
+        ValueError: ``rig`` is not a plain name (a path, a rig file), which has no shipped policy.
+    """
+    name = "default" if rig in ("rig", "default") else rig
+    if not name or Path(name).name != name or name.startswith(".") or name.endswith(".toml"):
+        raise ValueError(f"no shipped policy for {rig!r}: a shipped policy is named after a "
+                         f"built-in rig (deploy/policies/NAME.onnx)")
+    return Path(__file__).resolve().parent / "policies" / f"{name}.onnx"
 
 
 def _same(expected: Any, found: str) -> bool:

@@ -9,10 +9,12 @@ docstring); a flag overrides the config file, the file the defaults. Each run ge
 ``runs/<name>/`` with ``config.json`` (the resolved config), ``env_config.json``,
 ``metrics.csv`` (and TensorBoard events when ``tensorboard`` is installed), ``curves.png``,
 ``checkpoint.pth`` (everything needed to continue), ``best_model.pth`` (the actor that did best
-on the held-out evaluation) and ``final_model.pth``. Ctrl-C (or SIGTERM) writes a checkpoint
-before it stops; ``max_wall_s`` ends a run on a time budget. With ``seeds`` one run per seed
+on the held-out evaluation), ``final_model.pth`` and ``policy.onnx`` (``best_model.pth``
+exported: the deployable artefact, blend included, :func:`export_run`). Ctrl-C (or SIGTERM)
+writes a checkpoint before it stops; ``max_wall_s`` ends a run on a training wall-time budget
+(then it evaluates and exports as at its end). With ``seeds`` one run per seed
 trains in its own process (the config travels to it as a dict) and the best seed's actor
-becomes ``<run_name>/best_model.pth``.
+becomes ``<run_name>/best_model.pth`` and ``<run_name>/policy.onnx``.
 
 Exit codes: 0 done, 1 a seed failed, 2 bad input, 130 interrupted (:mod:`ballplate.command`).
 """
@@ -34,7 +36,7 @@ from ballplate.command import UsageError, run_command
 from ballplate.options import add_options, given_values
 from ballplate.training.config import SACConfig, load_config_file
 
-__all__ = ["add_config_flags", "config_from_args", "main", "train_seeds_main"]
+__all__ = ["add_config_flags", "config_from_args", "export_run", "main", "train_seeds_main"]
 
 
 # ----------------------------------------------------------------------------- the flags
@@ -109,7 +111,8 @@ def _run(argv: list[str] | None) -> int:
             raise UsageError(f"{run_dir} already holds a run; continue it with --resume "
                              f"{run_dir} or choose another --run-name")
     if cfg.seeds and not args.resume:
-        return train_seeds_main(cfg, run_dir)
+        code = train_seeds_main(cfg, run_dir)
+        return export_run(run_dir) if code == 0 else code
     # torch, PyBullet and Gymnasium load here, not for --help or a bad flag.
     from ballplate.training.trainer import Trainer
 
@@ -118,7 +121,31 @@ def _run(argv: list[str] | None) -> int:
     if args.resume:
         trainer.load_checkpoint(run_dir / "checkpoint.pth")
         print(f"resuming {run_dir} at step {trainer.env_step}", file=sys.stderr)
-    return trainer.run()
+    code = trainer.run()
+    return export_run(run_dir) if code == 0 else code
+
+
+def export_run(run_dir: Path) -> int:
+    """The run's deployable artefact: ``run_dir/best_model.pth`` exported to
+    ``run_dir/policy.onnx`` (the policy as it is deployed, the LQR blend included where the
+    config has one; its metadata carries the rig, seed, training wall time, CPU and precision).
+    Returns 0.
+
+    Raises:
+        ballplate.training.checkpoint.CheckpointError: the checkpoint cannot be exported.
+        RuntimeError: the ONNX model failed the checker or the parity check (nothing written).
+    """
+    from ballplate.training.export import export_policy
+
+    out = run_dir / "policy.onnx"
+    meta = export_policy(run_dir / "best_model.pth", out)["metadata"]
+    blend = json.loads(meta.get("lqr_residual", "null"))
+    form = (f"LQR {blend['mode']}, gate {blend['gate_radius_m']} m / "
+            f"{blend['gate_speed_mps']} m/s" if blend else "the learned policy alone")
+    print(f"policy: {out} (rig {meta['rig_name']}, seed {meta['train_seed']}, "
+          f"{meta['train_env_steps']} env steps, train_wall_s {meta['train_wall_s']}, "
+          f"{meta['train_precision']} on {meta['train_cpu']}; {form})")
+    return 0
 
 
 # ----------------------------------------------------------------------------- several seeds

@@ -63,7 +63,9 @@ class SACConfig:
     total_env_steps: int = 200_000
     """Environment steps (summed over all environments) to train for."""
     max_wall_s: float = 0.0
-    """Stop (and finish the run normally) after this much training wall time; 0: no limit."""
+    """Training wall-time budget (s): the run stops before an iteration or a held-out evaluation
+    would pass it, then evaluates, saves and (``ballplate-train``) exports as at its end, so the
+    recorded ``train_wall_s`` never exceeds it; 0: no limit."""
 
     # --- networks ---
     hidden_sizes: tuple[int, ...] = (256, 256)

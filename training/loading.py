@@ -15,8 +15,9 @@ __all__ = ["load_controller"]
 
 
 def load_controller(spec: str, preset: str = "rig", check_preset: bool = False) -> Any:
-    """``"default"`` (the shipped policy), ``"pid"``, ``"lqr"``, an ``.onnx`` policy or a
-    ``.pth``/``.pt`` training checkpoint.
+    """``"default"`` (the policy shipped for the preset's rig: ``deploy/policies/<rig>.onnx``
+    where it exists, else ``default.onnx``, the ``rig`` rig's), ``"pid"``, ``"lqr"``, an
+    ``.onnx`` policy or a ``.pth``/``.pt`` training checkpoint.
 
     An ONNX policy goes through deploy's loader (its metadata checks); with ``check_preset`` its
     ``env_preset`` must be ``preset`` and its rig (metadata ``rig_hash``; none: the ``rig``
@@ -36,9 +37,15 @@ def load_controller(spec: str, preset: str = "rig", check_preset: bool = False) 
     if spec in CONTROLLERS:
         return preset_controller(spec, preset=preset)
     if spec == "default":
+        # The policy shipped for this rig, deploy/policies/<rig>.onnx, where one is shipped;
+        # default.onnx (the `rig` rig's) otherwise, which the rig check then refuses with its
+        # one line on another rig.
         from ballplate.deploy.policy import default_policy_path
+        from ballplate.rigs import BUILTIN_RIGS
 
-        spec = str(default_policy_path())
+        shipped = default_policy_path(rig.name) if rig.name in BUILTIN_RIGS else None
+        spec = str(shipped if shipped is not None and shipped.is_file()
+                   else default_policy_path())
     path = Path(spec)
     suffix = path.suffix.lower()
     if suffix not in (".onnx", ".pth", ".pt"):

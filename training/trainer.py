@@ -128,6 +128,8 @@ class Trainer:
         self.episodes = 0
         self.best_eval = -math.inf
         self.wall_s = 0.0
+        self.last_eval_s = 0.0
+        """Wall time of the last held-out evaluation (the wall budget keeps room for one)."""
         self.recent: deque[tuple[float, int, bool, bool]] = deque(maxlen=50)
         """(return, length, success, dropped) of the last 50 training episodes."""
 
@@ -301,7 +303,9 @@ class Trainer:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> int:
-        """Train until ``total_env_steps`` (or ``max_wall_s``) and write the run's files.
+        """Train until ``total_env_steps`` or the wall budget ``max_wall_s`` (whichever comes
+        first; the budget is kept: the run stops before an iteration or an evaluation would
+        pass it), evaluate and write the run's files.
 
         Returns:
             The process exit status: 0, or 130 when Ctrl-C or SIGTERM stopped the run (after
@@ -326,6 +330,7 @@ class Trainer:
         owed = 0.0  # gradient updates due and not yet done
         start, wall0 = time.perf_counter(), self.wall_s
         last_t, last_step, last_updates = start, self.env_step, self.updates
+        iteration_t = start
         with sigterm_as_ctrl_c():
             try:
                 if cfg.lqr_residual and self.env_step == 0 and cfg.eval_interval_steps:
@@ -341,10 +346,19 @@ class Trainer:
                         while owed >= 1.0:
                             self.train_step()
                             owed -= 1.0
-                    self.wall_s = wall0 + time.perf_counter() - start
-                    done = self.env_step >= cfg.total_env_steps or (
-                        cfg.max_wall_s > 0 and self.wall_s >= cfg.max_wall_s)
-                    if evals.due(self.env_step) or (done and cfg.eval_interval_steps):
+                    now = time.perf_counter()
+                    self.wall_s = wall0 + now - start
+                    # The wall budget: stop when the next iteration (as long as the last one)
+                    # would pass it, or when an evaluation due now (as long as the last one)
+                    # would: that evaluation is then the final one, so the recorded training
+                    # wall time never exceeds max_wall_s.
+                    iteration_s, iteration_t = now - iteration_t, now
+                    budget = cfg.max_wall_s if cfg.max_wall_s > 0 else math.inf
+                    eval_due = evals.due(self.env_step)
+                    done = (self.env_step >= cfg.total_env_steps
+                            or self.wall_s + iteration_s >= budget
+                            or (eval_due and self.wall_s + self.last_eval_s >= budget))
+                    if eval_due or (done and cfg.eval_interval_steps):
                         self.evaluate()
                     if logs.due(self.env_step) or done:
                         now = time.perf_counter()
@@ -388,6 +402,7 @@ class Trainer:
         from ballplate.training.policy import TorchPolicy
 
         cfg = self.cfg
+        started = time.perf_counter()
         results = [evaluate(TorchPolicy(self._cpu_actor(), self.policy_description()),
                             name.strip(), episodes=cfg.eval_episodes,
                             seed=cfg.eval_seed, preset=cfg.env_preset, progress=False,
@@ -397,6 +412,7 @@ class Trainer:
         self.eval_row = {"eval_success_rate": float(np.mean([r.success_rate for r in results])),
                          "eval_return_mean": float(np.mean([r.return_mean for r in results])),
                          "eval_settle_s": float(np.median(settles)) if settles else math.nan}
+        self.last_eval_s = time.perf_counter() - started
         # Success first; among equal success rates the higher mean return wins.
         score = self.eval_row["eval_success_rate"] + 1e-6 * self.eval_row["eval_return_mean"]
         if score > self.best_eval:
