@@ -214,7 +214,11 @@ def test_the_shipped_config_sweeps_two_seeds_and_resumes_after_an_interruption(
             time.sleep(0.5)
         sweep.send_signal(signal.SIGKILL)
         sweep.wait()
-    assert "the config's seeds [0, 1, 2] are not used" in (tmp_path / "first.log").read_text()
+    import tomllib
+
+    shipped_seeds = tomllib.loads(SHIPPED_CONFIG.read_text())["seeds"]
+    assert (f"the config's seeds {shipped_seeds} are not used"
+            in (tmp_path / "first.log").read_text())
     assert not (second / "result.json").exists()
     finished = _digest(first / "best_model.pth")
 
