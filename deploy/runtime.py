@@ -75,6 +75,20 @@ def _rig(rig: object) -> object:
         raise PolicyMismatchError(str(exc)) from exc
 
 
+def _shipped_policy(rig: object) -> Path:
+    """The policy shipped for ``rig`` (``deploy/policies/NAME.onnx``) where there is one, else
+    ``default.onnx`` (made for ``rig``: on another rig the rig check then refuses it)."""
+    name = getattr(rig, "name", None)
+    if isinstance(name, str) and name not in ("rig", "default"):
+        try:
+            own = default_policy_path(name)
+        except ValueError:  # a rig file: no shipped policy
+            own = None
+        if own is not None and own.is_file():
+            return own
+    return default_policy_path()
+
+
 def check_policy_rig(meta: dict[str, str], rig: object, where: str) -> None:
     """Refuse a policy made for another rig: its metadata's ``rig_hash`` (a policy without one
     was made for the ``rig`` rig) against ``rig``'s :meth:`~ballplate.rigs.Rig.content_hash`.
@@ -124,7 +138,7 @@ def load_policy(spec: str, period_s: float | None = None,
                           contract.assumed_latency_s, contract.velocity_limit_mps,
                           contract.rolling_factor, contract.tilt_limit_rad,
                           contract.action_bound_rad, {})
-    path = default_policy_path() if spec == "default" else Path(spec)
+    path = _shipped_policy(target) if spec == "default" else Path(spec)
     policy = OnnxPolicy(path)
     meta = policy.metadata
     if target is not None:
