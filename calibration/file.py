@@ -16,6 +16,7 @@ simulated rig, so the hardware-in-the-loop demo runs without a calibration step.
 from __future__ import annotations
 
 import json
+import math
 import os
 import stat
 from dataclasses import dataclass, replace
@@ -33,6 +34,7 @@ from ballplate.calibration.servo import ServoCalibration, ServoMap
 from ballplate.validation import require_range
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "SECTIONS", "Calibration", "default_calibration",
+           "rig_calibration",
            "load_calibration", "read_sections", "save_calibration", "update_calibration_file",
            "write_bytes_atomic", "write_image_atomic", "write_text_atomic"]
 
@@ -288,14 +290,19 @@ SIM_HSV_UPPER = (24, 255, 255)
 
 
 def default_calibration(plate_half_size_m: float = SIM_PLATE_HALF_SIZE_M,
-                        ball_radius_m: float = SIM_BALL_RADIUS_M) -> Calibration:
+                        ball_radius_m: float = SIM_BALL_RADIUS_M, rig: Any = None) -> Calibration:
     """The calibration of the simulated rig (what :class:`ballplate.deploy.camera.SyntheticCamera`
     renders).
 
     Camera 0.55 m above the plate centre, 640x480, f = 600 px, mild barrel distortion; plate
     with ArUco markers (DICT_4X4_50, ids 0-3) in its corners; an orange ping-pong ball; a
     direct-drive gimbal (servo angle = tilt in degrees).
+
+    ``rig`` (a :class:`ballplate.rigs.Rig`): the simulated calibration of that rig instead
+    (:func:`rig_calibration`); the ``rig`` rig's is exactly the one above.
     """
+    if rig is not None:
+        return rig_calibration(rig)
     w, h = SIM_IMAGE_SIZE
     K = np.array([[SIM_FOCAL_PX, 0.0, w / 2], [0.0, SIM_FOCAL_PX, h / 2], [0.0, 0.0, 1.0]])
     camera = CameraCalibration(K, np.array(SIM_DIST_COEFFS), SIM_IMAGE_SIZE, 0.0)
@@ -306,5 +313,62 @@ def default_calibration(plate_half_size_m: float = SIM_PLATE_HALF_SIZE_M,
                              0.0, "synthetic",
                              ArucoLayout.corners_of_plate(plate_half_size_m), False, 0.0,
                              {"rig": "simulated"})
+    color = ColorCalibration(SIM_HSV_LOWER, SIM_HSV_UPPER)
+    return Calibration(camera, plate, color, ServoCalibration())
+
+
+def rig_calibration(rig: Any) -> Calibration:
+    """The simulated calibration of a rig file (:class:`ballplate.rigs.Rig`): what the synthetic
+    camera renders and the tracker reads for it.
+
+    The ``rig`` rig (same content hash) gets :func:`default_calibration`'s exactly. Any other: its
+    plate (a round plate is drawn round: ``plate.extra["shape"]``), ball, markers (none unless
+    the rig lists them), and its camera: ``sensor.resolution_px``, at ``sensor.position_m``
+    (default: on the axis, above or below as ``sensor.mount`` says, far enough to see the whole
+    plate), looking at the plate centre with world +y up in the image. A camera below looks up
+    through the plate: seen from below, world x runs to the *left* of the image (a mirror of
+    the view from above), which the camera's pose says and the tracker inverts. No lens
+    distortion; ``sensor.focal_px`` or a focal length that fits the plate into 90 % of the
+    image's shorter side.
+
+    Raises:
+        CalibrationError: the rig's camera cannot see the plate (position on the plate plane).
+    """
+    from ballplate.rigs import load_rig
+
+    if rig.content_hash() == load_rig("rig").content_hash():
+        return default_calibration()
+    sensor, plate_rig = rig.sensor, rig.plate
+    size = plate_rig.size_m
+    w, h = (int(v) for v in sensor.resolution_px)
+    below = getattr(sensor, "mount", "above") == "below"
+    position = getattr(sensor, "position_m", None)
+    if position is None:
+        position = (0.0, 0.0, -2.0 * size if below else 3.0 * size)
+    position = tuple(float(v) for v in position)
+    if abs(position[2]) < 1e-3:
+        raise CalibrationError(f"rig {rig.name!r}: sensor.position_m = {position} lies on the "
+                               f"plate's plane; the camera must be above or below it")
+    focal = getattr(sensor, "focal_px", None)
+    if focal is None:
+        # the plate's rim (a square's corner) within 90 % of the half of the shorter side
+        reach = size * (math.sqrt(2) if plate_rig.shape == "square" else 1.0)
+        distance = math.hypot(abs(position[2]), math.hypot(position[0], position[1]))
+        focal = 0.9 * (min(w, h) / 2) * abs(position[2]) / (reach + math.hypot(
+            position[0], position[1])) * (distance / abs(position[2]))
+    K = np.array([[focal, 0.0, w / 2], [0.0, focal, h / 2], [0.0, 0.0, 1.0]])
+    camera = CameraCalibration(K, np.zeros(5), (w, h), 0.0)
+    pose = look_at_pose(position)
+    markers = getattr(plate_rig, "markers", None) or ()
+    layout = None
+    if markers:
+        from ballplate.calibration.plate import ArucoMarker
+
+        layout = ArucoLayout(markers=tuple(
+            ArucoMarker(int(m.id), tuple(m.center_m), float(m.size_m)) for m in markers))
+    plate = PlateCalibration(pose.rvec, pose.translation_m, size, rig.ball.radius_m, 0.0,
+                             "synthetic", layout, False, 0.0,
+                             {"rig": rig.name, "shape": plate_rig.shape,
+                              "camera_mount": "below" if below else "above"})
     color = ColorCalibration(SIM_HSV_LOWER, SIM_HSV_UPPER)
     return Calibration(camera, plate, color, ServoCalibration())

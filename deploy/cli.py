@@ -35,7 +35,11 @@ from ballplate.deploy.session import DeploySession
 from ballplate.deploy.telemetry import summary_table
 from ballplate.deploy.view import LiveView, ViewError
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
-from ballplate.firmware_protocol.errors import PortOpenError, ProtocolError
+from ballplate.firmware_protocol.errors import (
+    PortOpenError,
+    ProtocolError,
+    ServoCountMismatchError,
+)
 from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
 from ballplate.options import add_options, config_from_args, ms_to_s, option
 
@@ -77,6 +81,10 @@ class DeployConfig:
     view_port: int | None = field(default=None, metadata=option(
         "--view", const=8765, metavar="PORT"))
     """Serve a live view at http://127.0.0.1:PORT/ (unset: no view)."""
+    rig: str = field(default="rig", metadata=option("--rig"))
+    """The plate: a built-in rig's name (ballplate-rig list) or a rig file (docs/rigs.md). A
+    policy made for another rig is refused; a three-servo rig maps tilts through its own
+    mechanism and needs a device of three servos."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -95,9 +103,12 @@ def _run(argv: list[str] | None) -> int:
     cfg = config_from_args(DeployConfig, args)
     if args.excite:
         return _excite_main(args)
-    calibration = (default_calibration() if cfg.calibration == "sim"
+    from ballplate.rigs import load_rig
+
+    rig = load_rig(cfg.rig)
+    calibration = (default_calibration(rig=rig) if cfg.calibration == "sim"
                    else load_calibration(cfg.calibration))
-    policy = load_policy(cfg.policy, cfg.period_s)
+    policy = load_policy(cfg.policy, cfg.period_s, rig=rig)
     try:
         port = resolve_port(cfg.port)
     except PortNotFoundError as exc:  # a ProtocolError, but the user's to fix: exit 2
@@ -110,7 +121,7 @@ def _run(argv: list[str] | None) -> int:
             view = LiveView(cfg.view_port, plate_half_size_m=calibration.plate.plate_half_size_m)
             print(f"ballplate-deploy: live view at {view.url}", file=sys.stderr)
         session = DeploySession(policy, calibration, camera, link, cfg.out_dir,
-                                tilt_limit_rad=cfg.tilt_limit_rad, view=view)
+                                tilt_limit_rad=cfg.tilt_limit_rad, view=view, rig=rig)
     except BaseException:
         if view is not None:
             view.close()
@@ -118,10 +129,13 @@ def _run(argv: list[str] | None) -> int:
     with contextlib.ExitStack() as stack:
         try:
             stack.enter_context(session)
-        except PortOpenError as exc:  # a ProtocolError, but a wrong --port is the user's: exit 2
+        except (PortOpenError, ServoCountMismatchError) as exc:
+            # ProtocolErrors, but a wrong --port, or a --rig of another servo count than the
+            # device's, is the user's to fix: exit 2
             raise UsageError(str(exc)) from exc
         print(f"ballplate-deploy: {policy.name} at {1 / policy.period_s:.0f} Hz on "
-              f"{cfg.port}; Ctrl-C to stop", file=sys.stderr)
+              f"{cfg.port} (rig {rig.name}, {rig.servo_count} servos); Ctrl-C to stop",
+              file=sys.stderr)
         try:
             session.run(cfg.duration_s)
         except KeyboardInterrupt:

@@ -55,7 +55,7 @@ class Link(Protocol):
     """The serial link to the servo controller (see
     :class:`ballplate.deploy.link.SupervisedLink`)."""
 
-    def send(self, servo1_deg: float, servo2_deg: float) -> tuple[float, float] | None: ...
+    def send(self, *servo_deg: float) -> tuple[float, ...] | None: ...
 
     def read(self) -> TelemetrySample | None: ...
 
@@ -93,7 +93,7 @@ class ControlLoop:
 
     def __init__(self, *, camera: Camera, locator: Locator, builder: ObservationBuilder,
                  controller: Controller, supervisor: SafetySupervisor,
-                 tilt_to_servo: Callable[[float, float], tuple[float, float]],
+                 tilt_to_servo: Callable[[float, float], tuple[float, ...]],
                  link: Link, config: LoopConfig,
                  telemetry: TelemetryLog | None = None,
                  truth: Callable[[], tuple[float, float] | None] | None = None,
@@ -173,14 +173,15 @@ class ControlLoop:
         link_ok = self.link.status().ok
         decision = self.supervisor.step(action, ball_visible=visible, link_ok=link_ok,
                                         stopping=stopping)
-        s1, s2 = self.tilt_to_servo(*decision.tilt_rad)
-        sent = self.link.send(s1, s2)
+        # one angle per servo: 2 (the calibration's ServoMap) or 3 (a rig's RigServoMap)
+        sent = self.link.send(*self.tilt_to_servo(*decision.tilt_rad))
         t_send = clock()
         row["send_ms"] = (t_send - t_inf) * 1e3
         row["compute_ms"] = (t_send - t_frame) * 1e3
         row["tilt_x_rad"], row["tilt_y_rad"] = decision.tilt_rad
         if sent is not None:
-            row["servo1_deg"], row["servo2_deg"] = float(sent[0]), float(sent[1])
+            for i, deg in enumerate(sent, start=1):
+                row[f"servo{i}_deg"] = float(deg)
         row["mode"] = decision.mode.value
 
         self.link.read()

@@ -11,6 +11,7 @@ from typing import Any
 
 from ballplate.atomic import prepare_output_dir, write_json_atomic
 from ballplate.calibration.file import Calibration
+from ballplate.calibration.servo import RigServoMap, ServoMap
 from ballplate.calibration.tracker import BallLocator
 from ballplate.deploy.camera import Camera
 from ballplate.deploy.link import SupervisedLink, link_config_for
@@ -29,19 +30,36 @@ class DeploySession:
     ``locator`` replaces the tracker (default: the calibration's
     :class:`ballplate.calibration.tracker.BallLocator`; the demo's ground-truth diagnostic passes
     another).
+
+    ``rig`` (a :class:`ballplate.rigs.Rig`; None: the calibration's two-servo plate) sets the
+    servo map: a two-servo rig keeps the calibration's
+    :class:`~ballplate.calibration.servo.ServoMap` (the ``rig`` rig's figures unchanged), any
+    other gets the rig's :class:`~ballplate.calibration.servo.RigServoMap` (its device mapping;
+    ``servo_map`` passes one with per-arm direction and offset). The set-point has one angle per
+    servo, and the telemetry one ``servoN_deg`` column per servo.
+
+    Raises:
+        ballplate.rigs.RigError: the rig fails its checks (one line).
     """
 
     def __init__(self, policy: PolicySpec, calibration: Calibration, camera: Camera,
                  link: SupervisedLink, out_dir: str | Path,
                  truth: Callable[[], tuple[float, float] | None] | None = None,
                  tilt_limit_rad: float | None = None, locator: Locator | None = None,
-                 view: LiveView | None = None) -> None:
+                 view: LiveView | None = None, rig: Any = None,
+                 servo_map: ServoMap | RigServoMap | None = None) -> None:
         self.policy = policy
         self.calibration = calibration
         self.camera = camera
         self.link = link
         self.out_dir = prepare_output_dir(out_dir)
-        self.servo_map = calibration.servo_map()
+        self.rig = rig
+        if servo_map is None:
+            servo_map = (calibration.servo_map() if rig is None or rig.servo_count == 2
+                         else RigServoMap(rig))
+        self.servo_map = servo_map
+        self.servo_count = int(getattr(servo_map, "servo_count", 2))
+        """Servos of the set-point (2, or a rig's 3)."""
         self.view = view
         """A :class:`ballplate.deploy.view.LiveView` fed by the loop, closed with the session."""
         if locator is None:
@@ -52,7 +70,8 @@ class DeploySession:
         # The device levels the plate on its own (watchdog, DISARM): it must know where level is.
         link.configure(link_config_for(self.servo_map, safety.tilt_limit_rad,
                                        config=link.config))
-        self.telemetry = TelemetryLog(self.out_dir / "telemetry.csv")
+        self.telemetry = TelemetryLog(self.out_dir / "telemetry.csv",
+                                      servo_count=self.servo_count)
         self.loop = ControlLoop(
             camera=camera, locator=locator,
             builder=make_builder(policy, calibration),

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = ["FLUSH_INTERVAL_S", "STAGES", "TELEMETRY_COLUMNS", "TelemetryLog", "load_telemetry",
-           "plot_telemetry", "summarize", "summary_table"]
+           "plot_telemetry", "summarize", "summary_table", "telemetry_columns"]
 
 STAGES: tuple[str, ...] = ("capture", "track", "estimate", "infer", "send", "telemetry")
 """Stages of one cycle, in order; each has a ``<stage>_ms`` column."""
@@ -43,7 +43,19 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
     "mode", "link_ok", "device_state", "rtt_ms", "link_errors", "reconnects",
     "true_u_m", "true_v_m", "episode", "device_losses",
 )
-"""Columns of the telemetry CSV; ``compute_ms`` runs from frame in hand to set-point written."""
+"""Columns of the telemetry CSV of a two-servo rig; ``compute_ms`` runs from frame in hand to
+set-point written. A rig of more servos has ``servo3_deg`` … after ``servo2_deg``
+(:func:`telemetry_columns`)."""
+
+
+def telemetry_columns(servo_count: int = 2) -> tuple[str, ...]:
+    """The telemetry CSV's columns for a rig of ``servo_count`` servos (2: :data:`TELEMETRY_COLUMNS`
+    exactly; 3: ``servo3_deg`` after ``servo2_deg``)."""
+    if servo_count <= 2:
+        return TELEMETRY_COLUMNS
+    at = TELEMETRY_COLUMNS.index("servo2_deg") + 1
+    extra = tuple(f"servo{i}_deg" for i in range(3, servo_count + 1))
+    return TELEMETRY_COLUMNS[:at] + extra + TELEMETRY_COLUMNS[at:]
 
 FLUSH_INTERVAL_S = 0.5
 """The log's buffer goes to the OS at least this often (with the row that finds it due): a
@@ -66,8 +78,10 @@ class TelemetryLog:
     """Streams telemetry rows to CSV; a context manager that finalises the file on exit."""
 
     def __init__(self, path: str | os.PathLike[str],
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, servo_count: int = 2) -> None:
         self.path = Path(path)
+        self.columns = telemetry_columns(servo_count)
+        """The CSV's columns (one ``servoN_deg`` per servo)."""
         self._clock = clock
         self._flush_due = -math.inf
         self._file: IO[str] | None = None
@@ -81,7 +95,7 @@ class TelemetryLog:
                                     suffix=".partial")
         self._partial = Path(name)
         self._file = os.fdopen(fd, "w", newline="", buffering=1 << 16)
-        self._writer = csv.DictWriter(self._file, fieldnames=TELEMETRY_COLUMNS,
+        self._writer = csv.DictWriter(self._file, fieldnames=self.columns,
                                       extrasaction="raise")
         self._writer.writeheader()
         return self._writer

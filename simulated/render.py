@@ -391,6 +391,10 @@ class FrameRenderer:
     def _project_plate_outline(self, pose: PlatePose, subdivisions: int = 8,
                                half_size_m: float | None = None) -> np.ndarray:
         h = self.calibration.plate.plate_half_size_m if half_size_m is None else half_size_m
+        if self.calibration.plate.extra.get("shape") == "round":  # a rig's round plate
+            a = np.linspace(0, 2 * math.pi, 16 * subdivisions, endpoint=False)
+            pts = np.column_stack([h * np.cos(a), h * np.sin(a), np.zeros(len(a))])
+            return self._project_camera_frame(pts @ pose.rotation.T + pose.translation_m)
         t = np.linspace(-h, h, subdivisions, endpoint=False)
         edges = [np.stack([t, np.full_like(t, h)], 1), np.stack([np.full_like(t, h), -t], 1),
                  np.stack([-t, np.full_like(t, -h)], 1), np.stack([np.full_like(t, -h), t], 1)]

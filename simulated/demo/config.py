@@ -26,6 +26,9 @@ class DemoConfig:
 
     controller: str = field(default="default", metadata=option("--policy", alias="--controller"))
     """'default' (shipped policy), PATH.onnx, 'pid' or 'lqr'."""
+    rig: str = field(default="rig", metadata=option("--rig"))
+    """The plate: a built-in rig's name (ballplate-rig list) or a rig file (docs/rigs.md); the
+    simulated device, the camera, the starts and the pure-simulation run are that rig's."""
     episodes: int = field(default=8, metadata=option("--episodes", lo=1, hi=100_000))
     """Balls dropped."""
     episode_s: float = field(default=10.0, metadata=option("--episode-s", lo=2.0, hi=3600.0))

@@ -29,7 +29,7 @@ import numpy as np
 from ballplate.atomic import prepare_output_dir, write_json_atomic
 from ballplate.simulated.demo.compare import paired_outcomes, score_ball, sim_episodes
 from ballplate.simulated.demo.config import DemoConfig
-from ballplate.simulated.demo.starts import demo_starts, device_episode
+from ballplate.simulated.demo.starts import demo_starts, device_episode, is_default_rig
 from ballplate.simulated.demo.truth import TruthLocator, WorldTruth
 
 if TYPE_CHECKING:
@@ -161,7 +161,6 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         ballplate.firmware_protocol.errors.ProtocolError: the device never answered.
     """
     from ballplate.calibration.file import default_calibration
-    from ballplate.deploy.runtime import load_policy
     from ballplate.simulated.device_sim import FaultConfig, start_device_sim
     from ballplate.simulated.world_state import WorldStateReader
 
@@ -171,10 +170,14 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         reason = missing_tools()
         if reason:
             raise ValueError(f"--device avr: {reason}")
+    from ballplate.rigs import load_rig
+
+    rig = load_rig(cfg.rig)
+    default_rig = is_default_rig(rig)
     out = prepare_output_dir(cfg.out_dir)
-    policy = load_policy(cfg.controller, cfg.period_s)
-    calibration = default_calibration()
-    starts = demo_starts(cfg)
+    policy = _load_policy(cfg, rig)
+    calibration = default_calibration(rig=rig)
+    starts = demo_starts(cfg, rig)
     # The pure-simulation run first: it takes seconds, and it loads the simulator now, together
     # with the device process, so a long run never mixes two versions of the simulator's code.
     sim = sim_episodes(policy, starts) if cfg.compare_sim else None
@@ -186,6 +189,8 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     t_wall = time.monotonic()
     device = start_device_sim(cfg.baudrate, world_state_path=world_path, faults=faults,
                               backend=cfg.device,
+                              # the rig rig's device is the calibration's, as before rigs
+                              rig=None if default_rig else cfg.rig,
                               extra_args=["--servo-frame-ms", str(cfg.servo_frame_ms)]
                               if cfg.servo_frame_ms else None)
     killer = None
@@ -195,7 +200,7 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
         killer.start()
     try:
         world = WorldTruth(WorldStateReader(world_path).read)
-        session = _session(cfg, policy, calibration, out, device, world)
+        session = _session(cfg, policy, calibration, out, device, world, rig)
         with session:
             run = _run_balls(cfg, session, device, starts, world, progress)
     finally:
@@ -208,10 +213,31 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     return summary
 
 
+def _load_policy(cfg: DemoConfig, rig: Any) -> PolicySpec:
+    """The demo's policy for the rig; another rig's ONNX policy is refused in one line that
+    says what runs on this rig instead.
+
+    Raises:
+        PolicyMismatchError: the policy was made for another rig.
+    """
+    from ballplate.deploy.policy import PolicyMismatchError
+    from ballplate.deploy.runtime import load_policy
+
+    try:
+        return load_policy(cfg.controller, cfg.period_s, rig=rig)
+    except PolicyMismatchError as exc:
+        if "was made for rig" not in str(exc):
+            raise
+        what = "the shipped policy" if cfg.controller == "default" else cfg.controller
+        raise PolicyMismatchError(f"{what} is made for another rig: {exc}; on --rig {rig.name} "
+                                  f"use --policy lqr, pid or moab-pid, or a policy trained "
+                                  f"with --rig {rig.name}") from exc
+
+
 def _session(cfg: DemoConfig, policy: PolicySpec, calibration: Calibration, out: Path,
-             device: DeviceSimHandle, world: WorldTruth) -> DeploySession:
-    """The deploy loop on the simulated device: its synthetic camera, the supervised link, the
-    live view where asked."""
+             device: DeviceSimHandle, world: WorldTruth, rig: Any = None) -> DeploySession:
+    """The deploy loop on the simulated device: its synthetic camera (a rig other than ``rig``:
+    at the rig's camera rate and latency), the supervised link, the live view where asked."""
     from ballplate.deploy.link import SupervisedLink
     from ballplate.deploy.session import DeploySession
     from ballplate.firmware_protocol.client import LinkConfig
@@ -220,8 +246,11 @@ def _session(cfg: DemoConfig, policy: PolicySpec, calibration: Calibration, out:
 
     # A USB camera of a hobby rig: 60 fps, frames reaching the host 30 ms after exposure
     # (inside the 20-60 ms the policy was trained with).
-    camera = SyntheticCamera(calibration, live_states(world.read), fps=cfg.camera_fps,
-                             latency_s=cfg.camera_latency_s,
+    fps, latency = cfg.camera_fps, cfg.camera_latency_s
+    if rig is not None and not is_default_rig(rig):
+        fps, latency = rig.sensor.rate_hz, rig.sensor.latency_s
+    camera = SyntheticCamera(calibration, live_states(world.read), fps=fps,
+                             latency_s=latency,
                              render_config=RenderConfig.realistic(seed=cfg.seed)
                              if cfg.frames == "realistic" else None,
                              # A realistic frame takes ~4 ms to draw: drawn in the loop's
@@ -242,7 +271,7 @@ def _session(cfg: DemoConfig, policy: PolicySpec, calibration: Calibration, out:
         logger.warning("ballplate-demo: live view at %s", view.url)
     return DeploySession(policy, calibration, camera, link, out, truth=world.ball_xy,
                          locator=TruthLocator(camera) if cfg.truth_measurements else None,
-                         view=view)
+                         view=view, rig=rig)
 
 
 @dataclass
@@ -283,6 +312,7 @@ def _summary(cfg: DemoConfig, session: DeploySession, run: _Run,
     summary = dict(session.summary or {})
     summary.update({
         "controller": cfg.controller,
+        "rig": cfg.rig,
         "episodes": len(episodes),
         "episodes_planned": cfg.episodes,
         "device_error": run.device_error,
