@@ -229,7 +229,8 @@ def _load_policy(cfg: DemoConfig, rig: Any) -> PolicySpec:
         if "was made for rig" not in str(exc):
             raise
         what = "the shipped policy" if cfg.controller == "default" else cfg.controller
-        raise PolicyMismatchError(f"{what} is made for another rig: {exc}; on --rig {rig.name} "
+        said = str(exc).split("; use a policy")[0]
+        raise PolicyMismatchError(f"{what} is made for another rig: {said}; on --rig {rig.name} "
                                   f"use --policy lqr, pid or moab-pid, or a policy trained "
                                   f"with --rig {rig.name}") from exc
 
