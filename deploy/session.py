@@ -21,7 +21,27 @@ from ballplate.deploy.supervisor import SafetySupervisor
 from ballplate.deploy.telemetry import TelemetryLog, load_telemetry, plot_telemetry, summarize
 from ballplate.deploy.view import LiveView, ViewLocator
 
-__all__ = ["DeploySession"]
+__all__ = ["DeploySession", "rig_servo_map"]
+
+def rig_servo_map(calibration: Calibration, rig: Any) -> ServoMap | RigServoMap:
+    """The servo map of a session: the calibration's two-servo
+    :class:`~ballplate.calibration.servo.ServoMap` (no rig, or a two-servo rig calibrated with
+    ``ballplate-calibrate``), else the rig's :class:`~ballplate.calibration.servo.RigServoMap`
+    (three servos; or the rig's own simulated calibration,
+    :func:`ballplate.calibration.file.rig_calibration`, whose device maps through the rig's
+    mechanism).
+
+    Raises:
+        ballplate.rigs.RigError: the rig fails its checks (one line).
+    """
+    if rig is None:
+        return calibration.servo_map()
+    plate = calibration.plate
+    simulated_rig = plate.method == "synthetic" and plate.extra.get("rig") == rig.name
+    if rig.servo_count != 2 or simulated_rig:
+        return RigServoMap(rig)
+    return calibration.servo_map()
+
 
 class DeploySession:
     """One run of the loop with its parts; a context manager that always levels and disarms.
@@ -55,8 +75,7 @@ class DeploySession:
         self.out_dir = prepare_output_dir(out_dir)
         self.rig = rig
         if servo_map is None:
-            servo_map = (calibration.servo_map() if rig is None or rig.servo_count == 2
-                         else RigServoMap(rig))
+            servo_map = rig_servo_map(calibration, rig)
         self.servo_map = servo_map
         self.servo_count = int(getattr(servo_map, "servo_count", 2))
         """Servos of the set-point (2, or a rig's 3)."""
