@@ -46,6 +46,11 @@ def test_the_session_maps_through_the_rig_for_three_servos_and_the_calibration_f
     three = _blind_session("moab", str(tmp_path / "no-tty"), tmp_path / "b")
     assert isinstance(three.servo_map, RigServoMap) and three.servo_count == 3
     assert three.telemetry.columns == telemetry_columns(3)
+    # a two-servo rig's own simulated calibration: the device moves the plate by the rig's
+    # linkage, so the host maps through the same one
+    linkage = _blind_session("rig-linkage", str(tmp_path / "no-tty"), tmp_path / "c")
+    assert isinstance(linkage.servo_map, RigServoMap) and linkage.servo_count == 2
+    assert linkage.telemetry.columns == TELEMETRY_COLUMNS
     # moab's level: 133.34° on each arm, +8.34° on the wire (docs/rigs.md)
     assert three.servo_map.tilt_to_servo(0.0, 0.0) == pytest.approx((8.34,) * 3, abs=0.01)
 
