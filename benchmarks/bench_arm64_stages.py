@@ -51,12 +51,12 @@ def measure(repeats: int, warmup: int) -> dict[str, object]:
     import numpy as np
 
     from ballplate.calibration.file import default_calibration
-    from ballplate.deploy.observation import ObservationBuilder
+    from ballplate.calibration.tracker import BallLocator
     from ballplate.deploy.policy import OnnxPolicy, default_policy_path
-    from ballplate.deploy.render import FrameRenderer
-    from ballplate.deploy.tracker import BallLocator
     from ballplate.firmware_protocol import codec
-    from ballplate.firmware_protocol.world_state import WorldState
+    from ballplate.observation import ObservationBuilder
+    from ballplate.simulated.render import FrameRenderer
+    from ballplate.simulated.world_state import WorldState
 
     calibration = default_calibration()
     renderer = FrameRenderer(calibration)

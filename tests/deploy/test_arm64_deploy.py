@@ -111,7 +111,7 @@ def test_deploy_wheels_in_the_root_are_aarch64(arm64_root) -> None:
 
 
 def test_ballplate_deploy_runs_the_shipped_policy_on_arm64(arm64_root, tmp_path: Path) -> None:
-    from ballplate.firmware_protocol.device_sim import start_device_sim
+    from ballplate.simulated.device_sim import start_device_sim
 
     calibration = _half_resolution_calibration(tmp_path / "rig320.json")
     world = tmp_path / "world"
