@@ -35,6 +35,7 @@ __all__ = [
     "EpisodeParams",
     "Range",
     "RandomizationConfig",
+    "TOUCH_PANEL_RANGES",
     "sample_episode_params",
     "sample_start",
     "stable_digest",
@@ -184,6 +185,19 @@ class RandomizationConfig:
             changes[f.name] = (mid, mid)
         return replace(self, **changes)
 
+    def for_sensor(self, kind: str) -> RandomizationConfig:
+        """These ranges with the measurement ranges of a sensor kind: ``"camera"`` unchanged,
+        ``"touch"`` with :data:`TOUCH_PANEL_RANGES` in place of the camera's.
+
+        Raises:
+            ValueError: an unknown sensor kind.
+        """
+        if kind == "camera":
+            return self
+        if kind == "touch":
+            return replace(self, **TOUCH_PANEL_RANGES)
+        raise ValueError(f"sensor kind {kind!r} is not one of 'camera', 'touch'")
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (JSON-ready)."""
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
@@ -191,6 +205,20 @@ class RandomizationConfig:
     def config_hash(self) -> str:
         """A stable 12-hex-digit digest of the ranges (same values give the same hash anywhere)."""
         return stable_digest(self.to_dict())
+
+
+TOUCH_PANEL_RANGES: dict[str, Range] = {
+    "camera_hz": (150.0, 250.0),
+    "observation_latency_s": (0.002, 0.01),
+    "observation_noise_m": (0.0003, 0.0015),
+    "dropout_probability": (0.0, 0.15),
+}
+"""The measurement ranges of a 4-wire resistive touch panel read by the firmware (the
+``rig-touch`` rig's ``[randomization]``): 100-200 readings/s at 150-250 here; a reading reaches
+the estimator 2-10 ms after it was taken (the frame on the wire, the device tick, the loop's
+period); 1-4 ADC counts of noise plus the calibration's residual, 0.3-1.5 mm on a 0.30 m panel
+with a 10-bit ADC; and readings lost while the ball bounces or presses too lightly, up to 15 %
+(the simulated panel, :mod:`ballplate.simulated.touch`, loses 0-10 % on the demo's balls)."""
 
 
 @dataclass(frozen=True)

@@ -55,6 +55,7 @@ from ballplate.rigs.schema import (
     RigError,
     Servos,
     ThreeServoMechanism,
+    TouchSensor,
     load_rig_file,
     parse_rig,
     rig_from_dict,
@@ -63,12 +64,12 @@ from ballplate.rigs.schema import (
 __all__ = ["BUILTIN_RIGS", "SCHEMA_VERSION", "Ball", "CameraSensor", "Contact", "Control",
            "DirectMechanism", "Kinematics", "LinkageArm", "LinkageMechanism", "Marker",
            "Mechanism", "OutOfReachError", "Plate", "PlatePose", "Rig", "RigError", "RigReport",
-           "Servos", "ThreeServoMechanism", "builtin_rig_path", "check_rig",
+           "Servos", "ThreeServoMechanism", "TouchSensor", "builtin_rig_path", "check_rig",
            "device_servo_angles", "kinematics", "load_rig", "load_rig_file",
            "moabian_servo_angles", "moabian_to_tilt", "parse_rig", "rig_from_dict",
            "rig_kinematics", "tilt_rotation", "tilt_to_moabian"]
 
-BUILTIN_RIGS = ("rig", "rig-linkage", "seed", "moab")
+BUILTIN_RIGS = ("rig", "rig-linkage", "seed", "moab", "rig-touch")
 """The rigs that ship with the package, each a TOML file beside this module."""
 
 

@@ -25,7 +25,9 @@ from ballplate.rigs.schema import (
     LinkageMechanism,
     Rig,
     RigError,
+    Sensor,
     ThreeServoMechanism,
+    TouchSensor,
 )
 
 __all__ = ["RigReport", "arm_segments", "check_rig", "reach_rad", "segment_distance"]
@@ -71,9 +73,7 @@ class RigReport:
             + (f"{s.resolution_deg:g} deg" if s.resolution_deg else "continuous"),
             f"  control   {c.rate_hz:g} Hz, tilt limit {c.tilt_limit_rad:g} rad "
             f"({math.degrees(c.tilt_limit_rad):.2f} deg) per axis",
-            f"  sensor    {sen.kind} {sen.mount} the plate, {sen.rate_hz:g} Hz, "
-            f"{sen.latency_s * 1000:g} ms latency, {sen.resolution_px[0]}x"
-            f"{sen.resolution_px[1]} px",
+            _sensor_line(sen),
             f"  reach     {math.degrees(self.reach_rad):.2f} deg in every direction; plate "
             f"speed up to {self.plate_speed_rad_per_s:.2f} rad/s",
         ]
@@ -183,7 +183,8 @@ def check_rig(rig: Rig) -> RigReport:
     Raises:
         RigError: the mechanism cannot reach the rig's own tilt limit (and does not clip), the
             level plate needs a command outside the servo range, two arms collide, a marker
-            lies off the plate, or the linkage cannot tilt both axes.
+            lies off the plate, the linkage cannot tilt both axes, or a touch panel leaves a
+            part of the plate where the ball is still in play uncovered.
     """
     plate = rig.plate
     for marker in plate.markers:
@@ -194,6 +195,7 @@ def check_rig(rig: Rig) -> RigReport:
                            f"{marker.center_m[1]:g} m, size {marker.size_m:g} m) does not lie "
                            f"on the {plate.shape} plate of plate.size_m = {plate.size_m:g} m"
                            + hint)
+    _check_panel_covers(rig)
     kin = kinematics(rig.mechanism, rig.servos)
     mech = rig.mechanism
     clip = isinstance(mech, ThreeServoMechanism) and mech.servo_clip
@@ -247,3 +249,30 @@ def _clearance(rig: Rig, kin: Kinematics, poses: list[tuple[float, float]]) -> f
                                    f"servos apart (base_radius_m) or shorten the arms")
                 best = min(best, d)
     return best
+
+
+def _sensor_line(sen: Sensor) -> str:
+    if isinstance(sen, TouchSensor):
+        return (f"  sensor    touch panel {sen.size_m[0] * 1000:g}x{sen.size_m[1] * 1000:g} mm, "
+                f"{sen.rate_hz:g} readings/s, {sen.adc_bits}-bit ADC, noise "
+                f"{sen.noise_counts:g} counts, presses from {sen.min_force_n:g} N")
+    return (f"  sensor    {sen.kind} {sen.mount} the plate, {sen.rate_hz:g} Hz, "
+            f"{sen.latency_s * 1000:g} ms latency, {sen.resolution_px[0]}x"
+            f"{sen.resolution_px[1]} px")
+
+
+def _check_panel_covers(rig: Rig) -> None:
+    """A touch panel must reach as far as the ball stays in play (less its radius: the contact
+    point is under the centre), or the loop goes blind before the ball is lost."""
+    sen = rig.sensor
+    if not isinstance(sen, TouchSensor):
+        return
+    reach = rig.plate.ball_lost_beyond_m
+    assert reach is not None
+    for i, axis in enumerate("xy"):
+        lo = sen.center_m[i] - sen.size_m[i] / 2
+        hi = sen.center_m[i] + sen.size_m[i] / 2
+        if lo > -reach + 1e-9 or hi < reach - 1e-9:
+            raise RigError(f"sensor.size_m / sensor.center_m: the panel spans {axis} = "
+                           f"[{lo:g}, {hi:g}] m, but the ball is in play out to +-{reach:g} m "
+                           f"(plate.ball_lost_beyond_m): the ball would be unseen near the edge")

@@ -118,8 +118,11 @@ def rig_figure(rig: Rig, report: RigReport):  # noqa: ANN201 - matplotlib Figure
         pivot = getattr(rig.mechanism, "pivot_height_m", 0.0) * mm
         side.plot([0], [pivot], "k+", ms=10, label="gimbal pivot")
     sensor = rig.sensor
-    side.annotate(f"camera {sensor.mount} ({sensor.rate_hz:g} Hz)", xy=(0.02, 0.95 if
-                  sensor.mount == "above" else 0.04), xycoords="axes fraction", fontsize=8)
+    mount = getattr(sensor, "mount", "below")
+    label = (f"camera {mount} ({sensor.rate_hz:g} Hz)" if sensor.kind == "camera"
+             else f"touch panel on the plate ({sensor.rate_hz:g} readings/s)")
+    side.annotate(label, xy=(0.02, 0.95 if mount == "above" else 0.04),
+                  xycoords="axes fraction", fontsize=8)
     side.set_aspect("equal")
     side.set_xlabel("y (mm)")
     side.set_ylabel("z (mm)")

@@ -13,6 +13,8 @@ Schema version 1 (``schema = 1`` at the top of the file)::
     [servos]     speed_rad_per_s, deadband_deg, resolution_deg, range_deg
     [control]    rate_hz, tilt_limit_rad
     [sensor]     kind = "camera": rate_hz, latency_s, resolution_px, mount, position_m, focal_px
+                 kind = "touch": rate_hz, size_m, center_m, gain, offset, edge_nonlinearity,
+                 noise_counts, settle_s, xy_offset_s, min_force_n, adc_bits, latency_s
     [randomization]   optional (min, max) ranges for the simulator's domain randomisation
 
 Units are SI and in the key's name (``_m``, ``_kg``, ``_s``, ``_hz``, ``_rad``); servo angles are
@@ -45,10 +47,13 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 __all__ = ["MECHANISM_KINDS", "RANDOMIZATION_KEYS", "SCHEMA_VERSION", "SENSOR_KINDS", "Ball",
            "CameraSensor", "Contact", "Control", "DirectMechanism", "LinkageArm",
            "LinkageMechanism", "Marker", "Mechanism", "Plate", "Rig", "RigError", "Servos",
-           "ThreeServoMechanism", "load_rig_file", "parse_rig", "rig_from_dict"]
+           "ThreeServoMechanism", "TouchSensor", "load_rig_file", "parse_rig", "rig_from_dict"]
 
 SCHEMA_VERSION = 1
 """The rig file schema this code reads and writes."""
+
+STANDARD_GRAVITY_MPS2 = 9.80665
+"""g, for the ball's weight on a touch panel."""
 
 MAX_FILE_BYTES = 1 << 20
 """Largest rig file read (a real one is about a kilobyte)."""
@@ -522,10 +527,95 @@ class CameraSensor:
                                            lo_open=True, unit="px"))
 
 
-Sensor = CameraSensor
-"""Any sensor (a touch panel, issue 25, joins the camera later)."""
+@dataclass(frozen=True)
+class TouchSensor:
+    """A 4-wire resistive touch panel under the ball (``[sensor]`` with ``kind = "touch"``).
 
-SENSOR_KINDS: dict[str, type] = {"camera": CameraSensor}
+    One reading drives the X layer, waits ``settle_s``, samples X; drives the Y layer, waits
+    ``settle_s``, samples Y (``xy_offset_s`` after X); then measures the pressure (Z1/Z2) to tell
+    a touch from none. A panel of one unit reads, along each axis with ``s`` the position as a
+    fraction of the active side (0 at the -x/-y edge, 1 at the +x/+y edge),
+    ``raw = full_scale · (offset + gain · s)`` plus edge non-linearity and noise
+    (:mod:`ballplate.simulated.touch` models it; ``ballplate-calibrate touch`` measures it).
+    """
+
+    kind: ClassVar[str] = "touch"
+    rate_hz: float = 200.0
+    """Readings per second (the firmware's TOUCH_RATE_HZ; 4-wire panels: 100-200)."""
+    size_m: tuple[float, float] = (0.30, 0.30)
+    """Active area, width along x and height along y (metres)."""
+    center_m: tuple[float, float] = (0.0, 0.0)
+    """Centre of the active area in the plate frame (metres): how far the panel sits off."""
+    gain: tuple[float, float] = (0.86, 0.84)
+    """Share of the ADC's full scale the active side spans, per axis (the bus bars and the
+    wiring eat the rest)."""
+    offset: tuple[float, float] = (0.07, 0.08)
+    """Reading at the -x (-y) edge as a share of the full scale, per axis."""
+    edge_nonlinearity: float = 0.01
+    """Largest deviation from the straight line, reached at the edges, as a share of the side
+    (a 4-wire panel: 1-2 %)."""
+    noise_counts: float = 2.0
+    """Standard deviation of one raw sample (ADC counts)."""
+    settle_s: float = 0.0003
+    """Settling time after a layer is driven, before it is sampled (seconds)."""
+    xy_offset_s: float = 0.0008
+    """Time from the X sample to the Y sample of one reading (seconds; at least the settling)."""
+    min_force_n: float = 0.015
+    """Smallest contact force the panel registers as a touch (newtons; 4-wire panels: 0.01-1,
+    the ball's weight must exceed it)."""
+    adc_bits: int = 10
+    """ADC resolution (the ATmega328P's: 10)."""
+    latency_s: float = 0.003
+    """From the reading to the host having it (the frame's wire time and the device tick)."""
+
+    def __post_init__(self) -> None:
+        _set(self, "rate_hz", _number("sensor.rate_hz", self.rate_hz, 0, 1000, lo_open=True,
+                                      unit="Hz"))
+        _set(self, "size_m", _numbers("sensor.size_m", self.size_m, 2, 0, 5, lo_open=True,
+                                      unit="m"))
+        _set(self, "center_m", _numbers("sensor.center_m", self.center_m, 2, -5, 5, unit="m"))
+        _set(self, "gain", _numbers("sensor.gain", self.gain, 2, 0.1, 1.0))
+        _set(self, "offset", _numbers("sensor.offset", self.offset, 2, 0.0, 0.9))
+        for i, axis in enumerate("xy"):
+            if self.offset[i] + self.gain[i] > 1.0:
+                raise RigError(f"sensor.offset[{i}] + sensor.gain[{i}] = "
+                               f"{self.offset[i] + self.gain[i]:g} puts the +{axis} edge beyond "
+                               f"the ADC's full scale: must be <= 1")
+        _set(self, "edge_nonlinearity", _number("sensor.edge_nonlinearity",
+                                                self.edge_nonlinearity, 0, 0.2))
+        _set(self, "noise_counts", _number("sensor.noise_counts", self.noise_counts, 0, 1000,
+                                           unit="counts"))
+        _set(self, "settle_s", _number("sensor.settle_s", self.settle_s, 0, 0.01, unit="s"))
+        _set(self, "xy_offset_s", _number("sensor.xy_offset_s", self.xy_offset_s, 0, 0.02,
+                                          unit="s"))
+        if self.xy_offset_s < self.settle_s:
+            raise RigError(f"sensor.xy_offset_s = {self.xy_offset_s:g} is shorter than "
+                           f"sensor.settle_s = {self.settle_s:g}: the Y layer must settle "
+                           f"before it is sampled")
+        _set(self, "min_force_n", _number("sensor.min_force_n", self.min_force_n, 0, 100,
+                                          unit="N"))
+        bits = self.adc_bits
+        if isinstance(bits, bool) or not isinstance(bits, int) or not 8 <= bits <= 16:
+            raise RigError(f"sensor.adc_bits = {_show(bits)} must be an integer in 8..16")
+        _set(self, "latency_s", _number("sensor.latency_s", self.latency_s, 0, 1, hi_open=True,
+                                        unit="s"))
+        # A whole reading (X, Y, pressure: three settled conversions) must fit in one period.
+        reading_s = self.xy_offset_s + 2 * self.settle_s
+        if reading_s * self.rate_hz > 1.0:
+            raise RigError(f"sensor.rate_hz = {self.rate_hz:g} leaves {1e3 / self.rate_hz:g} ms "
+                           f"per reading, less than one reading takes (xy_offset_s + 2 "
+                           f"settle_s = {reading_s * 1e3:g} ms)")
+
+    @property
+    def full_scale(self) -> int:
+        """Largest raw value (``2**adc_bits - 1``)."""
+        return (1 << self.adc_bits) - 1
+
+
+Sensor = CameraSensor | TouchSensor
+"""Any sensor: a camera or a resistive touch panel."""
+
+SENSOR_KINDS: dict[str, type] = {"camera": CameraSensor, "touch": TouchSensor}
 """The sensor classes by their ``kind``."""
 
 RANDOMIZATION_KEYS: dict[str, tuple[float, float]] = {
@@ -614,6 +704,12 @@ class Rig:
         if not isinstance(self.sensor, tuple(SENSOR_KINDS.values())):
             raise RigError(f"Rig.sensor must be one of {sorted(SENSOR_KINDS)}")
         _set(self, "randomization", _check_randomization(dict(self.randomization)))
+        if isinstance(self.sensor, TouchSensor) and (
+                self.ball.mass_kg * STANDARD_GRAVITY_MPS2 <= self.sensor.min_force_n):
+            raise RigError(f"ball.mass_kg = {self.ball.mass_kg:g} weighs "
+                           f"{self.ball.mass_kg * STANDARD_GRAVITY_MPS2:.4g} N, not more than "
+                           f"the panel's sensor.min_force_n = {self.sensor.min_force_n:g} N: "
+                           f"the ball cannot press the panel (take a heavier ball)")
         if self.ball.radius_m >= self.plate.size_m:
             raise RigError(f"ball.radius_m = {self.ball.radius_m:g} must be smaller than "
                            f"plate.size_m = {self.plate.size_m:g}")

@@ -86,7 +86,7 @@ BAD = [
      "given twice"),
     (MINIMAL.replace('kind = "two-servo-direct"', 'kind = "four-servo"'),
      "mechanism.kind = 'four-servo' is not one of"),
-    (MINIMAL.replace('kind = "camera"', 'kind = "touch"'), "sensor.kind = 'touch' is not one"),
+    (MINIMAL.replace('kind = "camera"', 'kind = "sonar"'), "sensor.kind = 'sonar' is not one"),
     (MINIMAL.replace("range_deg = [-60, 60]", "range_deg = [60, -60]"), "min < max"),
     (MINIMAL.replace("resolution_px = [640, 480]", "resolution_px = [640.5, 480]"),
      r"sensor.resolution_px = \[640.5, 480\] must be \[width, height\]"),
