@@ -48,7 +48,7 @@ from ballplate.firmware_protocol.errors import (
 )
 from ballplate.firmware_protocol.ports import PortNotFoundError, open_serial
 
-__all__ = ["LinkConfig", "LinkStats", "ServoLink", "TelemetrySample"]
+__all__ = ["LinkConfig", "LinkStats", "ServoLink", "TelemetrySample", "TouchReading"]
 
 log = logging.getLogger(__name__)
 _U32 = 0xFFFFFFFF
@@ -105,6 +105,9 @@ class LinkConfig:
     """Re-arm automatically when the device reports FAILSAFE while the host wants it armed."""
     disarm_wait_s: float = 1.0
     """On close, how long to wait for the servos to reach level (0: do not wait)."""
+    touch_rate_hz: int | None = None
+    """Touch panel readings per second the device is asked for at connect and after a
+    reset (1..400; needs the TOUCH_PANEL capability); None leaves the panel off."""
 
     def __post_init__(self) -> None:
         for name in ("baudrate", "watchdog_ms", "slew_limit_deg_per_s", "request_retries",
@@ -147,6 +150,11 @@ class LinkConfig:
         if self.request_retries < 1:
             raise ValueError(f"LinkConfig.request_retries must be >= 1, got "
                              f"{self.request_retries!r}")
+        if self.touch_rate_hz is not None and (
+                isinstance(self.touch_rate_hz, bool) or not isinstance(self.touch_rate_hz, int)
+                or not 1 <= self.touch_rate_hz <= 400):
+            raise ValueError("LinkConfig.touch_rate_hz must be None or an integer in 1..400, "
+                             f"got {self.touch_rate_hz!r}")
         if not self.open_delay_s >= 0:
             raise ValueError(f"LinkConfig.open_delay_s must be >= 0, got {self.open_delay_s!r}")
         if self.disarm_wait_s < 0:
@@ -183,6 +191,29 @@ class TelemetrySample:
         return self.state == State.ARMED
 
 
+@dataclass(frozen=True)
+class TouchReading:
+    """One TOUCH_SAMPLE and when it was taken, in the device's clock and mapped to the host's."""
+
+    device_time_s: float
+    """Device clock when X was sampled, seconds since the device booted (unwrapped: it keeps
+    counting past the 71.6 min wrap of the µs field)."""
+    host_time_s: float
+    """The same instant on ``time.monotonic()``: the device time plus the smallest offset
+    ``received - device time`` seen in the recent samples (the least delayed ones)."""
+    received_s: float
+    """``time.monotonic()`` when the host decoded it."""
+    boot_id: int
+    """The device session it came from."""
+    sample: codec.TouchSample
+    """The raw message: raw and filtered X/Y, pressure, flags, sequence number, X-Y offset."""
+
+    @property
+    def touched(self) -> bool:
+        """True when the panel reported a touch (the X/Y values are a position)."""
+        return bool(self.sample.flags & codec.TouchFlag.TOUCH)
+
+
 @dataclass
 class LinkStats:
     """Counters of one link session."""
@@ -202,6 +233,9 @@ class LinkStats:
     naks: int = 0
     rtt_s: deque[float] = field(default_factory=lambda: deque(maxlen=10000))
     """Recent round-trip times (seconds)."""
+    touch_samples_received: int = 0
+    touch_samples_lost: int = 0
+    """TOUCH_SAMPLEs the device took but the host never decoded (gaps in ``sample_seq``)."""
 
 
 class ServoLink:
@@ -230,6 +264,7 @@ class ServoLink:
         self._pending_arm_seq: int | None = None
         self._prefix_delimiter = True
         self._fd: int | None = None
+        self._touch = _TouchClock()
 
     # ---------------------------------------------------------------------------- properties
     @property
@@ -290,6 +325,8 @@ class ServoLink:
                 self.set_config(codec.ConfigKey.TELEMETRY_PERIOD_MS, cfg.telemetry_period_ms)
             if cfg.level_slew_deg_per_s is not None:
                 self.set_config(codec.ConfigKey.LEVEL_SLEW_DEG_PER_S, cfg.level_slew_deg_per_s)
+            if cfg.touch_rate_hz is not None:
+                self._start_touch()
         except BaseException:
             self._close_port()
             raise
@@ -321,6 +358,23 @@ class ServoLink:
             f"{self.port_url}: no HELLO_REPLY within {timeout_s:.1f} s (sent HELLO about every "
             f"0.25 s; decoder drops: {dict(self._decoder.drops)}). Check the baud rate "
             f"({self.config.baudrate}), the cable and that the ballplate firmware is flashed.")
+
+    def _start_touch(self) -> None:
+        assert self.hello is not None and self.config.touch_rate_hz is not None
+        if not self.hello.capabilities & codec.Capability.TOUCH_PANEL:
+            raise DeviceRejectedError(
+                ErrorCode.UNKNOWN_KEY, f"{self.port_url}: the device has no touch panel (protocol "
+                f"v{self.hello.proto_major}.{self.hello.proto_minor}, capabilities "
+                f"{self.hello.capabilities:#06x} lack TOUCH_PANEL); build the firmware with "
+                f"BP_TOUCH=1 and wire the panel (docs/hardware.md), or use the camera")
+        self.set_config(codec.ConfigKey.TOUCH_RATE_HZ, self.config.touch_rate_hz)
+
+    def touch_readings(self) -> list[TouchReading]:
+        """The touch panel readings decoded since the last call, oldest first (at most the
+        newest 1024). :meth:`read` drains the port; this only hands over what it found."""
+        out = list(self._touch.queue)
+        self._touch.queue.clear()
+        return out
 
     def close(self) -> None:
         """Disarm (the device ramps to level), wait for level, close the port. Idempotent."""
@@ -582,10 +636,17 @@ class ServoLink:
             self._latest = TelemetrySample(
                 m.state, (m.servo1_cdeg / 100.0, m.servo2_cdeg / 100.0), m.fault_bits, now, rtt,
                 True, m)
+        elif isinstance(m, codec.TouchSample):
+            self._touch.add(m, now, self)
         elif isinstance(m, codec.HelloReply):
             if self._pending_nonce is not None and m.nonce == self._pending_nonce:
                 self._pending_nonce = None
                 self.hello = m
+                if self.config.touch_rate_hz is not None:
+                    # Configuration is volatile: the reset device's panel is off again. Sent
+                    # before the ARM (SET_CONFIG is refused while armed); not waited for.
+                    self._write_frame(codec.SetConfig(codec.ConfigKey.TOUCH_RATE_HZ,
+                                                      self.config.touch_rate_hz))
                 if self._want_armed:
                     self._pending_arm_seq = self._write_frame(self._arm_message())
                     self._rearm_sent_s = now
@@ -669,3 +730,38 @@ def _cdeg(deg: float) -> int:
 def _replace_fresh(sample: TelemetrySample, fresh: bool) -> TelemetrySample:
     return TelemetrySample(sample.state, sample.servo_deg, sample.fault_bits, sample.received_s,
                            sample.rtt_s, fresh, sample.telemetry)
+
+
+class _TouchClock:
+    """The touch readings on their way to the caller, and the device-to-host clock mapping."""
+
+    WINDOW = 256
+    """Samples the offset's minimum is taken over (about 1.3 s at 200/s: long enough to catch
+    an undelayed sample, short enough to follow the two clocks' drift)."""
+
+    def __init__(self) -> None:
+        self.queue: deque[TouchReading] = deque(maxlen=1024)
+        self._offsets: deque[float] = deque(maxlen=self.WINDOW)
+        self._boot_id: int | None = None
+        self._last_us = 0
+        self._wraps = 0
+        self._last_seq: int | None = None
+
+    def add(self, m: codec.TouchSample, now: float, link: ServoLink) -> None:
+        boot_id = link.boot_id if link.boot_id is not None else 0
+        if boot_id != self._boot_id:  # a new device session: its clock starts again
+            self._boot_id, self._wraps, self._last_seq = boot_id, 0, None
+            self._last_us = m.device_time_us
+            self._offsets.clear()
+        if m.device_time_us < self._last_us and self._last_us - m.device_time_us > 1 << 31:
+            self._wraps += 1
+        self._last_us = m.device_time_us
+        stats = link.stats
+        stats.touch_samples_received += 1
+        if self._last_seq is not None:
+            stats.touch_samples_lost += (m.sample_seq - self._last_seq - 1) & 0xFFFF
+        self._last_seq = m.sample_seq
+        device_s = (self._wraps * (1 << 32) + m.device_time_us) / 1e6
+        self._offsets.append(now - device_s)
+        self.queue.append(TouchReading(device_s, device_s + min(self._offsets), now, boot_id,
+                                       m))

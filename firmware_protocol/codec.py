@@ -18,7 +18,8 @@ from ballplate.firmware_protocol.errors import EncodeError, FrameError
 
 __all__ = [
     "Ack", "Arm", "ConfigValue", "Disarm", "Frame", "GetConfig", "Hello", "HelloReply", "Message",
-    "Nak", "Ping", "Pong", "SetConfig", "Setpoint", "StreamDecoder", "Telemetry",
+    "Nak", "Ping", "Pong", "SetConfig", "Setpoint", "StreamDecoder", "Telemetry", "TouchSample",
+    "TouchFlag",
     "cobs_decode", "cobs_encode", "crc16", "decode_frame", "encode_frame", "DROP_REASONS",
     "MESSAGE_TYPES", "PROTOCOL_MAJOR", "PROTOCOL_MINOR", "MAX_PAYLOAD_LEN", "MAX_FRAME_LEN",
     "MAX_ENCODED_LEN", "State", "Fault", "ErrorCode", "ConfigKey", "Capability",
@@ -26,7 +27,8 @@ __all__ = [
 ]
 
 PROTOCOL_MAJOR = 1
-PROTOCOL_MINOR = 0
+PROTOCOL_MINOR = 1
+"""1.1 added TOUCH_SAMPLE, the TOUCH_PANEL capability and the TOUCH_RATE_HZ key (§6: minor)."""
 MAX_PAYLOAD_LEN = 48
 """Largest payload any message of this major version may carry (bytes)."""
 MAX_FRAME_LEN = 2 + MAX_PAYLOAD_LEN + 2
@@ -100,8 +102,12 @@ class ConfigKey:
     LEVEL_SLEW_DEG_PER_S = 3
     """Rate at which the output ramps to level after watchdog expiry or DISARM, 1..65535 deg/s
     (default 90)."""
-    RANGES: ClassVar[dict[int, tuple[int, int]]] = {1: (5, 1000), 2: (0, 1), 3: (1, 65535)}
-    DEFAULTS: ClassVar[dict[int, int]] = {1: 20, 2: 1, 3: 90}
+    TOUCH_RATE_HZ = 4
+    """Touch panel readings per second, each sent as a TOUCH_SAMPLE, 0..400 (0: off, the
+    default); only on a device with the TOUCH_PANEL capability (protocol 1.1)."""
+    RANGES: ClassVar[dict[int, tuple[int, int]]] = {1: (5, 1000), 2: (0, 1), 3: (1, 65535),
+                                                    4: (0, 400)}
+    DEFAULTS: ClassVar[dict[int, int]] = {1: 20, 2: 1, 3: 90, 4: 0}
 
 
 class Capability:
@@ -113,6 +119,18 @@ class Capability:
     """The device is the simulated device (``ballplate-device-sim``)."""
     TELEMETRY_ON_SETPOINT = 1 << 2
     """The device can answer each SETPOINT with a TELEMETRY (config key 2)."""
+    TOUCH_PANEL = 1 << 3
+    """A 4-wire resistive touch panel is wired to the device: it sends TOUCH_SAMPLE at the
+    rate of config key TOUCH_RATE_HZ (protocol 1.1)."""
+
+
+class TouchFlag:
+    """TOUCH_SAMPLE ``flags`` bits."""
+
+    TOUCH = 1 << 0
+    """The pressure reading says the panel is pressed: the X/Y values are a position."""
+    FILTER_RESET = 1 << 1
+    """The filter restarted at this sample (the first touch after none)."""
 
 
 @dataclass(frozen=True)
@@ -293,9 +311,35 @@ class ConfigValue(Message):
     value: int
 
 
+@dataclass(frozen=True)
+class TouchSample(Message):
+    """device -> host: one touch panel reading (protocol 1.1, TOUCH_PANEL devices only)."""
+
+    TYPE: ClassVar[int] = 0x87
+    FORMAT: ClassVar[str] = "<IHHHHHHHB"
+    device_time_us: int
+    """Device clock when the X layer was sampled (µs since boot, mod 2^32)."""
+    sample_seq: int
+    """Readings taken since boot (mod 2^16), sent or not: a gap is a lost frame."""
+    raw_x: int
+    """X layer voltage, ADC counts (0..2^adc_bits - 1)."""
+    raw_y: int
+    """Y layer voltage, ADC counts, sampled ``xy_offset_us`` after X."""
+    pressure: int
+    """Contact pressure, ADC counts: ``full_scale - (Z2 - Z1)``; 0 with no contact."""
+    filtered_x: int
+    """X after the firmware's filter (the mean of the newest two touched readings)."""
+    filtered_y: int
+    """Y after the firmware's filter."""
+    xy_offset_us: int
+    """Time from the X sample to the Y sample of this reading (µs)."""
+    flags: int
+    """``TouchFlag`` bits."""
+
+
 MESSAGE_TYPES: dict[int, type[Message]] = {
     cls.TYPE: cls for cls in (Hello, Arm, Setpoint, Disarm, Ping, GetConfig, SetConfig,
-                              HelloReply, Telemetry, Ack, Nak, Pong, ConfigValue)}
+                              HelloReply, Telemetry, Ack, Nak, Pong, ConfigValue, TouchSample)}
 _STRUCTS: dict[int, struct.Struct] = {t: struct.Struct(c.FORMAT) for t, c in MESSAGE_TYPES.items()}
 _FIELDS: dict[int, tuple[str, ...]] = {
     t: tuple(f.name for f in fields(c)) for t, c in MESSAGE_TYPES.items()}

@@ -53,6 +53,13 @@ _EXAMPLES: list[tuple[str, codec.Message, int]] = [
     ("nak", codec.Nak(codec.Arm.TYPE, 3, codec.ErrorCode.STALE_BOOT_ID, codec.State.IDLE), 5),
     ("pong", codec.Pong(987654321, 42), 6),
     ("config_value", codec.ConfigValue(codec.ConfigKey.TELEMETRY_PERIOD_MS, 20), 7),
+    ("set_config_touch_rate", codec.SetConfig(codec.ConfigKey.TOUCH_RATE_HZ, 200), 11),
+    ("touch_sample", codec.TouchSample(5_001_250, 1001, 512, 300, 880, 511, 301, 800,
+                                       codec.TouchFlag.TOUCH), 8),
+    ("touch_sample_none", codec.TouchSample(0xFFFFFFF0, 65535, 3, 1020, 0, 0, 0, 800, 0), 9),
+    ("touch_sample_first", codec.TouchSample(42, 0, 1023, 0, 1023, 1023, 0, 65535,
+                                             codec.TouchFlag.TOUCH
+                                             | codec.TouchFlag.FILTER_RESET), 10),
 ]
 
 _CRC = [b"123456789", b"", b"\x00", b"\xff" * 8, bytes(range(32))]

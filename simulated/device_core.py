@@ -23,7 +23,8 @@ from ballplate.firmware_protocol.codec import (
     State,
 )
 
-__all__ = ["DeviceCore", "FW_VERSION", "BOOT_SERVO_CDEG", "MAX_TICK_US"]
+__all__ = ["DeviceCore", "FW_VERSION", "BOOT_SERVO_CDEG", "MAX_TICK_US", "TouchRead",
+           "touch_pressure_min", "touch_process"]
 
 FW_VERSION = (1, 0, 0)
 BOOT_SERVO_CDEG = (0, 0)
@@ -31,6 +32,24 @@ BOOT_SERVO_CDEG = (0, 0)
 MAX_TICK_US = 50_000
 """The longest time step the slew limiter integrates at once."""
 _U32 = 0xFFFFFFFF
+
+TouchRead = Callable[[int], tuple[int, int, int, int, int]]
+"""The touch panel HAL: device time (µs) -> (raw_x, raw_y, z1, z2, xy_offset_us), ADC counts."""
+
+
+def touch_pressure_min(full_scale: int) -> int:
+    """Smallest pressure that counts as a touch: 1/16 of full scale (64 of 1023), as
+    ``BP_TOUCH_PRESSURE_MIN`` in ``bp_touch.h``."""
+    return (full_scale + 1) >> 4
+
+
+def touch_process(full_scale: int, z1: int, z2: int) -> int:
+    """The pressure of a Z1/Z2 pair, ``full_scale - (z2 - z1)`` clipped to ``[0, full_scale]``
+    (``bp_touch_pressure`` in ``bp_touch.c``): 0 with no contact, larger the harder the press."""
+    p = full_scale - (z2 - z1)
+    return 0 if p < 0 else (full_scale if p > full_scale else p)
+
+
 _HOST_TYPES = {m.TYPE: m for m in (codec.Hello, codec.Arm, codec.Setpoint, codec.Disarm,
                                   codec.Ping, codec.GetConfig, codec.SetConfig)}
 _HOST_STRUCTS = {t: struct.Struct(m.FORMAT) for t, m in _HOST_TYPES.items()}
@@ -54,10 +73,16 @@ class DeviceCore:
 
     def __init__(self, boot_id: int, write: Callable[[bytes], None],
                  servo_write: Callable[[int, int], None], capabilities: int = 0,
-                 protocol_major: int = codec.PROTOCOL_MAJOR) -> None:
+                 protocol_major: int = codec.PROTOCOL_MAJOR,
+                 touch_read: TouchRead | None = None, touch_full_scale: int = 1023) -> None:
         """``protocol_major`` other than this codec's emulates a firmware of another major
-        version (for testing the host's version check)."""
+        version (for testing the host's version check). ``touch_read``: a touch panel is
+        wired (the TOUCH_PANEL capability, TOUCH_SAMPLE at TOUCH_RATE_HZ), read through it."""
         self.protocol_major = protocol_major
+        self.touch_read = touch_read
+        self.touch_full_scale = touch_full_scale
+        if touch_read is not None:
+            capabilities |= codec.Capability.TOUCH_PANEL
         self.write = write
         self.servo_write = servo_write
         self.state = State.BOOT
@@ -86,6 +111,11 @@ class DeviceCore:
         self.telemetry_period_ms = ConfigKey.DEFAULTS[ConfigKey.TELEMETRY_PERIOD_MS]
         self.telemetry_on_setpoint = ConfigKey.DEFAULTS[ConfigKey.TELEMETRY_ON_SETPOINT]
         self.level_slew_deg_per_s = ConfigKey.DEFAULTS[ConfigKey.LEVEL_SLEW_DEG_PER_S]
+        self.touch_rate_hz = ConfigKey.DEFAULTS[ConfigKey.TOUCH_RATE_HZ]
+        self.touch_next_us = 0
+        self.touch_seq = 0
+        self.touch_last = (0, 0)
+        self.touch_was_touched = False
         self._rx = bytearray()
         self._rx_discarding = False
 
@@ -181,6 +211,8 @@ class DeviceCore:
             self._send_telemetry(now_us)
 
     def _config_get(self, key: int) -> int | None:
+        if key == ConfigKey.TOUCH_RATE_HZ:
+            return self.touch_rate_hz if self.touch_read is not None else None
         return {ConfigKey.TELEMETRY_PERIOD_MS: self.telemetry_period_ms,
                 ConfigKey.TELEMETRY_ON_SETPOINT: self.telemetry_on_setpoint,
                 ConfigKey.LEVEL_SLEW_DEG_PER_S: self.level_slew_deg_per_s}.get(key)
@@ -197,6 +229,9 @@ class DeviceCore:
             self.telemetry_period_ms = c.value
         elif c.key == ConfigKey.TELEMETRY_ON_SETPOINT:
             self.telemetry_on_setpoint = c.value
+        elif c.key == ConfigKey.TOUCH_RATE_HZ:
+            self.touch_rate_hz = c.value
+            self.touch_next_us = self.last_tick_us
         else:
             self.level_slew_deg_per_s = c.value
         self._send(codec.ConfigValue(c.key, c.value))
@@ -316,3 +351,35 @@ class DeviceCore:
                                 else Fault.LEVELLING)
         if ((now_us - self.last_telemetry_us) & _U32) >= self.telemetry_period_ms * 1000:
             self._send_telemetry(now_us)
+        if self.touch_read is not None and self.touch_rate_hz:
+            self._touch_tick(now_us)
+
+    # --- the touch panel (bp_touch.c, called from bp_device_tick) ------------------------------
+    def _touch_tick(self, now_us: int) -> None:
+        if ((now_us - self.touch_next_us) & _U32) >= 0x80000000:
+            return  # not due yet
+        period_us = 1_000_000 // self.touch_rate_hz
+        self.touch_next_us = (self.touch_next_us + period_us) & _U32
+        if ((now_us - self.touch_next_us) & _U32) < 0x80000000:
+            self.touch_next_us = (now_us + period_us) & _U32  # a period behind: skip ahead
+        assert self.touch_read is not None
+        raw_x, raw_y, z1, z2, xy_us = self.touch_read(now_us)
+        full = self.touch_full_scale
+        pressure = touch_process(full, z1, z2)
+        flags = 0
+        fx = fy = 0
+        if pressure >= touch_pressure_min(full):
+            flags |= codec.TouchFlag.TOUCH
+            if self.touch_was_touched:
+                fx = (self.touch_last[0] + raw_x + 1) >> 1
+                fy = (self.touch_last[1] + raw_y + 1) >> 1
+            else:
+                fx, fy = raw_x, raw_y
+                flags |= codec.TouchFlag.FILTER_RESET
+            self.touch_last = (raw_x, raw_y)
+            self.touch_was_touched = True
+        else:
+            self.touch_was_touched = False
+        self._send(codec.TouchSample(now_us, self.touch_seq, raw_x, raw_y, pressure, fx, fy,
+                                     min(xy_us, 0xFFFF), flags))
+        self.touch_seq = (self.touch_seq + 1) & 0xFFFF

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from ballplate.firmware_protocol.codec import Capability, State
-from ballplate.simulated.device_core import DeviceCore
+from ballplate.simulated.device_core import DeviceCore, TouchRead
 from ballplate.simulated.device_sim.config import DeviceSimConfig
 
 __all__ = ["CoreBackend", "DeviceBackend", "make_backend"]
@@ -66,8 +66,12 @@ class CoreBackend:
 
     def __init__(self, config: DeviceSimConfig, rng: random.Random,
                  write: Callable[[bytes], None],
-                 servo_write: Callable[[int, float], None]) -> None:
+                 servo_write: Callable[[int, float], None],
+                 touch_read: TouchRead | None = None, touch_full_scale: int = 1023) -> None:
+        """``touch_read``: the panel's ADC values at a device time (the device has a panel)."""
         self.config = config
+        self._touch_read = touch_read
+        self._touch_full_scale = touch_full_scale
         self._rng = rng
         self._write = write
         self._servo_write = servo_write
@@ -92,7 +96,9 @@ class CoreBackend:
         self.device = DeviceCore(boot_id, self._write,
                                  lambda ch, cdeg: self._servo_write(ch, cdeg / 100.0),
                                  Capability.SIMULATED | Capability.TELEMETRY_ON_SETPOINT,
-                                 protocol_major=self.config.protocol_major)
+                                 protocol_major=self.config.protocol_major,
+                                 touch_read=self._touch_read,
+                                 touch_full_scale=self._touch_full_scale)
         # A leading delimiter ends whatever half frame the host saw before the reset.
         self._write(b"\x00")
         self.device.tick(self._now_us(now_s))
@@ -128,7 +134,9 @@ class CoreBackend:
 
 
 def make_backend(config: DeviceSimConfig, rng: random.Random, write: Callable[[bytes], None],
-                 servo_write: Callable[[int, float], None]) -> DeviceBackend:
+                 servo_write: Callable[[int, float], None],
+                 touch_read: TouchRead | None = None,
+                 touch_full_scale: int = 1023) -> DeviceBackend:
     """The backend ``config.backend`` names, wired to ``write`` and ``servo_write``.
 
     Raises:
@@ -138,4 +146,4 @@ def make_backend(config: DeviceSimConfig, rng: random.Random, write: Callable[[b
         from ballplate.simulated.avr_device import AvrBackend
 
         return AvrBackend(config, write, servo_write)
-    return CoreBackend(config, rng, write, servo_write)
+    return CoreBackend(config, rng, write, servo_write, touch_read, touch_full_scale)

@@ -120,6 +120,11 @@ class DeviceSimConfig:
     servo_frame_ms: float = 0.0
     """python backend: pass the servo command on only at the start of each frame this long
     (20: a hobby servo's 50 Hz pulse, as the avr backend's Timer1 does); 0: at once."""
+    touch_panel: str | None = field(default=None, metadata=option("--touch-panel",
+                                                                   metavar="RIG"))
+    """A rig (built-in name or TOML file) whose ``[sensor]`` is a touch panel: the device has
+    the panel (TOUCH_PANEL, TOUCH_SAMPLE) and reads it off the simulated ball
+    (:mod:`ballplate.simulated.touch`); None: no panel. python backend only."""
 
     def __post_init__(self) -> None:
         check_field_types(self)
@@ -145,6 +150,11 @@ class DeviceSimConfig:
             raise ValueError("DeviceSimConfig.protocol_major: the avr backend runs the real "
                              "firmware, which cannot claim another version; use the python "
                              "backend to emulate a foreign firmware")
+        if self.touch_panel is not None:
+            self.touch_sensor()
+            if self.backend == "avr":
+                raise ValueError("DeviceSimConfig.touch_panel: the avr backend does not feed "
+                                 "simavr's ADC yet; use the python backend for a touch panel")
         if not (math.isfinite(self.tick_hz) and 50 <= self.tick_hz <= 20000):
             raise ValueError(f"DeviceSimConfig.tick_hz must lie in 50..20000, got "
                              f"{self.tick_hz!r}")
@@ -154,6 +164,25 @@ class DeviceSimConfig:
         if not self.boot_time_s >= 0:
             raise ValueError(f"DeviceSimConfig.boot_time_s must be >= 0, got "
                              f"{self.boot_time_s!r}")
+
+    def touch_sensor(self) -> Any:
+        """The :class:`ballplate.rigs.TouchSensor` of ``touch_panel`` (None without one).
+
+        Raises:
+            ValueError: the rig cannot be loaded or its sensor is not a touch panel.
+        """
+        if self.touch_panel is None:
+            return None
+        from ballplate.rigs import RigError, TouchSensor, load_rig
+
+        try:
+            rig = load_rig(self.touch_panel)
+        except RigError as exc:
+            raise ValueError(f"DeviceSimConfig.touch_panel: {exc}") from None
+        if not isinstance(rig.sensor, TouchSensor):
+            raise ValueError(f"DeviceSimConfig.touch_panel: rig {rig.name!r} senses the ball "
+                             f"with a {rig.sensor.kind}, not a touch panel (try rig-touch)")
+        return rig.sensor
 
     def to_json(self) -> str:
         """The whole configuration, faults nested, as one line of JSON (:meth:`from_json`)."""

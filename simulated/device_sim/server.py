@@ -64,7 +64,18 @@ class DeviceSim:
             os.replace(tmp, config.link_path)
             self._link_made = True
         self.t0 = time.monotonic()
-        self.backend = make_backend(config, self._rng, self._device_write, self._device_servo)
+        self.plate: Plate | None = None
+        self.panel = None
+        touch_read = None
+        sensor = config.touch_sensor()
+        if sensor is not None:
+            from ballplate.simulated.touch import PanelModel
+
+            # Its own stream: the panel's noise does not shift the line faults' draws.
+            self.panel = PanelModel(sensor, random.Random(self._rng.getrandbits(64)))
+            touch_read = self._touch_read
+        self.backend = make_backend(config, self._rng, self._device_write, self._device_servo,
+                                    touch_read, sensor.full_scale if sensor else 1023)
         self.counters = {"tx_overflow_bytes": 0, "uart_overflow_bytes": 0, "dropped_bytes": 0,
                          "flipped_bytes": 0, "garbage_bytes": 0, "resets": 0, "stalls": 0,
                          "rx_overrun_bytes": 0, "control_clients_dropped": 0}
@@ -84,7 +95,6 @@ class DeviceSim:
         self._next_garbage = self.faults.garbage_period_s or math.inf
         self._running = False
         self._boot(0.0)
-        self.plate: Plate | None = None
         if config.physics:
             try:
                 servo_to_tilt = load_servo_to_tilt(config.calibration_path)
@@ -123,6 +133,22 @@ class DeviceSim:
 
     def _device_write(self, data: bytes) -> None:
         self.line.send_to_host(data, time.monotonic() - self.t0)
+
+    def _touch_read(self, _device_us: int) -> tuple[int, int, int, int, int]:
+        """The panel's ADC values for where the ball is now (no ball, or one in the air or
+        pressing too lightly: no touch)."""
+        assert self.panel is not None
+        plate = self.plate
+        if plate is None or not plate.ball_present or plate.off_plate:
+            r = self.panel.read(0.0, 0.0, 0.0, 0.0, 0.0)
+        else:
+            from ballplate.simulated.touch import contact_force_n
+
+            b = plate.physics.ball_state()
+            (x, y, _), (vx, vy, _) = b.position_plate_m, b.velocity_plate_mps
+            r = self.panel.read(float(x), float(y), float(vx), float(vy),
+                                contact_force_n(plate.physics))
+        return r.raw_x, r.raw_y, r.z1, r.z2, r.xy_offset_us
 
     def _device_servo(self, channel: int, deg: float) -> None:
         self._servo_written[channel] = deg

@@ -87,7 +87,7 @@ def test_payload_sizes_match_the_spec() -> None:
     sizes = {cls.__name__: struct.calcsize(cls.FORMAT) for cls in codec.MESSAGE_TYPES.values()}
     assert sizes == {"Hello": 6, "Arm": 20, "Setpoint": 8, "Disarm": 0, "Ping": 4,
                      "GetConfig": 1, "SetConfig": 5, "HelloReply": 16, "Telemetry": 28,
-                     "Ack": 2, "Nak": 4, "Pong": 8, "ConfigValue": 5}
+                     "Ack": 2, "Nak": 4, "Pong": 8, "ConfigValue": 5, "TouchSample": 19}
 
 
 def test_vectors_file_is_up_to_date() -> None:

@@ -21,7 +21,8 @@ from ballplate.simulated.device_core import DeviceCore
 FIRMWARE = Path(__file__).resolve().parents[2] / "firmware_protocol" / "firmware"
 SOURCES = [FIRMWARE / "ballplate" / "src" / "bp_protocol.c",
            FIRMWARE / "ballplate" / "src" / "bp_device.c",
-           FIRMWARE / "ballplate" / "src" / "bp_servo_pulse.c"]
+           FIRMWARE / "ballplate" / "src" / "bp_servo_pulse.c",
+           FIRMWARE / "ballplate" / "src" / "bp_touch.c"]
 FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-O1",
          f"-I{FIRMWARE / 'ballplate' / 'src'}"]
 

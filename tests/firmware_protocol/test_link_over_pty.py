@@ -154,7 +154,7 @@ def test_version_mismatch_is_a_clear_error() -> None:
     # python backend only: the real firmware cannot pretend to be another version
     handle = start_device_sim(physics=False, protocol_major=2)
     try:
-        with pytest.raises(VersionMismatchError, match=r"v2\.0.*v1\.0.*major versions must match"):
+        with pytest.raises(VersionMismatchError, match=r"v2\.\d.*v1\.1.*major versions must match"):
             ServoLink(handle.device_path).connect()
     finally:
         handle.stop()

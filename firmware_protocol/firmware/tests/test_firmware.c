@@ -8,6 +8,7 @@
 #include "bp_hal.h"
 #include "bp_protocol.h"
 #include "bp_servo_pulse.h"
+#include "bp_touch.h"
 
 static int failures = 0;
 #define CHECK(cond, ...)                                                 \
@@ -151,6 +152,16 @@ static void format_fields(const bp_frame_t *f, char *s, size_t cap)
                  (unsigned long)m.echo_host_time_us, (unsigned long)m.device_time_us);
         break;
     }
+    case BP_MSG_TOUCH_SAMPLE: {
+        bp_touch_sample_t m;
+        bp_unpack_touch_sample(p, &m);
+        snprintf(s, cap,
+                 "device_time_us=%lu,sample_seq=%u,raw_x=%u,raw_y=%u,pressure=%u,"
+                 "filtered_x=%u,filtered_y=%u,xy_offset_us=%u,flags=%u",
+                 (unsigned long)m.device_time_us, m.sample_seq, m.raw_x, m.raw_y, m.pressure,
+                 m.filtered_x, m.filtered_y, m.xy_offset_us, m.flags);
+        break;
+    }
     default: snprintf(s, cap, "?"); break;
     }
 }
@@ -196,6 +207,11 @@ static size_t repack(const bp_frame_t *f, uint8_t *out)
         bp_config_value_t m;
         bp_unpack_config_value(p, &m);
         return bp_pack_config_value(&m, out);
+    }
+    case BP_MSG_TOUCH_SAMPLE: {
+        bp_touch_sample_t m;
+        bp_unpack_touch_sample(p, &m);
+        return bp_pack_touch_sample(&m, out);
     }
     default: return 0;
     }

@@ -86,6 +86,7 @@ int bp_payload_len(uint8_t type)
     case BP_MSG_NAK: return BP_LEN_NAK;
     case BP_MSG_PONG: return BP_LEN_PONG;
     case BP_MSG_CONFIG_VALUE: return BP_LEN_CONFIG_VALUE;
+    case BP_MSG_TOUCH_SAMPLE: return BP_LEN_TOUCH_SAMPLE;
     default: return -1;
     }
 }

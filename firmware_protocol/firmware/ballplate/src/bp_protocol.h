@@ -11,7 +11,7 @@ extern "C" {
 #endif
 
 #define BP_PROTOCOL_MAJOR 1
-#define BP_PROTOCOL_MINOR 0
+#define BP_PROTOCOL_MINOR 1
 #define BP_MAX_PAYLOAD_LEN 48
 #define BP_MAX_FRAME_LEN (2 + BP_MAX_PAYLOAD_LEN + 2)
 #define BP_MAX_ENCODED_LEN (BP_MAX_FRAME_LEN + 1)
@@ -34,7 +34,8 @@ enum {
     BP_MSG_ACK = 0x83,
     BP_MSG_NAK = 0x84,
     BP_MSG_PONG = 0x85,
-    BP_MSG_CONFIG_VALUE = 0x86
+    BP_MSG_CONFIG_VALUE = 0x86,
+    BP_MSG_TOUCH_SAMPLE = 0x87 /* 1.1: bp_touch.h */
 };
 
 /* payload lengths */
@@ -51,7 +52,8 @@ enum {
     BP_LEN_ACK = 2,
     BP_LEN_NAK = 4,
     BP_LEN_PONG = 8,
-    BP_LEN_CONFIG_VALUE = 5
+    BP_LEN_CONFIG_VALUE = 5,
+    BP_LEN_TOUCH_SAMPLE = 19
 };
 
 enum { BP_STATE_BOOT = 0, BP_STATE_IDLE = 1, BP_STATE_ARMED = 2, BP_STATE_FAILSAFE = 3 };
@@ -79,13 +81,15 @@ enum {
 enum {
     BP_CFG_TELEMETRY_PERIOD_MS = 1,
     BP_CFG_TELEMETRY_ON_SETPOINT = 2,
-    BP_CFG_LEVEL_SLEW_DEG_PER_S = 3
+    BP_CFG_LEVEL_SLEW_DEG_PER_S = 3,
+    BP_CFG_TOUCH_RATE_HZ = 4 /* 1.1, BP_CAP_TOUCH_PANEL devices only */
 };
 
 enum {
     BP_CAP_SERVO_FEEDBACK = 1u << 0,
     BP_CAP_SIMULATED = 1u << 1,
-    BP_CAP_TELEMETRY_ON_SETPOINT = 1u << 2
+    BP_CAP_TELEMETRY_ON_SETPOINT = 1u << 2,
+    BP_CAP_TOUCH_PANEL = 1u << 3 /* 1.1: a 4-wire touch panel is wired (bp_touch.h) */
 };
 
 /* why a frame was dropped (same names and order as codec.DROP_REASONS) */
