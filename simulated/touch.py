@@ -99,7 +99,7 @@ class PanelModel:
              for p, c, w in ((x_m, sen.center_m[0], sen.size_m[0]),
                              (y_m, sen.center_m[1], sen.size_m[1]))]
         a, b = 2 * s[0] - 1, 2 * s[1] - 1
-        e = sen.edge_nonlinearity / 2  # a share of the side: (2s - 1)³ spans 2
+        e = sen.edge_nonlinearity
         return (s[0] + e * (a ** 3 + 0.5 * a * b * b), s[1] + e * (b ** 3 + 0.5 * b * a * a))
 
     def ideal_counts(self, x_m: float, y_m: float) -> tuple[float, float]:
