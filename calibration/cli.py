@@ -5,6 +5,8 @@
     ballplate-calibrate color  --image frame.png --point 320,240 -c rig.json (or --region x,y,w,h;
                                --image/--point again for more frames, --check DIR to test)
     ballplate-calibrate servo  --mechanism direct --guided --port /dev/ttyUSB0 -c rig.json
+    ballplate-calibrate touch  --port /dev/ttyUSB0 --grid 5 --half-size-m 0.13 -c rig.json
+                               (or --readings touches.csv: a touch panel instead of the camera)
     ballplate-calibrate show rig.json
     ballplate-calibrate import-camera camera_info.yaml -c rig.json  (ROS or OpenCV FileStorage)
     ballplate-calibrate export-camera -c rig.json -o camera.yaml --format ros|opencv
@@ -311,6 +313,11 @@ def _cmd_show(args: argparse.Namespace) -> int:
         else:
             print(f"servo: {s.mechanism}, zero {s.zero_offset_deg}, sign {s.sign}, gain "
                   f"{s.gain}, max tilt {s.max_tilt_rad} rad")
+    if "touch" in sections:
+        t = sections["touch"]
+        print(f"touch: degree {t.degree} map from {t.points} points, residual RMS "
+              f"{t.residual_rms_m * 1e3:.2f} mm, max {t.residual_max_m * 1e3:.2f} mm "
+              f"(ADC full scale {t.full_scale})")
     missing = [n for n in SECTIONS if n not in sections]
     return 1 if missing else 0
 
@@ -417,6 +424,9 @@ def _parser() -> argparse.ArgumentParser:
     _camera_commands(sub)
     _plate_and_colour_commands(sub)
     _servo_and_file_commands(sub)
+    from ballplate.calibration.touch_cli import add_touch_command
+
+    add_touch_command(sub, _calib_arg)
     return p
 
 

@@ -3,7 +3,10 @@
 Layout::
 
     {"schema": "ballplate-calibration", "schema_version": 1,
-     "camera": {...}, "plate": {...}, "color": {...}, "servo": {...}}
+     "camera": {...}, "plate": {...}, "color": {...}, "servo": {...}, "touch": {...}}
+
+``touch`` (a resistive touch panel's raw-to-metres map, ``ballplate-calibrate touch``) is the one
+optional section: a rig that senses the ball with a panel has it, a camera rig does not.
 
 A missing section, another schema version or an impossible value raises
 :class:`~ballplate.calibration.errors.CalibrationFileError` naming the file and what to re-run;
@@ -28,10 +31,12 @@ from ballplate.calibration.color import ColorCalibration
 from ballplate.calibration.errors import CalibrationError, CalibrationFileError
 from ballplate.calibration.plate import ArucoLayout, PlateCalibration, look_at_pose
 from ballplate.calibration.servo import ServoCalibration, ServoMap
+from ballplate.calibration.touch import TouchCalibration
 from ballplate.validation import require_range
 
-__all__ = ["SCHEMA", "SCHEMA_VERSION", "SECTIONS", "Calibration", "default_calibration",
-           "load_calibration", "read_sections", "save_calibration", "update_calibration_file",
+__all__ = ["OPTIONAL_SECTIONS", "SCHEMA", "SCHEMA_VERSION", "SECTIONS", "Calibration",
+           "default_calibration", "load_calibration", "read_sections", "save_calibration",
+           "update_calibration_file",
            "write_bytes_atomic", "write_image_atomic", "write_text_atomic"]
 
 SCHEMA = "ballplate-calibration"
@@ -39,8 +44,11 @@ MAX_FILE_CHARS = 1 << 20
 """Largest calibration file read (a real one is a few kilobytes)."""
 SCHEMA_VERSION = 1
 SECTIONS = ("camera", "plate", "color", "servo")
+OPTIONAL_SECTIONS = ("touch",)
+"""Sections a complete file may have or not."""
 _PARSERS = {"camera": CameraCalibration.from_dict, "plate": PlateCalibration.from_dict,
-            "color": ColorCalibration.from_dict, "servo": ServoCalibration.from_dict}
+            "color": ColorCalibration.from_dict, "servo": ServoCalibration.from_dict,
+            "touch": TouchCalibration.from_dict}
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,8 @@ class Calibration:
     """The ball's HSV range."""
     servo: ServoCalibration
     """Tilt <-> servo angle mapping."""
+    touch: TouchCalibration | None = None
+    """A touch panel's raw-to-metres map (None: the rig has no panel calibrated)."""
 
     def __post_init__(self) -> None:
         for name, kind in (("camera", CameraCalibration), ("plate", PlateCalibration),
@@ -62,6 +72,9 @@ class Calibration:
             if not isinstance(getattr(self, name), kind):
                 raise CalibrationError(f"Calibration.{name} must be a {kind.__name__}, "
                                        f"got {type(getattr(self, name)).__name__}")
+        if self.touch is not None and not isinstance(self.touch, TouchCalibration):
+            raise CalibrationError(f"Calibration.touch must be a TouchCalibration or None, "
+                                   f"got {type(self.touch).__name__}")
 
     def servo_map(self) -> ServoMap:
         """The :class:`~ballplate.calibration.servo.ServoMap` of the servo section."""
@@ -69,8 +82,11 @@ class Calibration:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form of the whole file."""
-        return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
+        data = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
                 **{name: getattr(self, name).to_dict() for name in SECTIONS}}
+        if self.touch is not None:
+            data["touch"] = self.touch.to_dict()
+        return data
 
     def with_section(self, **sections: Any) -> Calibration:
         """A copy with some sections replaced."""
@@ -89,11 +105,12 @@ def _parse(raw: Any, path: str) -> dict[str, Any]:
         raise CalibrationFileError(f"{path}: schema_version {version!r}, this ballplate reads "
                                    f"version {SCHEMA_VERSION}: re-run the calibration or use a "
                                    f"matching ballplate version")
-    unknown = sorted(set(raw) - {"schema", "schema_version", *SECTIONS})
+    unknown = sorted(set(raw) - {"schema", "schema_version", *SECTIONS, *OPTIONAL_SECTIONS})
     if unknown:
-        raise CalibrationFileError(f"{path}: unknown sections {unknown}; known: {SECTIONS}")
+        raise CalibrationFileError(f"{path}: unknown sections {unknown}; known: "
+                                   f"{SECTIONS + OPTIONAL_SECTIONS}")
     sections = {}
-    for name in SECTIONS:
+    for name in SECTIONS + OPTIONAL_SECTIONS:
         if raw.get(name) is None:
             continue
         try:
@@ -215,14 +232,16 @@ def update_calibration_file(path: str | Path, **sections: Any) -> dict[str, Any]
 
     Keyword names are section names, values the section objects. Returns all sections now held.
     """
-    unknown = sorted(set(sections) - set(SECTIONS))
+    unknown = sorted(set(sections) - set(SECTIONS + OPTIONAL_SECTIONS))
     if unknown:
-        raise CalibrationError(f"unknown calibration sections {unknown}; known: {SECTIONS}")
+        raise CalibrationError(f"unknown calibration sections {unknown}; known: "
+                               f"{SECTIONS + OPTIONAL_SECTIONS}")
     path = Path(path)
     merged = read_sections(path)
     merged.update(sections)
     data: dict[str, Any] = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION}
-    data.update({name: merged[name].to_dict() for name in SECTIONS if name in merged})
+    data.update({name: merged[name].to_dict() for name in SECTIONS + OPTIONAL_SECTIONS
+                 if name in merged})
     _write_atomic(path, data)
     return merged
 
