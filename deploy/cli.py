@@ -5,6 +5,10 @@ Example on a rig::
     ballplate-deploy --policy default --port /dev/ttyUSB0 --camera 0 \\
         --calibration rig.json --duration 60 --out runs/deploy
 
+With a 4-wire resistive touch panel instead of the camera (issue 25)::
+
+    ballplate-deploy --sensor touch --port /dev/ttyUSB0 --calibration rig.json
+
 Every cycle is logged to ``telemetry.csv`` in ``--out``; at the end come ``summary.json`` and the
 PNG plots ``trajectory.png``, ``tilt.png`` and ``latency_hist.png``. Ctrl-C stops the loop, levels
 the plate, disarms the device and still writes everything. The device is armed with the
@@ -23,14 +27,17 @@ import sys
 from dataclasses import dataclass, field
 
 from ballplate.calibration.errors import CalibrationError
-from ballplate.calibration.file import default_calibration, load_calibration
+from ballplate.calibration.file import Calibration, default_calibration, load_calibration
 from ballplate.command import EXIT_FAILURE, UsageError, run_command
-from ballplate.deploy.camera import CameraError, open_camera
+from ballplate.deploy.camera import Camera, CameraError, open_camera
 from ballplate.deploy.link import SupervisedLink
+from ballplate.deploy.loop import Locator
 from ballplate.deploy.policy import PolicyError
 from ballplate.deploy.runtime import load_policy
 from ballplate.deploy.session import DeploySession
+from ballplate.deploy.touch import TouchLocator, TouchSource
 from ballplate.deploy.view import LiveView, ViewError
+from ballplate.firmware_protocol.client import LinkConfig
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.errors import ProtocolError
 from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
@@ -74,6 +81,13 @@ class DeployConfig:
     view_port: int | None = field(default=None, metadata=option(
         "--view", const=8765, metavar="PORT"))
     """Serve a live view at http://127.0.0.1:PORT/ (unset: no view)."""
+    sensor: str = field(default="camera", metadata=option("--sensor",
+                                                          choices=("camera", "touch")))
+    """What measures the ball: 'camera' (--camera), or 'touch': the resistive panel read by the
+    firmware, its readings over the servo link (needs the calibration's touch section)."""
+    touch_rate_hz: int = field(default=200, metadata=option("--touch-rate", lo=1, hi=400,
+                                                            unit="readings/s"))
+    """With --sensor touch: panel readings per second asked of the device."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -102,15 +116,14 @@ def _run(argv: list[str] | None) -> int:
         port = resolve_port(cfg.port)
     except PortNotFoundError as exc:  # a ProtocolError, but the user's to fix: exit 2
         raise UsageError(str(exc)) from exc
-    camera = open_camera(cfg.camera, calibration, {"world_state": cfg.world_state})
-    link = SupervisedLink(port, cfg.baudrate)
+    camera, locator, link = _sensor(cfg, calibration, port)
     view = None
     try:
         if cfg.view_port is not None:
             view = LiveView(cfg.view_port, plate_half_size_m=calibration.plate.plate_half_size_m)
             print(f"ballplate-deploy: live view at {view.url}", file=sys.stderr)
         session = DeploySession(policy, calibration, camera, link, cfg.out_dir,
-                                tilt_limit_rad=cfg.tilt_limit_rad, view=view)
+                                tilt_limit_rad=cfg.tilt_limit_rad, view=view, locator=locator)
     except BaseException:
         if view is not None:
             view.close()
@@ -128,11 +141,31 @@ def _run(argv: list[str] | None) -> int:
           f"{s.get('link_errors')}, device losses {s.get('device_losses')}, reconnects "
           f"{s.get('reconnects')}, levelled {s.get('levelled_s', 0.0):.2f} s; outputs in "
           f"{cfg.out_dir}")
+    if cfg.sensor == "touch":
+        print(f"touch panel: {s.get('touch_readings')} readings at {s.get('touch_rate_hz')}/s, "
+              f"{s.get('touch_touched')} touched, {s.get('touch_lost_on_wire')} lost on the "
+              f"wire, {s.get('touch_silences')} silences (longest "
+              f"{s.get('touch_longest_silence_s')} s)")
     if s.get("device_lost_at_end"):
         print(f"ballplate-deploy: the device was lost ({s.get('final_device_state')}) and not "
               f"recovered by the end of the run", file=sys.stderr)
         return EXIT_FAILURE
     return 0
+
+
+def _sensor(cfg: DeployConfig, calibration: Calibration, port: str
+            ) -> tuple[Camera, Locator | None, SupervisedLink]:
+    """The ball sensor's source and locator (None: the calibration's tracker) and the link."""
+    if cfg.sensor == "camera":
+        camera = open_camera(cfg.camera, calibration, {"world_state": cfg.world_state})
+        return camera, None, SupervisedLink(port, cfg.baudrate)
+    if cfg.view_port is not None:
+        raise UsageError("--view shows camera frames; with --sensor touch leave it out (the "
+                         "telemetry and its plots show the panel's path)")
+    locator = TouchLocator.from_calibration(calibration)
+    link = SupervisedLink(port, cfg.baudrate, LinkConfig(rearm_after_failsafe=True,
+                                                         touch_rate_hz=cfg.touch_rate_hz))
+    return TouchSource(link), locator, link  # type: ignore[return-value]
 
 
 def main(argv: list[str] | None = None) -> int:

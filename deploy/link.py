@@ -25,7 +25,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from ballplate.firmware_protocol.client import LinkConfig, ServoLink, TelemetrySample
+from ballplate.firmware_protocol.client import (
+    LinkConfig,
+    ServoLink,
+    TelemetrySample,
+    TouchReading,
+)
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.errors import ProtocolError
 from ballplate.validation import require_range
@@ -238,6 +243,27 @@ class SupervisedLink:
             self._on_lost()
             return None
         return self._latest
+
+    def touch_readings(self) -> list[TouchReading]:
+        """The touch panel readings decoded since the last call (none while the link is down);
+        :meth:`read` drains the port."""
+        if self._lost:
+            return []
+        return self.link.touch_readings()
+
+    def restart_touch(self) -> None:
+        """Ask the device for its panel readings again (nothing while the link is down)."""
+        if not self._check():
+            return
+        try:
+            self.link.restart_touch()
+        except (ProtocolError, OSError):
+            self._on_lost()
+
+    @property
+    def touch_samples_lost(self) -> int:
+        """Readings the device took that never arrived, on the current link."""
+        return self.link.stats.touch_samples_lost
 
     def status(self) -> LinkStatus:
         """Health right now (see :class:`LinkStatus`)."""

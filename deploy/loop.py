@@ -137,9 +137,18 @@ class ControlLoop:
             self._last_frame_index = frame.index
             row["frame_index"] = frame.index
             row["frame_age_ms"] = (t_frame - frame.t_s) * 1e3
+            # A source faster than the loop (a touch panel) hands over the readings since the
+            # previous cycle with the newest: each is fused at its own time.
+            seen_earlier = False
+            for t_e, image_e in getattr(frame, "earlier", ()):
+                loc_e = self.locator.locate(image_e, self.supervisor.tilt_rad)
+                seen_earlier = seen_earlier or bool(loc_e.found)
+                self.builder.update(t_e - self.config.camera_latency_s,
+                                    np.asarray(loc_e.position_m, float) if loc_e.found
+                                    else None, self.supervisor.tilt_rad)
             loc = self.locator.locate(frame.image, self.supervisor.tilt_rad)
             t_track = clock()
-            found = bool(loc.found)
+            found = bool(loc.found) or seen_earlier
             row["ball_found"] = int(found)
             if found:
                 row["u_m"], row["v_m"] = float(loc.position_m[0]), float(loc.position_m[1])

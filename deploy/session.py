@@ -104,8 +104,10 @@ class DeploySession:
         """Close the telemetry, write summary.json and the plots; return the summary."""
         path = self.telemetry.close()
         columns = load_telemetry(path)
+        sensor = getattr(self.camera, "summary", None)  # a touch source's own figures
         summary = summarize(columns, self.loop.scheduler.stats.deadline_misses,
                             {"policy": self.policy.name, "period_s": self.policy.period_s,
+                             **(sensor() if callable(sensor) else {}),
                              **(self.summary or {}), **(extra or {})},
                             period_s=self.policy.period_s)
         self.summary = summary

@@ -369,6 +369,14 @@ class ServoLink:
                 f"BP_TOUCH=1 and wire the panel (docs/hardware.md), or use the camera")
         self.set_config(codec.ConfigKey.TOUCH_RATE_HZ, self.config.touch_rate_hz)
 
+    def restart_touch(self) -> None:
+        """Ask the device for its panel readings again (SET_CONFIG TOUCH_RATE_HZ, allowed while
+        armed), without waiting for the answer: for a panel found silent."""
+        self._check_connected()
+        if self.config.touch_rate_hz is not None:
+            self._write_frame(codec.SetConfig(codec.ConfigKey.TOUCH_RATE_HZ,
+                                              self.config.touch_rate_hz))
+
     def touch_readings(self) -> list[TouchReading]:
         """The touch panel readings decoded since the last call, oldest first (at most the
         newest 1024). :meth:`read` drains the port; this only hands over what it found."""

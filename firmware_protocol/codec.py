@@ -104,7 +104,8 @@ class ConfigKey:
     (default 90)."""
     TOUCH_RATE_HZ = 4
     """Touch panel readings per second, each sent as a TOUCH_SAMPLE, 0..400 (0: off, the
-    default); only on a device with the TOUCH_PANEL capability (protocol 1.1)."""
+    default); only on a device with the TOUCH_PANEL capability (protocol 1.1); the one key
+    that may be set while ARMED."""
     RANGES: ClassVar[dict[int, tuple[int, int]]] = {1: (5, 1000), 2: (0, 1), 3: (1, 65535),
                                                     4: (0, 400)}
     DEFAULTS: ClassVar[dict[int, int]] = {1: 20, 2: 1, 3: 90, 4: 0}

@@ -220,7 +220,7 @@ class DeviceCore:
     def _handle_set_config(self, c: codec.SetConfig, seq: int) -> None:
         if self._config_get(c.key) is None:
             return self._nak(c.TYPE, seq, ErrorCode.UNKNOWN_KEY)
-        if self.state == State.ARMED:
+        if self.state == State.ARMED and c.key != ConfigKey.TOUCH_RATE_HZ:
             return self._nak(c.TYPE, seq, ErrorCode.BAD_STATE)
         lo, hi = ConfigKey.RANGES[c.key]
         if not lo <= c.value <= hi:

@@ -104,6 +104,14 @@ class DemoConfig:
     view_port: int | None = field(default=None, metadata=option(
         "--view", const=8765, metavar="PORT"))
     """Serve the live view (``ballplate.deploy.view``) on this loopback port; None for none."""
+    sensor: str = field(default="camera", metadata=option("--sensor",
+                                                          choices=("camera", "touch")))
+    """What the loop measures the ball with: 'camera' (the synthetic camera) or 'touch': the
+    device reads the simulated resistive panel of ``touch_rig`` and sends its readings over the
+    link (python device only), calibrated from 25 simulated touches as `ballplate-calibrate
+    touch` does."""
+    touch_rig: str = "rig-touch"
+    """With --sensor touch: the rig whose ``[sensor]`` panel the device has."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form notes copied into the summary."""
 
@@ -123,3 +131,12 @@ class DemoConfig:
             raise ValueError(f"DemoConfig.frames must be 'realistic' or 'plain', "
                              f"got {self.frames!r}")
         require_range("DemoConfig", "line_latency_ms", self.line_latency_ms, lo=0)
+        if self.sensor not in ("camera", "touch"):
+            raise ValueError(f"DemoConfig.sensor must be 'camera' or 'touch', "
+                             f"got {self.sensor!r}")
+        if self.sensor == "touch" and self.device == "avr":
+            raise ValueError("--sensor touch runs on the python device only: the avr device "
+                             "does not feed simavr's ADC from the simulated panel yet")
+        if self.sensor == "touch" and (self.truth_measurements or self.view_port is not None):
+            raise ValueError("--sensor touch has no camera frames: leave out "
+                             "--truth-measurements and --view")

@@ -149,6 +149,10 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     out = prepare_output_dir(cfg.out_dir)
     policy = load_policy(cfg.controller, cfg.period_s)
     calibration = default_calibration()
+    extra_args = ["--servo-frame-ms", str(cfg.servo_frame_ms)] if cfg.servo_frame_ms else []
+    if cfg.sensor == "touch":
+        calibration = calibration.with_section(touch=_touch_calibration(cfg))
+        extra_args += ["--touch-panel", cfg.touch_rig]
     starts = demo_starts(cfg)
     # The pure-simulation run first: it takes seconds, and it loads the simulator now, together
     # with the device process, so a long run never mixes two versions of the simulator's code.
@@ -160,9 +164,7 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     world_path = str(Path(tmp.name) / "world.bin")
     t_wall = time.monotonic()
     device = start_device_sim(cfg.baudrate, world_state_path=world_path, faults=faults,
-                              backend=cfg.device,
-                              extra_args=["--servo-frame-ms", str(cfg.servo_frame_ms)]
-                              if cfg.servo_frame_ms else None)
+                              backend=cfg.device, extra_args=extra_args or None)
     killer = None
     if cfg.kill_device_at_s is not None:
         killer = threading.Timer(cfg.kill_device_at_s, device.process.kill)
@@ -193,6 +195,8 @@ def _session(cfg: DemoConfig, policy: PolicySpec, calibration: Calibration, out:
     from ballplate.simulated.camera import SyntheticCamera, live_states
     from ballplate.simulated.render import RenderConfig
 
+    if cfg.sensor == "touch":
+        return _touch_session(cfg, policy, calibration, out, device, world)
     # A USB camera of a hobby rig: 60 fps, frames reaching the host 30 ms after exposure
     # (inside the 20-60 ms the policy was trained with).
     camera = SyntheticCamera(calibration, live_states(world.read), fps=cfg.camera_fps,
@@ -218,6 +222,54 @@ def _session(cfg: DemoConfig, policy: PolicySpec, calibration: Calibration, out:
     return DeploySession(policy, calibration, camera, link, out, truth=world.ball_xy,
                          locator=TruthLocator(camera) if cfg.truth_measurements else None,
                          view=view)
+
+
+def _touch_calibration(cfg: DemoConfig) -> Any:
+    """The simulated panel's map, fitted as ``ballplate-calibrate touch`` fits one: a 5 × 5 grid
+    of touches 20 mm inside the plate's edge (the ball's radius), 50 readings each, from a unit
+    of the rig's panel with its own noise."""
+    import random
+
+    from ballplate.calibration.touch import average_touches, fit_touch, grid_points
+    from ballplate.rigs import load_rig
+    from ballplate.simulated.touch import PanelModel
+
+    rig = load_rig(cfg.touch_rig)
+    panel = PanelModel(rig.sensor, random.Random(cfg.seed + 7))  # type: ignore[arg-type]
+    reach = rig.plate.size_m - rig.ball.radius_m
+    weight = rig.ball.mass_kg * 9.80665
+    points = []
+    for x, y in grid_points(reach, reach, 5):
+        rows = [panel.read(x, y, 0.0, 0.0, weight) for _ in range(50)]
+        points.append(average_touches(x, y, [(r.raw_x, r.raw_y, r.touched) for r in rows],
+                                      panel.full_scale))
+    fit = fit_touch(points, panel.full_scale)
+    logger.info("demo touch calibration: %s", fit.report(points).splitlines()[0])
+    return fit.calibration
+
+
+def _touch_session(cfg: DemoConfig, policy: PolicySpec, calibration: Calibration, out: Path,
+                   device: DeviceSimHandle, world: WorldTruth) -> DeploySession:
+    """The deploy loop on the panel's readings: what ``ballplate-deploy --sensor touch`` runs."""
+    from ballplate.deploy.link import SupervisedLink
+    from ballplate.deploy.session import DeploySession
+    from ballplate.deploy.touch import TouchLocator, TouchSource
+    from ballplate.firmware_protocol.client import LinkConfig
+    from ballplate.rigs import load_rig
+
+    rate = round(load_rig(cfg.touch_rig).sensor.rate_hz)
+    link = SupervisedLink(device.device_path, cfg.baudrate,
+                          LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True,
+                                     touch_rate_hz=rate),
+                          can_reopen=lambda: device.process.poll() is None)
+    def truth() -> tuple[float, float] | None:
+        # No camera reads the world state on this path: the truth reads it itself, each cycle.
+        world.read()
+        return world.ball_xy()
+
+    return DeploySession(policy, calibration, TouchSource(link), link,  # type: ignore[arg-type]
+                         out, truth=truth,
+                         locator=TouchLocator.from_calibration(calibration))
 
 
 @dataclass

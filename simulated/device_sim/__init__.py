@@ -30,6 +30,9 @@ Control socket (``--control PATH``, a Unix stream socket, one JSON object per li
     {"cmd": "fault", "reset": true}         -> {"ok": true}      (reset now)
     {"cmd": "fault", "garbage_bytes": 64}   -> {"ok": true}      (one burst each way now)
     {"cmd": "fault", "drop_rate": 0.01, "flip_rate": 0.0, "latency_ms": 5}  (set rates)
+    {"cmd": "fault", "panel": "silent"}     -> {"ok": true}      (touch panel: "silent" sends
+        no readings until "ok" and a host setting TOUCH_RATE_HZ again; "unplugged": readings
+        without a touch; "ok")
     {"cmd": "quit"}                         -> {"ok": true}
 
 From Python, :func:`start_device_sim` runs it as a separate process and returns a handle.

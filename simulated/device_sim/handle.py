@@ -115,6 +115,11 @@ class DeviceSimHandle:
         """One burst of random bytes each way now."""
         self.command({"cmd": "fault", "garbage_bytes": n_bytes})
 
+    def panel_fault(self, mode: str) -> None:
+        """The touch panel: "silent" (no readings until "ok" and the host setting the rate
+        again), "unplugged" (readings without a touch) or "ok"."""
+        self.command({"cmd": "fault", "panel": mode})
+
     def set_faults(self, drop_rate: float | None = None, flip_rate: float | None = None,
                    latency_ms: float | None = None) -> None:
         """Change the per-byte fault rates and the latency."""

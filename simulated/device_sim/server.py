@@ -66,6 +66,8 @@ class DeviceSim:
         self.t0 = time.monotonic()
         self.plate: Plate | None = None
         self.panel = None
+        self._panel_unplugged = False
+        self._panel_silent = False
         touch_read = None
         sensor = config.touch_sensor()
         if sensor is not None:
@@ -139,7 +141,8 @@ class DeviceSim:
         pressing too lightly: no touch)."""
         assert self.panel is not None
         plate = self.plate
-        if plate is None or not plate.ball_present or plate.off_plate:
+        if (plate is None or not plate.ball_present or plate.off_plate
+                or self._panel_unplugged):
             r = self.panel.read(0.0, 0.0, 0.0, 0.0, 0.0)
         else:
             from ballplate.simulated.touch import contact_force_n
@@ -149,6 +152,24 @@ class DeviceSim:
             r = self.panel.read(float(x), float(y), float(vx), float(vy),
                                 contact_force_n(plate.physics))
         return r.raw_x, r.raw_y, r.z1, r.z2, r.xy_offset_us
+
+    def _panel_fault(self, mode: str) -> None:
+        """"silent": the firmware's panel reading stops (no TOUCH_SAMPLE, whatever the host
+        sets) until "ok", when the panel is off until a host sets its rate again (as after a
+        reset); "unplugged": the panel's cable is cut (the readings go on, the pull-downs read
+        no touch); "ok": back to normal."""
+        if self.panel is None:
+            raise ValueError("the device has no touch panel (--touch-panel RIG)")
+        if mode not in ("ok", "silent", "unplugged"):
+            raise ValueError(f"panel must be 'ok', 'silent' or 'unplugged', got {mode!r}")
+        self._panel_unplugged = mode == "unplugged"
+        self._panel_silent = mode == "silent"
+        self._silence_panel()
+
+    def _silence_panel(self) -> None:
+        device = getattr(self.backend, "device", None)
+        if self._panel_silent and device is not None:
+            device.touch_rate_hz = 0
 
     def _device_servo(self, channel: int, deg: float) -> None:
         self._servo_written[channel] = deg
@@ -259,6 +280,7 @@ class DeviceSim:
             self.line.hold(now)
         else:
             self._deliver_rx(now)
+        self._silence_panel()
         self.backend.run(now, stalled)
         self._flush_tx(now)
         if self.config.servo_frame_ms and not self.backend.models_wire_time:
@@ -425,6 +447,8 @@ class DeviceSim:
                     self.reset()
                 if cmd.get("garbage_bytes"):
                     self.garbage(int(cmd["garbage_bytes"]))
+                if "panel" in cmd:
+                    self._panel_fault(str(cmd["panel"]))
                 for key in ("drop_rate", "flip_rate", "latency_ms"):
                     if key in cmd:
                         setattr(self.faults, key, float(cmd[key]))
