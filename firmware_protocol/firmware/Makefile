@@ -5,6 +5,8 @@
 #   make                              build/ballplate.elf and .hex, sizes checked against the budget
 #   make CALIBRATION=rig.json         servo pulse mapping from that calibration's servo section
 #   make BAUD=115200                  another line speed (default: BP_DEFAULT_BAUD, 250000)
+#   make TOUCH=1                      with a 4-wire touch panel on A2..A5 (bp_touch_avr.c,
+#                                     docs/hardware.md): TOUCH_PANEL, TOUCH_SAMPLE
 #   make harness                      build/bp_simavr, the simulated-MCU harness (host program)
 #   make flash PORT=/dev/ttyUSB0      avrdude through the board's bootloader (docs/hardware.md)
 #   make BUILD=/some/dir ...          build somewhere else (the Python side uses a cache folder)
@@ -14,6 +16,7 @@ F_CPU ?= 16000000UL
 BUILD ?= build
 BAUD ?=
 CALIBRATION ?=
+TOUCH ?= 0
 PYTHON ?= python3
 PORT ?= /dev/ttyUSB0
 PROGRAMMER ?= arduino
@@ -29,9 +32,12 @@ CC ?= cc
 
 SRC := ballplate/src
 FW_SOURCES := $(SRC)/bp_protocol.c $(SRC)/bp_device.c $(SRC)/bp_servo_pulse.c $(SRC)/bp_avr.c avr/main.c
+ifeq ($(TOUCH),1)
+FW_SOURCES += $(SRC)/bp_touch.c $(SRC)/bp_touch_avr.c
+endif
 FW_HEADERS := $(wildcard $(SRC)/*.h)
 FW_DEFS := -DF_CPU=$(F_CPU) $(if $(BAUD),-DBP_BAUD=$(BAUD)UL) \
-           $(if $(CALIBRATION),-DBP_HAVE_SERVO_CONFIG)
+           $(if $(CALIBRATION),-DBP_HAVE_SERVO_CONFIG) $(if $(filter 1,$(TOUCH)),-DBP_TOUCH)
 FW_CFLAGS := -mmcu=$(MCU) -std=c99 -Os -Wall -Wextra -Werror -ffunction-sections -fdata-sections \
              -I$(SRC) -I$(BUILD) $(FW_DEFS)
 FW_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections

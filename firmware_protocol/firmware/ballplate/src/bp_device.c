@@ -31,6 +31,10 @@ void bp_device_init(bp_device_t *d, uint32_t boot_id, uint16_t capabilities)
     d->telemetry_period_ms = 20;
     d->telemetry_on_setpoint = 1;
     d->level_slew_deg_per_s = 90;
+#ifdef BP_TOUCH
+    bp_touch_init(&d->touch);
+    d->capabilities = (uint16_t)(d->capabilities | BP_CAP_TOUCH_PANEL);
+#endif
 }
 
 static void send(bp_device_t *d, uint8_t type, const uint8_t *payload, size_t len)
@@ -213,6 +217,9 @@ static int config_get(const bp_device_t *d, uint8_t key, int32_t *value)
     case BP_CFG_TELEMETRY_PERIOD_MS: *value = d->telemetry_period_ms; return 1;
     case BP_CFG_TELEMETRY_ON_SETPOINT: *value = d->telemetry_on_setpoint; return 1;
     case BP_CFG_LEVEL_SLEW_DEG_PER_S: *value = d->level_slew_deg_per_s; return 1;
+#ifdef BP_TOUCH
+    case BP_CFG_TOUCH_RATE_HZ: *value = d->touch.rate_hz; return 1;
+#endif
     default: return 0;
     }
 }
@@ -226,11 +233,20 @@ static void handle_set_config(bp_device_t *d, const bp_frame_t *f)
         send_nak(d, f->type, f->seq, BP_ERR_UNKNOWN_KEY);
         return;
     }
-    if (d->state == BP_STATE_ARMED) {
+    if (d->state == BP_STATE_ARMED && c.key != BP_CFG_TOUCH_RATE_HZ) {
         send_nak(d, f->type, f->seq, BP_ERR_BAD_STATE);
         return;
     }
     switch (c.key) {
+#ifdef BP_TOUCH
+    case BP_CFG_TOUCH_RATE_HZ:
+        if (c.value < 0 || c.value > (int32_t)BP_TOUCH_MAX_RATE_HZ) {
+            send_nak(d, f->type, f->seq, BP_ERR_BAD_ARGUMENT);
+            return;
+        }
+        bp_touch_set_rate(&d->touch, (uint16_t)c.value, d->last_tick_us);
+        break;
+#endif
     case BP_CFG_TELEMETRY_PERIOD_MS:
         if (c.value < 5 || c.value > 1000) {
             send_nak(d, f->type, f->seq, BP_ERR_BAD_ARGUMENT);
@@ -363,6 +379,22 @@ void bp_device_rx_byte(bp_device_t *d, uint8_t byte, uint32_t now_us)
     }
 }
 
+#ifdef BP_TOUCH
+/* the panel: start a reading when one is due, send the one the port finished (bp_touch.h) */
+static void touch_tick(bp_device_t *d, uint32_t now_us)
+{
+    bp_touch_raw_t raw;
+    if (bp_touch_due(&d->touch, now_us))
+        bp_hal_touch_start(now_us);
+    if (bp_hal_touch_poll(&raw)) {
+        bp_touch_sample_t m;
+        uint8_t p[BP_LEN_TOUCH_SAMPLE];
+        bp_touch_process(&d->touch, &raw, &m);
+        send(d, BP_MSG_TOUCH_SAMPLE, p, bp_pack_touch_sample(&m, p));
+    }
+}
+#endif
+
 void bp_device_tick(bp_device_t *d, uint32_t now_us)
 {
     uint32_t dt, step;
@@ -406,4 +438,7 @@ void bp_device_tick(bp_device_t *d, uint32_t now_us)
                                                         : BP_FAULT_LEVELLING));
     if ((uint32_t)(now_us - d->last_telemetry_us) >= (uint32_t)d->telemetry_period_ms * 1000u)
         send_telemetry(d, now_us);
+#ifdef BP_TOUCH
+    touch_tick(d, now_us);
+#endif
 }

@@ -7,6 +7,9 @@
 #include <stdint.h>
 
 #include "bp_protocol.h"
+#ifdef BP_TOUCH
+#include "bp_touch.h"
+#endif
 
 #ifdef __cplusplus
 extern "C" {
@@ -46,6 +49,9 @@ typedef struct {
     uint16_t telemetry_period_ms;
     uint8_t telemetry_on_setpoint;
     uint16_t level_slew_deg_per_s;
+#ifdef BP_TOUCH
+    bp_touch_t touch; /* the panel (built with BP_TOUCH: the TOUCH_PANEL capability) */
+#endif
     /* receiver */
     uint8_t rx_buf[BP_MAX_ENCODED_LEN];
     uint8_t rx_len;
