@@ -106,7 +106,7 @@ class AvrBuild:
         return self.build_dir / "bp_simavr"
 
 
-def _source_key(baudrate: int, calibration_text: str) -> str:
+def _source_key(baudrate: int, calibration_text: str, touch: bool = False) -> str:
     h = hashlib.sha256()
     for path in sorted(FIRMWARE_DIR.rglob("*")):
         if path.is_file() and "build" not in path.relative_to(FIRMWARE_DIR).parts and \
@@ -115,12 +115,15 @@ def _source_key(baudrate: int, calibration_text: str) -> str:
             h.update(path.read_bytes())
     h.update(f"baud={baudrate}".encode())
     h.update(calibration_text.encode())
+    if touch:
+        h.update(b"touch")
     return h.hexdigest()[:16]
 
 
 def build_firmware(baudrate: int = DEFAULT_BAUDRATE, calibration_path: str | None = None,
-                   build_dir: str | os.PathLike | None = None) -> AvrBuild:
-    """Build the firmware ELF and the simavr harness with ``make`` (cached; fast when built).
+                   build_dir: str | os.PathLike | None = None, touch: bool = False) -> AvrBuild:
+    """Build the firmware ELF and the simavr harness with ``make`` (cached; fast when built);
+    ``touch``: with the 4-wire panel (``make TOUCH=1``).
 
     Raises:
         AvrToolchainError: a tool is missing (the message names the Debian packages), or make
@@ -137,12 +140,14 @@ def build_firmware(baudrate: int = DEFAULT_BAUDRATE, calibration_path: str | Non
         from ballplate.calibration.file import load_calibration
 
         header = servo_header(load_calibration(calibration_path).servo)
-    out = Path(build_dir) if build_dir else cache_dir() / _source_key(baudrate, header)
+    out = Path(build_dir) if build_dir else cache_dir() / _source_key(baudrate, header, touch)
     out.mkdir(parents=True, exist_ok=True)
     cmd = ["make", "--no-print-directory", "-C", str(FIRMWARE_DIR), f"BUILD={out}",
            f"BAUD={baudrate}", f"PYTHON={sys.executable}", "firmware", "harness"]
     if calibration_path:
         cmd.append(f"CALIBRATION={os.path.abspath(calibration_path)}")
+    if touch:
+        cmd.append("TOUCH=1")
     # One build at a time per folder: tests start several devices at once.
     with open(out / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -301,6 +306,10 @@ class AvrMcu:
         for i in range(0, len(data), 255):
             chunk = data[i:i + 255]
             self._write(bytes((ord("U"), len(chunk))) + chunk)
+
+    def panel(self, x: int, y: int, z1: int, z2: int) -> None:
+        """What the touch panel on A2..A5 reads from now on (ADC counts; ``make TOUCH=1``)."""
+        self._write(b"A\x08" + struct.pack("<HHHH", x, y, z1, z2))
 
     def reset(self, hold_s: float = 0.0) -> None:
         """Hold the MCU in reset for ``hold_s``, then restart the firmware (EEPROM kept)."""

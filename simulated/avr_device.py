@@ -50,7 +50,9 @@ class AvrBackend:
     models_wire_time = True
 
     def __init__(self, config: DeviceSimConfig, write: Callable[[bytes], None],
-                 servo_write: Callable[[int, float], None]) -> None:
+                 servo_write: Callable[[int, float], None],
+                 touch_read: Callable[[int], tuple[int, int, int, int, int]] | None = None
+                 ) -> None:
         """Build the firmware for ``config.baudrate`` and ``config.calibration_path`` (cached)
         and start it.
 
@@ -61,7 +63,9 @@ class AvrBackend:
         self._write = write
         self._servo_write = servo_write
         self.pulse_map = _pulse_map(config.calibration_path)
-        self.build = build_firmware(config.baudrate, config.calibration_path)
+        self.build = build_firmware(config.baudrate, config.calibration_path,
+                                    touch=touch_read is not None)
+        self._touch_read = touch_read
         self.mcu = AvrMcu(self.build)
         self._decoder = codec.StreamDecoder()
         self._held = False
@@ -98,6 +102,11 @@ class AvrBackend:
             self.mcu.send(data)
 
     def run(self, now_s: float, stalled: bool) -> None:
+        if self._touch_read is not None and not self._held:
+            # The panel under the simulated ball, as the ADC will find it (the firmware's own
+            # drive and settling decide which of the four values a conversion gets).
+            x, y, z1, z2, _ = self._touch_read(0)
+            self.mcu.panel(x, y, z1, z2)
         for e in self.mcu.events():
             if e.kind == "U":
                 self._tap(e.data)

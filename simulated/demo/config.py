@@ -108,7 +108,8 @@ class DemoConfig:
                                                           choices=("camera", "touch")))
     """What the loop measures the ball with: 'camera' (the synthetic camera) or 'touch': the
     device reads the simulated resistive panel of ``touch_rig`` and sends its readings over the
-    link (python device only), calibrated from 25 simulated touches as `ballplate-calibrate
+    link (on --device avr: the firmware built with the panel, simavr's ADC fed from it),
+    calibrated from 25 simulated touches as `ballplate-calibrate
     touch` does."""
     touch_rig: str = "rig-touch"
     """With --sensor touch: the rig whose ``[sensor]`` panel the device has."""
@@ -134,9 +135,6 @@ class DemoConfig:
         if self.sensor not in ("camera", "touch"):
             raise ValueError(f"DemoConfig.sensor must be 'camera' or 'touch', "
                              f"got {self.sensor!r}")
-        if self.sensor == "touch" and self.device == "avr":
-            raise ValueError("--sensor touch runs on the python device only: the avr device "
-                             "does not feed simavr's ADC from the simulated panel yet")
         if self.sensor == "touch" and (self.truth_measurements or self.view_port is not None):
             raise ValueError("--sensor touch has no camera frames: leave out "
                              "--truth-measurements and --view")

@@ -145,5 +145,5 @@ def make_backend(config: DeviceSimConfig, rng: random.Random, write: Callable[[b
     if config.backend == "avr":
         from ballplate.simulated.avr_device import AvrBackend
 
-        return AvrBackend(config, write, servo_write)
+        return AvrBackend(config, write, servo_write, touch_read)
     return CoreBackend(config, rng, write, servo_write, touch_read, touch_full_scale)

@@ -124,7 +124,8 @@ class DeviceSimConfig:
                                                                    metavar="RIG"))
     """A rig (built-in name or TOML file) whose ``[sensor]`` is a touch panel: the device has
     the panel (TOUCH_PANEL, TOUCH_SAMPLE) and reads it off the simulated ball
-    (:mod:`ballplate.simulated.touch`); None: no panel. python backend only."""
+    (:mod:`ballplate.simulated.touch`); None: no panel. The avr backend builds the firmware
+    with the panel (``make TOUCH=1``) and feeds simavr's ADC from the simulated panel."""
 
     def __post_init__(self) -> None:
         check_field_types(self)
@@ -152,9 +153,6 @@ class DeviceSimConfig:
                              "backend to emulate a foreign firmware")
         if self.touch_panel is not None:
             self.touch_sensor()
-            if self.backend == "avr":
-                raise ValueError("DeviceSimConfig.touch_panel: the avr backend does not feed "
-                                 "simavr's ADC yet; use the python backend for a touch panel")
         if not (math.isfinite(self.tick_hz) and 50 <= self.tick_hz <= 20000):
             raise ValueError(f"DeviceSimConfig.tick_hz must lie in 50..20000, got "
                              f"{self.tick_hz!r}")

@@ -57,8 +57,9 @@ def test_readings_follow_the_rate_with_pressure_flag_and_filter() -> None:
 
 
 @pytest.mark.hil
-def test_samples_reach_the_host_with_device_timestamps() -> None:
-    with start_device_sim(extra_args=["--touch-panel", "rig-touch"]) as dev, \
+def test_samples_reach_the_host_with_device_timestamps(backend: str) -> None:
+    # avr: the firmware built with the panel (make TOUCH=1), simavr's ADC fed from the panel
+    with start_device_sim(backend=backend, extra_args=["--touch-panel", "rig-touch"]) as dev, \
             ServoLink(dev.device_path, config=LinkConfig(touch_rate_hz=200)) as link:
         assert link.hello is not None and link.hello.capabilities & codec.Capability.TOUCH_PANEL
         dev.drop_ball(0.05, -0.03)

@@ -66,10 +66,11 @@ def test_y_is_sampled_later_than_x_where_the_ball_has_moved_on() -> None:
     panel = PanelModel(QUIET, random.Random(3))
     panel.read(0.0, 0.0, 0.0, 0.0, WEIGHT_N)  # the same input charge before both
     still = panel.read(0.0, 0.0, 0.0, 0.0, WEIGHT_N)
-    moving = panel.read(0.0, 0.0, 0.0, 1.0, WEIGHT_N)  # 1 m/s along y: 0.8 mm in 0.8 ms
+    moving = panel.read(0.0, 0.0, 0.0, 2.0, WEIGHT_N)  # 2 m/s along y: 0.84 mm in 0.42 ms
     per_m = FULL * SENSOR.gain[1] / SENSOR.size_m[1]
-    assert moving.raw_y - still.raw_y == pytest.approx(per_m * 0.0008, abs=1.0)
-    assert moving.raw_x == still.raw_x and moving.xy_offset_us == 800
+    assert moving.raw_y - still.raw_y == pytest.approx(per_m * 2.0 * SENSOR.xy_offset_s, abs=1.0)
+    assert moving.raw_x == still.raw_x
+    assert moving.xy_offset_us == round(SENSOR.xy_offset_s * 1e6) == 420
 
 
 def test_too_light_a_press_is_no_touch() -> None:

@@ -24,7 +24,10 @@
  *   -e  load the EEPROM from this file at start (if it exists) and save it there at exit
  *
  * Records, both ways: one type byte, one length byte, then that many payload bytes
- * (little-endian). In (stdin): 'U' bytes for the receiver; 'R' u32 hold_us: reset; 'Q' quit.
+ * (little-endian). In (stdin): 'U' bytes for the receiver; 'R' u32 hold_us: reset; 'Q' quit;
+ * 'A' u16 x, u16 y, u16 z1, u16 z2: what a 4-wire touch panel on A2..A5 (bp_touch_avr.c) reads
+ * from now on, in ADC counts of the 5 V reference: a conversion of A2 (YP) or A3 (XM) gets the
+ * voltage the driven layer puts there (PORTC/DDRC say which is driven), 0 V with nothing driven.
  * Out (stdout): 'U' bytes the firmware sent; 'P' u8 channel, u32 width_cycles, u64 cycle;
  * 'N' u8 channel, u64 cycle (the pin stopped pulsing: no edge for 3 frames, or its pin driver is
  * off); 'E' u32 boot counter (EEPROM bytes 0..3, when it changes); 'B' u64 cycle (reset
@@ -46,6 +49,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "avr_adc.h"
 #include "avr_eeprom.h"
 #include "avr_ioport.h"
 #include "avr_timer.h"
@@ -429,6 +433,36 @@ static void check_ocr(void)
     }
 }
 
+/* ---- the touch panel on A2..A5 (bp_touch_avr.c) ---- */
+#define REG_DDRC 0x27
+#define REG_PORTC 0x28
+#define PIN_YP (1u << 2)
+#define PIN_XM (1u << 3)
+#define PIN_XP (1u << 4)
+#define PIN_YM (1u << 5)
+static uint16_t panel[4]; /* x, y, z1, z2 counts */
+static avr_irq_t *adc_in;
+
+static void adc_trigger(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    avr_adc_mux_t mux;
+    uint8_t ddr = avr->data[REG_DDRC], port = avr->data[REG_PORTC];
+    uint8_t driven = ddr & (PIN_XP | PIN_XM | PIN_YP | PIN_YM), high = driven & port;
+    uint16_t counts = 0;
+    (void)irq;
+    (void)param;
+    memcpy(&mux, &value, sizeof mux < sizeof value ? sizeof mux : sizeof value);
+    if (mux.kind != ADC_MUX_SINGLE || (mux.src != 2 && mux.src != 3))
+        return;
+    if (high == PIN_XP && driven == (PIN_XP | PIN_XM) && mux.src == 2)
+        counts = panel[0]; /* X layer driven, read on YP */
+    else if (high == PIN_YP && driven == (PIN_YP | PIN_YM) && mux.src == 3)
+        counts = panel[1]; /* Y layer driven, read on XM */
+    else if (high == PIN_YM && driven == (PIN_YM | PIN_XP))
+        counts = mux.src == 3 ? panel[2] : panel[3]; /* Z1 on XM, Z2 on YP */
+    avr_raise_irq(adc_in + mux.src, (uint32_t)((counts * 5000u + 511u) / 1023u));
+}
+
 /* ---- clock ---- */
 static uint64_t now_ns(void)
 {
@@ -462,6 +496,9 @@ static void handle_input(void)
                 if (rx_head - rx_tail < RX_QUEUE) /* else: lost, as on an overrun line */
                     rx_queue[rx_head++ % RX_QUEUE] = p[i];
             }
+        } else if (type == 'A' && len == 8) {
+            for (int i = 0; i < 4; ++i)
+                panel[i] = (uint16_t)(p[2 * i] | (p[2 * i + 1] << 8));
         } else if (type == 'R' && len == 4) {
             uint32_t hold_us = p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) |
                                ((uint32_t)p[3] << 24);
@@ -546,6 +583,10 @@ int main(int argc, char **argv)
             pulse_edge, &pins[ch]);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 5), loop_edge,
                             NULL);
+    avr->vcc = avr->avcc = avr->aref = 5000; /* millivolts: the ADC's AVcc reference */
+    adc_in = avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_OUT_TRIGGER),
+                            adc_trigger, NULL);
     timer1 = find_timer('1');
     if (!timer1)
         fprintf(stderr, "bp_simavr: no Timer1 in this simavr core; pulse widths will not follow "

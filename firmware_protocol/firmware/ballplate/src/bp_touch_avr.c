@@ -2,8 +2,10 @@
  *
  * Wiring (docs/hardware.md, "A touch panel"): YP = A2 (ADC2) and XM = A3 (ADC3) are the two
  * sense lines, each with a 100 kOhm pull-down to GND; XP = A4 (PC4) and YM = A5 (PC5) are driven
- * only. One reading, in five steps, the ADC started by Timer0's compare match (auto trigger
- * source 3) once the driven layer has settled, its end handled in the ADC interrupt:
+ * only. One reading, in five steps, each conversion started in Timer0's compare-match interrupt
+ * once the driven layer has settled (a timer-triggered conversion; started in the interrupt
+ * rather than by the ADC's own auto trigger, which simavr does not model), its end handled in
+ * the ADC interrupt:
  *
  *   step 0  X: XP high, XM low, YP/YM inputs   settle, convert YP  -> x
  *   step 1  Y: YP high, YM low, XP/XM inputs   settle, convert XM  -> y
@@ -12,7 +14,7 @@
  *   step 4  all inputs: done, bp_hal_touch_poll hands it over
  *
  * Resources: the ADC (after the boot id's noise; nothing else uses it), Timer0 (CTC, clk/64,
- * 4 us a count; no interrupt: its compare flag only triggers the ADC). Timer1 (servo PWM, OC1A
+ * 4 us a count, its compare-match A interrupt: one per conversion, stopped in between). Timer1 (servo PWM, OC1A
  * and OC1B in hardware) and Timer2 (the millisecond clock) are not touched; the ADC interrupt
  * takes about 10 us every 0.3 ms during a reading and cannot shift a PWM edge, which the timer
  * hardware makes. ADC clock 16 MHz / 128 = 125 kHz: 13 ADC clocks, 104 us, a conversion. */
@@ -55,8 +57,17 @@ static void arm_timer(uint8_t counts)
     TCCR0B = 0;
     TCNT0 = 0;
     OCR0A = counts;
-    TIFR0 = _BV(OCF0A); /* the trigger is the flag's rising edge: clear it first */
+    TIFR0 = _BV(OCF0A);
+    TIMSK0 = _BV(OCIE0A);
     TCCR0B = _BV(CS01) | _BV(CS00); /* clk / 64 */
+}
+
+/* the layer has settled: stop the timer, convert */
+ISR(TIMER0_COMPA_vect)
+{
+    TCCR0B = 0;
+    TIMSK0 = 0;
+    ADCSRA = (uint8_t)(ADCSRA | _BV(ADSC));
 }
 
 void bp_hal_touch_start(uint32_t now_us)
@@ -65,8 +76,7 @@ void bp_hal_touch_start(uint32_t now_us)
     if (step != 4)
         return; /* the previous reading is still running: this slot is skipped */
     TCCR0A = _BV(WGM01); /* CTC */
-    ADCSRB = _BV(ADTS1) | _BV(ADTS0); /* auto trigger: Timer0 compare match A */
-    ADCSRA = _BV(ADEN) | _BV(ADATE) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
+    ADCSRA = _BV(ADEN) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
     step = 0;
     drive(XP, XM, CH_YP);
     arm_timer(BP_TOUCH_SETTLE_COUNTS);
@@ -96,8 +106,7 @@ ISR(ADC_vect)
         break;
     default:
         raw.z2 = value;
-        TCCR0B = 0;
-        ADCSRA = (uint8_t)(ADCSRA & ~(_BV(ADATE) | _BV(ADIE)));
+        ADCSRA = (uint8_t)(ADCSRA & ~_BV(ADIE));
         drive(0, 0, CH_YP); /* all inputs: no current through the panel between readings */
         ready = 1;
         step = 4;
