@@ -164,3 +164,30 @@ def test_the_command_refuses_untouched_readings_in_one_line(
     assert code == 2
     assert "the panel reported 0 touches" in err and "\n" not in err
     assert not (tmp_path / "rig.json").exists()
+
+
+@pytest.mark.hil
+def test_the_panel_is_calibrated_over_the_link_from_the_simulated_device() -> None:
+    import time
+
+    from ballplate.calibration.touch_cli import collect_over_link
+    from ballplate.simulated.device_sim import start_device_sim
+
+    points = grid_points(REACH_M, REACH_M, 4)
+    with start_device_sim(extra_args=["--touch-panel", "rig-touch"]) as dev:
+        todo = iter(points)
+
+        def place_ball(prompt: str) -> str:
+            x, y = next(todo)
+            assert f"x = {x * 1e3:+.1f} mm" in prompt
+            dev.drop_ball(x, y, 0.0, 0.0, 0.0)  # the level plate: it rests where it lands
+            time.sleep(0.3)
+            return ""
+
+        touches = collect_over_link(dev.device_path, points, place_ball, read_s=0.4)
+    fit = fit_touch(touches, FULL)
+    assert fit.calibration.degree == 3 and fit.calibration.residual_max_m < 1.5e-3
+    g = np.linspace(-REACH_M, REACH_M, 21)
+    xs, ys = (a.ravel() for a in np.meshgrid(g, g))
+    err = _errors_m(fit.calibration, xs, ys)
+    assert err[np.hypot(xs, ys) <= 0.03].max() < 1e-3 and err.max() < 3e-3
