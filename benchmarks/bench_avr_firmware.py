@@ -27,6 +27,7 @@ import subprocess
 import sys
 import time
 
+from ballplate.cpu import describe
 from ballplate.firmware_protocol import codec
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.simulated.avr import (
@@ -67,7 +68,7 @@ class Bench:
 
     def handshake(self, telemetry_on_setpoint: bool = True) -> None:
         self.pump(0.3)
-        self.send(codec.Hello(1, 0, 7))
+        self.send(codec.Hello(codec.PROTOCOL_MAJOR, 0, 7))
         self.pump(0.1)
         reply = self.last(codec.HelloReply)
         assert reply is not None, "no HELLO_REPLY from the firmware"
@@ -188,6 +189,7 @@ def main() -> int:
     if reason:
         print(f"bench_avr_firmware: {reason}", file=sys.stderr)
         return 2
+    print(describe())  # the CPU these figures come from
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} "
           f"(1/5/15 min), {os.cpu_count()} cores")
     b = Bench()

@@ -23,6 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from ballplate.cpu import describe  # noqa: E402
 from ballplate.observation import ObservationBuilder  # noqa: E402
 from ballplate.sim.env import BallPlateEnv  # noqa: E402
 
@@ -101,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=15, help="timings per figure")
     parser.add_argument("--preset", default="rig")
     args = parser.parse_args(argv)
+    print(describe())  # the CPU these figures come from
 
     env_rates, with_reset_rates, bare_rates, builder_rates = [], [], [], []
     resets = 0

@@ -23,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from ballplate.cpu import describe  # noqa: E402
 from ballplate.sim.evaluate import evaluate  # noqa: E402
 from ballplate.sim.scenarios import make_scenarios  # noqa: E402
 from ballplate.training.distributed import EvalPool, ray_session  # noqa: E402
@@ -44,6 +45,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
+    print(describe())  # the CPU these figures come from
 
     scenario_set = make_scenarios(args.scenarios, args.episodes, args.seed)
     controller = load_controller(args.controller)

@@ -6,6 +6,7 @@ written, the device process's memory before and after, whether it still answers 
 
 from __future__ import annotations
 
+from ballplate.cpu import describe
 from ballplate.firmware_protocol.client import LinkConfig, ServoLink
 from ballplate.firmware_protocol.errors import ProtocolError
 from ballplate.simulated.device_sim import start_device_sim
@@ -22,12 +23,13 @@ def rss_mib(pid: int) -> float:
 
 def main(seconds: float = 3.0) -> None:
     """Flood the device, then print the figures."""
+    print(describe())  # the CPU these figures come from
     with start_device_sim(115200, physics=False) as dev:
         before = rss_mib(dev.process.pid)
         written = flood_pty(dev.device_path, seconds)
         after = rss_mib(dev.process.pid)
         try:
-            config = LinkConfig(disarm_wait_s=0, request_retries=10)
+            config = LinkConfig(disarm_wait_s=0, request_timeout_s=0.1, request_retries=10)
             with ServoLink(dev.device_path, 115200, config) as link:
                 answer = f"PING answered in {link.ping() * 1e3:.1f} ms"
         except ProtocolError as exc:

@@ -21,8 +21,10 @@ Exit codes: 0 done, 1 the device was lost and not recovered (or never answered),
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
+import subprocess
 import sys
 from dataclasses import dataclass, field
 
@@ -35,11 +37,12 @@ from ballplate.deploy.loop import Locator
 from ballplate.deploy.policy import PolicyError
 from ballplate.deploy.runtime import load_policy
 from ballplate.deploy.session import DeploySession
+from ballplate.deploy.telemetry import summary_table
 from ballplate.deploy.touch import TouchLocator, TouchSource
 from ballplate.deploy.view import LiveView, ViewError
 from ballplate.firmware_protocol.client import LinkConfig
 from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
-from ballplate.firmware_protocol.errors import ProtocolError
+from ballplate.firmware_protocol.errors import PortOpenError, ProtocolError
 from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
 from ballplate.options import add_options, config_from_args, ms_to_s, option
 
@@ -94,8 +97,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ballplate-deploy", description=__doc__.splitlines()[0])
     add_options(p, DeployConfig)
     p.add_argument("--excite", action="store_true",
-                   help="run the identification excitation (LQR with tilt steps and chirps, "
-                        "ball on the plate) instead of a policy; then ballplate-identify --out")
+                   help="deprecated: 'ballplate-identify excite' with the same options")
     p.add_argument("-v", "--verbose", action="store_true", help="log link events")
     return p
 
@@ -106,9 +108,7 @@ def _run(argv: list[str] | None) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     cfg = config_from_args(DeployConfig, args)
     if args.excite:
-        from ballplate.identify.excite import deploy_main
-
-        return deploy_main(cfg)
+        return _excite_main(args)
     calibration = (default_calibration() if cfg.calibration == "sim"
                    else load_calibration(cfg.calibration))
     policy = load_policy(cfg.policy, cfg.period_s)
@@ -128,7 +128,11 @@ def _run(argv: list[str] | None) -> int:
         if view is not None:
             view.close()
         raise
-    with session:
+    with contextlib.ExitStack() as stack:
+        try:
+            stack.enter_context(session)
+        except PortOpenError as exc:  # a ProtocolError, but a wrong --port is the user's: exit 2
+            raise UsageError(str(exc)) from exc
         print(f"ballplate-deploy: {policy.name} at {1 / policy.period_s:.0f} Hz on "
               f"{cfg.port}; Ctrl-C to stop", file=sys.stderr)
         try:
@@ -136,16 +140,14 @@ def _run(argv: list[str] | None) -> int:
         except KeyboardInterrupt:
             print("ballplate-deploy: stopping: levelling and disarming", file=sys.stderr)
     s = session.summary or {}
-    print(f"cycles {s.get('cycles')}, deadline misses {s.get('deadline_misses')}, latency p50 "
-          f"{s.get('latency_ms_p50')} ms p99 {s.get('latency_ms_p99')} ms, link errors "
-          f"{s.get('link_errors')}, device losses {s.get('device_losses')}, reconnects "
-          f"{s.get('reconnects')}, levelled {s.get('levelled_s', 0.0):.2f} s; outputs in "
-          f"{cfg.out_dir}")
+    print(f"ballplate-deploy: {policy.name} on {cfg.port}")
+    print(summary_table(s))
     if cfg.sensor == "touch":
         print(f"touch panel: {s.get('touch_readings')} readings at {s.get('touch_rate_hz')}/s, "
               f"{s.get('touch_touched')} touched, {s.get('touch_lost_on_wire')} lost on the "
               f"wire, {s.get('touch_silences')} silences (longest "
               f"{s.get('touch_longest_silence_s')} s)")
+    print(f"telemetry, summary.json and plots in {cfg.out_dir}")
     if s.get("device_lost_at_end"):
         print(f"ballplate-deploy: the device was lost ({s.get('final_device_state')}) and not "
               f"recovered by the end of the run", file=sys.stderr)
@@ -166,6 +168,30 @@ def _sensor(cfg: DeployConfig, calibration: Calibration, port: str
     link = SupervisedLink(port, cfg.baudrate, LinkConfig(rearm_after_failsafe=True,
                                                          touch_rate_hz=cfg.touch_rate_hz))
     return TouchSource(link), locator, link  # type: ignore[return-value]
+
+
+_EXCITE_FLAGS = ("port", "calibration", "baud", "camera", "world_state", "period_ms",
+                 "tilt_limit_deg", "out")
+"""The options ``ballplate-identify excite`` shares with this command, by ``dest``."""
+
+
+def _excite_main(args: argparse.Namespace) -> int:
+    """``--excite`` (deprecated): ``ballplate-identify excite`` with the options it shares, run
+    as a process of its own: identification sits a floor above deploy, which never imports it.
+    """
+    print("ballplate-deploy: deprecated: --excite is now 'ballplate-identify excite' (the same "
+          "options); --excite goes in the next release", file=sys.stderr, flush=True)
+    forwarded = ["-v"] if args.verbose else []
+    for dest in _EXCITE_FLAGS:
+        if getattr(args, dest) is not None:
+            forwarded += [f"--{dest.replace('_', '-')}", str(getattr(args, dest))]
+    child = subprocess.Popen([sys.executable, "-m", "ballplate.identify.cli", "excite",
+                              *forwarded])
+    while True:
+        try:
+            return child.wait()
+        except KeyboardInterrupt:  # the excitation got it too: it levels, disarms, then exits
+            continue
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,8 +9,10 @@ __all__ = [
     "FrameError",
     "HandshakeError",
     "LinkLostError",
+    "PortOpenError",
     "ProtocolError",
     "ProtocolTimeoutError",
+    "ServoCountMismatchError",
     "VersionMismatchError",
 ]
 
@@ -39,6 +41,10 @@ class VersionMismatchError(HandshakeError):
     """The device speaks another major protocol version; it will refuse to arm."""
 
 
+class ServoCountMismatchError(HandshakeError):
+    """The device drives another number of servos than the host's rig has; it cannot arm."""
+
+
 class DeviceRejectedError(ProtocolError):
     """The device answered a command with NAK; ``code`` is the error code."""
 
@@ -53,6 +59,12 @@ class ProtocolTimeoutError(ProtocolError):
 
 class LinkLostError(ProtocolError):
     """The serial port went away (device unplugged, pty closed, read returned end of file)."""
+
+
+class PortOpenError(LinkLostError):
+    """The serial port could not be opened at all (no such device, no permission, held by
+    another program): most often the user's wrong ``--port``, which commands report as bad
+    input (exit 2)."""
 
 
 class DeviceNotConnectedError(ProtocolError):

@@ -22,9 +22,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ballplate.cpu import PRECISIONS
 from ballplate.validation import check_field_types
 
-__all__ = ["SACConfig", "load_config_file"]
+__all__ = ["RESOLVED_KEY", "SACConfig", "load_config_file"]
+
+RESOLVED_KEY = "resolved"
+"""Key of a run's ``config.json`` that records what ``device`` and ``precision`` resolved to on
+the machine that ran it, and that machine's CPU (written by the trainer, not a field)."""
 
 
 @dataclass
@@ -48,6 +53,9 @@ class SACConfig:
     """Gymnasium id of the environment (registered by importing ``sim``)."""
     env_preset: str = "rig"
     """Preset of the environment (``seed``, ``rig``, ``nominal``; see ``ballplate.sim.config``)."""
+    rig: str = ""
+    """The rig to train on: a built-in rig (``rig``, ``rig-linkage``, ``seed``, ``moab``) or a
+    rig file (docs/rigs.md); replaces ``env_preset`` (empty: the preset's rig)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Extra keyword arguments for the environment constructor."""
     num_envs: int = 4
@@ -55,7 +63,9 @@ class SACConfig:
     total_env_steps: int = 200_000
     """Environment steps (summed over all environments) to train for."""
     max_wall_s: float = 0.0
-    """Stop (and finish the run normally) after this much training wall time; 0: no limit."""
+    """Training wall-time budget (s): the run stops before an iteration or a held-out evaluation
+    would pass it, then evaluates, saves and (``ballplate-train``) exports as at its end, so the
+    recorded ``train_wall_s`` never exceeds it; 0: no limit."""
 
     # --- networks ---
     hidden_sizes: tuple[int, ...] = (256, 256)
@@ -129,11 +139,13 @@ class SACConfig:
     """Torch intra-op threads (this machine has 2 cores shared by several jobs)."""
     compile: bool = True
     """Compile the whole update into one graph with ``torch.compile`` (15-25 s once per run)."""
-    bf16_matmuls: bool = False
-    """Hidden-layer matmuls of the update in bfloat16, output layers, weights and optimiser
-    state in float32 (``ballplate.training.sac.mlp``): ~1.5× the updates per second on a CPU with
-    AMX
-    or AVX-512 BF16; slower elsewhere (docs/RESULTS.md)."""
+    precision: str = "auto"
+    """Arithmetic of the update's hidden layers: ``bf16`` (bfloat16 hidden-layer matmuls; output
+    layers, weights and optimiser state stay float32, ``ballplate.training.sac.mlp``: ~1.5× the
+    updates per second with AMX, ~9× slower where bfloat16 is emulated), ``float32``, or
+    ``auto``: bf16 only on a CPU that computes it natively with AMX, float32 elsewhere (with
+    AVX512_BF16 alone, without native bfloat16, on CUDA; ``ballplate.cpu.choose_precision``;
+    the run logs which and why)."""
 
     # --- evaluation, logging, checkpoints ---
     eval_interval_steps: int = 20_000
@@ -169,6 +181,14 @@ class SACConfig:
         # Types first (a quoted number or ``true`` as a number in a config file is refused with
         # the field's name), then ranges.
         check_field_types(self)
+        if self.rig:
+            if self.env_preset not in ("rig", self.rig):
+                raise ValueError(f"SACConfig: give rig or env_preset, not both (rig = "
+                                 f"{self.rig!r}, env_preset = {self.env_preset!r})")
+            from ballplate.rigs import load_rig
+
+            load_rig(self.rig)  # RigError (a ValueError) for an unknown rig or a bad file
+            self.env_preset = self.rig
         self.hidden_sizes = tuple(int(h) for h in self.hidden_sizes)
         self.seeds = tuple(int(x) for x in self.seeds)
         if len(set(self.seeds)) != len(self.seeds):
@@ -216,6 +236,9 @@ class SACConfig:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"SACConfig.{name} must be a positive finite number, "
                                  f"got {value!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"SACConfig.precision must be one of {', '.join(PRECISIONS)}, "
+                             f"got {self.precision!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"SACConfig.device must be 'auto', 'cpu' or 'cuda', "
                              f"got {self.device!r}")
@@ -250,7 +273,15 @@ class SACConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> SACConfig:
-        """Build from a mapping; unknown keys are an error that names them."""
+        """Build from a mapping; unknown keys are an error that names them.
+
+        A saved run's ``config.json`` also holds ``resolved`` (what ``auto`` became on the
+        machine that ran it), which is not a field and is left out; an older run's
+        ``bf16_matmuls`` becomes ``precision`` (``bf16`` or ``float32``, as it ran).
+        """
+        values = {k: v for k, v in values.items() if k != RESOLVED_KEY}
+        if "bf16_matmuls" in values and "precision" not in values:
+            values["precision"] = "bf16" if values.pop("bf16_matmuls") is True else "float32"
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:

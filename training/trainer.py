@@ -28,6 +28,8 @@ import numpy as np
 import torch
 
 from ballplate.atomic import write_text_atomic
+from ballplate.cpu import PrecisionChoice, choose_precision, cpu_info, onednn_isa_cap
+from ballplate.cpu import summary as cpu_summary
 from ballplate.observation import (
     CONTRACT_V2,
     OBS2_UNITS,
@@ -46,7 +48,7 @@ from ballplate.training.checkpoint import (
     sigterm_as_ctrl_c,
     stamp_policy,
 )
-from ballplate.training.config import SACConfig
+from ballplate.training.config import RESOLVED_KEY, SACConfig
 from ballplate.training.curves import plot_curves
 from ballplate.training.envs import curriculum_at, make_vector_env
 from ballplate.training.logger import MetricsLogger
@@ -54,7 +56,7 @@ from ballplate.training.sac import Actor, Critic, SACHyper, actor_sample, build_
 from ballplate.training.symmetry import mirror_batch
 
 __all__ = ["SUCCESS_RADIUS_M", "SUCCESS_WINDOW_S", "Trainer", "episode_success",
-           "resolve_device"]
+           "resolve_device", "resolve_precision"]
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +74,12 @@ def resolve_device(device: str) -> str:
         raise ValueError("device 'cuda' was asked for but torch sees no CUDA device; use "
                          "device = 'auto' or 'cpu'")
     return device
+
+
+def resolve_precision(requested: str, device: str) -> PrecisionChoice:
+    """The update's precision on this machine for a config's ``precision``
+    (:func:`ballplate.cpu.choose_precision` on this CPU's flags and oneDNN cap)."""
+    return choose_precision(requested, device, cpu_info().flags, onednn_isa_cap())
 
 
 def episode_success(terminated: bool, steps_within_2cm: int, period_s: float) -> bool:
@@ -109,11 +117,19 @@ class Trainer:
         self.cfg = cfg
         self.run_dir = run_dir
         self.device = resolve_device(cfg.device)
+        self.precision = resolve_precision(cfg.precision, self.device)
+        self.cpu = cpu_summary()
+        log.info("precision: %s [%s]", self.precision.reason, self.cpu["model"] or "CPU model "
+                 "not known")
+        if self.precision.warning:
+            log.warning("warning: %s", self.precision.warning)
         self.env_step = 0
         self.updates = 0
         self.episodes = 0
         self.best_eval = -math.inf
         self.wall_s = 0.0
+        self.last_eval_s = 0.0
+        """Wall time of the last held-out evaluation (the wall budget keeps room for one)."""
         self.recent: deque[tuple[float, int, bool, bool]] = deque(maxlen=50)
         """(return, length, success, dropped) of the last 50 training episodes."""
 
@@ -188,7 +204,7 @@ class Trainer:
         hp = SACHyper(gamma=cfg.gamma, tau=cfg.tau, actor_lr=cfg.actor_lr,
                       critic_lr=cfg.critic_lr, alpha_lr=cfg.alpha_lr, adam_eps=cfg.adam_eps,
                       target_entropy=target_entropy, log_std_min=cfg.log_std_min,
-                      log_std_max=cfg.log_std_max, bf16=cfg.bf16_matmuls)
+                      log_std_max=cfg.log_std_max, bf16=self.precision.precision == "bf16")
         update = functools.partial(sac_update, hp=hp)
         self.update = torch.compile(update) if cfg.compile else update
 
@@ -287,7 +303,9 @@ class Trainer:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> int:
-        """Train until ``total_env_steps`` (or ``max_wall_s``) and write the run's files.
+        """Train until ``total_env_steps`` or the wall budget ``max_wall_s`` (whichever comes
+        first; the budget is kept: the run stops before an iteration or an evaluation would
+        pass it), evaluate and write the run's files.
 
         Returns:
             The process exit status: 0, or 130 when Ctrl-C or SIGTERM stopped the run (after
@@ -297,8 +315,10 @@ class Trainer:
 
         cfg = self.cfg
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        resolved = {"device": self.device, "precision": self.precision.precision,
+                    "precision_reason": self.precision.reason, "cpu": self.cpu}
         write_text_atomic(self.run_dir / "config.json",
-                          json.dumps(cfg.to_dict(), indent=2) + "\n")
+                          json.dumps({**cfg.to_dict(), RESOLVED_KEY: resolved}, indent=2) + "\n")
         write_text_atomic(self.run_dir / "env_config.json",
                           json.dumps(self.env_config.to_dict(), indent=2, default=repr) + "\n")
         self.logger.open_tensorboard()
@@ -310,6 +330,7 @@ class Trainer:
         owed = 0.0  # gradient updates due and not yet done
         start, wall0 = time.perf_counter(), self.wall_s
         last_t, last_step, last_updates = start, self.env_step, self.updates
+        iteration_t = start
         with sigterm_as_ctrl_c():
             try:
                 if cfg.lqr_residual and self.env_step == 0 and cfg.eval_interval_steps:
@@ -325,10 +346,19 @@ class Trainer:
                         while owed >= 1.0:
                             self.train_step()
                             owed -= 1.0
-                    self.wall_s = wall0 + time.perf_counter() - start
-                    done = self.env_step >= cfg.total_env_steps or (
-                        cfg.max_wall_s > 0 and self.wall_s >= cfg.max_wall_s)
-                    if evals.due(self.env_step) or (done and cfg.eval_interval_steps):
+                    now = time.perf_counter()
+                    self.wall_s = wall0 + now - start
+                    # The wall budget: stop when the next iteration (as long as the last one)
+                    # would pass it, or when an evaluation due now (as long as the last one)
+                    # would: that evaluation is then the final one, so the recorded training
+                    # wall time never exceeds max_wall_s.
+                    iteration_s, iteration_t = now - iteration_t, now
+                    budget = cfg.max_wall_s if cfg.max_wall_s > 0 else math.inf
+                    eval_due = evals.due(self.env_step)
+                    done = (self.env_step >= cfg.total_env_steps
+                            or self.wall_s + iteration_s >= budget
+                            or (eval_due and self.wall_s + self.last_eval_s >= budget))
+                    if eval_due or (done and cfg.eval_interval_steps):
                         self.evaluate()
                     if logs.due(self.env_step) or done:
                         now = time.perf_counter()
@@ -372,6 +402,7 @@ class Trainer:
         from ballplate.training.policy import TorchPolicy
 
         cfg = self.cfg
+        started = time.perf_counter()
         results = [evaluate(TorchPolicy(self._cpu_actor(), self.policy_description()),
                             name.strip(), episodes=cfg.eval_episodes,
                             seed=cfg.eval_seed, preset=cfg.env_preset, progress=False,
@@ -381,6 +412,7 @@ class Trainer:
         self.eval_row = {"eval_success_rate": float(np.mean([r.success_rate for r in results])),
                          "eval_return_mean": float(np.mean([r.return_mean for r in results])),
                          "eval_settle_s": float(np.median(settles)) if settles else math.nan}
+        self.last_eval_s = time.perf_counter() - started
         # Success first; among equal success rates the higher mean return wins.
         score = self.eval_row["eval_success_rate"] + 1e-6 * self.eval_row["eval_return_mean"]
         if score > self.best_eval:
@@ -467,6 +499,8 @@ class Trainer:
             "velocity_limit_mps": env_cfg.velocity_limit_mps,
             "rolling_factor": env_cfg.physics.rolling_factor,
             "seed": self.cfg.seed, "env_step": self.env_step, "updates": self.updates,
+            "device": self.device, "precision": self.precision.precision,
+            "cpu": self.cpu["model"],
         }
 
     def save_checkpoint(self) -> None:

@@ -66,10 +66,11 @@ class CoreBackend:
 
     def __init__(self, config: DeviceSimConfig, rng: random.Random,
                  write: Callable[[bytes], None],
-                 servo_write: Callable[[int, float], None],
+                 servo_write: Callable[[int, float], None], servo_count: int = 2,
                  touch_read: TouchRead | None = None, touch_full_scale: int = 1023) -> None:
         """``touch_read``: the panel's ADC values at a device time (the device has a panel)."""
         self.config = config
+        self.servo_count = servo_count
         self._touch_read = touch_read
         self._touch_full_scale = touch_full_scale
         self._rng = rng
@@ -97,6 +98,7 @@ class CoreBackend:
                                  lambda ch, cdeg: self._servo_write(ch, cdeg / 100.0),
                                  Capability.SIMULATED | Capability.TELEMETRY_ON_SETPOINT,
                                  protocol_major=self.config.protocol_major,
+                                 servo_count=self.servo_count,
                                  touch_read=self._touch_read,
                                  touch_full_scale=self._touch_full_scale)
         # A leading delimiter ends whatever half frame the host saw before the reset.
@@ -135,9 +137,10 @@ class CoreBackend:
 
 def make_backend(config: DeviceSimConfig, rng: random.Random, write: Callable[[bytes], None],
                  servo_write: Callable[[int, float], None],
-                 touch_read: TouchRead | None = None,
+                 servo_count: int = 2, touch_read: TouchRead | None = None,
                  touch_full_scale: int = 1023) -> DeviceBackend:
-    """The backend ``config.backend`` names, wired to ``write`` and ``servo_write``.
+    """The backend ``config.backend`` names, wired to ``write`` and ``servo_write``, driving
+    ``servo_count`` servos (the rig's); ``touch_read``: the panel's ADC values (a panel).
 
     Raises:
         AvrToolchainError: the avr backend's toolchain or simavr is missing, or its build failed.
@@ -145,5 +148,6 @@ def make_backend(config: DeviceSimConfig, rng: random.Random, write: Callable[[b
     if config.backend == "avr":
         from ballplate.simulated.avr_device import AvrBackend
 
-        return AvrBackend(config, write, servo_write, touch_read)
-    return CoreBackend(config, rng, write, servo_write, touch_read, touch_full_scale)
+        return AvrBackend(config, write, servo_write, servo_count, touch_read)
+    return CoreBackend(config, rng, write, servo_write, servo_count, touch_read,
+                       touch_full_scale)

@@ -1,5 +1,5 @@
 /* 4-wire resistive touch panel: the reading's arithmetic, its schedule and the TOUCH_SAMPLE
- * message (protocol 1.1, PROTOCOL.md §4). Pure C99 with no hardware: bp_device.c calls it from
+ * message (protocol 2.1, PROTOCOL.md §4). Pure C99 with no hardware: bp_device.c calls it from
  * its tick, the port reads the ADC (bp_touch_avr.c on the ATmega328P; the host tests fake it),
  * and simulated/device_core.py's _touch_tick is its line-by-line Python port.
  *

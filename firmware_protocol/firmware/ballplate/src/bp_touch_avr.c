@@ -25,7 +25,13 @@
 #include <util/atomic.h>
 
 #include "bp_hal.h"
+#include "bp_protocol.h" /* BP_SERVO_COUNT */
 #include "bp_touch.h"
+
+#if BP_SERVO_COUNT == 3
+/* the Makefile refuses TOUCH=1 with three servos; this catches a build that bypasses it */
+#error "BP_TOUCH needs a two-servo build: with three servos Timer0 is the ms clock and Timer2 drives servo 3"
+#endif
 
 #define XP _BV(PC4)
 #define YM _BV(PC5)
