@@ -141,7 +141,9 @@ class DeviceCore:
         # A host of major version 1 reads only the 16-byte version-1 layout: answer it in that
         # layout, so that it can report the mismatch instead of timing out (§6).
         v1_layout = self.protocol_major < 2 or hello_major < 2
-        self._send(codec.HelloReply(self.protocol_major, codec.PROTOCOL_MINOR, *FW_VERSION,
+        # an emulated firmware of another major version is that version's .0
+        minor = codec.PROTOCOL_MINOR if self.protocol_major == codec.PROTOCOL_MAJOR else 0
+        self._send(codec.HelloReply(self.protocol_major, minor, *FW_VERSION,
                                     MAX_FRAME_LEN, self.capabilities, self.boot_id, nonce,
                                     None if v1_layout else self.servo_count))
 

@@ -47,7 +47,7 @@ def _script(seed: int) -> list[tuple]:
     t = 0
     def rx(message: codec.Message, seq: int) -> tuple:
         return ("rx", t + 10, codec.encode_frame(message, seq))
-    events += [("tick", 0), rx(codec.Hello(1, 1, 9), 0),
+    events += [("tick", 0), rx(codec.Hello(codec.PROTOCOL_MAJOR, codec.PROTOCOL_MINOR, 9), 0),
                rx(codec.SetConfig(codec.ConfigKey.TOUCH_RATE_HZ, rng.choice((100, 200, 333))), 1)]
     arm = codec.Arm(500, 300, -4500, 4500, -4500, 4500, 0, 0, 7)
     for i in range(1, 120):
