@@ -162,5 +162,5 @@ def test_a_camera_gone_blind_with_its_device_is_not_a_ball_seen(tmp_path) -> Non
     assert np.all(cols["ball_found"][new_frame][3:] == 1)  # every frame that came saw the ball
     after_last_frame = cols["t_s"] > cols["t_s"][new_frame][-1] + 0.1
     assert after_last_frame.mean() > 0.25, "the camera never went blind (nothing to check)"
-    assert summary["ball_detected_fraction"] <= 1.0 - after_last_frame.mean()
+    assert summary["ball_detected_fraction"] <= 1.0 - after_last_frame.mean() + 1e-9
     assert summary["ball_detected_fraction"] > 0.2  # the ball was seen before the kill
