@@ -110,7 +110,7 @@ class AvrBuild:
         return self.build_dir / "bp_simavr"
 
 
-def _source_key(baudrate: int, calibration_text: str) -> str:
+def _source_key(baudrate: int, calibration_text: str, touch: bool = False) -> str:
     h = hashlib.sha256()
     for path in sorted(FIRMWARE_DIR.rglob("*")):
         if path.is_file() and "build" not in path.relative_to(FIRMWARE_DIR).parts and \
@@ -119,19 +119,23 @@ def _source_key(baudrate: int, calibration_text: str) -> str:
             h.update(path.read_bytes())
     h.update(f"baud={baudrate}".encode())
     h.update(calibration_text.encode())
+    if touch:
+        h.update(b"touch")
     return h.hexdigest()[:16]
 
 
 def build_firmware(baudrate: int = DEFAULT_BAUDRATE, calibration_path: str | None = None,
                    build_dir: str | os.PathLike | None = None,
-                   rig: str | None = None) -> AvrBuild:
+                   rig: str | None = None, touch: bool = False) -> AvrBuild:
     """Build the firmware ELF and the simavr harness with ``make`` (cached; fast when built);
-    ``rig`` (a built-in name or a rig file) sets the servo count (``make RIG=...``).
+    ``rig`` (a built-in name or a rig file) sets the servo count (``make RIG=...``); ``touch``:
+    with the 4-wire panel (``make TOUCH=1``, two-servo builds only).
 
     Raises:
         AvrToolchainError: a tool is missing (the message names the Debian packages), or make
             failed (the message ends with its output).
-        ValueError: the baud rate is not positive, or the rig is not valid (RigError).
+        ValueError: the baud rate is not positive, the rig is not valid (RigError), or a touch
+            build was asked for three servos.
     """
     if baudrate <= 0:
         raise ValueError(f"baudrate must be > 0, got {baudrate!r}")
@@ -149,9 +153,13 @@ def build_firmware(baudrate: int = DEFAULT_BAUDRATE, calibration_path: str | Non
         from ballplate.rigs import load_rig
 
         servo_count = load_rig(rig).servo_count
+    if touch and servo_count == 3:
+        raise ValueError("the touch panel firmware (make TOUCH=1) needs a two-servo rig: with "
+                         "three servos Timer0 is the ms clock and Timer2 drives servo 3 "
+                         "(docs/hardware.md, timer budget)")
     if calibration_path or rig:
         header = servo_header(servo, servo_count)
-    out = Path(build_dir) if build_dir else cache_dir() / _source_key(baudrate, header)
+    out = Path(build_dir) if build_dir else cache_dir() / _source_key(baudrate, header, touch)
     out.mkdir(parents=True, exist_ok=True)
     cmd = ["make", "--no-print-directory", "-C", str(FIRMWARE_DIR), f"BUILD={out}",
            f"BAUD={baudrate}", f"PYTHON={sys.executable}", "firmware", "harness"]
@@ -159,6 +167,8 @@ def build_firmware(baudrate: int = DEFAULT_BAUDRATE, calibration_path: str | Non
         cmd.append(f"CALIBRATION={os.path.abspath(calibration_path)}")
     if rig:
         cmd.append(f"RIG={os.path.abspath(rig) if os.path.exists(rig) else rig}")
+    if touch:
+        cmd.append("TOUCH=1")
     # One build at a time per folder: tests start several devices at once.
     with open(out / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -335,6 +345,10 @@ class AvrMcu:
         for i in range(0, len(data), 255):
             chunk = data[i:i + 255]
             self._write(bytes((ord("U"), len(chunk))) + chunk)
+
+    def panel(self, x: int, y: int, z1: int, z2: int) -> None:
+        """What the touch panel on A2..A5 reads from now on (ADC counts; ``make TOUCH=1``)."""
+        self._write(b"A\x08" + struct.pack("<HHHH", x, y, z1, z2))
 
     def reset(self, hold_s: float = 0.0) -> None:
         """Hold the MCU in reset for ``hold_s``, then restart the firmware (EEPROM kept)."""

@@ -51,7 +51,9 @@ class AvrBackend:
     models_wire_time = True
 
     def __init__(self, config: DeviceSimConfig, write: Callable[[bytes], None],
-                 servo_write: Callable[[int, float], None], servo_count: int = 2) -> None:
+                 servo_write: Callable[[int, float], None], servo_count: int = 2,
+                 touch_read: Callable[[int], tuple[int, int, int, int, int]] | None = None
+                 ) -> None:
         """Build the firmware for ``config.baudrate`` and ``config.calibration_path`` (cached)
         and start it.
 
@@ -63,10 +65,12 @@ class AvrBackend:
         self._write = write
         self._servo_write = servo_write
         self.pulse_map = _pulse_map(config.calibration_path)
-        self.build = build_firmware(config.baudrate, config.calibration_path, rig=config.rig)
+        self.build = build_firmware(config.baudrate, config.calibration_path, rig=config.rig,
+                                    touch=touch_read is not None)
         if self.build.servo_count != servo_count:
             raise ValueError(f"the firmware was built for {self.build.servo_count} servos, the "
                              f"device simulates {servo_count}")
+        self._touch_read = touch_read
         self.mcu = AvrMcu(self.build)
         self._decoder = codec.StreamDecoder()
         self._held = False
@@ -103,6 +107,11 @@ class AvrBackend:
             self.mcu.send(data)
 
     def run(self, now_s: float, stalled: bool) -> None:
+        if self._touch_read is not None and not self._held:
+            # The panel under the simulated ball, as the ADC will find it (the firmware's own
+            # drive and settling decide which of the four values a conversion gets).
+            x, y, z1, z2, _ = self._touch_read(0)
+            self.mcu.panel(x, y, z1, z2)
         for e in self.mcu.events():
             if e.kind == "U":
                 self._tap(e.data)

@@ -112,7 +112,9 @@ def _run(argv: list[str] | None) -> int:
                              f"{run_dir} or choose another --run-name")
     if cfg.seeds and not args.resume:
         code = train_seeds_main(cfg, run_dir)
-        return export_run(run_dir) if code == 0 else code
+        if code == 0:
+            print(export_run(run_dir))
+        return code
     # torch, PyBullet and Gymnasium load here, not for --help or a bad flag.
     from ballplate.training.trainer import Trainer
 
@@ -122,14 +124,16 @@ def _run(argv: list[str] | None) -> int:
         trainer.load_checkpoint(run_dir / "checkpoint.pth")
         print(f"resuming {run_dir} at step {trainer.env_step}", file=sys.stderr)
     code = trainer.run()
-    return export_run(run_dir) if code == 0 else code
+    if code == 0:
+        print(export_run(run_dir))
+    return code
 
 
-def export_run(run_dir: Path) -> int:
+def export_run(run_dir: Path) -> str:
     """The run's deployable artefact: ``run_dir/best_model.pth`` exported to
     ``run_dir/policy.onnx`` (the policy as it is deployed, the LQR blend included where the
     config has one; its metadata carries the rig, seed, training wall time, CPU and precision).
-    Returns 0.
+    Returns the line that says what was written (the command prints it).
 
     Raises:
         ballplate.training.checkpoint.CheckpointError: the checkpoint cannot be exported.
@@ -142,10 +146,9 @@ def export_run(run_dir: Path) -> int:
     blend = json.loads(meta.get("lqr_residual", "null"))
     form = (f"LQR {blend['mode']}, gate {blend['gate_radius_m']} m / "
             f"{blend['gate_speed_mps']} m/s" if blend else "the learned policy alone")
-    print(f"policy: {out} (rig {meta['rig_name']}, seed {meta['train_seed']}, "
-          f"{meta['train_env_steps']} env steps, train_wall_s {meta['train_wall_s']}, "
-          f"{meta['train_precision']} on {meta['train_cpu']}; {form})")
-    return 0
+    return (f"policy: {out} (rig {meta['rig_name']}, seed {meta['train_seed']}, "
+            f"{meta['train_env_steps']} env steps, train_wall_s {meta['train_wall_s']}, "
+            f"{meta['train_precision']} on {meta['train_cpu']}; {form})")
 
 
 # ----------------------------------------------------------------------------- several seeds

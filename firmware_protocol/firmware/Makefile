@@ -9,6 +9,8 @@
 #                                     generated header; with CALIBRATION too, that pulse mapping
 #   make SERVO_COUNT=3                three servos with the standard pulse mapping (no header)
 #   make BAUD=115200                  another line speed (default: BP_DEFAULT_BAUD, 250000)
+#   make TOUCH=1                      with a 4-wire touch panel on A2..A5 (bp_touch_avr.c,
+#                                     docs/hardware.md): TOUCH_PANEL, TOUCH_SAMPLE
 #   make harness                      build/bp_simavr, the simulated-MCU harness (host program)
 #   make flash PORT=/dev/ttyUSB0      avrdude through the board's bootloader (docs/hardware.md)
 #   make BUILD=/some/dir ...          build somewhere else (the Python side uses a cache folder)
@@ -18,6 +20,7 @@ F_CPU ?= 16000000UL
 BUILD ?= build
 BAUD ?=
 CALIBRATION ?=
+TOUCH ?= 0
 RIG ?=
 SERVO_COUNT ?=
 PYTHON ?= python3
@@ -35,10 +38,19 @@ CC ?= cc
 
 SRC := ballplate/src
 FW_SOURCES := $(SRC)/bp_protocol.c $(SRC)/bp_device.c $(SRC)/bp_servo_pulse.c $(SRC)/bp_avr.c avr/main.c
+ifeq ($(TOUCH),1)
+FW_SOURCES += $(SRC)/bp_touch.c $(SRC)/bp_touch_avr.c
+# The panel takes Timer0; a three-servo build has Timer0 as the ms clock and Timer2 on servo 3
+# (docs/hardware.md, the timer budget): no timer is left, so refuse the combination.
+TOUCH_SERVO_COUNT := $(or $(SERVO_COUNT),$(if $(RIG),$(shell $(PYTHON) -c 'import sys; from ballplate.rigs import load_rig; print(load_rig(sys.argv[1]).servo_count)' '$(RIG)' 2>/dev/null)))
+ifeq ($(TOUCH_SERVO_COUNT),3)
+$(error TOUCH=1 needs a two-servo build: with three servos Timer0 is the ms clock and Timer2 drives servo 3, so no timer is left for the panel (docs/hardware.md, timer budget))
+endif
+endif
 FW_HEADERS := $(wildcard $(SRC)/*.h)
 FW_DEFS := -DF_CPU=$(F_CPU) $(if $(BAUD),-DBP_BAUD=$(BAUD)UL) \
            $(if $(CALIBRATION)$(RIG),-DBP_HAVE_SERVO_CONFIG) \
-           $(if $(SERVO_COUNT),-DBP_SERVO_COUNT=$(SERVO_COUNT))
+           $(if $(SERVO_COUNT),-DBP_SERVO_COUNT=$(SERVO_COUNT)) $(if $(filter 1,$(TOUCH)),-DBP_TOUCH)
 FW_CFLAGS := -mmcu=$(MCU) -std=c99 -Os -Wall -Wextra -Werror -ffunction-sections -fdata-sections \
              -I$(SRC) -I$(BUILD) $(FW_DEFS)
 FW_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections

@@ -177,6 +177,10 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
     out = prepare_output_dir(cfg.out_dir)
     policy = _load_policy(cfg, rig)
     calibration = default_calibration(rig=rig)
+    extra_args = ["--servo-frame-ms", str(cfg.servo_frame_ms)] if cfg.servo_frame_ms else []
+    if cfg.sensor == "touch":
+        calibration = calibration.with_section(touch=_touch_calibration(cfg))
+        extra_args += ["--touch-panel", cfg.touch_rig]
     starts = demo_starts(cfg, rig)
     # The pure-simulation run first: it takes seconds, and it loads the simulator now, together
     # with the device process, so a long run never mixes two versions of the simulator's code.
@@ -191,8 +195,7 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict[str, Any]:
                               backend=cfg.device,
                               # the rig rig's device is the calibration's, as before rigs
                               rig=None if default_rig else cfg.rig,
-                              extra_args=["--servo-frame-ms", str(cfg.servo_frame_ms)]
-                              if cfg.servo_frame_ms else None)
+                              extra_args=extra_args or None)
     killer = None
     if cfg.kill_device_at_s is not None:
         killer = threading.Timer(cfg.kill_device_at_s, device.process.kill)
@@ -245,6 +248,8 @@ def _session(cfg: DemoConfig, policy: PolicySpec, calibration: Calibration, out:
     from ballplate.simulated.camera import SyntheticCamera, live_states
     from ballplate.simulated.render import RenderConfig
 
+    if cfg.sensor == "touch":
+        return _touch_session(cfg, policy, calibration, out, device, world)
     # A USB camera of a hobby rig: 60 fps, frames reaching the host 30 ms after exposure
     # (inside the 20-60 ms the policy was trained with).
     fps, latency = cfg.camera_fps, cfg.camera_latency_s
@@ -273,6 +278,54 @@ def _session(cfg: DemoConfig, policy: PolicySpec, calibration: Calibration, out:
     return DeploySession(policy, calibration, camera, link, out, truth=world.ball_xy,
                          locator=TruthLocator(camera) if cfg.truth_measurements else None,
                          view=view, rig=rig)
+
+
+def _touch_calibration(cfg: DemoConfig) -> Any:
+    """The simulated panel's map, fitted as ``ballplate-calibrate touch`` fits one: a 5 × 5 grid
+    of touches 20 mm inside the plate's edge (the ball's radius), 50 readings each, from a unit
+    of the rig's panel with its own noise."""
+    import random
+
+    from ballplate.calibration.touch import average_touches, fit_touch, grid_points
+    from ballplate.rigs import load_rig
+    from ballplate.simulated.touch import PanelModel
+
+    rig = load_rig(cfg.touch_rig)
+    panel = PanelModel(rig.sensor, random.Random(cfg.seed + 7))  # type: ignore[arg-type]
+    reach = rig.plate.size_m - rig.ball.radius_m
+    weight = rig.ball.mass_kg * 9.80665
+    points = []
+    for x, y in grid_points(reach, reach, 5):
+        rows = [panel.read(x, y, 0.0, 0.0, weight) for _ in range(50)]
+        points.append(average_touches(x, y, [(r.raw_x, r.raw_y, r.touched) for r in rows],
+                                      panel.full_scale))
+    fit = fit_touch(points, panel.full_scale)
+    logger.info("demo touch calibration: %s", fit.report(points).splitlines()[0])
+    return fit.calibration
+
+
+def _touch_session(cfg: DemoConfig, policy: PolicySpec, calibration: Calibration, out: Path,
+                   device: DeviceSimHandle, world: WorldTruth) -> DeploySession:
+    """The deploy loop on the panel's readings: what ``ballplate-deploy --sensor touch`` runs."""
+    from ballplate.deploy.link import SupervisedLink
+    from ballplate.deploy.session import DeploySession
+    from ballplate.deploy.touch import TouchLocator, TouchSource
+    from ballplate.firmware_protocol.client import LinkConfig
+    from ballplate.rigs import load_rig
+
+    rate = round(load_rig(cfg.touch_rig).sensor.rate_hz)
+    link = SupervisedLink(device.device_path, cfg.baudrate,
+                          LinkConfig(watchdog_ms=cfg.watchdog_ms, rearm_after_failsafe=True,
+                                     touch_rate_hz=rate),
+                          can_reopen=lambda: device.process.poll() is None)
+    def truth() -> tuple[float, float] | None:
+        # No camera reads the world state on this path: the truth reads it itself, each cycle.
+        world.read()
+        return world.ball_xy()
+
+    return DeploySession(policy, calibration, TouchSource(link), link,  # type: ignore[arg-type]
+                         out, truth=truth,
+                         locator=TouchLocator.from_calibration(calibration))
 
 
 @dataclass

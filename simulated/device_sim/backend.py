@@ -12,7 +12,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from ballplate.firmware_protocol.codec import Capability, State
-from ballplate.simulated.device_core import DeviceCore
+from ballplate.simulated.device_core import DeviceCore, TouchRead
 from ballplate.simulated.device_sim.config import DeviceSimConfig
 
 __all__ = ["CoreBackend", "DeviceBackend", "make_backend"]
@@ -66,9 +66,13 @@ class CoreBackend:
 
     def __init__(self, config: DeviceSimConfig, rng: random.Random,
                  write: Callable[[bytes], None],
-                 servo_write: Callable[[int, float], None], servo_count: int = 2) -> None:
+                 servo_write: Callable[[int, float], None], servo_count: int = 2,
+                 touch_read: TouchRead | None = None, touch_full_scale: int = 1023) -> None:
+        """``touch_read``: the panel's ADC values at a device time (the device has a panel)."""
         self.config = config
         self.servo_count = servo_count
+        self._touch_read = touch_read
+        self._touch_full_scale = touch_full_scale
         self._rng = rng
         self._write = write
         self._servo_write = servo_write
@@ -94,7 +98,9 @@ class CoreBackend:
                                  lambda ch, cdeg: self._servo_write(ch, cdeg / 100.0),
                                  Capability.SIMULATED | Capability.TELEMETRY_ON_SETPOINT,
                                  protocol_major=self.config.protocol_major,
-                                 servo_count=self.servo_count)
+                                 servo_count=self.servo_count,
+                                 touch_read=self._touch_read,
+                                 touch_full_scale=self._touch_full_scale)
         # A leading delimiter ends whatever half frame the host saw before the reset.
         self._write(b"\x00")
         self.device.tick(self._now_us(now_s))
@@ -131,9 +137,10 @@ class CoreBackend:
 
 def make_backend(config: DeviceSimConfig, rng: random.Random, write: Callable[[bytes], None],
                  servo_write: Callable[[int, float], None],
-                 servo_count: int = 2) -> DeviceBackend:
+                 servo_count: int = 2, touch_read: TouchRead | None = None,
+                 touch_full_scale: int = 1023) -> DeviceBackend:
     """The backend ``config.backend`` names, wired to ``write`` and ``servo_write``, driving
-    ``servo_count`` servos (the rig's).
+    ``servo_count`` servos (the rig's); ``touch_read``: the panel's ADC values (a panel).
 
     Raises:
         AvrToolchainError: the avr backend's toolchain or simavr is missing, or its build failed.
@@ -141,5 +148,6 @@ def make_backend(config: DeviceSimConfig, rng: random.Random, write: Callable[[b
     if config.backend == "avr":
         from ballplate.simulated.avr_device import AvrBackend
 
-        return AvrBackend(config, write, servo_write, servo_count)
-    return CoreBackend(config, rng, write, servo_write, servo_count)
+        return AvrBackend(config, write, servo_write, servo_count, touch_read)
+    return CoreBackend(config, rng, write, servo_write, servo_count, touch_read,
+                       touch_full_scale)

@@ -51,7 +51,7 @@ _SUN_PATH_BYTES = 107 if sys.platform.startswith("linux") else 103
 on macOS and the BSDs)."""
 _FAULT_RATES = ("drop_rate", "flip_rate", "latency_ms")
 """The rates a ``fault`` command may change (FaultConfig fields)."""
-_FAULT_KEYS = ("stall_s", "reset", "garbage_bytes", *_FAULT_RATES)
+_FAULT_KEYS = ("stall_s", "reset", "garbage_bytes", "panel", *_FAULT_RATES)
 """What a ``fault`` command may hold besides ``cmd``."""
 
 
@@ -106,9 +106,21 @@ class DeviceSim:
         os.set_blocking(self.master_fd, False)
         self.device_path = os.ttyname(self.slave_fd)
         self.t0 = time.monotonic()
+        self.panel = None
+        self._panel_unplugged = False
+        self._panel_silent = False
+        touch_read = None
+        sensor = config.touch_sensor()
+        if sensor is not None:
+            from ballplate.simulated.touch import PanelModel
+
+            # Its own stream: the panel's noise does not shift the line faults' draws.
+            self.panel = PanelModel(sensor, random.Random(self._rng.getrandbits(64)))
+            touch_read = self._touch_read
         self.rig = RigDevice(config.rig) if config.rig else None
         n = self.rig.servo_count if self.rig else 2
-        self.backend = make_backend(config, self._rng, self._device_write, self._device_servo, n)
+        self.backend = make_backend(config, self._rng, self._device_write, self._device_servo, n,
+                                    touch_read, sensor.full_scale if sensor else 1023)
         self.counters = {"tx_overflow_bytes": 0, "uart_overflow_bytes": 0, "dropped_bytes": 0,
                          "flipped_bytes": 0, "garbage_bytes": 0, "resets": 0, "stalls": 0,
                          "rx_overrun_bytes": 0, "control_clients_dropped": 0}
@@ -129,7 +141,7 @@ class DeviceSim:
         self._next_garbage = self.faults.garbage_period_s or math.inf
         self._running = False
         self._boot(0.0)
-        self.plate: Plate | None = None
+        self.plate = None
         if config.physics and self.rig is not None:
             kinematics = self.rig.kinematics
             self.plate = Plate(lambda *deg: kinematics.plate_pose(list(deg)).tilt_rad,
@@ -174,6 +186,41 @@ class DeviceSim:
 
     def _device_write(self, data: bytes) -> None:
         self.line.send_to_host(data, time.monotonic() - self.t0)
+
+    def _touch_read(self, _device_us: int) -> tuple[int, int, int, int, int]:
+        """The panel's ADC values for where the ball is now (no ball, or one in the air or
+        pressing too lightly: no touch)."""
+        assert self.panel is not None
+        plate = self.plate
+        if (plate is None or not plate.ball_present or plate.off_plate
+                or self._panel_unplugged):
+            r = self.panel.read(0.0, 0.0, 0.0, 0.0, 0.0)
+        else:
+            from ballplate.simulated.touch import contact_force_n
+
+            b = plate.physics.ball_state()
+            (x, y, _), (vx, vy, _) = b.position_plate_m, b.velocity_plate_mps
+            r = self.panel.read(float(x), float(y), float(vx), float(vy),
+                                contact_force_n(plate.physics))
+        return r.raw_x, r.raw_y, r.z1, r.z2, r.xy_offset_us
+
+    def _panel_fault(self, mode: str) -> None:
+        """"silent": the firmware's panel reading stops (no TOUCH_SAMPLE, whatever the host
+        sets) until "ok", when the panel is off until a host sets its rate again (as after a
+        reset); "unplugged": the panel's cable is cut (the readings go on, the pull-downs read
+        no touch); "ok": back to normal."""
+        if self.panel is None:
+            raise ValueError("the device has no touch panel (--touch-panel RIG)")
+        if mode not in ("ok", "silent", "unplugged"):
+            raise ValueError(f"panel must be 'ok', 'silent' or 'unplugged', got {mode!r}")
+        self._panel_unplugged = mode == "unplugged"
+        self._panel_silent = mode == "silent"
+        self._silence_panel()
+
+    def _silence_panel(self) -> None:
+        device = getattr(self.backend, "device", None)
+        if self._panel_silent and device is not None:
+            device.touch_rate_hz = 0
 
     def _device_servo(self, channel: int, deg: float) -> None:
         self._servo_written[channel] = deg
@@ -290,6 +337,7 @@ class DeviceSim:
             self.line.hold(now)
         else:
             self._deliver_rx(now)
+        self._silence_panel()
         self.backend.run(now, stalled)
         self._flush_tx(now)
         if self.config.servo_frame_ms and not self.backend.models_wire_time:
@@ -486,6 +534,12 @@ class DeviceSim:
                 or not 0 <= garbage <= MAX_GARBAGE_BYTES):
             raise ValueError(f"garbage_bytes must be an integer in 0..{MAX_GARBAGE_BYTES}, "
                              f"got {garbage!r}")
+        panel = cmd.get("panel")
+        if panel is not None:
+            if self.panel is None:
+                raise ValueError("the device has no touch panel (--touch-panel RIG)")
+            if panel not in ("ok", "silent", "unplugged"):
+                raise ValueError(f"panel must be 'ok', 'silent' or 'unplugged', got {panel!r}")
         # FaultConfig checks the rates; the line reads this very object, so the checked values
         # are copied into it only once all of them passed.
         rates = dataclasses.replace(self.faults, **{k: cmd[k] for k in _FAULT_RATES if k in cmd})
@@ -495,6 +549,8 @@ class DeviceSim:
             self.reset()
         if garbage:
             self.garbage(garbage)
+        if panel is not None:
+            self._panel_fault(panel)
         for key in _FAULT_RATES:
             setattr(self.faults, key, getattr(rates, key))
         return {"ok": True}

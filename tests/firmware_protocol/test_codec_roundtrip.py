@@ -93,7 +93,7 @@ def test_payload_sizes_match_the_spec() -> None:
     three = {name: codec.payload_len(t, 3) for name, t in types.items()}
     assert two == {"Hello": 6, "Arm": 20, "Setpoint": 8, "Disarm": 0, "Ping": 4,
                    "GetConfig": 1, "SetConfig": 5, "HelloReply": 17, "Telemetry": 28,
-                   "Ack": 2, "Nak": 4, "Pong": 8, "ConfigValue": 5}
+                   "Ack": 2, "Nak": 4, "Pong": 8, "ConfigValue": 5, "TouchSample": 19}
     assert three == {**two, "Arm": 26, "Setpoint": 10, "Telemetry": 30}
     assert codec.payload_len(0x40) is None
 

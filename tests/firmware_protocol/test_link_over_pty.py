@@ -160,7 +160,7 @@ def test_version_mismatch_is_a_clear_error() -> None:
     # an old-major device: a firmware of protocol 1.0 answers in the 16-byte layout
     handle = start_device_sim(physics=False, protocol_major=1)
     try:
-        with pytest.raises(VersionMismatchError, match=r"v1\.0.*v2\.0.*major versions must match"):
+        with pytest.raises(VersionMismatchError, match=r"v1\.0.*v2\.1.*major versions must match"):
             ServoLink(handle.device_path).connect()
     finally:
         handle.stop()
