@@ -75,8 +75,13 @@ def test_foxglove_reader_opens_an_exported_run(tmp_path: Path, node: str) -> Non
 def test_foxglove_reader_opens_the_command_output(tmp_path: Path, node: str) -> None:
     run = tmp_path / "run"
     write_run(run)
-    (run / "summary.json").write_text("[not, an object")  # a damaged summary is left out
+    # A damaged summary is refused in one line (issue 21: nothing half-exported); without it,
+    # the telemetry exports on its own.
+    (run / "summary.json").write_text("[not, an object")
     target = tmp_path / "elsewhere" / "run.mcap"
+    assert export_main(["export", str(run), "--mcap", "-o", str(target)]) == 2
+    assert not target.exists()
+    (run / "summary.json").unlink()
     assert export_main(["export", str(run), "--mcap", "-o", str(target)]) == 0
     opened = open_in_foxglove_reader(node, target)
     assert [t["topic"] for t in opened["topics"]] == ["/ballplate/telemetry"]
