@@ -144,9 +144,8 @@ class BallPlateEnv(gym.Env):
         # (ballplate.sim.mechanism); two servos keep the per-axis servo model below.
         self._drive = ServoDrive(config.rig) if config.three_servo else None
         sensor = config.rig.sensor if config.rig is not None else None
-        self._camera_below = sensor is not None and sensor.mount == "below"
-        self._camera_position = (sensor.position_m if sensor is not None
-                                 and sensor.position_m is not None else None)
+        self._camera_below = getattr(sensor, "mount", "above") == "below"
+        self._camera_position = getattr(sensor, "position_m", None)
         self._builder = ObservationBuilder(config.physics.ball_radius_m, config.estimator,
                                            config.velocity_limit_mps,
                                            config.physics.rolling_factor)

@@ -115,9 +115,10 @@ def rig_for_preset(preset: str) -> Rig:
 
 def _needs_rig(rig: Rig) -> bool:
     """Whether the simulation needs the rig itself (anything today's square two-servo scene
-    with a camera above is not)."""
+    with a camera above is not; a touch panel has no mount: the simulator sees it through its
+    rate, latency and the rig's randomisation ranges)."""
     return (rig.plate.shape != "square" or rig.plate.ball_lost_beyond_m != rig.plate.size_m
-            or rig.servo_count != 2 or rig.sensor.mount != "above")
+            or rig.servo_count != 2 or getattr(rig.sensor, "mount", "above") != "above")
 
 
 def config_for_rig(rig: Rig | str) -> EnvConfig:

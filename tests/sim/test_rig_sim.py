@@ -255,3 +255,29 @@ def test_a_moab_config_hash_covers_the_rig() -> None:
     moab = make_config("moab")
     other = replace(moab, rig=replace(moab.rig, ball=replace(moab.rig.ball, mass_kg=0.003)))
     assert moab.config_hash() != other.config_hash()
+
+
+def test_a_touch_panel_rig_trains_with_the_panels_rates_noise_and_dropouts() -> None:
+    # Issue 25: --rig rig-touch is the training option that puts the panel's rates and noise in
+    # the randomisation (its [randomization] is the panel preset); the scene is today's.
+    import numpy as np
+
+    from ballplate.rigs import load_rig
+    from ballplate.sim.env import BallPlateEnv
+    from ballplate.sim.presets import config_for_rig, make_config
+    from ballplate.sim.randomization import TOUCH_PANEL_RANGES
+
+    config = config_for_rig(load_rig("rig-touch"))
+    ranges = config.randomization
+    assert config.rig is None  # a square two-servo plate: today's scene
+    assert ranges.camera_hz[0] >= 100 > make_config("rig").randomization.camera_hz[1]
+    for name, value in TOUCH_PANEL_RANGES.items():
+        assert getattr(ranges, name) == tuple(value), name
+    env = BallPlateEnv(config=config)
+    try:
+        obs, _ = env.reset(seed=0)
+        for _ in range(20):
+            obs, *_ = env.step(np.zeros(2))
+        assert np.all(np.isfinite(obs))
+    finally:
+        env.close()
