@@ -52,5 +52,8 @@ def test_connect_and_arm_ride_through_ten_percent_bit_flips() -> None:
             finally:
                 with contextlib.suppress(ProtocolError):
                     link.close()
-    # Each try fails about once in 45 (handshake and ARM together, measured); before, 6 in 10.
-    assert ok >= 8
+    # Each try fails about once in 15-45 (handshake and ARM together, measured: 9, 10, 10, 9 and
+    # once 7 of 10 here); before the retries, 4-8 in 10 failed. At least 7 of 10 keeps the old
+    # client failing and the new one passing but for about one run in a hundred; the benchmark
+    # (benchmarks/fault_connect_noisy_line.py, 15 tries) gives the figure.
+    assert ok >= 7, f"{ok} of 10 connect+arm tries rode through 10 % bit flips"
