@@ -50,12 +50,13 @@ from ballplate.firmware_protocol.errors import (
 from ballplate.firmware_protocol.ports import PortNotFoundError, resolve_port
 from ballplate.options import add_options, config_from_args, ms_to_s, option
 
-__all__ = ["DeployConfig", "DeploySession", "main"]  # the session re-exported
+__all__ = ["DeployConfig", "DeploySession", "RigConnectionConfig", "main"]  # session re-exported
 
 
 @dataclass(frozen=True)
-class DeployConfig:
-    """What ``ballplate-deploy`` runs: the one declaration of its options."""
+class RigConnectionConfig:
+    """The options of every command that runs a loop on a rig: its device, calibration and
+    camera (``ballplate-deploy``, ``ballplate-identify excite``)."""
 
     port: str = field(metadata=option("--port"))
     """pyserial URL of the device: /dev/ttyUSB0, a pty path, socket://, spy://, or 'auto' (the one
@@ -63,8 +64,6 @@ class DeployConfig:
     calibration: str = field(metadata=option("--calibration"))
     """Calibration JSON of this rig (ballplate-calibrate), or 'sim' for the simulated rig's (only
     right for the simulated device)."""
-    policy: str = field(default="default", metadata=option("--policy"))
-    """'default' (the shipped policy), PATH.onnx, 'pid' or 'lqr'."""
     baudrate: int = field(default=DEFAULT_BAUDRATE,
                           metadata=option("--baud", lo=50, hi=4_000_000))
     """Serial line speed (the firmware's default)."""
@@ -73,6 +72,14 @@ class DeployConfig:
     of the simulated device's world state)."""
     world_state: str | None = field(default=None, metadata=option("--world-state"))
     """World-state file of the simulated device (--camera sim)."""
+
+
+@dataclass(frozen=True)
+class DeployConfig(RigConnectionConfig):
+    """What ``ballplate-deploy`` runs: the one declaration of its options."""
+
+    policy: str = field(default="default", metadata=option("--policy"))
+    """'default' (the shipped policy), PATH.onnx, 'pid' or 'lqr'."""
     period_s: float | None = field(default=None, metadata=option(
         "--period-ms", lo=1.0, hi=1000.0, unit="ms", from_flag=ms_to_s))
     """Control period for pid/lqr (a trained policy uses its own)."""

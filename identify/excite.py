@@ -47,11 +47,11 @@ from ballplate.calibration.plate import detect_plate_pose_aruco
 from ballplate.calibration.tracker import BallLocator, BallMeasurement
 from ballplate.controllers import plate_state
 from ballplate.deploy.camera import Camera, open_camera
+from ballplate.deploy.cli import RigConnectionConfig
 from ballplate.deploy.link import SupervisedLink
 from ballplate.deploy.loop import Controller, CycleResult, Locator
 from ballplate.deploy.runtime import PolicySpec, load_policy
 from ballplate.deploy.session import DeploySession
-from ballplate.firmware_protocol.codec import DEFAULT_BAUDRATE
 from ballplate.firmware_protocol.ports import resolve_port
 from ballplate.observation import GRAVITY_MPS2, plate_rotation
 from ballplate.options import ms_to_s, option
@@ -619,23 +619,10 @@ def excitation_session(calibration: Calibration, camera: Camera, link: Supervise
 
 
 @dataclass(frozen=True)
-class RigExcitationConfig:
-    """What ``ballplate-identify excite`` runs on a rig: the one declaration of its options."""
+class RigExcitationConfig(RigConnectionConfig):
+    """What ``ballplate-identify excite`` runs on a rig: the one declaration of its options (the
+    rig connection's, and the excitation's own below)."""
 
-    port: str = field(metadata=option("--port"))
-    """pyserial URL of the device: /dev/ttyUSB0, a pty path, socket://, spy://, or 'auto' (the one
-    Arduino/USB-serial board plugged in; see ballplate-ports)."""
-    calibration: str = field(metadata=option("--calibration"))
-    """Calibration JSON of this rig (ballplate-calibrate), or 'sim' for the simulated rig's (only
-    right for the simulated device)."""
-    baudrate: int = field(default=DEFAULT_BAUDRATE,
-                          metadata=option("--baud", lo=50, hi=4_000_000))
-    """Serial line speed (the firmware's default)."""
-    camera: str = field(default="0", metadata=option("--camera"))
-    """Camera device index, a URL/path for OpenCV, or a plugged-in source: 'sim' (synthetic frames
-    of the simulated device's world state)."""
-    world_state: str | None = field(default=None, metadata=option("--world-state"))
-    """World-state file of the simulated device (--camera sim)."""
     period_s: float | None = field(default=None, metadata=option(
         "--period-ms", lo=1.0, hi=1000.0, unit="ms", from_flag=ms_to_s))
     """Control period (unset: 20 ms)."""
